@@ -1,0 +1,15 @@
+"""rppm_opt: force capability, optimal torque distribution and control of the RPPM.
+
+The Reconfigurable Planar Parallel Manipulator reconfigures into a 5-bar, 6-bar or 8-bar
+with any shoulder or elbow actuated. This package models it symbolically with CasADi
+(:mod:`rppm_opt.models`), computes exact force capability and optimal joint torques on any
+wrench matrix (:mod:`rppm_opt.problems`) and runs the machine, simulated by default
+(:mod:`rppm_opt.runtime`).
+"""
+
+from rppm_opt.errors import RPPMError
+from rppm_opt.models import PRESETS, RPPM, Geometry, Pose
+
+__version__ = "0.1.0"
+
+__all__ = ["PRESETS", "RPPM", "Geometry", "Pose", "RPPMError", "__version__"]

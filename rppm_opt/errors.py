@@ -1,0 +1,67 @@
+"""Exceptions of rppm_opt.
+
+Every error the toolkit raises on purpose derives from :class:`RPPMError`, so a caller can
+catch the whole family with one clause. Messages name the branch, joint, pose or value at
+fault.
+"""
+
+from __future__ import annotations
+
+
+class RPPMError(Exception):
+    """Base class of every error raised by rppm_opt."""
+
+
+class GeometryError(RPPMError, ValueError):
+    """Invalid geometry: non-positive lengths, coincident bases, degenerate platform."""
+
+
+class LayoutError(RPPMError, ValueError):
+    """Impossible mechanism or actuation layout (too few actuators, wrist actuated, ...)."""
+
+
+class UnknownJointError(LayoutError, KeyError):
+    """A joint name that is not part of the robot."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+class NonFiniteInputError(RPPMError, ValueError):
+    """NaN or infinite value in an input (pose, joint angle, matrix, wrench)."""
+
+
+class UnreachablePoseError(RPPMError, ValueError):
+    """A pose that some branch cannot reach (it names the branch and the distance)."""
+
+
+class SingularPoseError(RPPMError, ValueError):
+    """A posture at which a joint weight of the wrench matrix is unbounded."""
+
+
+class SensingError(RPPMError, ValueError):
+    """Sensed joints that do not determine the pose, or that no pose is consistent with."""
+
+
+class InfeasibleWrenchError(RPPMError, ValueError):
+    """A wrench beyond the torque limits of the layout (raised in strict mode)."""
+
+
+class SolverError(RPPMError, RuntimeError):
+    """A numerical back-end failed or returned an answer that does not check out."""
+
+
+class HardwareError(RPPMError, RuntimeError):
+    """A fault reported by, or detected on, the machine's interface."""
+
+
+class ShapeError(RPPMError, ValueError):
+    """An array of the wrong shape (wrench matrix, wrench, direction, torque limits)."""
+
+
+class TorqueLimitError(RPPMError, ValueError):
+    """Torque limits that are negative, non-finite, inverted (lower > upper) or misshapen."""
+
+
+class RankDeficientError(RPPMError, ValueError):
+    """A wrench matrix (or its columns with non-zero torque range) of less than full row rank."""

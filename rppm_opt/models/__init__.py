@@ -1,0 +1,26 @@
+"""The RPPM as symbols: geometry, layouts, kinematics, screws and the wrench matrix [$'*]."""
+
+from rppm_opt.models.geometry import Geometry
+from rppm_opt.models.layout import (
+    MECHANISMS,
+    NONREDUNDANT_8BAR,
+    PRESETS,
+    REDUNDANT_8BAR,
+    Layout,
+    Preset,
+)
+from rppm_opt.models.robot import RPPM, Conditioning, Pose, Screws
+
+__all__ = [
+    "MECHANISMS",
+    "NONREDUNDANT_8BAR",
+    "PRESETS",
+    "REDUNDANT_8BAR",
+    "RPPM",
+    "Conditioning",
+    "Geometry",
+    "Layout",
+    "Pose",
+    "Preset",
+    "Screws",
+]

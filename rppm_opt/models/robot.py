@@ -1,0 +1,557 @@
+"""The RPPM as one object: layout, compiled CasADi functions and numeric wrappers.
+
+Construction builds, once, SX expressions of the pose (x, y, phi) for every present branch
+(IDS in its working mode, elbow and wrist positions, joint screws, associated-reciprocal
+screws and their weights) and compiles them into :class:`casadi.Function` objects. The
+numeric methods (:meth:`RPPM.ik`, :meth:`RPPM.wrench_matrix`, ...) only call those
+functions and check the answers: nothing symbolic is built per call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import casadi as ca
+import numpy as np
+
+from rppm_opt.errors import (
+    LayoutError,
+    NonFiniteInputError,
+    SensingError,
+    SingularPoseError,
+    UnknownJointError,
+    UnreachablePoseError,
+)
+from rppm_opt.models.geometry import Geometry
+from rppm_opt.models.kinematics import (
+    BranchConstraint,
+    branch_ik,
+    rot,
+    solve_platform,
+    solve_point,
+)
+from rppm_opt.models.layout import PRESETS, Layout, parse_joint
+from rppm_opt.models.screws import force_screw, planar_wrench, reciprocal_product, revolute_screw
+
+__all__ = ["RPPM", "Conditioning", "Pose", "Screws"]
+
+
+class Pose(NamedTuple):
+    """Platform pose: centre (x, y) in metres and orientation phi in radians.
+
+    For the 5-bar, (x, y) is the end point and phi is unused.
+    """
+
+    x: float
+    y: float
+    phi: float = 0.0
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.phi], dtype=float)
+
+    def distance(self, other: Pose, length: float = 0.1) -> float:
+        """Pose distance: position difference and ``length`` times the wrapped angle difference."""
+        dphi = np.arctan2(np.sin(self.phi - other.phi), np.cos(self.phi - other.phi))
+        return float(
+            np.sqrt((self.x - other.x) ** 2 + (self.y - other.y) ** 2 + (length * dphi) ** 2)
+        )
+
+
+class Conditioning(NamedTuple):
+    """How far a pose is from a singularity (1 is far, 0 is singular).
+
+    Attributes:
+        inverse_condition: smallest over largest singular value of the wrench matrix with
+            its moment row divided by the platform's characteristic length (parallel,
+            "type II" singularities; 0 when the platform gains a free motion).
+        branch_sine: smallest |sin t2| over the present branches (a branch stretched or
+            folded: serial, "type I" singularities, where shoulder weights blow up).
+    """
+
+    inverse_condition: float
+    branch_sine: float
+
+
+@dataclass(frozen=True)
+class Screws:
+    """Screws of every present branch at one pose (6-D Plücker columns, about the origin).
+
+    Attributes:
+        joints: names of the columns of ``joint``: s_j, e_j, w_j of each branch.
+        joint: (6, 3 nb) unit joint screws.
+        reciprocal: (6, 2 nb) unit associated-reciprocal screws of s_j and e_j.
+        weights: (2 nb,) 1 / (joint screw (x) its associated-reciprocal screw).
+    """
+
+    joints: tuple[str, ...]
+    joint: np.ndarray
+    reciprocal: np.ndarray
+    weights: np.ndarray
+
+
+def _pose_array(pose) -> np.ndarray:
+    if isinstance(pose, Pose):
+        arr = pose.as_array()
+    else:
+        arr = np.asarray(pose, dtype=float).ravel()
+        if arr.size == 2:
+            arr = np.append(arr, 0.0)
+        if arr.size != 3:
+            raise ValueError(f"a pose has 3 values (x, y, phi); got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteInputError(f"pose has non-finite values: {tuple(arr)}")
+    return arr
+
+
+class RPPM:
+    """The Reconfigurable Planar Parallel Manipulator in one mechanism and actuation layout.
+
+    Args:
+        mechanism: ``"8bar"``, ``"6bar"`` or ``"5bar"``.
+        actuated: actuated joint names (column order of the wrench matrix), e.g.
+            ``("s1", "s2", "s3")``. At least as many as the DOF; wrists are passive.
+        modes: working mode of each present branch, the sign of its elbow angle (-1, the
+            thesis's assembly, by default, or +1); a single int applies to all.
+        geometry: dimensions; :meth:`Geometry.thesis` by default.
+        branches: the two branches of a 6-bar or 5-bar; by default those the actuated
+            joints use, else (1, 2).
+        locked: 5-bar only: the branch whose forearm is locked to the platform (the first
+            by default). Its forearm and the platform act as one link of length
+            ``geometry.links[locked - 1, 1]`` reaching the other branch's wrist, which is
+            the end point.
+        singular_tol: an actuated joint whose associated-reciprocal moment arm, divided by
+            its link length, falls below this is treated as singular.
+
+    Example:
+        >>> robot = RPPM.thesis()
+        >>> A = robot.wrench_matrix(Pose(0.25, 0.18, -np.pi / 12))
+    """
+
+    def __init__(
+        self,
+        mechanism: str = "8bar",
+        actuated=("s1", "s2", "s3"),
+        modes=None,
+        geometry: Geometry | None = None,
+        branches=None,
+        locked: int | None = None,
+        singular_tol: float = 1e-6,
+    ) -> None:
+        self.layout = Layout.build(mechanism, actuated, modes, branches, locked)
+        self.geometry = geometry if geometry is not None else Geometry.thesis()
+        self.singular_tol = float(singular_tol)
+        self._columns = self._actuated_columns()
+        self._build()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def thesis(cls, **kwargs) -> RPPM:
+        """The thesis's Chapter 5 machine: 8-bar, all six joints actuated, modes -1.
+
+        Columns of the wrench matrix in the thesis's order (s1, s2, s3, e1, e2, e3).
+        """
+        kwargs.setdefault("actuated", ("s1", "s2", "s3", "e1", "e2", "e3"))
+        return cls(mechanism="8bar", **kwargs)
+
+    @classmethod
+    def preset(cls, name: str, **kwargs) -> RPPM:
+        """A named thesis layout (see :data:`rppm_opt.models.PRESETS`)."""
+        if name not in PRESETS:
+            raise LayoutError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+        p = PRESETS[name]
+        if p.branches is not None:
+            kwargs.setdefault("branches", p.branches)
+        return cls(mechanism=p.mechanism, actuated=p.actuated, **kwargs)
+
+    def _actuated_columns(self) -> list[int]:
+        # index of each actuated joint among (s_j, e_j) of the present branches
+        cols = []
+        for q in self.actuated:
+            kind, j = parse_joint(q)
+            cols.append(2 * self.branches.index(j) + (0 if kind == "s" else 1))
+        return cols
+
+    def _end_points(self, pose_sx):
+        """Symbolic target point of each present branch (wrist, or the 5-bar end point)."""
+        c = pose_sx[:2]
+        if self.mechanism == "5bar":
+            return [c for _ in self.branches]
+        r = rot(pose_sx[2])
+        return [c + r @ ca.DM(self.geometry.wrist_offsets[j - 1]) for j in self.branches]
+
+    def _build(self) -> None:
+        g = self.geometry
+        pose = ca.SX.sym("pose", 3)
+        centre = pose[:2]
+        q, cos2, elbows, wrists = [], [], [], []
+        jscrews, rscrews, arms = [], [], []
+        for j, w in zip(self.branches, self._end_points(pose), strict=True):
+            base = ca.DM(g.bases[j - 1])
+            l1, l2 = g.links[j - 1]
+            t1, t2, c2 = branch_ik(base, l1, l2, w, self.layout.mode_of(j))
+            e = base + l1 * ca.vertcat(ca.cos(t1), ca.sin(t1))
+            q += [t1, t2, ca.atan2(ca.sin(pose[2] - t1 - t2), ca.cos(pose[2] - t1 - t2))]
+            cos2.append(c2)
+            elbows.append(e)
+            wrists.append(w)
+            s_screw, e_screw, w_screw = revolute_screw(base), revolute_screw(e), revolute_screw(w)
+            jscrews += [s_screw, e_screw, w_screw]
+            u_s = (w - e) / l2
+            u_e = (w - base) / ca.norm_2(w - base)
+            r_s, r_e = force_screw(u_s, w), force_screw(u_e, w)
+            rscrews += [r_s, r_e]
+            arms += [reciprocal_product(s_screw, r_s), reciprocal_product(e_screw, r_e)]
+        arms_v = ca.vertcat(*arms)
+        weights = 1.0 / arms_v
+        rmat = ca.horzcat(*rscrews)
+        cols_global, cols_platform = [], []
+        rt = rot(pose[2]).T
+        for k in self._columns:
+            wr = planar_wrench(rmat[:, k], centre) * weights[k]
+            if self.mechanism == "5bar":
+                cols_global.append(wr[:2])
+                cols_platform.append(wr[:2])
+            else:
+                cols_global.append(wr)
+                cols_platform.append(ca.vertcat(rt @ wr[:2], wr[2]))
+        a_global = ca.horzcat(*cols_global)
+        a_platform = ca.horzcat(*cols_platform)
+        qv, c2v = ca.vertcat(*q), ca.vertcat(*cos2)
+        arm_scale = ca.DM([g.links[j - 1, k] for j in self.branches for k in (0, 1)])
+        self.functions = _Functions(
+            ik=_compiled("ik", [pose], [qv, c2v], ["pose"], ["q", "cos_t2"]),
+            wrench_matrix=_compiled(
+                "wrench_matrix",
+                [pose],
+                [a_global, arms_v / arm_scale, c2v],
+                ["pose"],
+                ["A", "relative_arms", "cos_t2"],
+            ),
+            wrench_matrix_platform=_compiled(
+                "wrench_matrix_platform",
+                [pose],
+                [a_platform, arms_v / arm_scale, c2v],
+                ["pose"],
+                ["A", "relative_arms", "cos_t2"],
+            ),
+            points=_compiled(
+                "points",
+                [pose],
+                [ca.horzcat(*elbows).T, ca.horzcat(*wrists).T],
+                ["pose"],
+                ["elbows", "wrists"],
+            ),
+            screws=_compiled(
+                "screws",
+                [pose],
+                [ca.horzcat(*jscrews), rmat, weights],
+                ["pose"],
+                ["joint", "reciprocal", "weights"],
+            ),
+        )
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def mechanism(self) -> str:
+        return self.layout.mechanism
+
+    @property
+    def branches(self) -> tuple[int, ...]:
+        return self.layout.branches
+
+    @property
+    def actuated(self) -> tuple[str, ...]:
+        """Actuated joints: the column order of the wrench matrix."""
+        return self.layout.actuated
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """Every joint of the present branches, in the order of :meth:`ik_array`."""
+        return self.layout.joints
+
+    @property
+    def modes(self) -> tuple[int, ...]:
+        return self.layout.modes
+
+    @property
+    def dof(self) -> int:
+        return self.layout.dof
+
+    @property
+    def dor(self) -> int:
+        return self.layout.dor
+
+    @property
+    def characteristic_length(self) -> float:
+        """Platform circumradius (the 5-bar: link length): scales moments against forces."""
+        if self.mechanism == "5bar":
+            return float(self.geometry.links[self.branches[0] - 1, 0])
+        off = self.geometry.wrist_offsets
+        return float(np.mean(np.linalg.norm(off - off.mean(axis=0), axis=1)))
+
+    def __repr__(self) -> str:
+        return (
+            f"RPPM(mechanism={self.mechanism!r}, actuated={self.actuated}, "
+            f"modes={self.modes}, branches={self.branches})"
+        )
+
+    # ------------------------------------------------------------------ checks
+    def _check_reach(self, pose: np.ndarray, cos2: np.ndarray) -> None:
+        bad = np.flatnonzero(np.abs(cos2) > 1.0 + 1e-12)
+        if bad.size == 0:
+            return
+        wrists = self.functions.points(pose)[1]
+        msgs = []
+        for k in bad:
+            j = self.branches[k]
+            inner, outer = self.geometry.reach(j)
+            dist = float(np.linalg.norm(wrists[k] - self.geometry.bases[j - 1]))
+            if dist > outer:
+                msgs.append(
+                    f"branch {j} is {dist - outer:.4g} m out of reach "
+                    f"(wrist {dist:.4g} m from its base, reach {outer:.4g} m)"
+                )
+            else:
+                msgs.append(
+                    f"branch {j} wrist is {inner - dist:.4g} m inside its inner "
+                    f"reach radius {inner:.4g} m"
+                )
+        raise UnreachablePoseError(
+            f"pose {tuple(np.round(pose, 6))} unreachable: " + "; ".join(msgs)
+        )
+
+    def _check_singular(self, pose: np.ndarray, rel_arms: np.ndarray) -> None:
+        for q, k in zip(self.actuated, self._columns, strict=True):
+            if abs(rel_arms[k]) < self.singular_tol:
+                raise SingularPoseError(
+                    f"joint {q} is singular at pose {tuple(np.round(pose, 6))}: its "
+                    f"associated-reciprocal moment arm is {rel_arms[k]:.3g} of its link "
+                    "length, so its weight is unbounded (branch stretched or folded)"
+                )
+
+    # ------------------------------------------------------------------ kinematics
+    def ik_array(self, pose) -> np.ndarray:
+        """IDS: every joint of :attr:`joints` at ``pose`` (raises when out of reach)."""
+        p = _pose_array(pose)
+        q, cos2 = self.functions.ik(p)
+        self._check_reach(p, cos2)
+        if self.mechanism == "5bar":
+            q = np.delete(q, np.arange(2, q.size, 3))
+        return q
+
+    def ik(self, pose) -> dict[str, float]:
+        """IDS: ``{joint name: angle}`` for every joint of the present branches."""
+        return dict(zip(self.joints, self.ik_array(pose).tolist(), strict=True))
+
+    def elbows(self, pose) -> np.ndarray:
+        """(nb, 2) elbow positions at ``pose``."""
+        p = _pose_array(pose)
+        self.ik_array(p)
+        return self.functions.points(p)[0]
+
+    def wrists(self, pose) -> np.ndarray:
+        """(nb, 2) wrist positions (the 5-bar: the end point, once per branch)."""
+        p = _pose_array(pose)
+        return self.functions.points(p)[1]
+
+    def _constraints(self, sensed: dict[str, float]) -> list[BranchConstraint]:
+        g = self.geometry
+        per_branch: dict[int, dict[str, float]] = {}
+        for name, value in sensed.items():
+            kind, j = parse_joint(name)
+            if j not in self.branches:
+                raise UnknownJointError(
+                    f"joint {name} is not in the {self.mechanism} with branches {self.branches}"
+                )
+            if kind == "w":
+                raise SensingError(f"wrist {name} has no encoder: sense shoulders and elbows")
+            v = float(value)
+            if not np.isfinite(v):
+                raise NonFiniteInputError(f"sensed joint {name} = {value}")
+            per_branch.setdefault(j, {})[kind] = v
+        cons = []
+        for j, kv in sorted(per_branch.items()):
+            base = g.bases[j - 1]
+            l1, l2 = g.links[j - 1]
+            if "s" in kv:
+                elbow = base + l1 * np.array([np.cos(kv["s"]), np.sin(kv["s"])])
+                if "e" in kv:
+                    t = kv["s"] + kv["e"]
+                    cons.append(BranchConstraint(j, elbow + l2 * np.array([np.cos(t), np.sin(t)])))
+                else:
+                    cons.append(BranchConstraint(j, elbow, float(l2)))
+            else:
+                r = float(np.abs(l1 + l2 * np.exp(1j * kv["e"])))
+                cons.append(BranchConstraint(j, base.copy(), r))
+        return cons
+
+    def fk(self, sensed: dict[str, float], tol: float = 1e-6) -> list[Pose]:
+        """FDS: every pose consistent with the sensed joint angles.
+
+        Args:
+            sensed: ``{joint: angle}`` for sensed shoulders and elbows (e.g. the actuated
+                joints). Minimal sensing gives every real solution (up to 2 for the 5- and
+                6-bar, up to 6 for the 8-bar with one joint per branch); redundant sensing
+                gives the unique least-squares pose.
+            tol: largest constraint residual (m) a solution may have. Loosen it for noisy
+                redundant measurements.
+
+        Raises:
+            SensingError: the sensed joints do not determine the pose, or no pose fits.
+        """
+        if not sensed:
+            raise SensingError("no sensed joints given")
+        cons = self._constraints(sensed)
+        try:
+            if self.mechanism == "5bar":
+                sols = [np.append(p, 0.0) for p in solve_point(cons, tol)]
+            else:
+                offsets = {j: self.geometry.wrist_offsets[j - 1] for j in self.branches}
+                sols = solve_platform(offsets, cons, tol)
+        except ValueError as exc:
+            raise SensingError(
+                f"sensed joints {sorted(sensed)} do not determine the pose "
+                f"of the {self.mechanism}: {exc}"
+            ) from None
+        if not sols:
+            raise SensingError(
+                f"no pose of the {self.mechanism} is consistent with the "
+                f"sensed joints {sensed} (tolerance {tol:g} m)"
+            )
+        return [Pose(*map(float, s)) for s in sols]
+
+    def fk_nearest(self, sensed: dict[str, float], near, tol: float = 1e-6) -> Pose:
+        """The FDS solution nearest ``near`` (the control loop's choice)."""
+        near = Pose(*_pose_array(near))
+        sols = self.fk(sensed, tol=tol)
+        length = self.characteristic_length
+        return min(sols, key=lambda p: p.distance(near, length))
+
+    # ------------------------------------------------------------------ statics
+    def wrench_matrix(self, pose, frame: str = "global") -> np.ndarray:
+        """[$'*]: the platform wrench per unit torque of each actuated joint.
+
+        Args:
+            pose: platform pose.
+            frame: ``"global"`` (force on global axes, the default and the frame of the
+                thesis's tables) or ``"platform"`` (force on platform axes). The moment is
+                about the platform centre in both. The 5-bar has rows (fx, fy) at the end
+                point.
+
+        Returns:
+            (3, n) array ((2, n) for the 5-bar), columns in :attr:`actuated` order.
+
+        Raises:
+            UnreachablePoseError, SingularPoseError, NonFiniteInputError.
+        """
+        if frame == "global":
+            f = self.functions.wrench_matrix
+        elif frame == "platform":
+            f = self.functions.wrench_matrix_platform
+        else:
+            raise ValueError(f"frame must be 'global' or 'platform', got {frame!r}")
+        p = _pose_array(pose)
+        a, rel_arms, cos2 = f(p)
+        self._check_reach(p, cos2)
+        self._check_singular(p, rel_arms)
+        return a
+
+    def screws(self, pose) -> Screws:
+        """Joint screws, associated-reciprocal screws and weights of every branch at ``pose``."""
+        p = _pose_array(pose)
+        self.ik_array(p)
+        joint, recip, weights = self.functions.screws(p)
+        names = tuple(f"{k}{j}" for j in self.branches for k in "sew")
+        return Screws(names, joint, recip, weights)
+
+    def joint_torques(self, pose, wrist_forces) -> dict[str, float]:
+        """Shoulder and elbow torques that make each branch push its wrist with a given force.
+
+        Args:
+            pose: platform pose.
+            wrist_forces: (nb, 2) force each branch exerts on the platform at its wrist
+                (global axes). For the 5-bar, each branch's force at the end point.
+
+        Returns:
+            ``{joint: torque}`` for s_j and e_j of every present branch:
+            ``tau_s = (w - b) x F`` and ``tau_e = (w - e) x F``.
+        """
+        forces = np.asarray(wrist_forces, dtype=float)
+        if forces.shape != (len(self.branches), 2):
+            raise ValueError(
+                f"wrist_forces must have shape ({len(self.branches)}, 2), got {forces.shape}"
+            )
+        if not np.all(np.isfinite(forces)):
+            raise NonFiniteInputError(f"wrist forces have non-finite values: {forces.tolist()}")
+        p = _pose_array(pose)
+        self.ik_array(p)
+        elbows, wrists = self.functions.points(p)
+        out = {}
+        for k, j in enumerate(self.branches):
+            w, f = wrists[k], forces[k]
+            rb, re = w - self.geometry.bases[j - 1], w - elbows[k]
+            out[f"s{j}"] = float(rb[0] * f[1] - rb[1] * f[0])
+            out[f"e{j}"] = float(re[0] * f[1] - re[1] * f[0])
+        return out
+
+    def conditioning(self, pose) -> Conditioning:
+        """How close ``pose`` is to a singularity (see :class:`Conditioning`)."""
+        p = _pose_array(pose)
+        a, _, cos2 = self.functions.wrench_matrix(p)
+        self._check_reach(p, cos2)
+        branch_sine = float(np.min(np.sqrt(np.clip(1.0 - cos2**2, 0.0, 1.0))))
+        a = a.copy()
+        if a.shape[0] == 3:
+            a[2] /= self.characteristic_length
+        if not np.all(np.isfinite(a)):
+            return Conditioning(0.0, branch_sine)
+        sv = np.linalg.svd(a, compute_uv=False)
+        inv_cond = float(sv[-1] / sv[0]) if sv[0] > 0 and a.shape[1] >= a.shape[0] else 0.0
+        return Conditioning(inv_cond, branch_sine)
+
+
+class CompiledFunction:
+    """A :class:`casadi.Function` evaluated through its zero-allocation buffer interface.
+
+    Calling it copies the inputs into pre-allocated arrays, evaluates, and returns copies
+    of the outputs shaped as the function declares them (about 1 us for the wrench matrix,
+    against about 20 us for an ordinary call). The CasADi function itself is
+    :attr:`function`, for symbolic use (derivatives, code generation, ...).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._buffer, self._eval = function.buffer()
+        self._args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self._res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        for i, a in enumerate(self._args):
+            self._buffer.set_arg(i, a)
+        for i, r in enumerate(self._res):
+            self._buffer.set_res(i, r)
+        self._shapes = [function.size_out(i) for i in range(function.n_out())]
+
+    def __call__(self, *args) -> tuple[np.ndarray, ...]:
+        for buf, x in zip(self._args, args, strict=True):
+            buf[:] = np.ravel(x, order="F")
+        self._eval()
+        return tuple(
+            r.reshape(shape, order="F").copy() if shape[1] > 1 else r.copy()
+            for r, shape in zip(self._res, self._shapes, strict=True)
+        )
+
+
+def _compiled(name: str, inputs, outputs, names_in, names_out) -> CompiledFunction:
+    dense = [ca.densify(o) for o in outputs]
+    return CompiledFunction(ca.Function(name, inputs, dense, names_in, names_out))
+
+
+@dataclass(frozen=True)
+class _Functions:
+    """The compiled CasADi functions of one robot (input: pose = (x, y, phi))."""
+
+    ik: CompiledFunction
+    wrench_matrix: CompiledFunction
+    wrench_matrix_platform: CompiledFunction
+    points: CompiledFunction
+    screws: CompiledFunction

@@ -1,0 +1,1 @@
+"""The machine in time: hardware interfaces, the simulated machine, control and the loop."""
