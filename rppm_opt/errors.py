@@ -65,3 +65,16 @@ class TorqueLimitError(RPPMError, ValueError):
 
 class RankDeficientError(RPPMError, ValueError):
     """A wrench matrix (or its columns with non-zero torque range) of less than full row rank."""
+
+
+class SafetyTripError(HardwareError):
+    """A safety check of the control loop tripped; ``reason`` names the cause.
+
+    Reasons: ``estop``, ``watchdog``, ``amplifier_fault``, ``limit_switch``, ``joint_limit``,
+    ``overrun``, ``nonfinite_reading``, ``saturated_reading``, ``fds_failure``.
+    """
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(f"{reason}: {message}")
+        self.reason = reason
+        self.detail = message

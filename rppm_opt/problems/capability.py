@@ -1,0 +1,590 @@
+"""Exact force capability: the reachable wrench set as a zonotope.
+
+With ``n`` actuated joints, wrench matrix ``A`` (``m x n``, ``m`` = 3 rows fx, fy, mz or
+``m`` = 2 rows fx, fy) and torque limits ``lo <= tau <= hi``, the reachable wrenches form
+
+    Z = {A tau : lo <= tau <= hi} = c + sum_i [-1, 1] g_i,
+    c = A (lo + hi) / 2,   g_i = a_i (hi_i - lo_i) / 2,
+
+a zonotope: the Minkowski sum of one segment per joint. Its facets follow in closed form
+from the hyperplane-shifting method (Gouttefarde and Krut, "Characterization of parallel
+manipulator available wrench set facets", ARK 2010; also Skuric et al., pycapacity):
+
+- ``m = 3``: every facet normal is ``n = a_i x a_j`` (normalised, both signs) for a pair of
+  non-parallel columns; ``m = 2``: every edge normal is perpendicular to one column.
+- The facet offset is the support value ``h = max_{lo <= tau <= hi} n . A tau =
+  sum_k max(hi_k n . a_k, lo_k n . a_k)``: on that facet every joint with ``n . a_k != 0``
+  is at a limit (``hi_k`` if ``n . a_k > 0``) and the joints with ``n . a_k = 0`` (the pair
+  and any column coplanar with it) span the facet.
+
+So ``Z = {w : N w <= h}`` without an LP, and
+
+- the capacity along a direction ``d`` is ``min_{n_k . d > 0} h_k / (n_k . d)``;
+- the gauge ``max_k n_k . w / h_k`` is the smallest ``s`` with ``w`` in ``s Z``: the exact
+  min-max torque ratio of :mod:`rppm_opt.problems.distribution`;
+- the force polygon at fixed moment ``mz`` is the half-plane intersection
+  ``n_xy . f <= h - n_z mz``, whose edges inherit the facets' limiting joints.
+
+Facets exist only when the columns with a non-zero torque range span all ``m`` rows; a
+lower-dimensional set raises :class:`~rppm_opt.errors.RankDeficientError` (the per-direction
+LP :func:`capacity_lp` still works there).
+
+The module also holds the references used to check it: :func:`capacity_lp` /
+:func:`polygon_lp` (one LP per direction, HiGHS) and :func:`capacity_scaling` (the thesis's
+scaling factors with the square inverse or the pseudo-inverse, section 5.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+from scipy.optimize import linprog
+
+from rppm_opt.errors import (
+    InfeasibleWrenchError,
+    NonFiniteInputError,
+    RankDeficientError,
+    SolverError,
+)
+from rppm_opt.problems import _checks
+from rppm_opt.problems.limits import TorqueLimits, torque_limits
+from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
+
+__all__ = [
+    "ForcePolygon",
+    "MomentRange",
+    "PolygonLP",
+    "RayExit",
+    "RayLP",
+    "WrenchZonotope",
+    "capacity",
+    "capacity_lp",
+    "capacity_scaling",
+    "force_polygon",
+    "max_moment",
+    "moment_capacity",
+    "polygon_lp",
+    "ray_lp",
+    "wrench_zonotope",
+]
+
+#: Relative tolerance for parallel columns and for joints that span a facet.
+PARALLEL_RTOL = 1e-10
+#: Relative tolerance (to the largest facet offset) for membership and vertex tests.
+SET_RTOL = 1e-10
+
+#: HiGHS options of the LP references: tighter than the 1e-7 defaults.
+HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+
+
+class RayExit(NamedTuple):
+    """Where the ray ``offset + t * direction`` leaves the wrench set.
+
+    Attributes:
+        value: Largest ``t`` with ``offset + t * direction`` reachable.
+        facet: Index of the facet it leaves through (a tie picks the first).
+        joints_at_limit: Joints at a torque limit on that facet.
+    """
+
+    value: float
+    facet: int
+    joints_at_limit: tuple[int, ...]
+
+
+class MomentRange(NamedTuple):
+    """A pair of non-negative moment magnitudes (N m), counter-clockwise and clockwise."""
+
+    positive: float
+    negative: float
+
+
+@dataclass(frozen=True, eq=False)
+class WrenchZonotope:
+    """H-representation ``{w : normals @ w <= offsets}`` of ``{A tau : lo <= tau <= hi}``.
+
+    Build it with :func:`wrench_zonotope`.
+
+    Attributes:
+        matrix: The wrench matrix ``A``, ``(m, n)``.
+        limits: The torque limits.
+        normals: Unit facet normals, ``(k, m)``.
+        offsets: Facet offsets ``h``, ``(k,)``.
+        signs: ``(k, n)`` int8: ``+1`` where a joint is at its upper limit on the facet,
+            ``-1`` at its lower limit, ``0`` where it spans the facet.
+    """
+
+    matrix: np.ndarray
+    limits: TorqueLimits
+    normals: np.ndarray
+    offsets: np.ndarray
+    signs: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        """Number of wrench components ``m``."""
+        return self.matrix.shape[0]
+
+    @property
+    def centre(self) -> np.ndarray:
+        """The wrench of the mid-range torques, ``A (lo + hi) / 2``."""
+        return self.matrix @ self.limits.centre
+
+    def _tol(self) -> float:
+        return SET_RTOL * max(float(np.max(np.abs(self.offsets))), 1e-300)
+
+    def joints_at_limit(self, facet: int) -> tuple[int, ...]:
+        """Joints at a torque limit on ``facet``."""
+        return tuple(int(i) for i in np.flatnonzero(self.signs[facet]))
+
+    def spanning_joints(self, facet: int) -> tuple[int, ...]:
+        """Joints free to move on ``facet`` (their columns lie in its plane)."""
+        return tuple(int(i) for i in np.flatnonzero(self.signs[facet] == 0))
+
+    def contains(self, wrench: Any) -> bool:
+        """True when ``wrench`` is reachable (within a relative tolerance)."""
+        w = _checks.vector(wrench, self.dim, "wrench")
+        return bool(np.all(self.normals @ w <= self.offsets + self._tol()))
+
+    def support(self, direction: Any) -> float:
+        """Support value ``max_{w in Z} direction . w`` (closed form, no facets needed)."""
+        d = _checks.vector(direction, self.dim, "direction")
+        p = self.matrix.T @ d
+        return float(np.sum(np.maximum(self.limits.hi * p, self.limits.lo * p)))
+
+    def ray(self, direction: Any, offset: Any = None) -> RayExit:
+        """Exit of the ray ``offset + t * direction`` (``offset`` defaults to zero).
+
+        Raises:
+            ShapeError, NonFiniteInputError: Bad ``direction`` or ``offset``.
+            ValueError: A zero direction.
+            InfeasibleWrenchError: The line misses the set, or leaves it behind ``t = 0``
+                never having entered (no reachable point on it).
+        """
+        d = _checks.vector(direction, self.dim, "direction")
+        if not np.any(d):
+            raise ValueError("the direction must be non-zero")
+        o = np.zeros(self.dim) if offset is None else _checks.vector(offset, self.dim, "offset")
+        nd = self.normals @ d
+        slack = self.offsets - self.normals @ o
+        tol = self._tol()
+        dtol = PARALLEL_RTOL * float(np.linalg.norm(d))
+        up = nd > dtol
+        down = nd < -dtol
+        flat = ~(up | down)
+        if np.any(slack[flat] < -tol):
+            raise InfeasibleWrenchError(
+                f"the line {o.tolist()} + t {d.tolist()} does not meet the wrench set"
+            )
+        t_up = slack[up] / nd[up]
+        t_max = float(np.min(t_up))
+        t_min = float(np.max(slack[down] / nd[down], initial=-np.inf))
+        if t_min > t_max + tol / max(float(np.max(np.abs(nd))), 1e-300):
+            raise InfeasibleWrenchError(
+                f"the line {o.tolist()} + t {d.tolist()} does not meet the wrench set"
+            )
+        facet = int(np.flatnonzero(up)[int(np.argmin(t_up))])
+        return RayExit(t_max, facet, self.joints_at_limit(facet))
+
+    def capacity(self, direction: Any) -> float:
+        """Largest ``t`` with ``t * direction`` reachable (see :func:`capacity`)."""
+        return self.ray(direction).value
+
+    def gauge(self, wrench: Any) -> tuple[float, int]:
+        """Smallest ``s >= 0`` with ``wrench`` in ``s Z``, and the facet that attains it.
+
+        For limits that contain zero this is the exact min-max torque ratio of
+        ``wrench``: ``min {max_i ratio_i(tau) : A tau = wrench}``. ``inf`` when no
+        scaled copy of the set reaches the wrench (zero is on the boundary).
+        """
+        self.limits.require_zero()
+        w = _checks.vector(wrench, self.dim, "wrench")
+        nw = self.normals @ w
+        tol = self._tol()
+        pos = self.offsets > tol
+        if np.any(~pos & (nw > tol * max(float(np.linalg.norm(w)), 1.0))):
+            k = int(np.flatnonzero(~pos & (nw > 0))[0])
+            return np.inf, k
+        ratios = np.where(pos, nw / np.where(pos, self.offsets, 1.0), -np.inf)
+        k = int(np.argmax(ratios))
+        return max(float(ratios[k]), 0.0), k
+
+    def boundary_torques(self, facet: int, wrench: Any) -> np.ndarray | None:
+        """Torques within the limits that produce ``wrench``, a point on ``facet``.
+
+        Joints at a limit on the facet take that limit; the spanning joints solve the
+        rest by least squares. Returns ``None`` when the spanning joints would leave their
+        ranges (the point is not on that facet) or when more joints span the facet than
+        the least-squares step can place (a degenerate facet; use an LP).
+        """
+        w = _checks.vector(wrench, self.dim, "wrench")
+        sg = self.signs[facet]
+        tau = np.where(sg > 0, self.limits.hi, self.limits.lo).astype(float)
+        free = sg == 0
+        if np.count_nonzero(free) > self.dim - 1:
+            return None
+        rest = w - self.matrix[:, ~free] @ tau[~free]
+        tau[free] = np.linalg.lstsq(self.matrix[:, free], rest, rcond=None)[0]
+        span = float(np.max(self.limits.hi - self.limits.lo, initial=0.0))
+        tol = 1e-9 * max(span, 1e-300)
+        if np.any(tau < self.limits.lo - tol) or np.any(tau > self.limits.hi + tol):
+            return None
+        if np.linalg.norm(self.matrix @ tau - w) > 1e-9 * max(float(np.linalg.norm(w)), tol):
+            return None
+        return np.clip(tau, self.limits.lo, self.limits.hi)
+
+    def moment_capacity(self) -> MomentRange:
+        """Pure-moment capacity: largest ``mz`` of each sign with ``fx = fy = 0``."""
+        self._require_moment()
+        return MomentRange(self.capacity((0.0, 0.0, 1.0)), self.capacity((0.0, 0.0, -1.0)))
+
+    def max_moment(self) -> MomentRange:
+        """Largest ``mz`` of each sign anywhere in the set (any ``fx``, ``fy``)."""
+        self._require_moment()
+        return MomentRange(self.support((0.0, 0.0, 1.0)), self.support((0.0, 0.0, -1.0)))
+
+    def _require_moment(self) -> None:
+        if self.dim != 3:
+            raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+
+    def slice(self, mz: float = 0.0) -> ForcePolygon:
+        """The force polygon ``{(fx, fy) : (fx, fy, mz) in Z}`` (the set itself if m = 2).
+
+        Raises:
+            InfeasibleWrenchError: No reachable wrench has this ``mz``.
+            ValueError: ``mz`` non-zero with a 2-row matrix.
+        """
+        if self.dim == 2:
+            if mz != 0.0:
+                raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+            lines, b, index = self.normals, self.offsets.copy(), np.arange(len(self.offsets))
+        else:
+            if not np.isfinite(mz):
+                raise NonFiniteInputError(f"mz is not finite: {mz}")
+            nxy = self.normals[:, :2]
+            b = self.offsets - self.normals[:, 2] * mz
+            norm = np.linalg.norm(nxy, axis=1)
+            flat = norm <= PARALLEL_RTOL
+            if np.any(b[flat] < -self._tol()):
+                top, bottom = self.max_moment()
+                raise InfeasibleWrenchError(
+                    f"no reachable wrench has mz = {mz}; mz ranges over [{-bottom}, {top}]"
+                )
+            index = np.flatnonzero(~flat)
+            lines = nxy[index] / norm[index, None]
+            b = b[index] / norm[index]
+        vertices, edge_lines = _halfplane_polygon(lines, b, self._tol())
+        facets = index[edge_lines]
+        return ForcePolygon(
+            vertices=vertices,
+            mz=float(mz),
+            edge_normals=lines[edge_lines],
+            edge_offsets=b[edge_lines],
+            edge_facets=facets,
+            edge_signs=self.signs[facets],
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class ForcePolygon:
+    """Exact force polygon at a fixed moment: vertices and per-edge limiting joints.
+
+    Behaves as its ``(k, 2)`` vertex array under ``np.asarray``. Edge ``e`` joins
+    ``vertices[e]`` and ``vertices[(e + 1) % k]``.
+
+    Attributes:
+        vertices: ``(k, 2)`` vertices (fx, fy), counter-clockwise.
+        mz: The moment of the slice (0 for a 2-row matrix).
+        edge_normals: ``(k, 2)`` outward unit normals of the edges.
+        edge_offsets: ``(k,)`` offsets: the edge lies on ``edge_normals[e] . f = offset``.
+        edge_facets: ``(k,)`` facet of the zonotope each edge lies on.
+        edge_signs: ``(k, n)`` int8: ``+1`` / ``-1`` joints at their upper / lower limit
+            along the edge, ``0`` the joints that vary along it.
+    """
+
+    vertices: np.ndarray
+    mz: float
+    edge_normals: np.ndarray
+    edge_offsets: np.ndarray
+    edge_facets: np.ndarray
+    edge_signs: np.ndarray
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        return self.vertices if dtype is None else self.vertices.astype(dtype)
+
+    def __len__(self) -> int:
+        return len(self.vertices)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Shape of the vertex array."""
+        return self.vertices.shape
+
+    @property
+    def edge_joints_at_limit(self) -> tuple[tuple[int, ...], ...]:
+        """For each edge, the joints held at a torque limit along it."""
+        return tuple(tuple(int(i) for i in np.flatnonzero(s)) for s in self.edge_signs)
+
+    def radius(self, angles: Any) -> np.ndarray:
+        """Capacity of the slice along unit directions at ``angles`` (rad) from +fx.
+
+        Needs the origin inside the polygon (as for any zero-centred capacity).
+        """
+        th = np.asarray(angles, dtype=float)
+        u = np.stack([np.cos(th), np.sin(th)], axis=-1)
+        nu = u @ self.edge_normals.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(nu > PARALLEL_RTOL, self.edge_offsets / nu, np.inf)
+        return np.min(t, axis=-1)
+
+    def area(self) -> float:
+        """Area of the polygon (shoelace formula)."""
+        x, y = self.vertices[:, 0], self.vertices[:, 1]
+        return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _halfplane_polygon(lines: np.ndarray, b: np.ndarray, tol: float):
+    """Vertices (counter-clockwise) of ``{f : lines @ f <= b}`` and each edge's line index.
+
+    Small sets (tens of half-planes): every pairwise intersection is tested against every
+    constraint, which is exact up to rounding and needs no special case for redundant or
+    coincident lines.
+    """
+    k = len(b)
+    I, J = np.triu_indices(k, 1)
+    det = lines[I, 0] * lines[J, 1] - lines[I, 1] * lines[J, 0]
+    ok = np.abs(det) > PARALLEL_RTOL
+    I, J, det = I[ok], J[ok], det[ok]
+    x = (b[I] * lines[J, 1] - b[J] * lines[I, 1]) / det
+    y = (lines[I, 0] * b[J] - lines[J, 0] * b[I]) / det
+    pts = np.stack([x, y], axis=1)
+    pts = pts[np.all(lines @ pts.T <= b[:, None] + tol, axis=0)]
+    if len(pts) == 0:
+        raise InfeasibleWrenchError("the force polygon is empty")
+    centre = pts.mean(axis=0)
+    order = np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
+    pts = pts[order]
+    keep = np.ones(len(pts), dtype=bool)
+    last = pts[0]
+    for i in range(1, len(pts)):
+        if np.linalg.norm(pts[i] - last) <= 10.0 * tol:
+            keep[i] = False
+        else:
+            last = pts[i]
+    pts = pts[keep]
+    if len(pts) > 1 and np.linalg.norm(pts[-1] - pts[0]) <= 10.0 * tol:
+        pts = pts[:-1]
+    mid = 0.5 * (pts + np.roll(pts, -1, axis=0))
+    edge_lines = np.argmin(np.abs(lines @ mid.T - b[:, None]), axis=0)
+    return pts, edge_lines
+
+
+def _facet_normals(G: np.ndarray) -> np.ndarray:
+    """Distinct unit facet normals (both signs) of the zonotope generated by columns ``G``."""
+    m, n = G.shape
+    norms = np.linalg.norm(G, axis=0)
+    if m == 2:
+        C = np.stack([-G[1], G[0]], axis=1)
+        keep = norms > 0.0
+        C, cn = C[keep], norms[keep]
+    else:
+        I, J = np.triu_indices(n, 1)
+        C = np.cross(G[:, I].T, G[:, J].T)
+        cn = np.linalg.norm(C, axis=1)
+        keep = cn > PARALLEL_RTOL * norms[I] * norms[J]
+        C, cn = C[keep], cn[keep]
+    N = C / cn[:, None]
+    dup = np.triu(np.abs(N @ N.T) > 1.0 - 1e-12, 1).any(axis=0)
+    N = N[~dup]
+    return np.vstack([N, -N])
+
+
+def wrench_zonotope(A: Any, limits: Any) -> WrenchZonotope:
+    """The exact reachable wrench set of ``A`` under ``limits`` (hyperplane shifting).
+
+    Args:
+        A: Wrench matrix ``(m, n)``, ``m`` = 3 (fx, fy, mz) or 2 (fx, fy).
+        limits: Torque limits (see :func:`~rppm_opt.problems.limits.torque_limits`).
+
+    Returns:
+        The facets of ``{A tau : lo <= tau <= hi}``.
+
+    Raises:
+        RankDeficientError: The columns with a non-zero torque range do not span ``m``
+            dimensions (parallel or coplanar columns only, zero ranges): the set is flat.
+    """
+    A = _checks.wrench_matrix(A)
+    m, n = A.shape
+    lim = torque_limits(limits, n)
+    moving = lim.hi > lim.lo
+    r = _checks.rank(A[:, moving])
+    if r < m:
+        raise RankDeficientError(
+            f"the reachable wrench set of this {m}x{n} wrench matrix is {r}-dimensional "
+            f"(columns with a torque range span only {r} of {m} directions); it has no "
+            "facets; use capacity_lp for a direction inside it"
+        )
+    N = _facet_normals(A[:, moving])
+    proj = N @ A
+    tol = PARALLEL_RTOL * np.linalg.norm(A, axis=0)
+    signs = np.where(proj > tol, 1, np.where(proj < -tol, -1, 0)).astype(np.int8)
+    signs[:, ~moving] = 0
+    h = np.sum(np.maximum(lim.hi * proj, lim.lo * proj), axis=1)
+    return WrenchZonotope(matrix=A, limits=lim, normals=N, offsets=h, signs=signs)
+
+
+def capacity(A: Any, limits: Any, direction: Any) -> float:
+    """Exact largest ``t`` such that ``t * direction`` is a reachable wrench.
+
+    The direction is used as given (a unit direction gives the capacity in N or N m).
+
+    Args:
+        A: Wrench matrix ``(m, n)``.
+        limits: Torque limits (scalar, per joint, or ``(lower, upper)``).
+        direction: ``(m,)`` wrench direction.
+
+    Returns:
+        ``min_{n_k . d > 0} (h_k) / (n_k . d)`` over the zonotope's facets.
+    """
+    return wrench_zonotope(A, limits).capacity(direction)
+
+
+def force_polygon(A: Any, limits: Any, mz: float = 0.0) -> ForcePolygon:
+    """Exact force polygon: the reachable (fx, fy) at moment ``mz``, vertices CCW.
+
+    For a 2-row matrix the polygon is the reachable set itself (``mz`` must be 0).
+    ``np.asarray(force_polygon(...))`` is the ``(k, 2)`` vertex array; the result also
+    carries the limiting joints of every edge.
+    """
+    return wrench_zonotope(A, limits).slice(mz)
+
+
+def moment_capacity(A: Any, limits: Any) -> MomentRange:
+    """Exact pure-moment capacity (``fx = fy = 0``), counter-clockwise and clockwise."""
+    return wrench_zonotope(A, limits).moment_capacity()
+
+
+def max_moment(A: Any, limits: Any) -> MomentRange:
+    """Largest ``|mz|`` of each sign anywhere in the reachable set (closed form)."""
+    A = _checks.wrench_matrix(A)
+    if A.shape[0] != 3:
+        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+    lim = torque_limits(limits, A.shape[1])
+    p = A[2]
+    return MomentRange(
+        float(np.sum(np.maximum(lim.hi * p, lim.lo * p))),
+        float(np.sum(np.maximum(-lim.hi * p, -lim.lo * p))),
+    )
+
+
+class RayLP(NamedTuple):
+    """LP answer along a ray: the largest ``t`` and the torques that reach it."""
+
+    value: float
+    tau: np.ndarray
+
+
+def ray_lp(A: Any, limits: Any, direction: Any, offset: Any = None) -> RayLP:
+    """Reference LP: ``max t`` s.t. ``A tau = offset + t * direction``, ``lo <= tau <= hi``.
+
+    Solved with HiGHS (``scipy.optimize.linprog``) at tightened tolerances.
+
+    Raises:
+        InfeasibleWrenchError: The line misses the reachable set.
+        SolverError: HiGHS fails otherwise.
+    """
+    A = _checks.wrench_matrix(A)
+    m, n = A.shape
+    lim = torque_limits(limits, n)
+    d = _checks.vector(direction, m, "direction")
+    if not np.any(d):
+        raise ValueError("the direction must be non-zero")
+    o = np.zeros(m) if offset is None else _checks.vector(offset, m, "offset")
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    bounds = [*zip(lim.lo, lim.hi, strict=True), (None, None)]
+    res = linprog(
+        c,
+        A_eq=np.hstack([A, -d[:, None]]),
+        b_eq=o,
+        bounds=bounds,
+        method="highs",
+        options=HIGHS_OPTIONS,
+    )
+    if res.status == 2:
+        raise InfeasibleWrenchError(f"the line {o.tolist()} + t {d.tolist()} misses the set")
+    if res.status != 0:
+        raise SolverError(f"HiGHS failed on the capacity LP: {res.message}")
+    return RayLP(float(res.x[-1]), res.x[:-1])
+
+
+def capacity_lp(A: Any, limits: Any, direction: Any) -> float:
+    """Reference capacity along ``direction`` by one LP (see :func:`ray_lp`)."""
+    return ray_lp(A, limits, direction).value
+
+
+class PolygonLP(NamedTuple):
+    """Force polygon sampled by one LP per direction.
+
+    Attributes:
+        angles: ``(k,)`` load angles from +fx (rad).
+        radii: ``(k,)`` capacity along each angle.
+        tau: ``(k, n)`` the LP's torques at each boundary point.
+    """
+
+    angles: np.ndarray
+    radii: np.ndarray
+    tau: np.ndarray
+
+    @property
+    def points(self) -> np.ndarray:
+        """``(k, 2)`` boundary points ``radius * (cos, sin)``."""
+        return self.radii[:, None] * np.stack([np.cos(self.angles), np.sin(self.angles)], 1)
+
+
+def polygon_lp(A: Any, limits: Any, n: int = 360, mz: float = 0.0) -> PolygonLP:
+    """Reference force polygon: :func:`ray_lp` along ``n`` equally spaced load angles."""
+    A = _checks.wrench_matrix(A)
+    m = A.shape[0]
+    angles = 2.0 * np.pi * np.arange(n) / n
+    offset = np.zeros(m)
+    if m == 3:
+        offset[2] = mz
+    elif mz != 0.0:
+        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+    lim = torque_limits(limits, A.shape[1])
+    radii = np.empty(n)
+    tau = np.empty((n, A.shape[1]))
+    for k, th in enumerate(angles):
+        d = np.zeros(m)
+        d[:2] = np.cos(th), np.sin(th)
+        radii[k], tau[k] = ray_lp(A, lim, d, offset)
+    return PolygonLP(angles, radii, tau)
+
+
+def capacity_scaling(
+    A: Any,
+    limits: Any,
+    direction: Any,
+    method: Literal["nonredundant", "pinv"] = "pinv",
+) -> float:
+    """The thesis's scaling-factor capacity (section 5.3).
+
+    ``tau_sf = A^-1 d`` (``"nonredundant"``, square ``A``) or ``A^+ d`` (``"pinv"``); each
+    joint allows the scale ``sf_i = limit_i / |tau_sf_i|`` (the limit on the side of the
+    torque's sign) and the capacity is ``min_i sf_i``. Exact for a non-redundant layout,
+    conservative for a redundant one.
+    """
+    A = _checks.wrench_matrix(A)
+    lim = torque_limits(limits, A.shape[1])
+    lim.require_zero()
+    d = _checks.vector(direction, A.shape[0], "direction")
+    if method == "nonredundant":
+        tau = nonredundant_torques(A, d)
+    elif method == "pinv":
+        tau = pinv_torques(A, d)
+    else:
+        raise ValueError(f"unknown scaling method {method!r}; use 'nonredundant' or 'pinv'")
+    r = lim.ratio(tau)
+    return np.inf if r == 0.0 else 1.0 / r
