@@ -1,0 +1,127 @@
+"""Bad input to the model raises a specific error that names what is at fault."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rppm_opt as ro
+from rppm_opt.errors import (
+    GeometryError,
+    LayoutError,
+    NonFiniteInputError,
+    SensingError,
+    SingularPoseError,
+    UnknownJointError,
+    UnreachablePoseError,
+)
+
+
+def test_unreachable_pose_names_branch_and_distance(thesis_robot):
+    """A pose too far for branch 2 says so, with the excess distance from the geometry."""
+    pose = ro.Pose(-0.02, 0.1, 0.0)
+    g = thesis_robot.geometry
+    w2 = np.array([-0.02, 0.1]) + g.wrist_offsets[1]
+    excess = np.linalg.norm(w2 - g.bases[1]) - 0.4
+    with pytest.raises(UnreachablePoseError, match="branch 2") as info:
+        thesis_robot.ik(pose)
+    assert f"{excess:.4g} m out of reach" in str(info.value)
+    assert "branch 1" not in str(info.value)
+
+
+def test_singular_shoulder_is_refused():
+    """A stretched branch (t2 = 0) makes the shoulder weight unbounded: SingularPoseError."""
+    robot = ro.RPPM(mechanism="5bar", actuated=("s1", "s2"))
+    # end point exactly 2 l from base 1 along x: branch 1 stretched
+    with pytest.raises(SingularPoseError, match="joint s1"):
+        robot.wrench_matrix(ro.Pose(0.4, 0.0))
+    # the same posture is fine for the IDS and for a layout whose weights stay bounded
+    assert robot.ik(ro.Pose(0.4, 0.0))["e1"] == pytest.approx(0.0, abs=1e-7)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_pose(thesis_robot, bad):
+    """NaN or infinite pose values are rejected before any computation."""
+    with pytest.raises(NonFiniteInputError, match="non-finite"):
+        thesis_robot.wrench_matrix(ro.Pose(0.25, bad, 0.0))
+    with pytest.raises(NonFiniteInputError):
+        thesis_robot.ik((0.25, 0.18, bad))
+
+
+def test_non_finite_sensed_joint():
+    """A NaN encoder reading names the joint."""
+    robot = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"))
+    with pytest.raises(NonFiniteInputError, match="s2"):
+        robot.fk({"s1": 1.0, "s2": np.nan, "s3": 0.0})
+
+
+@pytest.mark.parametrize("name", ["x1", "s4", "shoulder1", "", "S1"])
+def test_unknown_joint_names(name):
+    """Unknown joint names raise UnknownJointError naming the offending name."""
+    with pytest.raises(UnknownJointError, match="unknown joint"):
+        ro.RPPM(mechanism="8bar", actuated=("s1", "s2", name))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"mechanism": "8bar", "actuated": ("s1", "s2")}, "under-actuated"),
+        ({"mechanism": "5bar", "actuated": ("s1",)}, "under-actuated"),
+        ({"mechanism": "8bar", "actuated": ("s1", "s2", "w3")}, "wrist w3"),
+        ({"mechanism": "6bar", "actuated": ("s1", "s2", "s3")}, "branch"),
+        ({"mechanism": "6bar", "actuated": ("s1", "e1", "s3"), "branches": (1, 2)}, "branch 3"),
+        ({"mechanism": "8bar", "actuated": ("s1", "s1", "s2", "s3")}, "twice"),
+        ({"mechanism": "7bar", "actuated": ("s1", "s2", "s3")}, "unknown mechanism"),
+        ({"mechanism": "8bar", "actuated": ("s1", "s2", "s3"), "modes": (1, 0, 1)}, "modes"),
+        ({"mechanism": "8bar", "actuated": ("s1", "s2", "s3"), "locked": 1}, "5-bar"),
+    ],
+)
+def test_impossible_layouts(kwargs, match):
+    """Impossible or under-actuated layouts are refused at construction with a clear reason."""
+    with pytest.raises(LayoutError, match=match):
+        ro.RPPM(**kwargs)
+
+
+def test_unknown_preset():
+    """An unknown preset name lists the known ones."""
+    with pytest.raises(LayoutError, match="8bar-a"):
+        ro.RPPM.preset("8bar-z")
+
+
+def test_sensing_that_does_not_determine_the_pose():
+    """Two sensed joints cannot fix a 3-DOF platform; a wrist has no encoder."""
+    robot = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"))
+    with pytest.raises(SensingError, match="2 equation"):
+        robot.fk({"s1": 1.8, "s2": 3.6})
+    with pytest.raises(SensingError, match="wrist"):
+        robot.fk({"s1": 1.8, "s2": 3.6, "w3": 0.1})
+    with pytest.raises(SensingError, match="consistent"):
+        # both joints of two branches sensed, wrists farther apart than the platform edge
+        robot.fk({"s1": np.pi, "e1": 0.0, "s2": 0.0, "e2": 0.0})
+
+
+def test_bad_geometry():
+    """Non-positive links and a degenerate platform are refused."""
+    g = ro.Geometry.thesis()
+    links = g.links.copy()
+    links[1, 0] = 0.0
+    with pytest.raises(GeometryError, match="branch 2 link 1"):
+        ro.Geometry(links, g.bases, g.wrist_offsets)
+    with pytest.raises(GeometryError, match="collinear"):
+        ro.Geometry(g.links, g.bases, [[0, 0], [0.1, 0], [0.2, 0]])
+    with pytest.raises(GeometryError, match="shape"):
+        ro.Geometry(g.links[:2], g.bases, g.wrist_offsets)
+
+
+def test_errors_share_one_base():
+    """Every model error is an RPPMError (one clause catches them all)."""
+    for exc in (
+        GeometryError,
+        LayoutError,
+        UnknownJointError,
+        NonFiniteInputError,
+        UnreachablePoseError,
+        SingularPoseError,
+        SensingError,
+    ):
+        assert issubclass(exc, ro.RPPMError)
