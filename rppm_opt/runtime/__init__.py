@@ -1,1 +1,76 @@
-"""The machine in time: hardware interfaces, the simulated machine, control and the loop."""
+"""The machine in time: hardware interfaces, the simulated machine, control and the loop.
+
+- :mod:`.hardware`: the machine interface (lifecycle, boards, A/D, safety I/O).
+- :mod:`.calibration`: encoder, load-cell and voltage calibrations.
+- :mod:`.motor`: the DC motor model and the thesis's motor law.
+- :mod:`.plant`, :mod:`.sim`: the MuJoCo plant and the simulated machine (the default).
+- :mod:`.control`: the controller interface and the thesis's PID.
+- :mod:`.trajectory`: the thesis test trajectory and waypoint profiles.
+- :mod:`.safety`: per-cycle safety checks and joint travel.
+- :mod:`.loop`, :mod:`.log`: the control loop and the run log.
+- :func:`simulate`: everything above in one call.
+"""
+
+from rppm_opt.runtime.calibration import EncoderCalibration, LoadCellCalibration, VoltageSaturation
+from rppm_opt.runtime.control import (
+    Command,
+    Controller,
+    ControlState,
+    Desired,
+    PIDController,
+    PIDGains,
+)
+from rppm_opt.runtime.hardware import Lifecycle, Machine, Reading, SafetyInputs
+from rppm_opt.runtime.log import RunLog, summarize
+from rppm_opt.runtime.loop import ControlLoop, Run
+from rppm_opt.runtime.motor import DCMotor, MotorLaw
+from rppm_opt.runtime.plant import Plant, PlantParams
+from rppm_opt.runtime.safety import JointLimits, SafetyMonitor
+from rppm_opt.runtime.sim import Faults, SensorParams, SimulatedMachine
+from rppm_opt.runtime.simulate import THESIS_PID, register_controller, simulate
+from rppm_opt.runtime.trajectory import (
+    START_POSES,
+    Hold,
+    ThesisTrajectory,
+    Trajectory,
+    WaypointTrajectory,
+    start_pose,
+)
+
+__all__ = [
+    "START_POSES",
+    "THESIS_PID",
+    "Command",
+    "ControlLoop",
+    "ControlState",
+    "Controller",
+    "DCMotor",
+    "Desired",
+    "EncoderCalibration",
+    "Faults",
+    "Hold",
+    "JointLimits",
+    "Lifecycle",
+    "LoadCellCalibration",
+    "Machine",
+    "MotorLaw",
+    "PIDController",
+    "PIDGains",
+    "Plant",
+    "PlantParams",
+    "Reading",
+    "Run",
+    "RunLog",
+    "SafetyInputs",
+    "SafetyMonitor",
+    "SensorParams",
+    "SimulatedMachine",
+    "ThesisTrajectory",
+    "Trajectory",
+    "VoltageSaturation",
+    "WaypointTrajectory",
+    "register_controller",
+    "simulate",
+    "start_pose",
+    "summarize",
+]

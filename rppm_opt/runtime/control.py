@@ -1,0 +1,154 @@
+"""Controllers: the interface the loop calls every cycle, and the thesis's PID.
+
+A controller is configured once for a robot and a period (this is where anything costly,
+such as a distribution solver, is built), reset when the amplifiers come on, then called
+every cycle with the loop's :class:`ControlState` and :class:`Desired` and returns a
+:class:`Command` (joint torques and the motor voltages). ``Command.extras`` carries
+controller-specific values the loop logs (for example a distribution solver's time and
+status in the hybrid controller); their names are ``Controller.log_fields``.
+
+PID in the thesis's form (Chapter 3), joint space, per actuated joint:
+
+    e = q_d - q,    tau = Kp e + Kv (qdot_d - qdot) + Ki integral(e dt),
+    V = N K_emf qdot_ff + R_A / (N K_T) tau.
+
+Units (the thesis does not state them): e in rad at the output shaft, tau in N m at the
+output shaft, so Kp = 100 N m/rad, Kv = 20 N m s/rad, Ki = 10 N m/(rad s), and the motor law
+taken through the gearhead (:class:`rppm_opt.runtime.motor.MotorLaw`). This reading gives
+voltages of the thesis's size (a few volts). The feed-forward rate ``qdot_ff`` is the
+desired joint rate (default) or the measured one. The integral is clamped (anti-windup) so
+that Ki * |integral| <= ``integral_limit_nm``: in a redundant layout the joints' targets
+are never exactly consistent (homing errors) and an unclamped integral would wind up the
+actuators against each other.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rppm_opt.runtime.motor import DCMotor, MotorLaw
+
+__all__ = ["Command", "ControlState", "Controller", "Desired", "PIDController"]
+
+
+@dataclass
+class ControlState:
+    """What the loop knows at the start of a cycle (arrays in ``robot.actuated`` order).
+
+    Attributes:
+        t: machine time, s.
+        q: sensed actuated joint angles, rad.
+        qdot: their rates (filtered finite difference), rad/s.
+        pose: FDS pose (``rppm_opt.Pose``), nearest the previous one.
+        wrist_forces: (nb, 2) measured force of each branch on the platform, global axes, N.
+        joints: every joint of the present branches at the FDS pose (IDS), rad.
+    """
+
+    t: float
+    q: np.ndarray
+    qdot: np.ndarray
+    pose: object
+    wrist_forces: np.ndarray
+    joints: dict[str, float]
+
+
+@dataclass
+class Desired:
+    """The reference for this cycle.
+
+    Attributes:
+        t: time, s.
+        pose: desired pose (``rppm_opt.Pose``).
+        q: desired actuated joint angles (IDS of ``pose``), rad.
+        qdot: desired joint rates (finite difference of ``q``), rad/s.
+        wrench: desired platform wrench (fx, fy, mz) for force control; None in free motion.
+    """
+
+    t: float
+    pose: object
+    q: np.ndarray
+    qdot: np.ndarray
+    wrench: np.ndarray | None = None
+
+
+@dataclass
+class Command:
+    """A controller's output: joint torques, the voltages for them, and logged extras."""
+
+    torques: np.ndarray
+    volts: np.ndarray
+    extras: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+class Controller(ABC):
+    """What the loop calls. Subclasses build everything in :meth:`configure`."""
+
+    name: str = "controller"
+    log_fields: tuple[str, ...] = ()
+
+    @abstractmethod
+    def configure(self, robot, period: float, motor: DCMotor) -> None:
+        """Prepare for ``robot`` at control ``period``: build solvers and buffers."""
+
+    @abstractmethod
+    def reset(self, state: ControlState) -> None:
+        """Zero the controller's memory (integrators) at the start of a run."""
+
+    @abstractmethod
+    def compute(self, state: ControlState, desired: Desired) -> Command:
+        """Torques and voltages for this cycle."""
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """PID gains at the output shaft (N m/rad, N m s/rad, N m/(rad s)); thesis defaults."""
+
+    kp: float = 100.0
+    kv: float = 20.0
+    ki: float = 10.0
+    integral_limit_nm: float = 1.0
+
+
+class PIDController(Controller):
+    """The thesis's joint-space PID through the motor law (see the module docstring).
+
+    Args:
+        gains: PID gains.
+        feedforward: ``"desired"`` (qdot_d in the back-EMF term) or ``"measured"``.
+    """
+
+    name = "pid"
+
+    def __init__(self, gains: PIDGains | None = None, feedforward: str = "desired") -> None:
+        if feedforward not in ("desired", "measured"):
+            raise ValueError(f"feedforward must be 'desired' or 'measured', not {feedforward!r}")
+        self.gains = gains or PIDGains()
+        self.feedforward = feedforward
+        self.law: MotorLaw | None = None
+        self.period = 1e-3
+        self.integral = np.zeros(0)
+
+    def configure(self, robot, period: float, motor: DCMotor) -> None:
+        self.law = MotorLaw.of(motor)
+        self.period = period
+        n = len(robot.actuated)
+        self.integral = np.zeros(n)
+        self._tau = np.zeros(n)
+        self._volts = np.zeros(n)
+        self._ilim = self.gains.integral_limit_nm / self.gains.ki if self.gains.ki else np.inf
+
+    def reset(self, state: ControlState) -> None:
+        self.integral[:] = 0.0
+
+    def compute(self, state: ControlState, desired: Desired) -> Command:
+        g = self.gains
+        e = desired.q - state.q
+        self.integral += e * self.period
+        np.clip(self.integral, -self._ilim, self._ilim, out=self.integral)
+        tau = g.kp * e + g.kv * (desired.qdot - state.qdot) + g.ki * self.integral
+        rate = desired.qdot if self.feedforward == "desired" else state.qdot
+        volts = self.law.voltage(rate, tau)
+        return Command(tau, volts)

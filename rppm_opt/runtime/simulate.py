@@ -1,0 +1,135 @@
+"""One call to run a controller on the simulated RPPM: :func:`simulate`.
+
+``simulate(robot, controller="pid", trajectory="thesis", duration=59.0, seed=0)`` builds
+the MuJoCo machine at the mechanism's documented start pose, the controller and the
+trajectory, runs the loop and returns the :class:`rppm_opt.runtime.loop.Run`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rppm_opt.runtime.control import Controller, PIDController
+from rppm_opt.runtime.loop import ControlLoop, Run
+from rppm_opt.runtime.plant import PlantParams
+from rppm_opt.runtime.safety import JointLimits
+from rppm_opt.runtime.sim import Faults, SensorParams, SimulatedMachine
+from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, Trajectory, start_pose
+
+__all__ = ["THESIS_PID", "make_controller", "make_trajectory", "simulate"]
+
+# The thesis's PID results on the 6-bar (e1, s2, e2), reference.md section 7.
+THESIS_PID = {
+    "max_joint_error_rad": 0.025,
+    "max_x_error_m": 0.0045,
+    "max_y_error_m": 0.006,
+    "max_orientation_error_rad": 0.045,
+    "max_wrist_force_n": 4.0,
+    "max_voltage_v": 4.0,
+}
+
+_CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController}
+
+
+def make_controller(controller: str | Controller) -> Controller:
+    """A controller instance from a name (``"pid"``) or the instance itself."""
+    if isinstance(controller, Controller):
+        return controller
+    try:
+        return _CONTROLLERS[controller]()
+    except KeyError:
+        raise ValueError(
+            f"unknown controller {controller!r}: choose one of {sorted(_CONTROLLERS)}"
+        ) from None
+
+
+def register_controller(name: str, cls: type[Controller]) -> None:
+    """Make ``simulate(controller=name)`` build ``cls()`` (the hybrid controller uses this)."""
+    _CONTROLLERS[name] = cls
+
+
+def make_trajectory(robot, trajectory: str | Trajectory, start) -> Trajectory:
+    """``"thesis"``, ``"hold"`` or a :class:`Trajectory` instance."""
+    if isinstance(trajectory, Trajectory):
+        return trajectory
+    if trajectory == "thesis":
+        return ThesisTrajectory(start, planar=robot.mechanism != "5bar")
+    if trajectory == "hold":
+        return Hold(None)
+    raise ValueError(f"unknown trajectory {trajectory!r}: choose 'thesis' or 'hold'")
+
+
+def simulate(
+    robot,
+    controller: str | Controller = "pid",
+    trajectory: str | Trajectory = "thesis",
+    duration: float | None = 59.0,
+    seed: int = 0,
+    *,
+    start=None,
+    period: float = 1e-3,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    faults: Faults | None = None,
+    external_wrench=None,
+    limits: JointLimits | None = None,
+    overrun_burst: int | None = 20,
+    out_dir: Path | str | None = None,
+    progress=None,
+) -> Run:
+    """Run ``controller`` on the simulated ``robot`` along ``trajectory``.
+
+    Args:
+        robot: any :class:`rppm_opt.RPPM` (mechanism and actuation layout).
+        controller: ``"pid"`` or a :class:`rppm_opt.runtime.control.Controller`.
+        trajectory: ``"thesis"``, ``"hold"`` or a :class:`Trajectory`.
+        duration: run length, s (None: the trajectory's own).
+        seed: seed of every random draw of the simulated sensors.
+        start: the homed pose the machine starts at (default: the mechanism's documented
+            start pose, :data:`rppm_opt.runtime.trajectory.START_POSES`).
+        period: control period, s.
+        plant, sensors, faults, external_wrench: the simulated machine's parameters, error
+            model, injected faults and external load (see :mod:`rppm_opt.runtime.sim`).
+        limits: joint travel checked by the loop (default: the lab machine's).
+        overrun_burst: consecutive overruns that trip the loop (None: never trip).
+        out_dir: write ``log.parquet`` and ``summary.json`` there at the stop.
+        progress: ``callback(cycle, cycles)`` called every 250 cycles.
+
+    Returns:
+        The run; ``run.summary`` holds the figures of merit, ``run.log`` the cycles.
+    """
+    start = start if start is not None else start_pose(robot)
+    plant = plant or PlantParams()
+    machine = SimulatedMachine(
+        robot,
+        start,
+        seed=seed,
+        plant=plant,
+        sensors=sensors,
+        faults=faults,
+        external_wrench=None if external_wrench is None else _wrench(external_wrench),
+    )
+    traj = make_trajectory(robot, trajectory, start)
+    loop = ControlLoop(
+        robot,
+        machine,
+        make_controller(controller),
+        traj,
+        duration=duration,
+        period=period,
+        motor=plant.motor,
+        limits=limits,
+        overrun_burst=overrun_burst,
+        start_guess=start,
+        out_dir=out_dir,
+    )
+    run = loop.run(progress)
+    run.summary["seed"] = seed
+    run.summary["start_pose"] = [start.x, start.y, start.phi]
+    return run
+
+
+def _wrench(w):
+    return w if callable(w) else np.asarray(w, dtype=float)
