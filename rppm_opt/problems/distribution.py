@@ -1,0 +1,498 @@
+"""Joint torque distribution: which torques ``tau`` produce a required wrench ``w = A tau``.
+
+Methods (``method=``):
+
+``"nonredundant"``
+    ``tau = A^-1 w`` for a square ``A`` (thesis section 5.3).
+``"pinv"``
+    ``tau = A^+ w``, the least-norm torques; ignores the limits (thesis section 5.3).
+``"minmax"``
+    The exact optimum of the thesis's section 5.4 problem, as an LP in ``x = (tau, s)``::
+
+        minimise s   subject to   A tau = w,   s lo <= tau <= s hi,   s >= 0.
+
+    ``s`` is the gauge of the torque box (:meth:`TorqueLimits.ratio`): for symmetric limits
+    the largest ``|tau_i| / limit_i``; for asymmetric ones the largest ratio of a torque to
+    the limit on its own side (``hi_i`` if positive, ``-lo_i`` if negative). The optimal
+    value is the gauge of the wrench set at ``w`` (Gouttefarde and Krut 2010; see
+    :mod:`rppm_opt.problems.capability`), so the default back-end ``"zonotope"`` solves it
+    in closed form: the facet that attains ``max_k n_k . w / h_k`` fixes every joint not
+    spanning it at ``s`` times a limit, and a small least-squares step places the rest.
+    Degenerate facets fall back to HiGHS. The optimal vertex can switch abruptly along a
+    smooth path (a column's projection on the active facet normal changes sign), so the
+    torques may jump.
+``"qp"``
+    A unique, continuous variant: the strictly convex QP::
+
+        minimise s^2 + eps * sum_i (tau_i / m_i)^2
+        subject to A tau = w,   s lo <= tau <= s hi,
+
+    with ``m_i = max(|lo_i|, hi_i)`` and ``eps = regularisation`` (default ``1e-3``). The
+    objective is strictly convex in ``(tau, s)``, so the minimiser is unique and, with a
+    full-rank ``A``, continuous in ``(A, w)`` (Berge's maximum theorem); it is positively
+    homogeneous in ``w``. Its ratio exceeds the min-max optimum ``s*`` by at most a factor
+    ``sqrt(1 + n eps)`` (compare the objective at both solutions).
+``"pnorm_bfgs"``
+    The thesis's reference (section 5.4): ``tau = A^+ w + V v`` with ``V`` a null-space basis
+    from the SVD; minimise the ``p``-norm (``p = 50``) of the torque ratios over ``v`` with
+    BFGS, a forward-difference gradient (perturbation ``5e-4``), golden-section line search
+    (tolerance ``1e-25``) and gradient tolerance ``5e-4``; it also stops when an iteration no
+    longer lowers the objective (see :func:`pnorm_bfgs`). Ratios are scaled by the largest
+    limit, so with equal limits the objective is the p-norm of the torques in N m, as in
+    the thesis, and its absolute tolerances mean the same.
+
+Result (:class:`Distribution`): ``status`` OPTIMAL when the method's torques are within the
+limits; INFEASIBLE when they are not, with ``scale`` the largest ``s <= 1`` for which the
+method keeps ``s * w`` within the limits and ``tau`` the torques for ``scale * w`` (exact
+feasibility for ``"minmax"`` and ``"nonredundant"``; for ``"qp"`` within ``sqrt(1 + n eps)``;
+for ``"pinv"`` and ``"pnorm_bfgs"`` the method's own, conservative, reach); SINGULAR when
+the columns of joints that can carry torque do not span the wrench space (``tau`` is then
+the least-squares torque for ``w`` and does not produce it); SOLVER_FAILURE when a back-end
+fails or its answer does not check out. ``strict=True`` raises instead of every non-OPTIMAL
+status except ITERATION_LIMIT. Bad input (non-finite, misshapen, negative limits) always
+raises.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+
+from rppm_opt.errors import (
+    InfeasibleWrenchError,
+    RankDeficientError,
+    SolverError,
+)
+from rppm_opt.problems import _checks
+from rppm_opt.problems.capability import wrench_zonotope
+from rppm_opt.problems.limits import TorqueLimits, torque_limits
+from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
+from rppm_opt.problems.solvers import BACKENDS, QPProblem
+
+__all__ = [
+    "DEFAULT_BACKENDS",
+    "METHODS",
+    "BFGSResult",
+    "Distribution",
+    "Status",
+    "distribute",
+    "minmax_problem",
+    "minmax_torques",
+    "pnorm_bfgs",
+    "qp_problem",
+]
+
+Method = Literal["nonredundant", "pinv", "minmax", "qp", "pnorm_bfgs"]
+METHODS: tuple[str, ...] = ("nonredundant", "pinv", "minmax", "qp", "pnorm_bfgs")
+
+#: Default back-end per optimisation method (chosen by measurement, see benchmarks/).
+DEFAULT_BACKENDS = {"minmax": "zonotope", "qp": "daqp"}
+
+#: Default regularisation ``eps`` of the ``"qp"`` method.
+REGULARISATION = 1e-3
+
+#: Relative tolerance of the checks on every result (wrench residual, limits).
+CHECK_RTOL = 1e-9
+
+
+class Status(enum.Enum):
+    """Outcome of a distribution."""
+
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    SINGULAR = "singular"
+    SOLVER_FAILURE = "solver_failure"
+    ITERATION_LIMIT = "iteration_limit"
+
+
+@dataclass(frozen=True, eq=False)
+class Distribution:
+    """Torques for a required wrench and how they were found.
+
+    Attributes:
+        tau: Joint torques, ``(n,)``; they produce ``scale * wrench``.
+        max_ratio: Largest torque-to-limit ratio of ``tau`` (:meth:`TorqueLimits.ratio`).
+        status: See :class:`Status` and the module docstring.
+        scale: 1 when the wrench is within reach of the method, else the largest reachable
+            fraction of it (0 when none is).
+        joints_at_limit: Joints whose ratio equals ``max_ratio``: the ones at their limit
+            when the wrench is scaled up to the method's capacity.
+        iterations: Iterations of the solver (``None`` for closed forms).
+        solve_time: Wall time of the solve, seconds.
+        method: The distribution method.
+        backend: The back-end that produced ``tau`` (``None`` for closed forms).
+    """
+
+    tau: np.ndarray
+    max_ratio: float
+    status: Status
+    scale: float
+    joints_at_limit: tuple[int, ...]
+    iterations: int | None
+    solve_time: float
+    method: str
+    backend: str | None
+
+    @property
+    def ok(self) -> bool:
+        """True when the status is OPTIMAL."""
+        return self.status is Status.OPTIMAL
+
+
+class BFGSResult(NamedTuple):
+    """Outcome of :func:`pnorm_bfgs`: torques, iterations, and whether it converged."""
+
+    tau: np.ndarray
+    iterations: int
+    converged: bool
+
+
+def _magnitude(lim: TorqueLimits) -> np.ndarray:
+    mag = lim.magnitude
+    return np.where(mag > 0.0, mag, 1.0)
+
+
+def minmax_problem(A: np.ndarray, wrench: np.ndarray, lim: TorqueLimits) -> QPProblem:
+    """The min-max LP in ``x = (tau, s)`` (module docstring) as a :class:`QPProblem`."""
+    m, n = A.shape
+    q = np.zeros(n + 1)
+    q[-1] = 1.0
+    eye = np.eye(n)
+    G = np.block([[eye, -lim.hi[:, None]], [-eye, lim.lo[:, None]]])
+    lb = np.full(n + 1, -np.inf)
+    lb[-1] = 0.0
+    return QPProblem(
+        P=None,
+        q=q,
+        G=G,
+        h=np.zeros(2 * n),
+        A=np.hstack([A, np.zeros((m, 1))]),
+        b=np.asarray(wrench, dtype=float),
+        lb=lb,
+        ub=np.full(n + 1, np.inf),
+    )
+
+
+def qp_problem(
+    A: np.ndarray, wrench: np.ndarray, lim: TorqueLimits, regularisation: float = REGULARISATION
+) -> QPProblem:
+    """The regularised QP of method ``"qp"`` (module docstring) as a :class:`QPProblem`."""
+    if not regularisation > 0.0:
+        raise ValueError(f"the regularisation must be positive, got {regularisation}")
+    lp = minmax_problem(A, wrench, lim)
+    diag = np.append(regularisation / _magnitude(lim) ** 2, 1.0)
+    return QPProblem(2.0 * np.diag(diag), np.zeros_like(lp.q), lp.G, lp.h, lp.A, lp.b, lp.lb, lp.ub)
+
+
+def minmax_torques(A: np.ndarray, wrench: np.ndarray, lim: TorqueLimits) -> np.ndarray | None:
+    """Exact min-max torques in closed form from the wrench zonotope's facets.
+
+    Returns ``None`` where the closed form does not apply (a degenerate facet, a set of
+    lower dimension, or a wrench no scaled copy of the set reaches); callers use an LP.
+    """
+    try:
+        zono = wrench_zonotope(A, lim)
+    except RankDeficientError:
+        return None
+    s, k = zono.gauge(wrench)
+    if s == 0.0:
+        return np.zeros(A.shape[1])
+    if not math.isfinite(s):
+        return None
+    tau = zono.boundary_torques(k, wrench / s)
+    return None if tau is None else s * tau
+
+
+def _pnorm(x: np.ndarray, p: float) -> float:
+    big = float(np.max(np.abs(x)))
+    if big == 0.0:
+        return 0.0
+    return big * float(np.sum((np.abs(x) / big) ** p)) ** (1.0 / p)
+
+
+def _golden_section(phi, step: float, tol: float, max_eval: int = 400) -> tuple[float, int]:
+    """Minimise ``phi(alpha)`` for ``alpha >= 0``: bracket by golden expansion, then shrink."""
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+    a, fa = 0.0, phi(0.0)
+    b, fb = step, phi(step)
+    evals = 2
+    if fb >= fa:
+        lo, hi = 0.0, step
+    else:
+        c, fc = b + b / gr, phi(b + b / gr)
+        evals += 1
+        while fc < fb and evals < max_eval:
+            a, b, fb = b, c, fc
+            c = b + (b - a) / gr
+            fc = phi(c)
+            evals += 1
+        lo, hi = a, c
+    x1, x2 = hi - gr * (hi - lo), lo + gr * (hi - lo)
+    f1, f2 = phi(x1), phi(x2)
+    evals += 2
+    while hi - lo > tol and evals < max_eval:
+        if f1 < f2:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - gr * (hi - lo)
+            f1 = phi(x1)
+        else:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + gr * (hi - lo)
+            f2 = phi(x2)
+        evals += 1
+        if not lo < x1 < x2 < hi:  # the bracket no longer shrinks in floating point
+            break
+    return (x1 if f1 < f2 else x2), evals
+
+
+def pnorm_bfgs(
+    A: np.ndarray,
+    wrench: np.ndarray,
+    lim: TorqueLimits,
+    p: float = 50.0,
+    perturbation: float = 5e-4,
+    gradient_tol: float = 5e-4,
+    line_search_tol: float = 1e-25,
+    max_iter: int = 100,
+    stall_rtol: float = 1e-12,
+) -> BFGSResult:
+    """The thesis's p-norm BFGS distribution (module docstring), implemented as described.
+
+    Args:
+        A: Full-row-rank wrench matrix ``(m, n)``.
+        wrench: Required wrench ``(m,)``.
+        lim: Torque limits.
+        p: Norm exponent.
+        perturbation: Forward-difference step of the gradient, in the units of ``v``.
+        gradient_tol: Stop when the gradient's Euclidean norm is below this.
+        line_search_tol: Golden-section bracket width at which a line search stops.
+        max_iter: Largest number of BFGS iterations.
+        stall_rtol: Also stop when an iteration lowers the objective by less than this
+            fraction. With the thesis's perturbation the forward-difference gradient cannot
+            resolve the sharp minimum of the 50-norm, so the gradient test alone is never
+            met; the iterates stall a little above the optimum instead (the thesis's
+            jaggedness).
+    """
+    vt = np.linalg.svd(A)[2]
+    m = A.shape[0]
+    V = vt[m:].T
+    tau0 = pinv_torques(A, wrench)
+    ref = float(np.max(lim.magnitude))
+
+    def f(v: np.ndarray) -> float:
+        return ref * _pnorm(lim.ratios(tau0 + V @ v), p)
+
+    def grad(v: np.ndarray, fv: float) -> np.ndarray:
+        g = np.empty(v.size)
+        for j in range(v.size):
+            e = v.copy()
+            e[j] += perturbation
+            g[j] = (f(e) - fv) / perturbation
+        return g
+
+    k = V.shape[1]
+    v = np.zeros(k)
+    if k == 0:
+        return BFGSResult(tau0, 0, True)
+    fv = f(v)
+    g = grad(v, fv)
+    H = np.eye(k)
+    for it in range(max_iter):
+        if np.linalg.norm(g) < gradient_tol:
+            return BFGSResult(tau0 + V @ v, it, True)
+        d = -H @ g
+        if g @ d >= 0.0:
+            H = np.eye(k)
+            d = -g
+        alpha, _ = _golden_section(
+            lambda a, v=v, d=d: f(v + a * d), perturbation / np.linalg.norm(d), line_search_tol
+        )
+        v_new = v + alpha * d
+        f_new = f(v_new)
+        g_new = grad(v_new, f_new)
+        s_k, y_k = v_new - v, g_new - g
+        sy = float(s_k @ y_k)
+        if sy > 1e-300:
+            rho = 1.0 / sy
+            I = np.eye(k)
+            H = (I - rho * np.outer(s_k, y_k)) @ H @ (I - rho * np.outer(y_k, s_k))
+            H += rho * np.outer(s_k, s_k)
+        if fv - f_new <= stall_rtol * fv:
+            best = v_new if f_new < fv else v
+            return BFGSResult(tau0 + V @ best, it + 1, True)
+        v, fv, g = v_new, f_new, g_new
+    return BFGSResult(tau0 + V @ v, max_iter, bool(np.linalg.norm(g) < gradient_tol))
+
+
+def _project(A: np.ndarray, tau: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """Least-norm correction of ``tau`` onto ``A tau = wrench`` (removes solver round-off)."""
+    return tau + np.linalg.lstsq(A, wrench - A @ tau, rcond=None)[0]
+
+
+def _solve_backend(backend: str, problem: QPProblem):
+    try:
+        solve = BACKENDS[backend]
+    except KeyError:
+        raise ValueError(
+            f"unknown or unavailable back-end {backend!r}; available: {sorted(BACKENDS)}"
+        ) from None
+    return solve(problem)
+
+
+def distribute(
+    A: Any,
+    wrench: Any,
+    limits: Any,
+    method: Method = "minmax",
+    *,
+    backend: str | None = None,
+    strict: bool = False,
+    regularisation: float = REGULARISATION,
+    p: float = 50.0,
+    perturbation: float = 5e-4,
+    gradient_tol: float = 5e-4,
+    line_search_tol: float = 1e-25,
+    max_iter: int = 100,
+) -> Distribution:
+    """Joint torques that produce ``wrench`` with the wrench matrix ``A``.
+
+    Args:
+        A: Wrench matrix ``(m, n)``, one column per actuated joint.
+        wrench: Required wrench ``(m,)``.
+        limits: Torque limits (scalar, per joint, or ``(lower, upper)``; zero torque must
+            be allowed).
+        method: One of :data:`METHODS` (module docstring).
+        backend: Solver back-end of ``"minmax"`` (``"zonotope"`` or any of
+            :data:`~rppm_opt.problems.solvers.BACKENDS`) or ``"qp"``;
+            :data:`DEFAULT_BACKENDS` when ``None``.
+        strict: Raise instead of returning a non-OPTIMAL status.
+        regularisation: ``eps`` of ``"qp"``.
+        p, perturbation, gradient_tol, line_search_tol, max_iter: ``"pnorm_bfgs"`` settings.
+
+    Returns:
+        A :class:`Distribution`.
+
+    Raises:
+        ShapeError: Misshapen ``A`` or ``wrench``; a non-square ``A`` for
+            ``"nonredundant"``.
+        NonFiniteInputError: NaN or infinity in ``A`` or ``wrench``.
+        TorqueLimitError: Invalid limits, or limits that exclude zero torque.
+        InfeasibleWrenchError, RankDeficientError, SolverError: With ``strict=True``.
+    """
+    A = _checks.wrench_matrix(A)
+    m, n = A.shape
+    w = _checks.vector(wrench, m, "wrench")
+    lim = torque_limits(limits, n)
+    lim.require_zero()
+    if method not in METHODS:
+        raise ValueError(f"unknown distribution method {method!r}; use one of {METHODS}")
+    if method == "nonredundant" and m != n:
+        nonredundant_torques(A, w)  # raises the ShapeError
+    if method in DEFAULT_BACKENDS:
+        backend = backend or DEFAULT_BACKENDS[method]
+    elif backend is not None:
+        raise ValueError(f"method {method!r} takes no back-end")
+
+    t0 = time.perf_counter()
+    moving = lim.hi > lim.lo
+    if _checks.rank(A[:, moving]) < m:
+        tau = np.linalg.lstsq(A, w, rcond=None)[0]
+        return _finish(
+            A, w, lim, tau, Status.SINGULAR, 1.0, None, t0, method, None, strict,
+            f"the {m}x{n} wrench matrix (joints with a torque range) has rank "
+            f"{_checks.rank(A[:, moving])} < {m}",
+        )  # fmt: skip
+
+    iterations: int | None = None
+    used: str | None = None
+    status = Status.OPTIMAL
+    if method == "nonredundant":
+        tau = nonredundant_torques(A, w)
+    elif method == "pinv":
+        tau = pinv_torques(A, w)
+    elif method == "pnorm_bfgs":
+        res = pnorm_bfgs(A, w, lim, p, perturbation, gradient_tol, line_search_tol, max_iter)
+        tau, iterations = res.tau, res.iterations
+        if not res.converged:
+            status = Status.ITERATION_LIMIT
+    else:
+        tau = None
+        if method == "minmax" and backend == "zonotope":
+            tau, used = minmax_torques(A, w, lim), None
+            if tau is None:
+                backend = "highs"
+        if tau is None:
+            if method == "qp" and backend == "zonotope":
+                raise ValueError("the 'zonotope' back-end solves the min-max LP only")
+            problem = (
+                minmax_problem(A, w, lim)
+                if method == "minmax"
+                else qp_problem(A, w, lim, regularisation)
+            )
+            res = _solve_backend(backend, problem)
+            used, iterations = backend, res.iterations
+            if not res.found:
+                return _finish(
+                    A, w, lim, np.zeros(n), Status.SOLVER_FAILURE, 0.0, iterations, t0,
+                    method, used, strict, f"back-end {backend!r} failed: {res.message}",
+                )  # fmt: skip
+            tau = _project(A, res.x[:n], w)
+    return _finish(A, w, lim, tau, status, 1.0, iterations, t0, method, used, strict, "")
+
+
+def _finish(
+    A: np.ndarray,
+    w: np.ndarray,
+    lim: TorqueLimits,
+    tau: np.ndarray,
+    status: Status,
+    scale: float,
+    iterations: int | None,
+    t0: float,
+    method: str,
+    backend: str | None,
+    strict: bool,
+    message: str,
+) -> Distribution:
+    """Check, scale and package a distribution; raise in strict mode."""
+    ratio = lim.ratio(tau)
+    if status in (Status.OPTIMAL, Status.ITERATION_LIMIT):
+        residual = float(np.linalg.norm(A @ tau - w))
+        if residual > CHECK_RTOL * max(float(np.linalg.norm(w)), 1e-12):
+            status, message = Status.SOLVER_FAILURE, f"wrench residual {residual:.3g}"
+        elif ratio > 1.0 + CHECK_RTOL:
+            status, scale = Status.INFEASIBLE, (0.0 if math.isinf(ratio) else 1.0 / ratio)
+            tau = tau * scale if scale > 0.0 else np.zeros_like(tau)
+            message = (
+                f"the wrench {w.tolist()} is beyond reach by method {method!r}: torque ratio "
+                f"{ratio:.6g}; best reachable scale {scale:.6g}"
+            )
+            ratio = lim.ratio(tau)
+    ratios = lim.ratios(tau)
+    at_limit = (
+        tuple(int(i) for i in np.flatnonzero(ratios >= ratio * (1.0 - 1e-6))) if ratio else ()
+    )
+    result = Distribution(
+        tau=tau,
+        max_ratio=ratio,
+        status=status,
+        scale=scale,
+        joints_at_limit=at_limit,
+        iterations=iterations,
+        solve_time=time.perf_counter() - t0,
+        method=method,
+        backend=backend,
+    )
+    if strict:
+        if status is Status.INFEASIBLE:
+            raise InfeasibleWrenchError(message)
+        if status is Status.SINGULAR:
+            raise RankDeficientError(message)
+        if status is Status.SOLVER_FAILURE:
+            raise SolverError(message)
+    return result

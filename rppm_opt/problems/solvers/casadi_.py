@@ -1,0 +1,49 @@
+"""Back-end ``"qpoases"``: qpOASES through ``casadi.conic`` (dense active set).
+
+The conic interface is built for one sparsity pattern; :func:`solve` builds it per call
+(a one-shot solve). qpOASES warm-starts across calls of one solver object.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from rppm_opt.problems.solvers.base import BackendResult, QPProblem
+
+__all__ = ["solve"]
+
+_OPTIONS = {"printLevel": "none", "error_on_fail": False, "terminationTolerance": 1e-12}
+
+
+def solve(problem: QPProblem) -> BackendResult:
+    """Solve ``problem`` with qpOASES (an LP is passed with a zero Hessian)."""
+    nx = problem.q.size
+    H = np.zeros((nx, nx)) if problem.P is None else problem.P
+    C = np.vstack([problem.G, problem.A])
+    lba = np.concatenate([np.full(problem.h.size, -np.inf), problem.b])
+    uba = np.concatenate([problem.h, problem.b])
+    lbx = np.full(nx, -np.inf) if problem.lb is None else problem.lb
+    ubx = np.full(nx, np.inf) if problem.ub is None else problem.ub
+    t0 = time.perf_counter()
+    solver = ca.conic(
+        "rppm_qpoases",
+        "qpoases",
+        {"h": ca.DM(H).sparsity(), "a": ca.DM(C).sparsity()},
+        dict(_OPTIONS),
+    )
+    res = solver(h=H, g=problem.q, a=C, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+    stats = solver.stats()
+    elapsed = time.perf_counter() - t0
+    found = bool(stats.get("success", False))
+    x = np.asarray(res["x"]).reshape(-1)
+    return BackendResult(
+        x if found else None,
+        found,
+        "qpoases",
+        elapsed,
+        stats.get("iter_count"),
+        str(stats.get("return_status", "")),
+    )

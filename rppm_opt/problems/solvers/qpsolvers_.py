@@ -1,0 +1,81 @@
+"""Back-ends through qpsolvers: OSQP, Clarabel, DAQP and HiGHS (one call, no warm start).
+
+Each back-end gets the settings under which it is right on the min-max LP and the
+regularised QP of :mod:`rppm_opt.problems.distribution`, not its defaults:
+
+- OSQP (ADMM) stops at ``eps_abs = eps_rel = 1e-3`` by default, which on the min-max LP
+  leaves the optimal ratio wrong in the fourth digit. rppm_opt asks for ``1e-10`` on both,
+  solution polishing (an active-set refinement that lands on the exact vertex), and enough
+  iterations to get there.
+- Clarabel (interior point): gaps and feasibility tightened to ``1e-12``.
+- HiGHS: primal/dual feasibility tightened to ``1e-10``.
+- DAQP (dual active set): defaults are already exact at a vertex.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
+
+from rppm_opt.problems.solvers.base import BackendResult, QPProblem
+
+__all__ = ["SETTINGS", "solve"]
+
+#: Settings per back-end (see the module docstring for why).
+SETTINGS: dict[str, dict[str, Any]] = {
+    "osqp": {
+        "eps_abs": 1e-10,
+        "eps_rel": 1e-10,
+        "polishing": True,
+        "polish_refine_iter": 10,
+        "max_iter": 200_000,
+    },
+    "clarabel": {
+        "tol_gap_abs": 1e-12,
+        "tol_gap_rel": 1e-12,
+        "tol_feas": 1e-12,
+        "tol_ktratio": 1e-10,
+    },
+    "highs": {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    "daqp": {},
+}
+
+_SPARSE = {"osqp", "clarabel", "highs"}
+
+
+def solve(name: str, problem: QPProblem, settings: dict[str, Any] | None = None) -> BackendResult:
+    """Solve ``problem`` with the qpsolvers back-end ``name``.
+
+    Args:
+        name: One of ``SETTINGS``.
+        problem: The QP or LP.
+        settings: Back-end options; ``None`` uses :data:`SETTINGS` (``{}`` gives the
+            back-end's own defaults).
+    """
+    opts = SETTINGS[name] if settings is None else settings
+    nx = problem.q.size
+    P = problem.P if problem.P is not None else np.zeros((nx, nx))
+    G, A = problem.G, problem.A
+    if name in _SPARSE:
+        P, G, A = sp.csc_matrix(P), sp.csc_matrix(G), sp.csc_matrix(A)
+    qp = qpsolvers.Problem(P, problem.q, G, problem.h, A, problem.b, problem.lb, problem.ub)
+    t0 = time.perf_counter()
+    try:
+        sol = qpsolvers.solve_problem(qp, solver=name, **opts)
+    except Exception as exc:  # a back-end failure is a status, reported by the caller
+        return BackendResult(None, False, name, time.perf_counter() - t0, message=str(exc))
+    elapsed = time.perf_counter() - t0
+    found = bool(sol.found) and sol.x is not None and np.all(np.isfinite(sol.x))
+    return BackendResult(sol.x if found else None, found, name, elapsed, _iterations(sol))
+
+
+def _iterations(sol: qpsolvers.Solution) -> int | None:
+    info = sol.extras.get("info") if isinstance(sol.extras, dict) else None
+    for attr in ("iter", "iterations"):
+        if info is not None and hasattr(info, attr):
+            return int(getattr(info, attr))
+    return None
