@@ -262,16 +262,15 @@ class WrenchZonotope:
         else:
             if not np.isfinite(mz):
                 raise NonFiniteInputError(f"mz is not finite: {mz}")
-            nxy = self.normals[:, :2]
-            b = self.offsets - self.normals[:, 2] * mz
-            norm = np.linalg.norm(nxy, axis=1)
-            flat = norm <= PARALLEL_RTOL
-            if np.any(b[flat] < -self._tol()):
-                top, bottom = self.max_moment()
+            top, bottom = self.max_moment()
+            if not -bottom - self._tol() <= mz <= top + self._tol():
                 raise InfeasibleWrenchError(
                     f"no reachable wrench has mz = {mz}; mz ranges over [{-bottom}, {top}]"
                 )
-            index = np.flatnonzero(~flat)
+            nxy = self.normals[:, :2]
+            b = self.offsets - self.normals[:, 2] * mz
+            norm = np.linalg.norm(nxy, axis=1)
+            index = np.flatnonzero(norm > PARALLEL_RTOL)
             lines = nxy[index] / norm[index, None]
             b = b[index] / norm[index]
         vertices, edge_lines = _halfplane_polygon(lines, b, self._tol())

@@ -3,11 +3,11 @@
 A layout with ``n`` actuated joints accepts
 
 - a scalar ``t``: every joint in ``[-t, t]``;
-- a sequence of ``n`` values ``t_i``: joint ``i`` in ``[-t_i, t_i]``;
-- a ``(lower, upper)`` pair, each a scalar or ``n`` values, or a ``(2, n)`` array:
+- a list or 1-D array of ``n`` values ``t_i``: joint ``i`` in ``[-t_i, t_i]``;
+- a ``(lower, upper)`` tuple, each a scalar or ``n`` values, or a ``(2, n)`` array:
   joint ``i`` in ``[lower_i, upper_i]``.
 
-With ``n == 2`` a plain two-number sequence is read as per-joint symmetric limits; pass a
+With ``n == 2`` a tuple of two numbers is read as per-joint symmetric limits; pass a
 ``(2, n)`` array or :meth:`TorqueLimits.from_bounds` for a scalar ``(lower, upper)`` pair.
 
 Everything downstream works with :class:`TorqueLimits` (arrays ``lo`` and ``hi``). Its
@@ -171,7 +171,7 @@ def torque_limits(limits: Any, n: int) -> TorqueLimits:
             raise TorqueLimitError(f"torque limits are for {limits.n} joints, need {n}")
         return limits
     if (
-        isinstance(limits, (tuple, list))
+        isinstance(limits, tuple)
         and len(limits) == 2
         and (n != 2 or any(np.ndim(x) > 0 for x in limits))
     ):

@@ -1,12 +1,14 @@
 """Back-end ``"qpoases"``: qpOASES through ``casadi.conic`` (dense active set).
 
-The conic interface is built for one sparsity pattern; :func:`solve` builds it per call
-(a one-shot solve). qpOASES warm-starts across calls of one solver object.
+The conic interface is built for one (dense) sparsity pattern and cached per problem size,
+so qpOASES prints its banner once per size rather than on every call. No warm start here
+(each call is a one-shot solve).
 """
 
 from __future__ import annotations
 
 import time
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -16,6 +18,16 @@ from rppm_opt.problems.solvers.base import BackendResult, QPProblem
 __all__ = ["solve"]
 
 _OPTIONS = {"printLevel": "none", "error_on_fail": False, "terminationTolerance": 1e-12}
+
+
+@lru_cache(maxsize=16)
+def _conic(nx: int, nc: int) -> ca.Function:
+    return ca.conic(
+        "rppm_qpoases",
+        "qpoases",
+        {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nc, nx)},
+        dict(_OPTIONS),
+    )
 
 
 def solve(problem: QPProblem) -> BackendResult:
@@ -28,12 +40,7 @@ def solve(problem: QPProblem) -> BackendResult:
     lbx = np.full(nx, -np.inf) if problem.lb is None else problem.lb
     ubx = np.full(nx, np.inf) if problem.ub is None else problem.ub
     t0 = time.perf_counter()
-    solver = ca.conic(
-        "rppm_qpoases",
-        "qpoases",
-        {"h": ca.DM(H).sparsity(), "a": ca.DM(C).sparsity()},
-        dict(_OPTIONS),
-    )
+    solver = _conic(nx, C.shape[0])
     res = solver(h=H, g=problem.q, a=C, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
     stats = solver.stats()
     elapsed = time.perf_counter() - t0
