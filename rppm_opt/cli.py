@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
 import numpy as np
 import typer
 from rich.console import Console
@@ -13,10 +18,10 @@ app = typer.Typer(
     help="Force capability, optimal torque distribution and control of the RPPM.",
     no_args_is_help=True,
     add_completion=False,
+    pretty_exceptions_enable=False,
 )
-console = Console()
-
-THESIS_POSE = ro.Pose(0.25, 0.18, -np.pi / 12)
+# a pipe or a CI log gets wide tables rather than rich's 80-column default
+console = Console(width=None if sys.stdout.isatty() else 130)
 
 
 def _table(title: str, columns: list[str], rows, fmt: str = "{:.4f}") -> Table:
@@ -28,21 +33,53 @@ def _table(title: str, columns: list[str], rows, fmt: str = "{:.4f}") -> Table:
     return t
 
 
+def _fail(exc: Exception) -> typer.Exit:
+    console.print(f"[bold red]error:[/] {exc}")
+    return typer.Exit(code=2)
+
+
+# ---------------------------------------------------------------- shared options
+Preset = Annotated[str | None, typer.Option(help="a named layout, e.g. 8bar-a (see `presets`)")]
+Mechanism = Annotated[str, typer.Option(help="5bar, 6bar or 8bar")]
+Actuated = Annotated[str, typer.Option(help="actuated joints, comma separated")]
+Modes = Annotated[str | None, typer.Option(help="working mode per branch, e.g. -1,-1,-1")]
+X = Annotated[float, typer.Option(help="platform centre x (m)")]
+Y = Annotated[float, typer.Option(help="platform centre y (m)")]
+Phi = Annotated[float, typer.Option(help="platform orientation (rad)")]
+TauMax = Annotated[
+    str, typer.Option(help="torque limit (N m): one value, or one per actuated joint")
+]
+AsJson = Annotated[bool, typer.Option("--json", help="print JSON for scripts")]
+
+
+def _robot(preset, mechanism, actuated, modes) -> ro.RPPM:
+    modes_t = None if modes is None else tuple(int(m) for m in modes.split(","))
+    if preset is not None:
+        return ro.RPPM.preset(preset, modes=modes_t)
+    return ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")), modes=modes_t)
+
+
+def _limits(text: str):
+    vals = [float(v) for v in text.split(",")]
+    return vals[0] if len(vals) == 1 else np.array(vals)
+
+
+# ---------------------------------------------------------------- reports
 def print_model_report(robot: ro.RPPM, pose: ro.Pose) -> None:
     """Joint angles, wrists, the wrench matrix and its conditioning, and the FDS at ``pose``."""
     console.rule(f"[bold]{robot!r} at {pose}")
     q = robot.ik(pose)
     rows = []
-    for j in robot.branches:
-        w = robot.wrists(pose)[robot.branches.index(j)]
+    wrists = robot.wrists(pose)
+    for k, j in enumerate(robot.branches):
         rows.append(
             (
                 f"branch {j}",
                 q[f"s{j}"],
                 q[f"e{j}"],
-                q.get(f"w{j}", float("nan")),
-                float(w[0]),
-                float(w[1]),
+                q.get(f"w{j}", "-"),
+                float(wrists[k, 0]),
+                float(wrists[k, 1]),
             )
         )
     console.print(
@@ -66,26 +103,259 @@ def print_model_report(robot: ro.RPPM, pose: ro.Pose) -> None:
         f"conditioning: inverse condition number {cond.inverse_condition:.4f}, "
         f"smallest branch |sin t2| {cond.branch_sine:.4f}"
     )
-    minimal = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"), modes=robot.modes)
-    sensed = {k: q[k] for k in minimal.actuated}
-    sols = minimal.fk(sensed)
+    if robot.mechanism == "8bar":
+        minimal = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"), modes=robot.modes)
+        sols = minimal.fk({k: q[k] for k in minimal.actuated})
+        rows = [
+            (i + 1, p.x, p.y, p.phi, "<- this pose" if p.distance(pose) < 1e-9 else "")
+            for i, p in enumerate(sols)
+        ]
+        console.print(
+            _table(
+                f"Forward solutions sensing only s1, s2, s3 ({len(sols)} real)",
+                ["#", "x (m)", "y (m)", "phi (rad)", ""],
+                rows,
+            )
+        )
+
+
+def print_chapter5_table() -> list:
+    """The thesis's Tables 5.1 and 5.2 beside rppm_opt's values."""
+    from rppm_opt.thesis import chapter5_rows
+
+    rows = chapter5_rows()
+    table = Table(
+        title="Thesis Tables 5.1-5.2 at x = 0.25, y = 0.18, phi = -pi/12, tau_max = 4.2 N m",
+        title_justify="left",
+    )
+    for c in ("quantity", "method", "thesis", "rppm_opt", "diff", "what rppm_opt reports"):
+        table.add_column(c, justify="left" if c in ("method", "what rppm_opt reports") else "right")
+    for r in rows:
+        diff = "" if r.thesis is None else f"{100 * r.relative_difference:+.2f} %"
+        table.add_row(
+            r.quantity,
+            r.method,
+            "" if r.thesis is None else f"{r.thesis:g}",
+            f"{r.value:.3f}",
+            diff,
+            r.note,
+        )
+    console.print(table)
+    console.print(
+        "The thesis's moment figures sit between the pure-moment capacity and the largest "
+        "|mz| of each method's capability set: they were read off a sampled moment shading "
+        "over the force polygon, not at fx = fy = 0."
+    )
+    return rows
+
+
+def write_chapter5_figures(out: Path) -> list[Path]:
+    """Force polygons with moment shading and torques vs load angle (thesis Figs 5.1-5.7)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from rppm_opt.plotting import plot_force_polygons, plot_torques_vs_angle
+    from rppm_opt.thesis import THESIS_POSE, THESIS_TAU_MAX, chapter5_robots
+
+    out.mkdir(parents=True, exist_ok=True)
+    nonred, full = chapter5_robots()
+    fig = plot_force_polygons(
+        full,
+        THESIS_POSE,
+        THESIS_TAU_MAX,
+        methods=("nonredundant", "pinv", "pnorm_bfgs", "minmax"),
+        nonredundant=nonred,
+    )
+    paths = [out / "force_polygons.png"]
+    fig.savefig(paths[-1], dpi=110)
+    a3, a6 = nonred.wrench_matrix(THESIS_POSE), full.wrench_matrix(THESIS_POSE)
+    fig = plot_torques_vs_angle(
+        [
+            ("nonredundant", a3, nonred.actuated),
+            ("pinv", a6, full.actuated),
+            ("pnorm_bfgs", a6, full.actuated),
+            ("minmax", a6, full.actuated),
+        ],
+        THESIS_TAU_MAX,
+        title="Joint torques at capacity vs load angle (mz = 0)",
+    )
+    paths.append(out / "torques_vs_angle.png")
+    fig.savefig(paths[-1], dpi=110)
+    return paths
+
+
+# ---------------------------------------------------------------- commands
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="folder for the figures")] = Path("out/demo"),
+) -> None:
+    """The main job: the thesis machine at the thesis pose, Chapter 5 reproduced."""
+    from rppm_opt.thesis import THESIS_POSE
+
+    print_model_report(ro.RPPM.thesis(), THESIS_POSE)
+    print_chapter5_table()
+    with console.status("drawing the Chapter 5 figures"):
+        paths = write_chapter5_figures(out)
+    for p in paths:
+        console.print(f"wrote {p}")
+
+
+@app.command()
+def presets() -> None:
+    """List the named actuation layouts."""
     rows = [
-        (i + 1, p.x, p.y, p.phi, "<- this pose" if p.distance(pose) < 1e-9 else "")
-        for i, p in enumerate(sols)
+        (
+            name,
+            p.mechanism,
+            " ".join(p.actuated),
+            len(p.actuated) - (2 if p.mechanism == "5bar" else 3),
+            p.description,
+        )
+        for name, p in ro.PRESETS.items()
+    ]
+    console.print(_table("Presets", ["name", "mechanism", "actuated", "DOR", ""], rows))
+
+
+@app.command()
+def capability(
+    preset: Preset = None,
+    mechanism: Mechanism = "8bar",
+    actuated: Actuated = "s1,s2,s3,e1,e2,e3",
+    modes: Modes = None,
+    x: X = 0.25,
+    y: Y = 0.18,
+    phi: Phi = -np.pi / 12,
+    tau_max: TauMax = "4.2",
+    as_json: AsJson = False,
+) -> None:
+    """Exact force capability of any layout at any pose: capacities, moments, polygon."""
+    from rppm_opt.problems.capability import wrench_zonotope
+
+    try:
+        robot = _robot(preset, mechanism, actuated, modes)
+        pose = ro.Pose(x, y, phi)
+        a = robot.wrench_matrix(pose)
+        z = wrench_zonotope(a, _limits(tau_max))
+        poly = z.slice(0.0)
+    except ro.RPPMError as exc:
+        raise _fail(exc) from None
+    names = robot.actuated
+    result = {
+        "robot": repr(robot),
+        "pose": pose._asdict(),
+        "fx_capacity_n": [
+            z.capacity((1, 0, 0)[: a.shape[0]]),
+            z.capacity((-1, 0, 0)[: a.shape[0]]),
+        ],
+        "fy_capacity_n": [
+            z.capacity((0, 1, 0)[: a.shape[0]]),
+            z.capacity((0, -1, 0)[: a.shape[0]]),
+        ],
+        "polygon_vertices_n": poly.vertices.tolist(),
+        "polygon_edge_joints_at_limit": [[names[i] for i in e] for e in poly.edge_joints_at_limit],
+        "worst_case_force_n": float(np.min(poly.edge_offsets)),
+    }
+    if a.shape[0] == 3:
+        result["pure_moment_nm"] = list(z.moment_capacity())
+        result["max_moment_nm"] = list(z.max_moment())
+    if as_json:
+        print(json.dumps(result, indent=2))
+        return
+    console.rule(f"[bold]{robot!r} at {pose}")
+    rows = [
+        ("+fx / -fx (N)", *result["fx_capacity_n"]),
+        ("+fy / -fy (N)", *result["fy_capacity_n"]),
+    ]
+    if a.shape[0] == 3:
+        rows += [
+            ("pure moment ccw / cw (N m)", *result["pure_moment_nm"]),
+            ("largest |mz| in the set ccw / cw (N m)", *result["max_moment_nm"]),
+        ]
+    console.print(_table("Exact capability", ["", "+", "-"], rows, fmt="{:.3f}"))
+    console.print(
+        f"worst-case force over all directions (mz = 0): {result['worst_case_force_n']:.3f} N"
+    )
+    rows = [
+        (i + 1, float(v[0]), float(v[1]), " ".join(j))
+        for i, (v, j) in enumerate(
+            zip(poly.vertices, result["polygon_edge_joints_at_limit"], strict=True)
+        )
     ]
     console.print(
         _table(
-            f"Forward solutions of the 8-bar sensing only s1 s2 s3 ({len(sols)} real)",
-            ["#", "x (m)", "y (m)", "phi (rad)", ""],
+            "Force polygon at mz = 0 (vertex, then the joints at a limit on "
+            "the edge to the next vertex)",
+            ["#", "fx (N)", "fy (N)", "at limit"],
             rows,
+            fmt="{:.3f}",
         )
     )
 
 
 @app.command()
-def demo() -> None:
-    """The main job: the thesis machine at the thesis pose."""
-    print_model_report(ro.RPPM.thesis(), THESIS_POSE)
+def distribute(
+    fx: Annotated[float, typer.Option(help="required force x (N)")] = 20.0,
+    fy: Annotated[float, typer.Option(help="required force y (N)")] = 0.0,
+    mz: Annotated[float, typer.Option(help="required moment (N m)")] = 0.0,
+    method: Annotated[str | None, typer.Option(help="one method; all of them when omitted")] = None,
+    preset: Preset = None,
+    mechanism: Mechanism = "8bar",
+    actuated: Actuated = "s1,s2,s3,e1,e2,e3",
+    modes: Modes = None,
+    x: X = 0.25,
+    y: Y = 0.18,
+    phi: Phi = -np.pi / 12,
+    tau_max: TauMax = "4.2",
+    as_json: AsJson = False,
+) -> None:
+    """Joint torques for a required platform wrench, by every distribution method."""
+    from rppm_opt.problems.distribution import METHODS
+    from rppm_opt.problems.distribution import distribute as solve
+
+    try:
+        robot = _robot(preset, mechanism, actuated, modes)
+        pose = ro.Pose(x, y, phi)
+        a = robot.wrench_matrix(pose)
+        wrench = np.array([fx, fy, mz][: a.shape[0]])
+        methods = (
+            [method]
+            if method
+            else [m for m in METHODS if m != "nonredundant" or a.shape[0] == a.shape[1]]
+        )
+        results = {m: solve(a, wrench, _limits(tau_max), method=m) for m in methods}
+    except (ro.RPPMError, ValueError) as exc:
+        raise _fail(exc) from None
+    if as_json:
+        print(
+            json.dumps(
+                {
+                    m: {
+                        "tau": r.tau.tolist(),
+                        "max_ratio": r.max_ratio,
+                        "status": r.status.value,
+                        "scale": r.scale,
+                        "joints_at_limit": [robot.actuated[i] for i in r.joints_at_limit],
+                        "solve_time_s": r.solve_time,
+                        "backend": r.backend,
+                    }
+                    for m, r in results.items()
+                },
+                indent=2,
+            )
+        )
+        return
+    console.rule(f"[bold]{robot!r} at {pose}, wrench {wrench.tolist()}")
+    rows = [
+        (name, *(float(r.tau[i]) for r in results.values()))
+        for i, name in enumerate(robot.actuated)
+    ]
+    rows += [
+        ("max |tau|/limit", *(r.max_ratio for r in results.values())),
+        ("status", *(r.status.value for r in results.values())),
+        ("reachable fraction", *(r.scale for r in results.values())),
+        ("solve time (us)", *(f"{1e6 * r.solve_time:.0f}" for r in results.values())),
+    ]
+    console.print(_table("Joint torques (N m)", ["", *results], rows))
 
 
 @app.command()

@@ -104,6 +104,10 @@ def _pose_array(pose) -> np.ndarray:
     return arr
 
 
+def _fmt_pose(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{v:.6g}" for v in p) + ")"
+
+
 class RPPM:
     """The Reconfigurable Planar Parallel Manipulator in one mechanism and actuation layout.
 
@@ -317,15 +321,13 @@ class RPPM:
                     f"branch {j} wrist is {inner - dist:.4g} m inside its inner "
                     f"reach radius {inner:.4g} m"
                 )
-        raise UnreachablePoseError(
-            f"pose {tuple(np.round(pose, 6))} unreachable: " + "; ".join(msgs)
-        )
+        raise UnreachablePoseError(f"pose {_fmt_pose(pose)} unreachable: " + "; ".join(msgs))
 
     def _check_singular(self, pose: np.ndarray, rel_arms: np.ndarray) -> None:
         for q, k in zip(self.actuated, self._columns, strict=True):
             if abs(rel_arms[k]) < self.singular_tol:
                 raise SingularPoseError(
-                    f"joint {q} is singular at pose {tuple(np.round(pose, 6))}: its "
+                    f"joint {q} is singular at pose {_fmt_pose(pose)}: its "
                     f"associated-reciprocal moment arm is {rel_arms[k]:.3g} of its link "
                     "length, so its weight is unbounded (branch stretched or folded)"
                 )

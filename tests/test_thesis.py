@@ -1,0 +1,101 @@
+"""Thesis Tables 5.1-5.2 and the section 5.5.3 example, reproduced at the thesis pose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rppm_opt.problems.capability import capacity, capacity_lp, max_moment, moment_capacity
+from rppm_opt.problems.distribution import distribute
+from rppm_opt.thesis import (
+    THESIS_POSE,
+    THESIS_TABLE,
+    THESIS_TAU_MAX,
+    chapter5_robots,
+    chapter5_rows,
+    method_capacity,
+    pinv_max_moment,
+)
+
+
+@pytest.fixture(scope="module")
+def matrices():
+    nonred, full = chapter5_robots()
+    return nonred.wrench_matrix(THESIS_POSE), full.wrench_matrix(THESIS_POSE)
+
+
+@pytest.mark.parametrize(("quantity", "direction"), [("fx", (1, 0, 0)), ("fy", (0, 1, 0))])
+@pytest.mark.parametrize("method", ["nonredundant", "pinv"])
+def test_scaling_capacities_match_the_thesis(matrices, quantity, direction, method):
+    """Non-redundant and pseudo-inverse fx, fy capacities are within 0.3 % of Table 5.1/5.2."""
+    a = matrices[0] if method == "nonredundant" else matrices[1]
+    value = method_capacity(a, THESIS_TAU_MAX, direction, method)
+    assert value == pytest.approx(THESIS_TABLE[(quantity, method)], rel=3e-3)
+
+
+def test_nonredundant_capacity_is_the_exact_one(matrices):
+    """For the square layout the scaling-factor capacity is exact (equals the LP optimum)."""
+    a3 = matrices[0]
+    for d in np.eye(3):
+        s = method_capacity(a3, THESIS_TAU_MAX, d, "nonredundant")
+        assert s == pytest.approx(capacity_lp(a3, THESIS_TAU_MAX, d), rel=1e-9)
+
+
+@pytest.mark.parametrize(("quantity", "direction"), [("fx", (1, 0, 0)), ("fy", (0, 1, 0))])
+def test_minmax_at_or_above_bfgs(matrices, quantity, direction):
+    """Exact min-max capacity >= the thesis's BFGS figure and >= our BFGS reference."""
+    a6 = matrices[1]
+    exact = capacity(a6, THESIS_TAU_MAX, direction)
+    bfgs = method_capacity(a6, THESIS_TAU_MAX, direction, "pnorm_bfgs")
+    assert exact >= THESIS_TABLE[(quantity, "pnorm_bfgs")]
+    assert exact >= bfgs
+    # the BFGS reference lands near the thesis's figure (its tolerances make it approximate)
+    assert bfgs == pytest.approx(THESIS_TABLE[(quantity, "pnorm_bfgs")], rel=5e-3)
+    assert exact == pytest.approx(capacity_lp(a6, THESIS_TAU_MAX, direction), rel=1e-9)
+
+
+def test_worked_example_section_5_5_3(matrices):
+    """Unit fx: min-max value < 0.05504 and the tight p = 100 BFGS reproduces the thesis vector."""
+    a6 = matrices[1]
+    exact = distribute(a6, [1.0, 0.0, 0.0], THESIS_TAU_MAX, method="minmax")
+    assert np.abs(exact.tau).max() < 0.05504
+    tight = distribute(
+        a6,
+        [1.0, 0.0, 0.0],
+        THESIS_TAU_MAX,
+        method="pnorm_bfgs",
+        p=100,
+        perturbation=1e-6,
+        gradient_tol=1e-8,
+    )
+    thesis_tight = [-0.05504, -0.04563, 0.05403, 0.00514, -0.05500, 0.05431]
+    np.testing.assert_allclose(tight.tau, thesis_tight, atol=3e-5)
+    loose = distribute(a6, [1.0, 0.0, 0.0], THESIS_TAU_MAX, method="pnorm_bfgs")
+    thesis_loose = [-0.05528, -0.04490, 0.05213, 0.00771, -0.05517, 0.05397]
+    np.testing.assert_allclose(loose.tau, thesis_loose, atol=2.5e-3)
+    assert np.abs(loose.tau).max() == pytest.approx(0.05528, abs=1e-4)
+
+
+def test_thesis_moments_lie_between_the_two_exact_quantities(matrices):
+    """Each thesis moment figure sits between the pure-moment capacity and the largest |mz|."""
+    a3, a6 = matrices
+    t = THESIS_TAU_MAX
+    bounds = {
+        "nonredundant": (min(moment_capacity(a3, t)), min(max_moment(a3, t))),
+        "pinv": (method_capacity(a6, t, (0, 0, 1), "pinv"), pinv_max_moment(a6, t)),
+        "pnorm_bfgs": (method_capacity(a6, t, (0, 0, 1), "pnorm_bfgs"), min(max_moment(a6, t))),
+    }
+    for method, (lo, hi) in bounds.items():
+        assert lo < THESIS_TABLE[("mz", method)] < hi, method
+    # the largest |mz| is the closed form sum_i |A[2, i]| tau_max for symmetric limits
+    assert min(max_moment(a6, t)) == pytest.approx(t * np.abs(a6[2]).sum(), rel=1e-12)
+
+
+def test_side_by_side_rows_cover_the_tables():
+    """The demo's table has every thesis figure once per quantity and method."""
+    rows = chapter5_rows()
+    seen = {(r.quantity, r.method) for r in rows if r.thesis is not None}
+    assert seen == set(THESIS_TABLE)
+    for r in rows:
+        if r.thesis is not None and r.quantity != "mz":
+            assert abs(r.relative_difference) < 5e-3
