@@ -319,7 +319,7 @@ class DistributionSolver:
             self._l[:m] = w
             self._u[:m] = w
             self._osqp.update(Ax=self._Cdata, l=self._l, u=self._u)
-            res = self._osqp.solve()
+            res = self._osqp.solve(raise_error=False)
             x = res.x
             found = res.info.status_val in (1, 2) and x is not None and np.isfinite(x).all()
             iterations = int(res.info.iter)

@@ -1,0 +1,70 @@
+"""The per-cycle solver: warm starts give the cold answers along smooth sequences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rppm_opt.errors import ShapeError
+from rppm_opt.problems import DistributionSolver, Status, distribute
+
+
+def _path(m: int, n: int, steps: int, seed: int = 3):
+    rng = np.random.default_rng(seed)
+    A0, A1, A2 = rng.normal(size=(3, m, n))
+    t = np.linspace(0.0, 1.0, steps)
+    As = [A0 + 0.3 * np.sin(2 * np.pi * s) * A1 + 0.2 * np.cos(3 * s) * A2 for s in t]
+    ws = [np.r_[np.cos(4 * s), np.sin(4 * s), 0.1][:m] * 0.8 for s in t]
+    return As, ws
+
+
+@pytest.mark.parametrize(
+    ("method", "backend", "m"),
+    [
+        ("minmax", "zonotope", 3),
+        ("minmax", "zonotope", 2),
+        ("minmax", "daqp", 3),
+        ("minmax", "osqp", 3),
+        ("qp", "daqp", 3),
+        ("qp", "osqp", 3),
+    ],
+)
+def test_warm_equals_cold(method, backend, m):
+    """Along a smooth sequence every warm-started solve equals a cold distribute() call."""
+    As, ws = _path(m, 6, 300)
+    solver = DistributionSolver(6, 2.0, method, backend, n_rows=m)
+    for A, w in zip(As, ws, strict=True):
+        warm = solver.solve(A, w)
+        cold = distribute(A, w, 2.0, method)
+        assert warm.status is cold.status
+        assert warm.max_ratio == pytest.approx(cold.max_ratio, rel=1e-7)
+        np.testing.assert_allclose(A @ warm.tau, warm.scale * w, rtol=1e-9, atol=1e-12)
+        if method == "qp" or backend == "zonotope":
+            np.testing.assert_allclose(warm.tau, cold.tau, atol=1e-6)
+
+
+def test_warm_facet_check_carries_most_cycles():
+    """The zonotope warm start answers nearly every cycle of a smooth path without a full solve."""
+    As, ws = _path(3, 6, 500)
+    solver = DistributionSolver(6, 2.0)
+    for A, w in zip(As, ws, strict=True):
+        solver.solve(A, w)
+    assert solver.warm_hits + solver.cold_solves == 500
+    assert solver.cold_solves < 25
+
+
+def test_warm_out_of_reach_matches_distribute():
+    """Beyond capacity the warm path reports the same INFEASIBLE scale as distribute()."""
+    As, ws = _path(3, 6, 50)
+    solver = DistributionSolver(6, 0.05)
+    for A, w in zip(As, ws, strict=True):
+        warm, cold = solver.solve(A, w), distribute(A, w, 0.05)
+        assert warm.status is cold.status is Status.INFEASIBLE
+        assert warm.scale == pytest.approx(cold.scale, rel=1e-9)
+
+
+def test_wrong_shape_raises():
+    """A matrix of another layout is a ShapeError, not a silent wrong answer."""
+    solver = DistributionSolver(6, 2.0)
+    with pytest.raises(ShapeError):
+        solver.solve(np.ones((3, 5)), np.ones(3))
