@@ -1,0 +1,102 @@
+"""Batched wrench zonotopes and the chunk runner against the single-pose functions and LPs."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from rppm_opt.errors import RankDeficientError
+from rppm_opt.problems.capability import (
+    capacity,
+    force_polygon,
+    max_moment,
+    moment_capacity,
+    polygon_lp,
+    wrench_zonotope,
+)
+from rppm_opt.problems.sweep import (
+    batch_capability,
+    batch_capacity,
+    batch_inverse_condition,
+    map_chunks,
+    zonotope_batch,
+)
+
+DIRS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.3, -0.8, 0.05]])
+
+
+def _stack(n_cols: int, count: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).normal(size=(count, 3, n_cols))
+
+
+@pytest.mark.parametrize("n_cols", [3, 4, 6])
+@pytest.mark.parametrize(
+    "limits", [4.2, (np.array([-1.0, -2.0, -0.5, -3.0, -1.0, -2.0]), 1.5)], ids=["sym", "asym"]
+)
+def test_batch_equals_single_pose_functions(n_cols, limits):
+    """Every batched value equals capacity/force_polygon/moment functions pose by pose."""
+    if isinstance(limits, tuple):
+        limits = (limits[0][:n_cols], limits[1])
+    A = _stack(n_cols, 40, seed=n_cols)
+    bc = batch_capability(A, limits, DIRS)
+    assert not bc.degenerate.any()
+    for i in range(len(A)):
+        for k, d in enumerate(DIRS):
+            np.testing.assert_allclose(bc.capacity[i, k], capacity(A[i], limits, d), rtol=1e-12)
+        poly = force_polygon(A[i], limits, 0.0)
+        np.testing.assert_allclose(bc.worst_force[i], poly.edge_offsets.min(), rtol=1e-12)
+        mc, mm = moment_capacity(A[i], limits), max_moment(A[i], limits)
+        np.testing.assert_allclose(
+            [bc.moment_ccw[i], bc.moment_cw[i], bc.max_moment_ccw[i], bc.max_moment_cw[i]],
+            [mc.positive, mc.negative, mm.positive, mm.negative],
+            rtol=1e-12,
+        )
+
+
+def test_worst_force_matches_lp_polygon_minimum():
+    """The worst-case force is the minimum radius of an LP-sampled force polygon."""
+    A = _stack(6, 2, seed=7)
+    bc = batch_capability(A, 4.2, DIRS)
+    for i in range(len(A)):
+        lp = polygon_lp(A[i], 4.2, n=720)
+        assert lp.radii.min() >= bc.worst_force[i] * (1 - 1e-8)
+        np.testing.assert_allclose(lp.radii.min(), bc.worst_force[i], rtol=1e-4)
+
+
+def test_degenerate_matrices_marked_not_raised():
+    """Flat or non-finite matrices are flagged (where wrench_zonotope raises), others kept."""
+    A = _stack(4, 6, seed=3)
+    A[1] = np.outer([1.0, 2.0, 3.0], [1.0, -1.0, 0.5, 2.0])  # rank 1
+    A[2, :, 1:] = A[2, :, :1] * np.array([2.0, -1.0, 3.0])  # all columns parallel
+    A[3, 0, 0] = np.nan
+    A[4, 2, :] = 0.0  # no moment row: rank 2
+    Z = zonotope_batch(A, 4.2)
+    assert Z.ok.tolist() == [True, False, False, False, False, True]
+    for i in (1, 2, 4):
+        with pytest.raises(RankDeficientError):
+            wrench_zonotope(A[i], 4.2)
+    cap = batch_capacity(Z, DIRS)
+    assert np.isnan(cap[~Z.ok]).all() and np.isfinite(cap[Z.ok]).all()
+    np.testing.assert_allclose(cap[5, 0], capacity(A[5], 4.2, DIRS[0]), rtol=1e-12)
+
+
+def test_inverse_condition_is_reciprocal_condition_number():
+    """batch_inverse_condition equals 1 / numpy's 2-norm condition number of the scaled A."""
+    A = _stack(6, 10, seed=11)
+    scale = 0.1155
+    ic = batch_inverse_condition(A, scale)
+    for i in range(len(A)):
+        B = A[i].copy()
+        B[2] /= scale
+        np.testing.assert_allclose(ic[i], 1.0 / np.linalg.cond(B @ B.T) ** 0.5, rtol=1e-9)
+
+
+def test_map_chunks_executor_matches_local_order():
+    """Results come back in chunk order with an executor, as the local loop gives them."""
+    chunks = [np.arange(k, k + 5) for k in range(0, 50, 5)]
+    local = map_chunks(np.sum, chunks, progress=False)
+    with ThreadPoolExecutor(2) as pool:
+        spread = map_chunks(np.sum, chunks, executor=pool, progress=False)
+    assert local == spread == [int(c.sum()) for c in chunks]
