@@ -58,7 +58,9 @@ def run(
     """Measure the per-cycle solvers, the BFGS reference and the polygons, side by side.
 
     Args:
-        As: Wrench matrices along a path (default: :func:`synthetic_path`).
+        As: Wrench matrices along a path (default: the 8-bar with all six joints on a
+            smooth pose loop, ``benchmarks/paths.py``; :func:`synthetic_path` is a
+            robot-free stand-in).
         wrenches: One wrench per matrix.
         limits: Torque limits.
         bfgs_samples: Path samples the (slow) BFGS reference is timed on.
@@ -68,7 +70,9 @@ def run(
         Flat dict of timings (``*_us``, ``*_ms``), torque ratios and speed-ups.
     """
     if As is None:
-        As, wrenches = synthetic_path()
+        from paths import thesis_path  # benchmarks/paths.py: the 8-bar on a pose loop
+
+        _, As, wrenches = thesis_path()
     As, wrenches = list(As), list(wrenches)
     n = As[0].shape[1]
     out: dict = {"cycles": len(As), "joints": n}
