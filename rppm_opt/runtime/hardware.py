@@ -77,7 +77,7 @@ class MotorBoard(ABC):
 
     @abstractmethod
     def latch(self) -> np.ndarray:
-        """Latch and return the encoder counts of every axis (int64, shape (axes,))."""
+        """Latch and return the encoder counts of every axis (shape (axes,); NaN = corrupt)."""
 
     @abstractmethod
     def command(self, volts: np.ndarray) -> None:
@@ -201,7 +201,8 @@ class Machine:
         self.stop_errors: list[str] = []
         n = len(self.joints)
         self._volts = [np.zeros(b.axes) for b in self.boards]
-        self._counts = np.zeros(n, dtype=np.int64)
+        # float: exact for counts below 2**53, and a driver can flag a corrupt read as NaN
+        self._counts = np.zeros(n)
         self._home = np.zeros(n, dtype=bool)
         self._last_volts = np.zeros(n)
 

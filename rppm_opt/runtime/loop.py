@@ -3,9 +3,10 @@
 Each cycle (thesis Chapter 3, generalised to every mechanism and layout):
 
 1. ``machine.read()``: latch encoders, sample load cells and safety inputs; check them;
-2. FDS: ``robot.fk_nearest(sensed, last_pose)``, the forward solution nearest the previous
-   pose; IDS at that pose gives every joint (passive and wrists too), checked against the
-   travel limits; the cells' platform-frame forces are rotated to global axes;
+2. FDS: the forward solution nearest the previous pose, the thesis's choice (Gauss-Newton
+   tracking, falling back to ``robot.fk_nearest``; :mod:`.fds`); IDS at that pose gives
+   every joint (passive and wrists too), checked against the travel limits; the cells'
+   platform-frame forces are rotated to global axes;
 3. the desired pose from the trajectory, desired joints by IDS (kept continuous with the
    sensed angles across +-pi), desired rates by finite difference;
 4. ``controller.compute(state, desired)``: torques and voltages;
@@ -32,7 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from rppm_opt.errors import RPPMError, SafetyTripError
+from rppm_opt.models import Pose
 from rppm_opt.runtime.control import Controller, ControlState, Desired
+from rppm_opt.runtime.fds import TrackingFDS
 from rppm_opt.runtime.log import RunLog, summarize
 from rppm_opt.runtime.motor import DCMotor
 from rppm_opt.runtime.safety import JointLimits, SafetyMonitor, wrap_angle
@@ -70,6 +73,7 @@ class Run:
     log_table: RunLog
     paths: dict[str, Path] = field(default_factory=dict)
     error: BaseException | None = None
+    machine: object = None
 
     @property
     def log(self):
@@ -138,15 +142,15 @@ class ControlLoop:
         self.cycles = round(self.duration / period) + 1
         self.log = RunLog(robot, self.cycles, tuple(controller.log_fields))
         self.planar = robot.mechanism != "5bar"
-        self._pose_cls = type(start_guess) if start_guess is not None else None
+        self.fds = TrackingFDS(robot)
+        self.joint_names = tuple(robot.joints)
 
     # -- helpers -----------------------------------------------------------------------
-    def _fds(self, q: np.ndarray, near):
-        sensed = dict(zip(self.robot.actuated, q.tolist(), strict=True))
+    def _fds(self, q: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         try:
-            return self.robot.fk_nearest(sensed, near)
+            return self.fds.solve(q, near)
         except RPPMError as exc:
-            raise SafetyTripError("fds_failure", f"no forward solution: {exc}") from exc
+            raise SafetyTripError("fds_failure", str(exc)) from exc
 
     def _desired_joints(self, pose) -> np.ndarray:
         try:
@@ -207,7 +211,7 @@ class ControlLoop:
             amplifiers_enabled_at_end=m.amplifiers_enabled,
             stop_path_errors=list(getattr(m, "stop_errors", [])),
         )
-        run = Run(summary, log, error=error)
+        run = Run(summary, log, error=error, machine=m)
         if self.out_dir is not None:
             run.paths = log.write(self.out_dir, summary)
         return run
@@ -217,10 +221,14 @@ class ControlLoop:
         r = self.machine.read()
         self.safety.check_reading(r)
         near = self.start_guess if self.start_guess is not None else self.trajectory.pose(0.0)
-        pose = self._fds(r.q, near)
+        sensed = dict(zip(self.robot.actuated, r.q.tolist(), strict=True))
+        try:  # the first pose: every solution, the one nearest the start guess
+            pose = self.robot.fk_nearest(sensed, near, tol=self.fds.fallback_tol)
+        except RPPMError as exc:
+            raise SafetyTripError("fds_failure", f"no pose at activation: {exc}") from exc
         self.trajectory = self.trajectory.starting_at(pose)
         self.t0 = r.t
-        self.last_pose = pose
+        self.last_pose = np.array([pose.x, pose.y, pose.phi])
         self.q_prev = r.q.copy()
         self.qdot = np.zeros_like(r.q)
         qd = self._desired_joints(self.trajectory.pose(0.0))
@@ -250,11 +258,12 @@ class ControlLoop:
             row[g["f_true"]] = r.truth["wrist_forces"].ravel()
         self.safety.check_reading(r)
 
-        pose = self._fds(r.q, self.last_pose)
-        self.last_pose = pose
-        phi = pose.phi if self.planar else 0.0
-        row[2:5] = (pose.x, pose.y, phi)
-        joints = self.robot.ik(pose)
+        p, joint_values = self._fds(r.q, self.last_pose)
+        self.last_pose = p
+        phi = p[2] if self.planar else 0.0
+        row[2:5] = (p[0], p[1], phi)
+        pose = Pose(p[0], p[1], phi)
+        joints = dict(zip(self.joint_names, joint_values.tolist(), strict=True))
         self.safety.check_joints(joints)
         self.qdot += self.alpha * ((r.q - self.q_prev) / self.period - self.qdot)
         self.q_prev[:] = r.q

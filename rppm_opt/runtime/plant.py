@@ -209,6 +209,7 @@ class Plant:
         self.data.qpos[self._plat_q] = pose
         self.current[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
+        self._rows = self._efc_rows()
         self._update_wrist_forces()
 
     @property
@@ -241,15 +242,19 @@ class Plant:
     def motor_torques(self) -> np.ndarray:
         return self.params.motor.output_torque(self.current)
 
-    def _update_wrist_forces(self) -> None:
+    def _efc_rows(self) -> np.ndarray:
+        """efc rows (x, y) of each wrist connect: equality rows come first, 3 per connect."""
         d = self.data
-        ne = d.nefc
-        types = d.efc_type[:ne]
-        ids = d.efc_id[:ne]
+        rows = np.zeros((len(self._eq_ids), 2), dtype=int)
+        eq_type = mujoco.mjtConstraint.mjCNSTR_EQUALITY
         for k, eq in enumerate(self._eq_ids):
-            rows = np.nonzero((types == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (ids == eq))[0]
-            # efc_force acts +on body1 (the branch tip) and -on body2 (the platform).
-            self._wrist_forces[k] = -d.efc_force[rows[:2]]
+            found = np.nonzero((d.efc_type[: d.nefc] == eq_type) & (d.efc_id[: d.nefc] == eq))[0]
+            rows[k] = found[:2]
+        return rows
+
+    def _update_wrist_forces(self) -> None:
+        # efc_force acts +on body1 (the branch tip) and -on body2 (the platform).
+        np.negative(self.data.efc_force[self._rows], out=self._wrist_forces)
 
     # -- time --------------------------------------------------------------------------
     def advance(self, duration: float) -> None:

@@ -5,9 +5,11 @@ The simulated parts implement the same abstract interfaces as the lab's boards
 err the way the real ones do (:class:`SensorParams`):
 
 - encoders: quantised to 274,432 counts per output revolution; the homing offset is off by a
-  seeded uniform error within +-1.25e-2 rad (the IR sensor's mounting error); gear backlash
-  as a play operator of width ``backlash_rad`` between the output and the motor-side
-  encoder (the encoder follows the output only once the play is taken up);
+  seeded uniform error within +-1.25e-2 rad (the IR sensor's mounting error); optional gear
+  backlash as a play operator of width ``backlash_rad`` between the output and the
+  motor-side encoder (off by default: the plant has no separate motor inertia, so the play
+  is a measurement effect only, and at 0.5 deg it makes 5-8 N wrist-force spikes at every
+  reversal of the 6-bar trajectory);
 - load cells: per-channel gain error, offset and Gaussian noise, the conditioner's +-8 V
   saturation and the 16-bit A/D's quantisation;
 - an optional external wrench on the platform, constant or a function of time;
@@ -56,7 +58,7 @@ class SensorParams:
     """
 
     homing_error_rad: float = 1.25e-2
-    backlash_rad: float = np.deg2rad(0.5)
+    backlash_rad: float = 0.0
     cell_noise_n: float = 0.05
     cell_offset_n: float = 0.2
     cell_gain_error: float = 0.01

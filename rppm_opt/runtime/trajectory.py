@@ -50,7 +50,7 @@ def _pose_cls():
 # branch reachable, every joint inside its travel and the layouts' wrench matrices well
 # conditioned (tests/runtime/test_trajectory.py checks this for every preset).
 START_POSES: dict[str, tuple[float, float, float]] = {
-    "8bar": (0.30, 0.20, 0.0),
+    "8bar": (0.28, 0.22, 0.2),
     "6bar": (0.30, 0.22, 0.0),
     "5bar": (0.30, 0.25, 0.0),
 }
