@@ -135,18 +135,22 @@ def _platform_residual(pose: np.ndarray, offsets, cons) -> np.ndarray:
     return np.concatenate([c.residual(pose[:2] + r @ offsets[c.branch]) for c in cons])
 
 
-def _refine(pose: np.ndarray, offsets, cons, iters: int = 8) -> np.ndarray:
-    """Gauss-Newton on every constraint (the least-squares pose for redundant sensing)."""
-    x = pose.astype(float).copy()
+def _gauss_newton(x0: np.ndarray, residual, iters: int = 8) -> np.ndarray:
+    """Gauss-Newton on every constraint (the least-squares solution for redundant sensing).
+
+    The Jacobian is a forward difference: the residual itself is exact, so its error only
+    slows convergence, never moves the root.
+    """
+    x = np.array(x0, dtype=float)
+    h = 1e-7
     for _ in range(iters):
-        r = _platform_residual(x, offsets, cons)
-        jac = np.empty((r.size, 3))
-        h = 1e-7
-        for k in range(3):
-            dx = np.zeros(3)
+        r = residual(x)
+        jac = np.empty((r.size, x.size))
+        for k in range(x.size):
+            dx = np.zeros(x.size)
             dx[k] = h
-            jac[:, k] = (_platform_residual(x + dx, offsets, cons) - r) / h
-        step, *_ = np.linalg.lstsq(jac, -r, rcond=None)
+            jac[:, k] = (residual(x + dx) - r) / h
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
         x += step
         if np.max(np.abs(step)) < 1e-14:
             break
@@ -234,20 +238,22 @@ def solve_platform(offsets, cons: list[BranchConstraint], tol: float) -> list[np
         raise ValueError(f"the sensed joints give {n_eq} equation(s) for a 3-DOF platform")
     redundant = 2 * len(points) + len(circles) > 3
     return _keep_consistent(
-        candidates,
-        lambda x: _platform_residual(x, offsets, cons),
-        lambda x: _refine(x, offsets, cons),
-        redundant,
-        tol,
+        candidates, lambda x: _platform_residual(x, offsets, cons), redundant, tol
     )
 
 
-def _keep_consistent(candidates, residual, refine, redundant: bool, tol: float):
+def _keep_consistent(candidates, residual, redundant: bool, tol: float):
+    """Polish each candidate on every constraint; keep the distinct ones within ``tol``.
+
+    With redundant sensing only the best-fitting solutions survive (those within ten
+    times the smallest residual): the others satisfy the minimal subset, not the rest.
+    """
     scored = []
-    for x in candidates:
-        x = refine(x)
-        x[-1] = np.arctan2(np.sin(x[-1]), np.cos(x[-1])) if x.size == 3 else x[-1]
-        err = float(np.max(np.abs(residual(x)))) if x is not None else np.inf
+    for x0 in candidates:
+        x = _gauss_newton(x0, residual)
+        if x.size == 3:
+            x[2] = np.arctan2(np.sin(x[2]), np.cos(x[2]))
+        err = float(np.max(np.abs(residual(x))))
         if err <= tol:
             scored.append((err, x))
     scored.sort(key=lambda t: t[0])
@@ -283,18 +289,5 @@ def solve_point(cons: list[BranchConstraint], tol: float) -> list[np.ndarray]:
     def residual(x):
         return np.concatenate([c.residual(x) for c in cons])
 
-    def refine(x):
-        x = np.array(x, float)
-        for _ in range(6):
-            r = residual(x)
-            jac = np.empty((r.size, 2))
-            for k in range(2):
-                dx = np.zeros(2)
-                dx[k] = 1e-7
-                jac[:, k] = (residual(x + dx) - r) / 1e-7
-            step, *_ = np.linalg.lstsq(jac, -r, rcond=None)
-            x = x + step
-        return x
-
     redundant = 2 * len(points) + len(circles) > 2
-    return _keep_consistent(candidates, residual, refine, redundant, tol)
+    return _keep_consistent(candidates, residual, redundant, tol)
