@@ -15,6 +15,7 @@ regularised QP of :mod:`rppm_opt.problems.distribution`, not its defaults:
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -65,7 +66,13 @@ def solve(name: str, problem: QPProblem, settings: dict[str, Any] | None = None)
     qp = qpsolvers.Problem(P, problem.q, G, problem.h, A, problem.b, problem.lb, problem.ub)
     t0 = time.perf_counter()
     try:
-        sol = qpsolvers.solve_problem(qp, solver=name, **opts)
+        with warnings.catch_warnings():
+            # qpsolvers calls OSQP's solve() without raise_error; failures are read from
+            # the solution's status here, so OSQP's notice about the default is noise
+            warnings.filterwarnings(
+                "ignore", "The default value of raise_error", PendingDeprecationWarning
+            )
+            sol = qpsolvers.solve_problem(qp, solver=name, **opts)
     except Exception as exc:  # a back-end failure is a status, reported by the caller
         return BackendResult(None, False, name, time.perf_counter() - t0, message=str(exc))
     elapsed = time.perf_counter() - t0
