@@ -9,7 +9,30 @@ wrench matrix (:mod:`rppm_opt.problems`) and runs the machine, simulated by defa
 
 from rppm_opt.errors import RPPMError
 from rppm_opt.models import PRESETS, RPPM, Geometry, Pose
+from rppm_opt.problems import (
+    DistributionSolver,
+    capacity,
+    distribute,
+    force_polygon,
+    max_moment,
+    moment_capacity,
+    wrench_zonotope,
+)
 
 __version__ = "0.1.0"
 
-__all__ = ["PRESETS", "RPPM", "Geometry", "Pose", "RPPMError", "__version__"]
+__all__ = [
+    "PRESETS",
+    "RPPM",
+    "DistributionSolver",
+    "Geometry",
+    "Pose",
+    "RPPMError",
+    "__version__",
+    "capacity",
+    "distribute",
+    "force_polygon",
+    "max_moment",
+    "moment_capacity",
+    "wrench_zonotope",
+]
