@@ -461,6 +461,35 @@ def sweep(
 
 
 @app.command()
+def run(
+    preset: Preset = "6bar",
+    controller: Annotated[str, typer.Option(help="pid (hybrid: issue 5)")] = "pid",
+    trajectory: Annotated[str, typer.Option(help="thesis or hold")] = "thesis",
+    duration: Annotated[float, typer.Option(help="run length (s)")] = 59.0,
+    seed: Annotated[int, typer.Option(help="seed of the simulated sensors")] = 0,
+    out: Annotated[Path, typer.Option(help="folder for log.parquet, summary.json, plots")] = Path(
+        "runs/latest"
+    ),
+    plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
+) -> None:
+    """Run a controller on the simulated machine; print the summary beside the thesis's."""
+    from rppm_opt.runtime.cli_run import run_command
+
+    summary = run_command(
+        preset=preset,
+        controller=controller,
+        trajectory=trajectory,
+        duration=duration,
+        seed=seed,
+        out=out,
+        plots=plots,
+        console=console,
+    )
+    if summary["stop_reason"] != "completed":
+        raise typer.Exit(code=1)
+
+
+@app.command()
 def version() -> None:
     """Print the version."""
     console.print(ro.__version__)

@@ -25,6 +25,7 @@ cannot raise); the log is then summarised and, with ``out_dir``, written.
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -172,6 +173,9 @@ class ControlLoop:
         """Activate, run every cycle, stop; returns the :class:`Run` whatever happened."""
         m, log, period = self.machine, self.log, self.period
         reason, detail, error = "completed", "", None
+        gc_enabled = gc.isenabled()
+        gc.collect()
+        gc.disable()  # no collector pauses inside the cycles; reference counting frees all
         try:
             m.configure()
             m.activate()
@@ -195,6 +199,8 @@ class ControlLoop:
         except Exception as exc:  # the stop path is taken on every exception
             m.stop()
             reason, detail, error = "exception", f"{type(exc).__name__}: {exc}", exc
+        if gc_enabled:
+            gc.enable()
         if m.amplifiers_enabled:  # belt and braces: never leave the amplifiers on
             m.stop()
         if progress is not None:

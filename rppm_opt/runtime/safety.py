@@ -12,8 +12,9 @@ names the cause). Checks, in cycle order:
 
 Travel (reference.md section 6): the shoulder's IR home sensor blocks ~0.62 rad of link-1
 travel, here centred on the direction pointing out of the base triangle; the elbow loses
-~0.62 rad centred on the folded posture (link 2 back over link 1); the wrist loses ~2 rad
-(load-cell cable) centred where link 2 would swing under the platform.
+~0.62 rad centred on the folded posture (link 2 back over link 1); the wrist keeps 245 deg
+(loses ~2 rad to the load-cell cable) centred where link 2 would swing under the platform.
+These are the intervals of :class:`rppm_opt.studies.JointLimits` (a test checks that).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ class JointLimits:
         robot,
         shoulder_blocked: float = 0.62,
         elbow_blocked: float = 0.62,
-        wrist_blocked: float = 2.0,
+        wrist_blocked: float = 2 * np.pi - np.deg2rad(245.0),
     ) -> JointLimits:
         """The lab machine's travel for the joints of ``robot``'s present branches."""
         g = robot.geometry

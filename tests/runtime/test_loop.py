@@ -93,3 +93,17 @@ def test_runs_are_deterministic_under_a_seed():
     cols = [k for k in a.columns if k != "compute_us"]
     pd.testing.assert_frame_equal(a[cols], b[cols])
     assert not np.allclose(a["cell_w1_a"], c["cell_w1_a"])
+
+
+@pytest.mark.slow
+def test_thesis_pid_experiment_full_run():
+    """The thesis PID run (6-bar e1 s2 e2, 59 s): joint error no worse than the thesis's."""
+    run = simulate(ro.RPPM.preset("6bar"), duration=59.0, seed=0)
+    s = run.summary
+    assert s["stop_reason"] == "completed"
+    assert s["cycles"] == 59001
+    assert s["max_joint_error_rad"] <= THESIS_PID["max_joint_error_rad"]
+    assert s["max_x_error_m"] <= THESIS_PID["max_x_error_m"]
+    assert s["max_y_error_m"] <= THESIS_PID["max_y_error_m"]
+    assert s["max_orientation_error_rad"] <= THESIS_PID["max_orientation_error_rad"]
+    assert s["max_voltage_v"] <= THESIS_PID["max_voltage_v"]

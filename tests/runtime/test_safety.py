@@ -136,3 +136,17 @@ def test_write_needs_an_active_machine_and_stop_never_raises():
     assert not m.amplifiers_enabled
     assert m.state is Lifecycle.STOPPED
     assert any("board 0" in e for e in m.stop_errors)
+
+
+def test_travel_limits_agree_with_the_studies_limits():
+    """The loop's travel arcs block exactly the angles rppm_opt.studies.JointLimits blocks."""
+    from rppm_opt.studies import JointLimits as StudyLimits
+
+    robot = ro.RPPM.thesis()
+    ours, theirs = JointLimits.rppm(robot), StudyLimits.thesis(robot.geometry)
+    angles = np.linspace(-np.pi, np.pi, 721)
+    for name in robot.joints:
+        blocked = theirs.interval(name).contains(angles)
+        inside = np.array([ours.margin(name, a) >= 0 for a in angles])
+        edge = np.abs(np.array([ours.margin(name, a) for a in angles])) < 1e-9
+        assert np.all((blocked != inside) | edge), name

@@ -1,0 +1,102 @@
+"""``rppm-opt run``: simulate a controller on a layout, print the summary beside the thesis.
+
+:func:`run_command` is a plain function; ``rppm_opt/cli.py`` registers it as the ``run``
+command. It shows a rich progress bar, prints the summary (with the thesis's PID figures
+where the layout is the thesis's), and writes the log, summary and plots to ``out``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+__all__ = ["print_summary", "run_command"]
+
+_ROWS = (
+    ("max joint error (rad)", "max_joint_error_rad", "{:.4f}"),
+    ("max x error (m)", "max_x_error_m", "{:.5f}"),
+    ("max y error (m)", "max_y_error_m", "{:.5f}"),
+    ("max orientation error (rad)", "max_orientation_error_rad", "{:.4f}"),
+    ("max wrist force (N)", "max_wrist_force_n", "{:.3f}"),
+    ("max voltage (V)", "max_voltage_v", "{:.3f}"),
+    ("true max joint error (rad)", "true_max_joint_error_rad", "{:.4f}"),
+    ("true max position error (m)", "true_max_position_error_m", "{:.5f}"),
+    ("true max orientation error (rad)", "true_max_orientation_error_rad", "{:.4f}"),
+)
+
+
+def print_summary(summary: dict, console: Console, reference: dict | None = None) -> None:
+    """The run's figures of merit as a table, beside ``reference`` (the thesis's) if given."""
+    t = Table(
+        title=f"{summary['mechanism']} {','.join(summary['actuated'])}: "
+        f"{summary['controller']}, stop: {summary['stop_reason']}",
+        title_justify="left",
+    )
+    t.add_column("quantity")
+    t.add_column("simulated", justify="right")
+    if reference is not None:
+        t.add_column("thesis", justify="right")
+    for label, key, fmt in _ROWS:
+        row = [label, fmt.format(summary[key])]
+        if reference is not None:
+            row.append(fmt.format(reference[key]) if key in reference else "-")
+        t.add_row(*row)
+    c = summary["cycle_compute_us"]
+    t.add_row(
+        "cycle compute p50 / p99 / max (us)", f"{c['p50']:.0f} / {c['p99']:.0f} / {c['max']:.0f}"
+    )
+    t.add_row("cycles / overruns", f"{summary['cycles']} / {summary['overruns']}")
+    console.print(t)
+    if summary["stop_detail"]:
+        console.print(f"stop detail: {summary['stop_detail']}")
+
+
+def run_command(
+    preset: str | None = "6bar",
+    mechanism: str = "6bar",
+    actuated: str = "e1,s2,e2",
+    controller: str = "pid",
+    trajectory: str = "thesis",
+    duration: float = 59.0,
+    seed: int = 0,
+    out: Path | None = Path("runs/latest"),
+    plots: bool = True,
+    console: Console | None = None,
+) -> dict:
+    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary."""
+    import rppm_opt as ro
+    from rppm_opt.runtime import THESIS_PID, simulate
+    from rppm_opt.runtime.plots import plot_run
+
+    console = console or Console()
+    if preset is not None:
+        robot = ro.RPPM.preset(preset)
+    else:
+        robot = ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")))
+    columns = (
+        TextColumn("[bold]simulating"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} cycles"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console, transient=True) as bar:
+        task = bar.add_task("run", total=round(duration * 1000) + 1)
+        run = simulate(
+            robot,
+            controller=controller,
+            trajectory=trajectory,
+            duration=duration,
+            seed=seed,
+            out_dir=out,
+            progress=lambda k, n: bar.update(task, completed=k, total=n),
+        )
+    thesis_layout = robot.mechanism == "6bar" and set(robot.actuated) == {"e1", "s2", "e2"}
+    reference = THESIS_PID if thesis_layout and controller == "pid" else None
+    print_summary(run.summary, console, reference)
+    if out is not None:
+        paths = list(run.paths.values()) + (plot_run(run, out) if plots else [])
+        console.print("wrote " + ", ".join(str(p) for p in paths))
+    return run.summary
