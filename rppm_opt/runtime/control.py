@@ -101,6 +101,10 @@ class Controller(ABC):
     def compute(self, state: ControlState, desired: Desired) -> Command:
         """Torques and voltages for this cycle."""
 
+    def run_summary(self, log) -> dict:
+        """Controller-specific figures of merit from the run's log (added to the summary)."""
+        return {}
+
 
 @dataclass(frozen=True)
 class PIDGains:
@@ -143,12 +147,19 @@ class PIDController(Controller):
     def reset(self, state: ControlState) -> None:
         self.integral[:] = 0.0
 
-    def compute(self, state: ControlState, desired: Desired) -> Command:
+    def position_torque(self, state: ControlState, desired: Desired) -> np.ndarray:
+        """``Kp e + Kv edot + Ki integral(e)``; advances the integral (call once a cycle)."""
         g = self.gains
         e = desired.q - state.q
-        self.integral += e * self.period
-        np.clip(self.integral, -self._ilim, self._ilim, out=self.integral)
-        tau = g.kp * e + g.kv * (desired.qdot - state.qdot) + g.ki * self.integral
+        if g.ki:
+            self.integral += e * self.period
+            np.clip(self.integral, -self._ilim, self._ilim, out=self.integral)
+        return g.kp * e + g.kv * (desired.qdot - state.qdot) + g.ki * self.integral
+
+    def command(self, state: ControlState, desired: Desired, tau: np.ndarray) -> Command:
+        """The motor law's voltages for joint torques ``tau`` (feed-forward rate per setting)."""
         rate = desired.qdot if self.feedforward == "desired" else state.qdot
-        volts = self.law.voltage(rate, tau)
-        return Command(tau, volts)
+        return Command(tau, self.law.voltage(rate, tau))
+
+    def compute(self, state: ControlState, desired: Desired) -> Command:
+        return self.command(state, desired, self.position_torque(state, desired))

@@ -217,6 +217,10 @@ class ControlLoop:
             amplifiers_enabled_at_end=m.amplifiers_enabled,
             stop_path_errors=list(getattr(m, "stop_errors", [])),
         )
+        try:  # the controller's own figures (the hybrid's distribution timings, ...)
+            summary.update(self.controller.run_summary(log))
+        except Exception as exc:  # a summary must never cost the log
+            summary["controller_summary_error"] = repr(exc)
         run = Run(summary, log, error=error, machine=m)
         if self.out_dir is not None:
             run.paths = log.write(self.out_dir, summary)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from rppm_opt.runtime.control import Controller, PIDController
+from rppm_opt.runtime.hybrid import HybridController
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.plant import PlantParams
 from rppm_opt.runtime.safety import JointLimits
@@ -30,7 +31,7 @@ THESIS_PID = {
     "max_voltage_v": 4.0,
 }
 
-_CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController}
+_CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController, "hybrid": HybridController}
 
 
 def make_controller(controller: str | Controller) -> Controller:
