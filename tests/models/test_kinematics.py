@@ -82,22 +82,21 @@ def _sensing_sets(robot):
         yield ("s1", "e2", "s3")
 
 
-MODES_8 = list(itertools.product((-1, 1), repeat=3))
-
-
 @pytest.mark.parametrize("name", sorted(PRESETS))
-def test_round_trip_every_preset(name):
-    """The true pose is among fk(sensed joints of ik(pose)) for every preset and sensing set."""
-    robot = ro.RPPM.preset(name)
-    for pose in random_poses(robot, 8, seed=hash(name) % 1000):
-        q = robot.ik(pose)
-        for sensed in _sensing_sets(robot):
-            sols = robot.fk({k: q[k] for k in sensed})
-            d = min(p.distance(pose) for p in sols)
-            assert d < 1e-8, (name, sensed, pose, sols)
+def test_round_trip_every_preset_and_mode(name):
+    """The true pose is among fk(sensed joints of ik(pose)) in every preset, mode and sensing."""
+    nb = 3 if PRESETS[name].mechanism == "8bar" else 2
+    for modes in itertools.product((-1, 1), repeat=nb):
+        robot = ro.RPPM.preset(name, modes=modes)
+        for pose in random_poses(robot, 4, seed=abs(hash((name, modes))) % 1000):
+            q = robot.ik(pose)
+            for sensed in _sensing_sets(robot):
+                sols = robot.fk({k: q[k] for k in sensed})
+                d = min(p.distance(pose) for p in sols)
+                assert d < 1e-8, (name, modes, sensed, pose, sols)
 
 
-@pytest.mark.parametrize("modes", MODES_8)
+@pytest.mark.parametrize("modes", list(itertools.product((-1, 1), repeat=3)))
 def test_round_trip_every_mode(modes):
     """Round trips hold in every working mode of the 8-bar, minimal and redundant sensing."""
     robot = ro.RPPM(mechanism="8bar", actuated=("s1", "e2", "s3", "e3"), modes=modes)
