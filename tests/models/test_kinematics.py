@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import zlib
 
 import numpy as np
 import pytest
@@ -88,7 +89,7 @@ def test_round_trip_every_preset_and_mode(name):
     nb = 3 if PRESETS[name].mechanism == "8bar" else 2
     for modes in itertools.product((-1, 1), repeat=nb):
         robot = ro.RPPM.preset(name, modes=modes)
-        for pose in random_poses(robot, 4, seed=abs(hash((name, modes))) % 1000):
+        for pose in random_poses(robot, 4, seed=zlib.crc32(f"{name}{modes}".encode()) % 1000):
             q = robot.ik(pose)
             for sensed in _sensing_sets(robot):
                 sols = robot.fk({k: q[k] for k in sensed})
