@@ -1,0 +1,474 @@
+"""Write the study notebooks of notebooks/ from the cells below (nbformat).
+
+Run ``python notebooks/make_notebooks.py`` after editing a cell; ``--execute`` also runs
+them in place (nbclient), so the committed notebooks can carry their figures.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import nbformat
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+HERE = Path(__file__).resolve().parent
+
+SETUP = """\
+import numpy as np
+import matplotlib.pyplot as plt
+import pandas as pd
+
+import rppm_opt as ro
+
+plt.rcParams.update({"figure.dpi": 90, "axes.grid": True, "grid.alpha": 0.3})
+"""
+
+CHAPTER5 = [
+    new_markdown_cell(
+        "# Thesis Chapter 5 reproduced: force capability at the thesis pose\n\n"
+        "The RPPM 8-bar at pose x = 0.25 m, y = 0.18 m, phi = -15 deg, every joint limited to "
+        "4.2 N m, working mode with every elbow angle negative. Three ways of loading it, as in "
+        "the thesis: the non-redundant layout (three shoulders), the six-joint machine with "
+        "pseudo-inverse torques, and the six-joint machine with the thesis's p-norm BFGS. "
+        "rppm_opt adds the exact answer: the min-max distribution, i.e. the true capability "
+        "set (a zonotope, computed in closed form)."
+    ),
+    new_code_cell(SETUP),
+    new_markdown_cell(
+        "## Tables 5.1 and 5.2 beside the exact values\n\n"
+        "`thesis` is the figure printed in the thesis; `value` is what rppm_opt computes with "
+        "the same method; `minmax` rows are the exact capability of the six-joint machine."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.thesis import THESIS_POSE, THESIS_TAU_MAX, chapter5_robots, chapter5_rows
+
+rows = chapter5_rows()
+table = pd.DataFrame(
+    [
+        {
+            "quantity": r.quantity,
+            "method": r.method,
+            "thesis": r.thesis,
+            "value": round(r.value, 3),
+            "difference %": None if r.thesis is None else round(100 * (r.value / r.thesis - 1), 2),
+            "note": r.note,
+        }
+        for r in rows
+    ]
+)
+table"""
+    ),
+    new_markdown_cell(
+        "## The moment figures\n\n"
+        "The thesis's moment capacities come from a sampled shading of the force polygon, so "
+        "they are neither exact quantity: they sit between the **pure-moment capacity** "
+        "(largest |mz| with fx = fy = 0) and the **largest |mz| anywhere** in the capability "
+        "set (any force allowed). The bar chart puts the three side by side for each method."
+    ),
+    new_code_cell(
+        """\
+mz = table[table.quantity == "mz"]
+pure = mz[mz.note.str.startswith("pure") | mz.note.str.startswith("exact pure")]
+big = mz[mz.note.str.startswith("largest")]
+methods = ["nonredundant", "pinv", "pnorm_bfgs"]
+thesis = [float(big[big.method == m].thesis.iloc[0]) for m in methods]
+pure_v = [float(pure[pure.method == m].value.iloc[0]) for m in methods]
+big_v = [float(big[big.method == m].value.iloc[0]) for m in methods]
+xs = np.arange(len(methods))
+fig, ax = plt.subplots(figsize=(7, 3.8))
+ax.bar(xs - 0.27, pure_v, 0.27, label="pure-moment capacity (fx = fy = 0)")
+ax.bar(xs, thesis, 0.27, label="thesis figure")
+ax.bar(xs + 0.27, big_v, 0.27, label="largest |mz| anywhere in the set")
+ax.set_xticks(xs, ["non-redundant\\n(s1 s2 s3)", "pseudo-inverse\\n(all six)", "p-norm BFGS\\n(all six; exact set)"])
+ax.set_ylabel("moment (N m)")
+ax.set_title("Moment capability at the thesis pose: the thesis figure lies between two exact values")
+ax.legend(fontsize=8, loc="upper left")
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## Force polygons (mz = 0)\n\n"
+        "Drawn around the platform centre; the shading is the moment still available in both "
+        "senses at each force of the exact polygon."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.plotting import plot_force_polygons
+
+nonred, full = chapter5_robots()
+fig = plot_force_polygons(
+    full,
+    THESIS_POSE,
+    THESIS_TAU_MAX,
+    methods=("nonredundant", "pinv", "pnorm_bfgs", "minmax"),
+    nonredundant=nonred,
+    n_angles=90,
+    title="Force polygons at the thesis pose (mz = 0), tau_max = 4.2 N m",
+)
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## Joint torques against load angle (Figures 5.3-5.7)\n\n"
+        "At each load angle the platform carries the method's capacity in that direction. "
+        "Non-redundant and pseudo-inverse: one joint at its limit at a time. Optimised "
+        "(min-max): at least two joints at the limit."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.plotting import plot_torques_vs_angle
+
+a3, a6 = nonred.wrench_matrix(THESIS_POSE), full.wrench_matrix(THESIS_POSE)
+fig = plot_torques_vs_angle(
+    [
+        ("nonredundant", a3, nonred.actuated),
+        ("pinv", a6, full.actuated),
+        ("minmax", a6, full.actuated),
+    ],
+    THESIS_TAU_MAX,
+    n_angles=121,
+    title="Joint torques at the capacity in each load direction (mz = 0); dashed: limits",
+)
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## The worked example of section 5.5.3\n\n"
+        "Unit force along +x. The thesis's BFGS torques (p = 50, loose tolerances) have a "
+        "largest magnitude of 0.05528 N m; the exact min-max torques are at or below it."
+    ),
+    new_code_cell(
+        """\
+thesis_bfgs = np.array([-0.05528, -0.04490, 0.05213, 0.00771, -0.05517, 0.05397])
+exact = ro.distribute(a6, np.array([1.0, 0.0, 0.0]), THESIS_TAU_MAX, method="minmax")
+pd.DataFrame(
+    {"thesis BFGS (N m)": thesis_bfgs, "exact min-max (N m)": np.round(exact.tau, 5)},
+    index=full.actuated,
+).T.assign(max_abs=lambda d: d.abs().max(axis=1))"""
+    ),
+    new_markdown_cell(
+        "## The same numbers from a pose sweep\n\n"
+        "The sweep engine of the workspace studies, evaluated at this one pose, gives the "
+        "exact values above (pure fx, fy, mz capacity and the worst-case force)."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.studies import sweep
+
+ds = sweep(["8bar-a", "8bar-3dor"], poses=[list(THESIS_POSE)], progress=False)
+ds[["capacity", "worst_force", "moment_ccw", "max_moment_ccw"]].isel(pose=0).to_dataframe()[
+    ["capacity", "worst_force", "moment_ccw", "max_moment_ccw"]
+].unstack("direction")["capacity"].assign(worst_force=ds.worst_force.isel(pose=0).values)"""
+    ),
+]
+
+WORKSPACE = [
+    new_markdown_cell(
+        "# Workspace studies of the 8-bar: capability maps of every layout\n\n"
+        "Capacity maps for the 4 non-redundant and the 6 redundant 8-bar actuation layouts "
+        "(thesis presets), the best layout in each region, the gain from redundancy, the "
+        "singular regions and the kinematic workspace with and without the joint limits.\n\n"
+        "Every joint is limited to 4.2 N m. **Worst-case force** is the largest force "
+        "magnitude the platform can carry in *every* direction of the plane at zero moment "
+        "(the radius of the largest circle inside the force polygon). Poses are *usable* when "
+        "every branch reaches, no actuated joint is singular, every joint is outside its "
+        "blocked range (IR sensors, wrist cable) and no base is under the platform."
+    ),
+    new_code_cell(SETUP),
+    new_code_cell(
+        """\
+from rppm_opt.models import NONREDUNDANT_8BAR, REDUNDANT_8BAR
+from rppm_opt.problems.sweep import Status
+from rppm_opt.studies import plot_map, sweep, workspace
+
+LAYOUTS = list(NONREDUNDANT_8BAR) + list(REDUNDANT_8BAR)
+PHI = [-np.pi / 12, 0.0, np.pi / 6]
+ds = sweep(LAYOUTS, x="0:0.5:101", y="-0.1:0.45:111", phi=PHI, progress=False)
+usable = (ds.status == Status.OK) & ds.within_joint_limits & ds.collision_free
+print(f"{ds.status.size:,} poses swept")
+pd.DataFrame(
+    {
+        "actuated": ds.actuated.values,
+        "DOR": ds.dor.values,
+        "median worst-case force (N)": ds.worst_force.where(usable).median(("phi", "y", "x")).values.round(1),
+        "usable area fraction": usable.mean(("phi", "y", "x")).values.round(3),
+    },
+    index=ds.layout.values,
+)"""
+    ),
+    new_markdown_cell(
+        "## Capacity maps at phi = -15 deg\n\n"
+        "Light grey: unreachable. Dark grey: singular. Hatched: reachable but outside the "
+        "joint limits or colliding with a base. Triangles: the bases. One colour scale."
+    ),
+    new_code_cell(
+        """\
+vmax = float(ds.worst_force.max())
+fig, axes = plt.subplots(2, 5, figsize=(24, 9.5))
+for ax, lab in zip(axes.flat, LAYOUTS):
+    plot_map(ds, "worst_force", layout=lab, phi=PHI[0], ax=ax, vmax=vmax)
+fig.suptitle("Worst-case force capacity (N) of each 8-bar layout, phi = -15 deg, 4.2 N m per joint")
+fig.tight_layout()
+plt.show()"""
+    ),
+    new_markdown_cell("## Pure-direction capacities of the thesis machine (all six actuated)"),
+    new_code_cell(
+        """\
+fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+for ax, d in zip(axes, ["fx", "fy", "mz"]):
+    plot_map(ds, "capacity", layout="8bar-3dor", phi=PHI[0], direction=d, ax=ax)
+fig.suptitle("8bar-3dor: capacity along pure fx (N), fy (N) and mz (N m), phi = -15 deg")
+fig.tight_layout()
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## Best layout per region\n\n"
+        "At each usable pose, the layout with the largest worst-case force: among the "
+        "non-redundant layouts (left) and among the 1-DOR layouts, four actuators (right). "
+        "Adding an actuator never lowers a capacity (the wrench set only grows), so among all "
+        "redundant layouts the all-six machine wins everywhere; the comparison that tells "
+        "layouts apart is at equal actuator count."
+    ),
+    new_code_cell(
+        """\
+from matplotlib.colors import ListedColormap
+from matplotlib.patches import Patch
+
+def best_map(ax, names, phi):
+    sub = ds.sel(layout=names, phi=phi)
+    wf = sub.worst_force.where(usable.sel(layout=names, phi=phi))
+    ok = wf.notnull().any("layout")
+    best = wf.fillna(-1).argmax("layout").where(ok)
+    colours = plt.get_cmap("tab10").colors[: len(names)]
+    xs, ys = ds.x.values, ds.y.values
+    ax.imshow(np.where(ok, np.nan, 0.93), origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="gray", vmin=0, vmax=1)
+    ax.imshow(best, origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap=ListedColormap(colours), vmin=-0.5, vmax=len(names) - 0.5, interpolation="nearest")
+    ax.legend(handles=[Patch(color=c, label=f"{n} ({ds.sel(layout=n).actuated.item()})") for c, n in zip(colours, names)], fontsize=7, loc="lower center", bbox_to_anchor=(0.5, -0.42), ncol=2)
+    ax.set_xlabel("platform centre x (m)")
+    ax.set_ylabel("platform centre y (m)")
+
+fig, axes = plt.subplots(1, 2, figsize=(13, 6.5))
+best_map(axes[0], list(NONREDUNDANT_8BAR), PHI[0])
+axes[0].set_title("Best non-redundant layout (largest worst-case force), phi = -15 deg")
+best_map(axes[1], ["8bar-1dor-s", "8bar-1dor-se", "8bar-1dor-e"], PHI[0])
+axes[1].set_title("Best 1-DOR layout (four actuators), phi = -15 deg")
+fig.tight_layout()
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## Gain from redundancy\n\n"
+        "Worst-case force of the all-six machine (3-DOR) divided by the best non-redundant "
+        "layout at the same pose, over the usable poses of both."
+    ),
+    new_code_cell(
+        """\
+best_nr = ds.worst_force.sel(layout=list(NONREDUNDANT_8BAR)).where(usable.sel(layout=list(NONREDUNDANT_8BAR))).max("layout")
+full = ds.worst_force.sel(layout="8bar-3dor").where(usable.sel(layout="8bar-3dor"))
+gain = (full / best_nr).where(best_nr > 0)
+fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
+g0 = gain.sel(phi=PHI[0])
+im = axes[0].imshow(g0, origin="lower", extent=(ds.x[0], ds.x[-1], ds.y[0], ds.y[-1]), cmap="magma", vmin=1, vmax=float(np.nanpercentile(gain, 99)))
+fig.colorbar(im, ax=axes[0], label="gain (3-DOR / best non-redundant)")
+axes[0].set_title("Gain from full redundancy, phi = -15 deg")
+axes[0].set_xlabel("platform centre x (m)")
+axes[0].set_ylabel("platform centre y (m)")
+for phi in PHI:
+    v = gain.sel(phi=phi).values.ravel()
+    axes[1].hist(v[np.isfinite(v)], bins=60, range=(1, 6), histtype="step", lw=1.5, label=f"phi = {np.degrees(phi):.0f} deg")
+axes[1].set_xlabel("gain (3-DOR / best non-redundant), -")
+axes[1].set_ylabel("number of poses")
+axes[1].set_title("Distribution of the gain over the usable poses")
+axes[1].legend()
+fig.tight_layout()
+plt.show()
+print("median gain:", float(np.nanmedian(gain)))"""
+    ),
+    new_markdown_cell(
+        "## Singular regions\n\n"
+        "Inverse condition number of the wrench matrix (moment row divided by the platform "
+        "circumradius), log scale: near 0 the platform gains a free motion or a joint weight "
+        "blows up. The non-redundant layouts have curves of singularity inside the workspace; "
+        "the redundant ones keep away from them."
+    ),
+    new_code_cell(
+        """\
+from matplotlib.colors import LogNorm
+
+fig, axes = plt.subplots(1, 4, figsize=(22, 4.8))
+for ax, lab in zip(axes, ["8bar-a", "8bar-b", "8bar-1dor-s", "8bar-3dor"]):
+    ic = ds.inverse_condition.sel(layout=lab, phi=PHI[0]).clip(min=1e-4)
+    im = ax.imshow(ic, origin="lower", extent=(ds.x[0], ds.x[-1], ds.y[0], ds.y[-1]), norm=LogNorm(1e-3, 1), cmap="cividis")
+    sing = ds.status.sel(layout=lab, phi=PHI[0]).isin([Status.SINGULAR, Status.DEGENERATE])
+    if sing.any():
+        yy, xx = np.nonzero(sing.values)
+        ax.plot(ds.x.values[xx], ds.y.values[yy], "r.", ms=3, label="singular / degenerate")
+        ax.legend(fontsize=8)
+    ax.set_title(f"{lab} ({ds.sel(layout=lab).actuated.item()})")
+    ax.set_xlabel("platform centre x (m)")
+    ax.set_ylabel("platform centre y (m)")
+    fig.colorbar(im, ax=ax, label="inverse condition number (-)")
+fig.suptitle("Conditioning at phi = -15 deg")
+fig.tight_layout()
+plt.show()
+near = (ds.inverse_condition < 1e-2) & (ds.status != Status.UNREACHABLE)
+pd.DataFrame(
+    {
+        "near-singular fraction (inverse condition < 0.01)": (near.sum(("phi", "y", "x")) / (ds.status != Status.UNREACHABLE).sum(("phi", "y", "x"))).values.round(4),
+        "grid points flagged singular or degenerate": ds.status.isin([Status.SINGULAR, Status.DEGENERATE]).sum(("phi", "y", "x")).values,
+    },
+    index=ds.layout.values,
+)"""
+    ),
+    new_markdown_cell(
+        "## Kinematic workspace against orientation (thesis Figures 2.2 and 2.3)\n\n"
+        "Area of platform-centre positions every branch reaches, against phi, with no joint "
+        "limits and with the hardware's blocked ranges and the base collision check."
+    ),
+    new_code_cell(
+        """\
+ws = workspace("8bar-3dor", phi="-1.5708:1.5708:37", resolution=0.005, progress=False)
+fig, axes = plt.subplots(1, 3, figsize=(17, 4.6))
+axes[0].plot(np.degrees(ws.phi), 1e4 * ws.area, "o-", label="no joint limits")
+axes[0].plot(np.degrees(ws.phi), 1e4 * ws.area_limited, "s-", label="joint limits + base collisions")
+axes[0].set_xlabel("platform orientation phi (deg)")
+axes[0].set_ylabel("reachable area (cm$^2$)")
+axes[0].set_title("Workspace area against orientation")
+axes[0].legend()
+for ax, phi in zip(axes[1:], [0.0, np.pi / 4]):
+    s = ws.sel(phi=phi, method="nearest")
+    code = s.reachable.astype(int) + s.reachable_limited.astype(int)
+    ax.imshow(code, origin="lower", extent=(ws.x[0], ws.x[-1], ws.y[0], ws.y[-1]), cmap=ListedColormap(["white", "0.75", "tab:green"]), vmin=-0.5, vmax=2.5)
+    ax.set_title(f"phi = {np.degrees(float(s.phi)):.0f} deg: green usable, grey only without limits")
+    ax.set_xlabel("platform centre x (m)")
+    ax.set_ylabel("platform centre y (m)")
+fig.tight_layout()
+plt.show()"""
+    ),
+]
+
+CONTROL = [
+    new_markdown_cell(
+        "# A control run studied from its log\n\n"
+        "The simulated 6-bar of the thesis's experiments (branches 1 and 2, e1 s2 e2 "
+        "actuated) under the PID joint-space controller along the thesis test trajectory "
+        "(59 s at 1 kHz). Everything below is read from the run log: tracking errors, wrist "
+        "forces, the joint torques against their 4.2 N m limit, and the force capability "
+        "along the path from a pose sweep of the logged poses."
+    ),
+    new_code_cell(SETUP),
+    new_code_cell(
+        """\
+from rppm_opt.runtime import simulate
+
+robot = ro.RPPM.preset("6bar")
+run = simulate(robot, controller="pid", trajectory="thesis", duration=59.0, seed=0)
+log = run.log
+pd.Series({k: v for k, v in run.summary.items() if not isinstance(v, (dict, list))}, name="summary").to_frame()"""
+    ),
+    new_markdown_cell(
+        "## Tracking errors\n\n"
+        "Desired minus measured platform pose (measured: forward displacement from the "
+        "encoders) and desired minus true pose (the simulator's ground truth, which includes "
+        "the homing and backlash errors the encoders cannot see)."
+    ),
+    new_code_cell(
+        """\
+t = log["t"].to_numpy()
+fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
+for ax, (c, unit, k) in zip(axes, [("x", "mm", 1e3), ("y", "mm", 1e3), ("phi", "mrad", 1e3)]):
+    ax.plot(t, k * (log[f"{c}_d"] - log[c]), lw=1, label="desired - measured")
+    ax.plot(t, k * (log[f"{c}_d"] - log[f"{c}_true"]), lw=1, alpha=0.8, label="desired - true")
+    ax.set_ylabel(f"{c} error ({unit})")
+axes[0].legend(loc="upper right", fontsize=8)
+axes[0].set_title("Platform tracking error, 6-bar PID, thesis trajectory")
+axes[-1].set_xlabel("time (s)")
+fig.tight_layout()
+plt.show()"""
+    ),
+    new_markdown_cell("## Wrist forces measured by the load cells"),
+    new_code_cell(
+        """\
+fig, ax = plt.subplots(figsize=(11, 3.6))
+for w in ("w1", "w2"):
+    ax.plot(t, np.hypot(log[f"fx_{w}"], log[f"fy_{w}"]), lw=1, label=f"|f| at {w} (measured)")
+    ax.plot(t, np.hypot(log[f"fx_true_{w}"], log[f"fy_true_{w}"]), lw=1, alpha=0.6, label=f"|f| at {w} (true)")
+ax.set_xlabel("time (s)")
+ax.set_ylabel("wrist force magnitude (N)")
+ax.set_title("Wrist forces during the run")
+ax.legend(ncol=2, fontsize=8)
+fig.tight_layout()
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## Joint torques against their limits\n\n"
+        "Commanded torque of each actuated joint as a fraction of the 4.2 N m limit, and the "
+        "motor voltages."
+    ),
+    new_code_cell(
+        """\
+TAU_MAX = 4.2
+fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+for q in robot.actuated:
+    axes[0].plot(t, log[f"tau_{q}"] / TAU_MAX, lw=1, label=q)
+    axes[1].plot(t, log[f"v_{q}"], lw=1, label=q)
+axes[0].axhline(1, color="k", ls="--", lw=0.8)
+axes[0].axhline(-1, color="k", ls="--", lw=0.8)
+axes[0].set_ylabel("torque / limit (-)")
+axes[0].set_title("Commanded joint torques relative to the 4.2 N m limit (dashed)")
+axes[1].set_ylabel("voltage (V)")
+axes[1].set_xlabel("time (s)")
+axes[0].legend(ncol=3, fontsize=8)
+fig.tight_layout()
+plt.show()
+print("largest |torque| / limit:", float(np.abs(log[[f"tau_{q}" for q in robot.actuated]]).max().max() / TAU_MAX))"""
+    ),
+    new_markdown_cell(
+        "## Force capability along the path\n\n"
+        "The logged true poses (every 100th cycle) swept as a pose list: the worst-case force "
+        "the 6-bar could carry at each instant, beside the largest measured wrist force."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.studies import sweep
+
+path = log[["x_true", "y_true", "phi_true"]].to_numpy()[::100]
+cap = sweep(robot, poses=path, progress=False).isel(layout=0)
+fig, ax = plt.subplots(figsize=(11, 3.6))
+ax.plot(t[::100], cap.worst_force, label="worst-case force capacity at the pose (N)")
+ax.plot(t, np.maximum(np.hypot(log.fx_w1, log.fy_w1), np.hypot(log.fx_w2, log.fy_w2)), lw=0.8, label="largest measured wrist force (N)")
+ax.set_yscale("log")
+ax.set_xlabel("time (s)")
+ax.set_ylabel("force (N)")
+ax.set_title("Capability margin along the thesis trajectory (6-bar, 4.2 N m per joint)")
+ax.legend(fontsize=8)
+fig.tight_layout()
+plt.show()
+print("status along the path:", dict(zip(*np.unique(cap.status, return_counts=True))))"""
+    ),
+]
+
+NOTEBOOKS = {
+    "01_thesis_chapter5.ipynb": CHAPTER5,
+    "02_workspace_studies.ipynb": WORKSPACE,
+    "03_control_run.ipynb": CONTROL,
+}
+
+
+def build(execute: bool = False) -> list[Path]:
+    """Write every notebook (and run it in place with ``execute``)."""
+    paths = []
+    for name, cells in NOTEBOOKS.items():
+        nb = new_notebook(cells=cells)
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        path = HERE / name
+        if execute:
+            from nbclient import NotebookClient
+
+            NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(HERE)}}).execute()
+        nbformat.write(nb, path)
+        paths.append(path)
+    return paths
+
+
+if __name__ == "__main__":
+    for p in build(execute="--execute" in sys.argv):
+        print(p)
