@@ -208,6 +208,17 @@ class HybridController(PIDController):
         backend: per-cycle back-end of the solver (None: its default).
         feedforward: rate in the motor law's back-EMF term, ``"desired"`` or ``"measured"``.
         policy: fault handling.
+        force_space: where the force integral acts: ``"joint"`` (the thesis's law, every
+            joint-torque direction) or ``"internal"`` (only the null space of ``A``, the
+            internal force; the wrench part ``tau_des`` is fed forward instead, so the PD
+            keeps full authority over the platform's motion).
+        regularisation: ``eps`` of the ``"qp"`` method. The problems' default (1e-3) still
+            lets the torques swing by ~0.08 N m in one cycle where the min-max vertex
+            changes under the FDS pose's quantisation noise; 1e-2 keeps it below 0.01 N m
+            for a ratio at most ``sqrt(1 + n eps)`` (3 % for six joints) above the optimum.
+        tare: take the cells' reading at :meth:`reset` (machine at rest, unloaded) as their
+            zero, as the lab does at power-up. Without it a cell's offset is a wrench the
+            force integral can never null on a free platform, and it winds up.
     """
 
     name = "hybrid"
@@ -223,6 +234,9 @@ class HybridController(PIDController):
         backend: str | None = None,
         feedforward: str = "desired",
         policy: FaultPolicy | None = None,
+        tare: bool = True,
+        force_space: str = "joint",
+        regularisation: float = 1e-2,
     ) -> None:
         if method not in ("minmax", "qp", "pinv"):
             raise ValueError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
@@ -239,14 +253,27 @@ class HybridController(PIDController):
         self.limits_spec = limits
         self.backend = backend
         self.policy = policy or FaultPolicy()
+        self.tare = tare
+        if force_space not in ("joint", "internal"):
+            raise ValueError(f"force_space must be 'joint' or 'internal', not {force_space!r}")
+        self.force_space = force_space
+        self.regularisation = regularisation
         self.solver = None
+
+    @property
+    def desired_torques(self) -> np.ndarray:
+        """This cycle's ``tau_des`` (distribution plus internal force), ``robot.actuated`` order."""
+        return self._tau_des
 
     # -- building (once) ---------------------------------------------------------------
     def _make_solver(self, n: int, m: int):
         """The per-cycle distribution solver (tests override this to inject failures)."""
         if self.method == "pinv":
             return PinvSolver(torque_limits(self.limits_spec, n))
-        return DistributionSolver(n, self.limits_spec, self.method, self.backend, n_rows=m)
+        return DistributionSolver(
+            n, self.limits_spec, self.method, self.backend, n_rows=m,
+            regularisation=self.regularisation,
+        )  # fmt: skip
 
     def configure(self, robot, period: float, motor: DCMotor) -> None:
         super().configure(robot, period, motor)
@@ -279,6 +306,7 @@ class HybridController(PIDController):
         self._stale = np.zeros(nc, dtype=int)
         self._fault_run = dict.fromkeys(FAULTS, 0)
         self._last_error = ""
+        self.cell_zero = np.zeros((len(robot.branches), 2))
 
     def reset(self, state: ControlState) -> None:
         super().reset(state)
@@ -288,17 +316,47 @@ class HybridController(PIDController):
         self._cells_prev[:] = np.nan
         self._stale[:] = 0
         self._fault_run = dict.fromkeys(FAULTS, 0)
+        self.cell_zero[:] = self._platform_frame(state) if self.tare else 0.0
+        self._started = False
+
+    def _bumpless_start(self, pd: np.ndarray, A: np.ndarray | None) -> None:
+        """First cycle: start the force integral where it cancels the PD's force.
+
+        At activation the machine rests at the pose it is told to hold, so whatever the PD
+        pushes with is the readings' inconsistency (homing errors of a redundant layout):
+        it would only squeeze the platform. Starting the integral at ``-PD / K_F`` (its
+        internal part for ``force_space="internal"``) removes that kick from the first cycles.
+        """
+        self._started = True
+        kf = self.hybrid_gains.kf
+        if kf <= 0.0:
+            return
+        start = -pd
+        if self.force_space == "internal" and A is not None:
+            with contextlib.suppress(np.linalg.LinAlgError):
+                start = start - A.T @ np.linalg.solve(A @ A.T, A @ start)
+        np.clip(start / kf, -self._flim, self._flim, out=self.force_integral)
 
     # -- the cycle -----------------------------------------------------------------------
+    def _platform_frame(self, state: ControlState) -> np.ndarray:
+        """The wrist forces back in the platform frame the cells measure in."""
+        if not self.planar:
+            return state.wrist_forces
+        c, s = np.cos(state.pose.phi), np.sin(state.pose.phi)
+        return state.wrist_forces @ np.array([[c, -s], [s, c]])
+
+    def _tared(self, state: ControlState) -> np.ndarray:
+        """Wrist forces (global axes) minus the cells' zero taken at reset."""
+        if not self.planar:
+            return state.wrist_forces - self.cell_zero
+        c, s = np.cos(state.pose.phi), np.sin(state.pose.phi)
+        return state.wrist_forces - self.cell_zero @ np.array([[c, s], [-s, c]])
+
     def _cells_stale(self, state: ControlState) -> bool:
         """A channel (platform frame, as the cells read) unchanged for ``stale_cycles``."""
         if self.policy.stale_cycles is None:
             return False
-        f = state.wrist_forces
-        if self.planar:  # back to the platform frame the cells measure in
-            c, s = np.cos(state.pose.phi), np.sin(state.pose.phi)
-            f = f @ np.array([[c, -s], [s, c]])
-        f = f.ravel()
+        f = self._platform_frame(state).ravel()
         same = np.abs(f - self._cells_prev) <= self.policy.stale_tol_n
         self._stale = np.where(same, self._stale + 1, 0)
         self._cells_prev[:] = f
@@ -365,19 +423,28 @@ class HybridController(PIDController):
             faults.add("load_cell_dropout")
             self._last_error = "a load-cell channel has stopped changing (dropout)"
         else:
-            tau_sensed = sensed_joint_torques(robot, pose, state.wrist_forces)
+            f = self._tared(state)
+            tau_sensed = sensed_joint_torques(robot, pose, f)
             x[self._cols["tau_sensed"]] = tau_sensed
-            self.force_integral += self._tau_des - tau_sensed
+            err = self._tau_des - tau_sensed
+            if self.force_space == "internal" and A is not None:
+                with contextlib.suppress(np.linalg.LinAlgError):  # singular: whole error
+                    err -= A.T @ np.linalg.solve(A @ A.T, A @ err)
+            self.force_integral += err
             np.clip(self.force_integral, -self._flim, self._flim, out=self.force_integral)
             if self.planar:
                 w = robot.wrists(pose) - (pose.x, pose.y)
-                f = state.wrist_forces
                 x[10:12] = f.sum(axis=0)
                 x[12] = float(np.sum(w[:, 0] * f[:, 1] - w[:, 1] * f[:, 0]))
             else:
-                x[10:12] = state.wrist_forces.sum(axis=0)
+                x[10:12] = f.sum(axis=0)
+        pd = self.position_torque(state, desired)
+        if not self._started:
+            self._bumpless_start(pd, A)
         force_term = g.kf * self.force_integral
-        tau = self.position_torque(state, desired) + force_term
+        if self.force_space == "internal":
+            force_term = force_term + self._tau_des
+        tau = pd + force_term
         x[self._cols["tau_des"]] = self._tau_des
         x[self._cols["tau_force"]] = force_term
         x[4] = 0.0

@@ -1,0 +1,294 @@
+"""Hybrid position/force control: sign conventions, the thesis experiment, loads, faults."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rppm_opt as ro
+from rppm_opt.problems import DistributionSolver
+from rppm_opt.problems.distribution import Distribution, Status
+from rppm_opt.runtime import simulate
+from rppm_opt.runtime.control import Command, Controller, ControlState, Desired
+from rppm_opt.runtime.hybrid import (
+    FAULTS,
+    THESIS_HYBRID,
+    FaultPolicy,
+    HybridController,
+    HybridGains,
+    sensed_joint_torques,
+)
+from rppm_opt.runtime.motor import DCMotor, MotorLaw
+from rppm_opt.runtime.plant import PlantParams
+from rppm_opt.runtime.sim import Faults, SensorParams
+from rppm_opt.runtime.trajectory import start_pose
+from rppm_opt.runtime.wrench_profile import ConstantWrench, RampWrench, StepWrench, WrenchProfile
+
+SIX_BAR_1DOR = ("s1", "e1", "s2", "e2")
+LOAD = np.array([20.0, 0.0, 0.5])  # external load on the platform: 20 N along x, 0.5 N m
+
+
+def six_bar() -> ro.RPPM:
+    return ro.RPPM(mechanism="6bar", actuated=SIX_BAR_1DOR)
+
+
+class ConstantTorque(Controller):
+    """Test controller: constant motor voltages, remembers the last state it saw."""
+
+    name = "constant"
+
+    def __init__(self, volts: np.ndarray) -> None:
+        self.volts = np.asarray(volts, dtype=float)
+
+    def configure(self, robot, period, motor) -> None:
+        self.last = None
+
+    def reset(self, state) -> None:
+        pass
+
+    def compute(self, state, desired) -> Command:
+        self.last = state
+        return Command(np.zeros_like(self.volts), self.volts.copy())
+
+
+# -- profiles ----------------------------------------------------------------------------
+
+
+def test_wrench_profiles_match_their_closed_forms():
+    """Constant, step and ramp profiles give the wrench their definitions give."""
+    w = np.array([3.0, -2.0, 0.5])
+    assert np.array_equal(ConstantWrench(w)(7.0), w)
+    assert np.array_equal(WrenchProfile.hold(w)(0.0), -w)
+    step = StepWrench(1.0, w)
+    assert np.array_equal(step(0.999), np.zeros(3)) and np.array_equal(step(1.0), w)
+    ramp = RampWrench(1.0, 3.0, w, start=-w)
+    assert np.allclose(ramp(0.0), -w) and np.allclose(ramp(5.0), w)
+    assert np.allclose(ramp(2.5), -w + (w - -w) * 0.75)
+    with pytest.raises(ValueError):
+        RampWrench(2.0, 1.0, w)
+
+
+# -- sign conventions --------------------------------------------------------------------
+
+
+def test_sensed_torques_equal_the_motor_torques_at_rest():
+    """At rest under constant torques and a balancing load, the cells give back the torques."""
+    robot = ro.RPPM.thesis()
+    start = start_pose(robot)
+    plant = PlantParams(actuated_friction=0.0, passive_friction=0.0)
+    motor = plant.motor
+    tau_cmd = np.array([0.6, -0.4, 0.3, 0.5, -0.2, 0.35])  # has an internal-force part
+    volts = MotorLaw.of(motor).voltage(np.zeros(6), tau_cmd)
+    tau_true = motor.output_torque(motor.steady_current(volts, np.zeros(6)))  # eta = 0.8
+    A = robot.wrench_matrix(start)
+    load = -A @ tau_true  # the platform stays at rest
+    ctrl = ConstantTorque(volts)
+    run = simulate(
+        robot, ctrl, "hold", duration=0.3, plant=plant, sensors=SensorParams.ideal(),
+        external_wrench=load,
+    )  # fmt: skip
+    assert run.stop_reason == "completed"
+    state = ctrl.last
+    tau_sensed = sensed_joint_torques(robot, state.pose, state.wrist_forces)
+    assert np.allclose(tau_sensed, tau_true, atol=5e-3)
+    # the resultant of the cells (force of the branches on the platform) balances the load
+    assert np.allclose(state.wrist_forces.sum(axis=0), -load[:2], atol=0.03)
+
+
+def test_internal_force_stays_in_the_null_space():
+    """A requested internal force changes the torques but not the wrench they apply."""
+    robot = ro.RPPM.thesis()
+    pose = start_pose(robot)
+    wrench = np.array([-5.0, 2.0, 0.1])
+    internal = np.array([0.3, -0.1, 0.2, 0.0, 0.4, -0.2])
+    ctrl = HybridController(wrench=wrench, internal=internal, policy=FaultPolicy(stale_cycles=None))
+    ctrl.configure(robot, 1e-3, DCMotor.regular())
+    q = np.array([robot.ik(pose)[j] for j in robot.actuated])
+    state = ControlState(0.0, q, np.zeros(6), pose, np.zeros((3, 2)), robot.ik(pose))
+    ctrl.reset(state)
+    ctrl.compute(state, Desired(0.0, pose, q, np.zeros(6)))
+    A = robot.wrench_matrix(pose)
+    assert np.allclose(A @ ctrl.desired_torques, wrench, atol=1e-9)
+    _, _, vt = np.linalg.svd(A)
+    null = vt[3:].T  # independent null-space basis
+    plain = DistributionSolver(6, 4.2).solve(A, wrench).tau
+    assert np.allclose(null.T @ (ctrl.desired_torques - plain), null.T @ internal, atol=1e-9)
+
+
+# -- the thesis experiment ---------------------------------------------------------------
+
+
+def _pid_and_hybrid(duration: float, **hybrid) -> tuple[dict, dict]:
+    robot = six_bar()
+    pid = simulate(robot, "pid", "thesis", duration=duration, seed=0).summary
+    hyb = simulate(robot, HybridController(**hybrid), "thesis", duration=duration, seed=0)
+    return pid, hyb.summary
+
+
+def test_hybrid_lowers_the_peak_wrist_force_of_the_redundant_six_bar():
+    """6-bar 1-DOR, zero desired force: the hybrid squeezes the platform far less than PID."""
+    pid, hyb = _pid_and_hybrid(10.0)
+    assert pid["stop_reason"] == hyb["stop_reason"] == "completed"
+    assert hyb["max_wrist_force_n"] < 0.5 * pid["max_wrist_force_n"]
+    assert hyb["max_sensed_torque_nm"] < THESIS_HYBRID["max_sensed_torque_nm"]
+    assert hyb["max_voltage_v"] < THESIS_HYBRID["max_voltage_v"]
+    assert hyb["max_joint_error_rad"] < 0.05
+    assert hyb["dist_status_counts"]["optimal"] == hyb["cycles"]
+
+
+@pytest.mark.slow
+def test_thesis_hybrid_experiment_full_run():
+    """The full 59 s thesis hybrid run beside the thesis's figures and the PID run."""
+    pid, hyb = _pid_and_hybrid(59.0)
+    assert hyb["stop_reason"] == "completed" and hyb["cycles"] == 59001
+    assert hyb["max_wrist_force_n"] < THESIS_HYBRID["max_wrist_force_n"]
+    assert hyb["max_wrist_force_n"] < 0.5 * pid["max_wrist_force_n"]
+    assert hyb["max_joint_error_rad"] < 1.5 * THESIS_HYBRID["max_joint_error_rad"]
+    assert hyb["max_orientation_error_rad"] < 1.5 * THESIS_HYBRID["max_orientation_error_rad"]
+    assert hyb["max_voltage_v"] < THESIS_HYBRID["max_voltage_v"]
+
+
+# -- the 8-bar holding a load --------------------------------------------------------------
+
+
+def _held(method: str, duration: float, **kw):
+    robot = ro.RPPM.thesis()
+    ctrl = HybridController(wrench=WrenchProfile.hold(LOAD), method=method, **kw)
+    return simulate(robot, ctrl, "thesis", duration=duration, external_wrench=LOAD, seed=1)
+
+
+def test_eight_bar_holds_a_load_while_tracking():
+    """8-bar, all six: the cells measure the load while the platform follows the trajectory."""
+    run = _held("minmax", 9.5, force_space="internal")
+    s = run.summary
+    assert s["stop_reason"] == "completed"
+    assert s["max_joint_error_rad"] < 0.03 and s["max_position_error_m"] < 3e-3
+    log = run.log
+    settled = log[log.t > 0.5]
+    measured = settled[["wrench_m_fx", "wrench_m_fy", "wrench_m_mz"]].to_numpy()
+    # sensor error model: per channel offset (tared away) + gain + noise + quantisation,
+    # six channels; plus the platform's inertia (0.35 kg) at the trajectory's accelerations
+    bound = 6 * SensorParams().cell_error_bound(float(np.abs(LOAD[:2]).max()) / 2)
+    assert np.all(np.abs(measured[:, :2] + LOAD[:2]) < bound + 0.35 * 0.5)
+    wrist_radius = 0.2 / (2 * np.cos(np.pi / 6))
+    assert np.all(np.abs(measured[:, 2] + LOAD[2]) < wrist_radius * bound)
+    assert s["peak_tau_des_to_pinv_ratio"] < 0.8
+    assert s["dist_solve_us"]["p99"] > 0 and s["dist_warm_hits"] > 0.99 * s["cycles"]
+
+
+def test_minmax_lowers_the_peak_torque_and_qp_has_no_jumps():
+    """Holding the load: min-max peak torque below the pseudo-inverse's; qp changes smoothly."""
+    runs = {m: _held(m, 1.0).summary for m in ("minmax", "pinv", "qp")}
+    assert all(s["stop_reason"] == "completed" for s in runs.values())
+    assert runs["minmax"]["max_torque_nm"] < runs["pinv"]["max_torque_nm"]
+    assert runs["minmax"]["peak_tau_des_nm"] < 0.8 * runs["pinv"]["peak_tau_des_nm"]
+    assert runs["qp"]["peak_tau_des_nm"] < 1.03 * runs["minmax"]["peak_tau_des_nm"]
+    assert runs["qp"]["max_tau_des_step_nm"] < 0.01
+
+
+# -- faults --------------------------------------------------------------------------------
+
+
+def _fault_run(ctrl, **kw):
+    return simulate(six_bar(), ctrl, "thesis", duration=1.0, **kw)
+
+
+def _assert_named_stop(run, reason: str, at: float):
+    s = run.summary
+    assert s["stop_reason"] == reason, s["stop_detail"]
+    assert not s["amplifiers_enabled_at_end"]
+    assert not run.machine.plant.amplifiers_on
+    t = run.log.t.to_numpy()
+    assert np.isfinite(t).all() and t[-1] >= at and np.allclose(np.diff(t), 1e-3)
+
+
+def test_load_cell_dropout_falls_back_then_stops():
+    """A cell that reads 0 V: force loop frozen for the grace period, then a named stop."""
+    ctrl = HybridController(policy=FaultPolicy(grace_cycles=40, stale_cycles=30))
+    run = _fault_run(ctrl, faults=Faults(cell_dropout_at=0.3, cell_channel=2))
+    _assert_named_stop(run, "load_cell_dropout", 0.3)
+    log = run.log
+    fault = log.fault.to_numpy()
+    assert np.sum(fault == 1 + FAULTS.index("load_cell_dropout")) == 39  # then the stop
+    frozen = log[fault > 0][[f"tau_force_{j}" for j in SIX_BAR_1DOR]].to_numpy()
+    assert np.ptp(frozen, axis=0).max() == 0.0  # the force term held, not integrating
+
+
+def test_saturated_load_cell_stops_at_once():
+    """A cell at the conditioner rail never reaches the controller: the loop stops."""
+    run = _fault_run(HybridController(), faults=Faults(cell_saturate_at=0.2, cell_channel=1))
+    _assert_named_stop(run, "saturated_reading", 0.199)
+    assert run.log.t.iloc[-1] < 0.2015
+
+
+def test_wrench_beyond_capacity_is_scaled_then_stops():
+    """A push beyond the layout's reach: torques scaled within limits, then a named stop."""
+    ctrl = HybridController(wrench=StepWrench(0.2, [400.0, 0.0, 0.0]))
+    run = _fault_run(ctrl)
+    _assert_named_stop(run, "wrench_beyond_capacity", 0.2)
+    log = run.log
+    over = log[log.fault > 0]
+    assert len(over) == FaultPolicy().grace_cycles - 1 and over.t.min() >= 0.2 - 1e-9
+    tau_des = over[[f"tau_des_{j}" for j in SIX_BAR_1DOR]].to_numpy()
+    assert np.abs(tau_des).max() <= 4.2 * (1 + 1e-9)
+    assert np.all(over.dist_scale < 1.0) and np.allclose(over.dist_ratio, 1.0)
+
+
+class _FailingSolver:
+    """Wraps a solver; returns SOLVER_FAILURE in cycles [start, stop) (counted by calls)."""
+
+    def __init__(self, inner, start: int, stop: int) -> None:
+        self.inner, self.start, self.stop, self.calls = inner, start, stop, 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def solve(self, A, w) -> Distribution:
+        self.calls += 1
+        if self.start <= self.calls < self.stop:
+            if self.calls % 2:
+                raise RuntimeError("injected solver crash")
+            return Distribution(np.full(A.shape[1], np.nan), np.nan, Status.SOLVER_FAILURE,
+                                0.0, (), None, 0.0, "minmax", "injected")  # fmt: skip
+        return self.inner.solve(A, w)
+
+
+class _FailingHybrid(HybridController):
+    def __init__(self, start: int, stop: int, **kw) -> None:
+        super().__init__(**kw)
+        self.window = (start, stop)
+
+    def _make_solver(self, n, m):
+        return _FailingSolver(super()._make_solver(n, m), *self.window)
+
+
+def test_solver_failure_takes_the_pseudo_inverse_then_stops():
+    """A failing solver: pseudo-inverse torques for the grace period, then a named stop."""
+    ctrl = _FailingHybrid(300, 10**9, wrench=[5.0, 0.0, 0.0])
+    run = _fault_run(ctrl)
+    _assert_named_stop(run, "distribution_failure", 0.3)
+    log = run.log
+    failed = log[log.fault == 1 + FAULTS.index("distribution_failure")]
+    assert len(failed) == FaultPolicy().grace_cycles - 1
+    robot = six_bar()
+    for _, row in failed.iloc[::10].iterrows():
+        A = robot.wrench_matrix(ro.Pose(row.x, row.y, row.phi))
+        pinv = np.linalg.pinv(A) @ np.array([5.0, 0.0, 0.0])
+        assert np.allclose(row[[f"tau_des_{j}" for j in SIX_BAR_1DOR]].to_numpy(float), pinv)
+
+
+def test_a_transient_solver_failure_is_ridden_out():
+    """A solver that fails for fewer cycles than the grace period does not stop the run."""
+    ctrl = _FailingHybrid(300, 320, wrench=[5.0, 0.0, 0.0])
+    run = _fault_run(ctrl)
+    assert run.stop_reason == "completed"
+    assert run.summary["fault_cycles"]["distribution_failure"] == 20
+
+
+def test_gains_are_configurable():
+    """Gains reach the PD and the force term; the thesis's are the default."""
+    assert HybridController().hybrid_gains == HybridGains(100.0, 20.0, 0.875)
+    ctrl = HybridController(HybridGains(kp=50.0, kv=10.0, kf=0.5))
+    assert (ctrl.gains.kp, ctrl.gains.kv, ctrl.gains.ki) == (50.0, 10.0, 0.0)
+    with pytest.raises(ValueError):
+        HybridController(method="bfgs")
