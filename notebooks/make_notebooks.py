@@ -446,6 +446,38 @@ print("status along the path:", dict(zip(*np.unique(cap.status, return_counts=Tr
     ),
 ]
 
+CONTROL += [
+    new_markdown_cell(
+        "## The redundant 6-bar under hybrid position/force control\n\n"
+        "The thesis's 1-DOR run (s1 e1 s2 e2 actuated) with the hybrid controller and zero "
+        "desired wrist force: each cycle the torque distribution is solved; its torques "
+        "(`tau_des`) and the commanded totals (`tau`) are plotted against the 4.2 N m limit."
+    ),
+    new_code_cell(
+        """\
+robot4 = ro.RPPM.preset("6bar-1dor")
+run4 = simulate(robot4, controller="hybrid", trajectory="thesis", duration=59.0, seed=0)
+log4 = run4.log
+t4 = log4["t"].to_numpy()
+fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+for q in robot4.actuated:
+    axes[0].plot(t4, log4[f"tau_{q}"] / TAU_MAX, lw=1, label=q)
+    if f"tau_des_{q}" in log4:
+        axes[1].plot(t4, log4[f"tau_des_{q}"] / TAU_MAX, lw=1, label=q)
+for ax in axes:
+    ax.axhline(1, color="k", ls="--", lw=0.8)
+    ax.axhline(-1, color="k", ls="--", lw=0.8)
+    ax.set_ylabel("torque / limit (-)")
+axes[0].set_title("Hybrid 1-DOR run: commanded joint torques relative to the 4.2 N m limit")
+axes[1].set_title("Torques of the per-cycle distribution (tau_des)")
+axes[1].set_xlabel("time (s)")
+axes[0].legend(ncol=4, fontsize=8)
+fig.tight_layout()
+plt.show()
+print("stop:", run4.summary["stop_reason"], "| max position error (m):", run4.summary["max_position_error_m"])"""
+    ),
+]
+
 NOTEBOOKS = {
     "01_thesis_chapter5.ipynb": CHAPTER5,
     "02_workspace_studies.ipynb": WORKSPACE,

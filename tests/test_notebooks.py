@@ -51,5 +51,5 @@ def test_workspace_notebook_runs():
 
 @pytest.mark.slow
 def test_control_run_notebook_runs():
-    """Notebook 3 simulates a run and draws its errors, forces, torques and capability."""
-    assert _figures(_execute("03_control_run.ipynb")) >= 4
+    """Notebook 3 simulates PID and hybrid runs and draws errors, forces, torques, capability."""
+    assert _figures(_execute("03_control_run.ipynb")) >= 5
