@@ -503,7 +503,8 @@ class HybridController(PIDController):
             "max_tau_step_nm": _nanmax(np.abs(np.diff(tau, axis=0))),
             "max_sensed_torque_nm": _nanmax(np.abs(sensed)),
             "mean_measured_wrench": np.nanmean(wm, axis=0).tolist() if wm.size else [],
-            "max_wrench_error": _nanmax(np.abs(wm - wd), axis=0),
+            # from the second cycle: a load applied at t = 0 reaches the cells one step later
+            "max_wrench_error": _nanmax(np.abs(wm - wd)[1:], axis=0),
         }
         if self.method != "pinv" and peak_pinv > 0:
             out["peak_tau_des_to_pinv_ratio"] = peak_des / peak_pinv

@@ -292,3 +292,15 @@ def test_gains_are_configurable():
     assert (ctrl.gains.kp, ctrl.gains.kv, ctrl.gains.ki) == (50.0, 10.0, 0.0)
     with pytest.raises(ValueError):
         HybridController(method="bfgs")
+
+
+def test_hybrid_demo_writes_its_figures(tmp_path):
+    """The demo's short run writes its figures and measures the load it holds."""
+    from rppm_opt.runtime.demo import DEMO_LOAD, run_hybrid_demo
+
+    s = run_hybrid_demo(tmp_path, duration=1.5)
+    assert s["stop_reason"] == "completed"
+    for name in ("hybrid_sensed_torques.png", "hybrid_distribution.png", "hybrid_wrench.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert np.allclose(s["mean_measured_wrench"], -np.array(DEMO_LOAD), atol=0.2)
+    assert s["peak_tau_des_to_pinv_ratio"] < 1.0
