@@ -229,7 +229,7 @@ def capability(
     as_json: AsJson = False,
 ) -> None:
     """Exact force capability of any layout at any pose: capacities, moments, polygon."""
-    from rppm_opt.problems.capability import wrench_zonotope
+    from rppm_opt.problems.capability import worst_force, wrench_zonotope
 
     try:
         robot = _robot(preset, mechanism, actuated, modes)
@@ -253,7 +253,7 @@ def capability(
         ],
         "polygon_vertices_n": poly.vertices.tolist(),
         "polygon_edge_joints_at_limit": [[names[i] for i in e] for e in poly.edge_joints_at_limit],
-        "worst_case_force_n": float(np.min(poly.edge_offsets)),
+        "worst_case_force_n": worst_force(a, _limits(tau_max)),
     }
     if a.shape[0] == 3:
         result["pure_moment_nm"] = list(z.moment_capacity())

@@ -10,7 +10,13 @@ import xarray as xr
 
 import rppm_opt as ro
 from rppm_opt.errors import SingularPoseError, UnreachablePoseError
-from rppm_opt.problems.capability import capacity, force_polygon, max_moment, moment_capacity
+from rppm_opt.problems.capability import (
+    capacity,
+    force_polygon,
+    max_moment,
+    moment_capacity,
+    worst_force,
+)
 from rppm_opt.problems.sweep import Status
 from rppm_opt.studies import (
     JointLimits,
@@ -36,7 +42,7 @@ def _pose(ds: xr.Dataset, idx: dict) -> ro.Pose:
 
 
 def test_values_equal_single_pose_functions(grid_sweep):
-    """At sampled ok grid points every value equals RPPM + capability functions per pose."""
+    """At sampled ok grid points every value is exactly the single-pose functions' value."""
     rng = np.random.default_rng(0)
     for label in grid_sweep.layout.values:
         ds = grid_sweep.sel(layout=label)
@@ -50,18 +56,15 @@ def test_values_equal_single_pose_functions(grid_sweep):
             A = robot.wrench_matrix(pose)
             p = ds.isel(idx)
             for name, d in zip(p.direction.values, p.direction_wrench.values, strict=True):
-                np.testing.assert_allclose(
-                    p.capacity.sel(direction=name), capacity(A, 4.2, d), rtol=1e-12
-                )
+                assert float(p.capacity.sel(direction=name)) == capacity(A, 4.2, d)
+            assert float(p.worst_force) == worst_force(A, 4.2)
+            # and the worst force is the polygon's smallest radius (an independent check)
             poly = force_polygon(A, 4.2, 0.0)
-            np.testing.assert_allclose(p.worst_force, poly.edge_offsets.min(), rtol=1e-12)
             assert float(p.worst_force) <= poly.radius(np.linspace(0, 2 * np.pi, 721)).min()
+            np.testing.assert_allclose(p.worst_force, poly.edge_offsets.min(), rtol=1e-12)
             mc, mm = moment_capacity(A, 4.2), max_moment(A, 4.2)
-            np.testing.assert_allclose(
-                [p.moment_ccw, p.moment_cw, p.max_moment_ccw, p.max_moment_cw],
-                [mc.positive, mc.negative, mm.positive, mm.negative],
-                rtol=1e-12,
-            )
+            assert [float(p.moment_ccw), float(p.moment_cw)] == [mc.positive, mc.negative]
+            assert [float(p.max_moment_ccw), float(p.max_moment_cw)] == [mm.positive, mm.negative]
             cond = robot.conditioning(pose)
             np.testing.assert_allclose(p.inverse_condition, cond.inverse_condition, rtol=1e-10)
             np.testing.assert_allclose(p.branch_sine, cond.branch_sine, rtol=1e-12)

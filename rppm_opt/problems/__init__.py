@@ -26,6 +26,7 @@ from rppm_opt.problems.capability import (
     moment_capacity,
     polygon_lp,
     ray_lp,
+    worst_force,
     wrench_zonotope,
 )
 from rppm_opt.problems.distribution import (
@@ -61,5 +62,6 @@ __all__ = [
     "polygon_lp",
     "ray_lp",
     "torque_limits",
+    "worst_force",
     "wrench_zonotope",
 ]

@@ -46,9 +46,11 @@ from rppm_opt.errors import (
     InfeasibleWrenchError,
     NonFiniteInputError,
     RankDeficientError,
+    ShapeError,
     SolverError,
 )
 from rppm_opt.problems import _checks
+from rppm_opt.problems._checks import RANK_RTOL
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
 
@@ -59,6 +61,10 @@ __all__ = [
     "RayExit",
     "RayLP",
     "WrenchZonotope",
+    "ZonotopeBatch",
+    "batch_capacity",
+    "batch_max_moment",
+    "batch_worst_force",
     "capacity",
     "capacity_lp",
     "capacity_scaling",
@@ -67,7 +73,10 @@ __all__ = [
     "moment_capacity",
     "polygon_lp",
     "ray_lp",
+    "stack_matrices",
+    "worst_force",
     "wrench_zonotope",
+    "zonotope_batch",
 ]
 
 #: Relative tolerance for parallel columns and for joints that span a facet.
@@ -433,6 +442,156 @@ def wrench_zonotope(A: Any, limits: Any) -> WrenchZonotope:
     return WrenchZonotope(matrix=A, limits=lim, normals=N, offsets=h, signs=signs)
 
 
+# --------------------------------------------------------------------------- batches
+# The same closed form on a stack of wrench matrices, one per pose. The single-pose
+# capacity, moment and worst-force functions below are this code on a batch of one, so a
+# pose sweep and a single call give the same numbers.
+
+
+@dataclass(frozen=True, eq=False)
+class ZonotopeBatch:
+    """H-representations of ``N`` wrench zonotopes ``{A_p tau : lo <= tau <= hi}``.
+
+    Attributes:
+        matrices: ``(N, m, n)`` wrench matrices (zeros where ``ok`` is False).
+        limits: The torque limits, shared by every pose.
+        normals: ``(N, K, m)`` unit facet normals (zeros where ``valid`` is False).
+        offsets: ``(N, K)`` facet offsets.
+        valid: ``(N, K)`` which candidate facets exist (non-parallel column pairs).
+        ok: ``(N,)`` finite, full-rank matrices; the others are degenerate.
+    """
+
+    matrices: np.ndarray
+    limits: TorqueLimits
+    normals: np.ndarray
+    offsets: np.ndarray
+    valid: np.ndarray
+    ok: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """Number of poses ``N``."""
+        return self.matrices.shape[0]
+
+    @property
+    def dim(self) -> int:
+        """Number of wrench components ``m``."""
+        return self.matrices.shape[1]
+
+
+def stack_matrices(A: Any) -> np.ndarray:
+    """``(N, m, n)`` float array of wrench matrices (one ``(m, n)`` matrix is a stack of one)."""
+    arr = np.asarray(A, dtype=float)
+    if arr.ndim == 2:
+        arr = arr[None]
+    if arr.ndim != 3 or arr.shape[1] not in (2, 3) or arr.shape[2] < 1:
+        raise ShapeError(
+            f"a batch of wrench matrices must have shape (N, 3, n) or (N, 2, n), got {arr.shape}"
+        )
+    return arr
+
+
+def zonotope_batch(A: Any, limits: Any) -> ZonotopeBatch:
+    """Facets of the reachable wrench set of every matrix in a stack (hyperplane shifting).
+
+    Args:
+        A: ``(N, m, n)`` wrench matrices (a single ``(m, n)`` matrix is a batch of one).
+            Non-finite entries are allowed and make that pose degenerate.
+        limits: Torque limits shared by all poses (scalar, per joint, ``(lower, upper)``);
+            they must contain zero torque (capacities are measured from the zero wrench).
+
+    Returns:
+        The batch of H-representations; see :class:`ZonotopeBatch`.
+    """
+    A = stack_matrices(A)
+    N, m, n = A.shape
+    lim = torque_limits(limits, n)
+    lim.require_zero()
+    finite = np.all(np.isfinite(A), axis=(1, 2))
+    A = np.where(finite[:, None, None], A, 0.0)
+    moving = lim.hi > lim.lo
+    G = A[:, :, moving]
+    if G.shape[2] == 0:
+        ok = np.zeros(N, dtype=bool)
+    else:
+        sv = np.linalg.svd(G, compute_uv=False)
+        rank = np.sum(sv > RANK_RTOL * sv[:, :1], axis=1)
+        ok = finite & (sv[:, 0] > 0.0) & (rank >= m)
+    norms = np.linalg.norm(G, axis=1)
+    if m == 2:
+        C = np.stack([-G[:, 1], G[:, 0]], axis=-1)
+        cn = norms
+        keep = cn > 0.0
+    else:
+        I, J = np.triu_indices(G.shape[2], 1)
+        C = np.cross(np.swapaxes(G[:, :, I], 1, 2), np.swapaxes(G[:, :, J], 1, 2))
+        cn = np.linalg.norm(C, axis=-1)
+        keep = cn > PARALLEL_RTOL * norms[:, I] * norms[:, J]
+    keep &= ok[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        U = np.where(keep[..., None], C / cn[..., None], 0.0)
+    normals = np.concatenate([U, -U], axis=1)
+    valid = np.concatenate([keep, keep], axis=1)
+    proj = normals @ A
+    offsets = np.sum(np.maximum(lim.hi * proj, lim.lo * proj), axis=-1)
+    return ZonotopeBatch(A, lim, normals, offsets, valid, ok)
+
+
+def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
+    """Capacity of every pose along every direction: ``(N, D)``, NaN where not ``ok``.
+
+    Args:
+        Z: From :func:`zonotope_batch`.
+        directions: ``(D, m)`` wrench directions, used as given (unit directions give N
+            or N m), or one ``(m,)`` direction.
+    """
+    d = np.asarray(directions, dtype=float)
+    if d.ndim == 1:
+        d = d[None]
+    if d.ndim != 2 or d.shape[1] != Z.dim:
+        raise ShapeError(f"directions must have shape (D, {Z.dim}), got {d.shape}")
+    if not np.all(np.isfinite(d)) or np.any(~np.any(d, axis=1)):
+        raise ValueError("directions must be finite and non-zero")
+    nd = Z.normals @ d.T
+    dtol = PARALLEL_RTOL * np.linalg.norm(d, axis=1)
+    up = (nd > dtol) & Z.valid[..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(up, Z.offsets[..., None] / nd, np.inf)
+    cap = np.min(t, axis=1)
+    return np.where(Z.ok[:, None], cap, np.nan)
+
+
+def batch_worst_force(Z: ZonotopeBatch, mz: float = 0.0) -> np.ndarray:
+    """Largest force magnitude reachable in every (fx, fy) direction at moment ``mz``: ``(N,)``.
+
+    The radius of the largest origin-centred disc inside the force polygon (the minimum
+    of the polygon's radius over all load angles); NaN where not ``ok``; 0 when ``mz`` is
+    not reachable with zero force.
+    """
+    if Z.dim != 3:
+        raise ShapeError("the worst-case force at a moment needs 3-row wrench matrices")
+    nxy = np.linalg.norm(Z.normals[..., :2], axis=-1)
+    b = Z.offsets - Z.normals[..., 2] * mz
+    line = Z.valid & (nxy > PARALLEL_RTOL)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(line, b / nxy, np.inf)
+    flat_bad = np.any(Z.valid & ~line & (b < 0.0), axis=1)
+    worst = np.maximum(np.min(r, axis=1), 0.0)
+    worst = np.where(flat_bad, 0.0, worst)
+    return np.where(Z.ok, worst, np.nan)
+
+
+def batch_max_moment(Z: ZonotopeBatch) -> tuple[np.ndarray, np.ndarray]:
+    """Largest counter-clockwise and clockwise ``|mz|`` anywhere in each set: two ``(N,)``."""
+    if Z.dim != 3:
+        raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
+    p = Z.matrices[:, 2, :]
+    lo, hi = Z.limits.lo, Z.limits.hi
+    pos = np.sum(np.maximum(hi * p, lo * p), axis=1)
+    neg = np.sum(np.maximum(-hi * p, -lo * p), axis=1)
+    return np.where(Z.ok, pos, np.nan), np.where(Z.ok, neg, np.nan)
+
+
 def capacity(A: Any, limits: Any, direction: Any) -> float:
     """Exact largest ``t`` such that ``t * direction`` is a reachable wrench.
 
@@ -444,9 +603,42 @@ def capacity(A: Any, limits: Any, direction: Any) -> float:
         direction: ``(m,)`` wrench direction.
 
     Returns:
-        ``min_{n_k . d > 0} (h_k) / (n_k . d)`` over the zonotope's facets.
+        ``min_{n_k . d > 0} (h_k) / (n_k . d)`` over the zonotope's facets (when the limits
+        exclude zero torque, the exit of the ray through the set).
+
+    Raises:
+        RankDeficientError: The reachable set is flat (see :func:`wrench_zonotope`).
     """
-    return wrench_zonotope(A, limits).capacity(direction)
+    A, lim = _checked(A, limits)
+    d = _checks.vector(direction, A.shape[0], "direction")
+    if not lim.contains_zero:
+        return wrench_zonotope(A, lim).capacity(d)
+    if not np.any(d):
+        raise ValueError("the direction must be non-zero")
+    return float(batch_capacity(_batch_of_one(A, lim), d)[0, 0])
+
+
+def _checked(A: Any, limits: Any) -> tuple[np.ndarray, TorqueLimits]:
+    A = _checks.wrench_matrix(A)
+    return A, torque_limits(limits, A.shape[1])
+
+
+def _batch_of_one(A: np.ndarray, lim: TorqueLimits) -> ZonotopeBatch:
+    Z = zonotope_batch(A[None], lim)
+    if not Z.ok[0]:
+        wrench_zonotope(A, lim)  # raises the RankDeficientError that explains it
+    return Z
+
+
+def worst_force(A: Any, limits: Any, mz: float = 0.0) -> float:
+    """Largest force magnitude reachable in every (fx, fy) direction at moment ``mz``.
+
+    The radius of the largest origin-centred disc in the force polygon, i.e. the smallest
+    capacity over all load angles (closed form; see :func:`batch_worst_force`).
+    """
+    A, lim = _checked(A, limits)
+    lim.require_zero()
+    return float(batch_worst_force(_batch_of_one(A, lim), float(mz))[0])
 
 
 def force_polygon(A: Any, limits: Any, mz: float = 0.0) -> ForcePolygon:
@@ -461,20 +653,28 @@ def force_polygon(A: Any, limits: Any, mz: float = 0.0) -> ForcePolygon:
 
 def moment_capacity(A: Any, limits: Any) -> MomentRange:
     """Exact pure-moment capacity (``fx = fy = 0``), counter-clockwise and clockwise."""
-    return wrench_zonotope(A, limits).moment_capacity()
+    A, lim = _checked(A, limits)
+    if A.shape[0] != 3:
+        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+    if not lim.contains_zero:
+        return wrench_zonotope(A, lim).moment_capacity()
+    ccw, cw = batch_capacity(_batch_of_one(A, lim), _PURE_MOMENTS)[0]
+    return MomentRange(float(ccw), float(cw))
 
 
 def max_moment(A: Any, limits: Any) -> MomentRange:
     """Largest ``|mz|`` of each sign anywhere in the reachable set (closed form)."""
-    A = _checks.wrench_matrix(A)
+    A, lim = _checked(A, limits)
     if A.shape[0] != 3:
         raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
-    lim = torque_limits(limits, A.shape[1])
     p = A[2]
     return MomentRange(
         float(np.sum(np.maximum(lim.hi * p, lim.lo * p))),
         float(np.sum(np.maximum(-lim.hi * p, -lim.lo * p))),
     )
+
+
+_PURE_MOMENTS = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
 
 
 class RayLP(NamedTuple):

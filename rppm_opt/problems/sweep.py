@@ -1,27 +1,11 @@
 """Pose sweeps, the robot-agnostic part: batched wrench zonotopes and a chunk runner.
 
 A sweep evaluates the force capability of many wrench matrices at once, stacked as an
-``(N, m, n)`` array (one ``m x n`` wrench matrix per pose). The maths is the closed-form
-hyperplane shifting of :mod:`rppm_opt.problems.capability` (Gouttefarde and Krut, 2010)
-applied along a leading batch axis:
-
-- facet normals ``n = a_i x a_j / |a_i x a_j|`` for every pair of columns (``m = 3``; both
-  signs), or the column perpendiculars (``m = 2``), dropping near-parallel pairs with the
-  same tolerance as the single-pose code;
-- facet offsets ``h = sum_k max(hi_k n . a_k, lo_k n . a_k)``;
-- capacity along ``d``: ``min_{n . d > 0} h / (n . d)``;
-- worst-case force at moment ``mz`` (the largest force magnitude reachable in *every*
-  direction of the (fx, fy) plane): the distance from the origin to the nearest edge line
-  of the polygon ``n_xy . f <= h - n_z mz``, i.e. ``min_k (h_k - n_z,k mz) / |n_xy,k|``.
-  For a convex polygon containing the origin the nearest boundary point is the foot of a
-  perpendicular on an edge, and every other (even redundant) half-plane is farther, so
-  the minimum over all facets is exact;
-- largest moment anywhere in the set: ``sum_k max(hi_k a_z,k, lo_k a_z,k)``.
-
-Duplicate facets, which :func:`~rppm_opt.problems.capability.wrench_zonotope` removes,
-cannot change a minimum, so the values agree with the single-pose functions to rounding
-(tests check ``rtol = 1e-12`` at sampled poses). The batch is the 1-pose functions' maths on
-a stack, not a different method.
+``(N, m, n)`` array (one ``m x n`` wrench matrix per pose), with the batched closed form of
+:mod:`rppm_opt.problems.capability` (:func:`~rppm_opt.problems.capability.zonotope_batch`
+and the ``batch_*`` reductions). The single-pose functions ``capacity``,
+``moment_capacity`` and ``worst_force`` are that same code on a batch of one, so a sweep
+point and a single call give identical numbers.
 
 A wrench matrix that is not finite, or whose moving columns span fewer than ``m``
 directions (relative singular-value threshold :data:`~rppm_opt.problems._checks.RANK_RTOL`,
@@ -46,9 +30,14 @@ from typing import Any
 import numpy as np
 
 from rppm_opt.errors import ShapeError
-from rppm_opt.problems._checks import RANK_RTOL
-from rppm_opt.problems.capability import PARALLEL_RTOL
-from rppm_opt.problems.limits import TorqueLimits, torque_limits
+from rppm_opt.problems.capability import (
+    ZonotopeBatch,
+    batch_capacity,
+    batch_max_moment,
+    batch_worst_force,
+    stack_matrices,
+    zonotope_batch,
+)
 
 __all__ = [
     "STATUS_ATTRS",
@@ -95,153 +84,10 @@ STATUS_ATTRS = {
 }
 
 
-@dataclass(frozen=True, eq=False)
-class ZonotopeBatch:
-    """H-representations of ``N`` wrench zonotopes ``{A_p tau : lo <= tau <= hi}``.
-
-    Attributes:
-        matrices: ``(N, m, n)`` wrench matrices (zeros where ``ok`` is False).
-        limits: The torque limits, shared by every pose.
-        normals: ``(N, K, m)`` unit facet normals (zeros where ``valid`` is False).
-        offsets: ``(N, K)`` facet offsets.
-        valid: ``(N, K)`` which candidate facets exist (non-parallel column pairs).
-        ok: ``(N,)`` finite, full-rank matrices; the others are degenerate.
-    """
-
-    matrices: np.ndarray
-    limits: TorqueLimits
-    normals: np.ndarray
-    offsets: np.ndarray
-    valid: np.ndarray
-    ok: np.ndarray
-
-    @property
-    def size(self) -> int:
-        """Number of poses ``N``."""
-        return self.matrices.shape[0]
-
-    @property
-    def dim(self) -> int:
-        """Number of wrench components ``m``."""
-        return self.matrices.shape[1]
-
-
-def _stack(A: Any) -> np.ndarray:
-    arr = np.asarray(A, dtype=float)
-    if arr.ndim == 2:
-        arr = arr[None]
-    if arr.ndim != 3 or arr.shape[1] not in (2, 3) or arr.shape[2] < 1:
-        raise ShapeError(
-            f"a batch of wrench matrices must have shape (N, 3, n) or (N, 2, n), got {arr.shape}"
-        )
-    return arr
-
-
-def zonotope_batch(A: Any, limits: Any) -> ZonotopeBatch:
-    """Facets of the reachable wrench set of every matrix in a stack (hyperplane shifting).
-
-    Args:
-        A: ``(N, m, n)`` wrench matrices (a single ``(m, n)`` matrix is a batch of one).
-            Non-finite entries are allowed and make that pose degenerate.
-        limits: Torque limits shared by all poses (scalar, per joint, ``(lower, upper)``);
-            they must contain zero torque (capacities are measured from the zero wrench).
-
-    Returns:
-        The batch of H-representations; see :class:`ZonotopeBatch`.
-    """
-    A = _stack(A)
-    N, m, n = A.shape
-    lim = torque_limits(limits, n)
-    lim.require_zero()
-    finite = np.all(np.isfinite(A), axis=(1, 2))
-    A = np.where(finite[:, None, None], A, 0.0)
-    moving = lim.hi > lim.lo
-    G = A[:, :, moving]
-    if G.shape[2] == 0:
-        ok = np.zeros(N, dtype=bool)
-    else:
-        sv = np.linalg.svd(G, compute_uv=False)
-        rank = np.sum(sv > RANK_RTOL * sv[:, :1], axis=1)
-        ok = finite & (sv[:, 0] > 0.0) & (rank >= m)
-    norms = np.linalg.norm(G, axis=1)
-    if m == 2:
-        C = np.stack([-G[:, 1], G[:, 0]], axis=-1)
-        cn = norms
-        keep = cn > 0.0
-    else:
-        I, J = np.triu_indices(G.shape[2], 1)
-        C = np.cross(np.swapaxes(G[:, :, I], 1, 2), np.swapaxes(G[:, :, J], 1, 2))
-        cn = np.linalg.norm(C, axis=-1)
-        keep = cn > PARALLEL_RTOL * norms[:, I] * norms[:, J]
-    keep &= ok[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        U = np.where(keep[..., None], C / cn[..., None], 0.0)
-    normals = np.concatenate([U, -U], axis=1)
-    valid = np.concatenate([keep, keep], axis=1)
-    proj = normals @ A
-    offsets = np.sum(np.maximum(lim.hi * proj, lim.lo * proj), axis=-1)
-    return ZonotopeBatch(A, lim, normals, offsets, valid, ok)
-
-
-def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
-    """Capacity of every pose along every direction: ``(N, D)``, NaN where not ``ok``.
-
-    Args:
-        Z: From :func:`zonotope_batch`.
-        directions: ``(D, m)`` wrench directions, used as given (unit directions give N
-            or N m), or one ``(m,)`` direction.
-    """
-    d = np.asarray(directions, dtype=float)
-    if d.ndim == 1:
-        d = d[None]
-    if d.ndim != 2 or d.shape[1] != Z.dim:
-        raise ShapeError(f"directions must have shape (D, {Z.dim}), got {d.shape}")
-    if not np.all(np.isfinite(d)) or np.any(~np.any(d, axis=1)):
-        raise ValueError("directions must be finite and non-zero")
-    nd = Z.normals @ d.T
-    dtol = PARALLEL_RTOL * np.linalg.norm(d, axis=1)
-    up = (nd > dtol) & Z.valid[..., None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(up, Z.offsets[..., None] / nd, np.inf)
-    cap = np.min(t, axis=1)
-    return np.where(Z.ok[:, None], cap, np.nan)
-
-
-def batch_worst_force(Z: ZonotopeBatch, mz: float = 0.0) -> np.ndarray:
-    """Largest force magnitude reachable in every (fx, fy) direction at moment ``mz``: ``(N,)``.
-
-    The radius of the largest origin-centred disc inside the force polygon (the minimum
-    of the polygon's radius over all load angles); NaN where not ``ok``; 0 when ``mz`` is
-    not reachable with zero force.
-    """
-    if Z.dim != 3:
-        raise ShapeError("the worst-case force at a moment needs 3-row wrench matrices")
-    nxy = np.linalg.norm(Z.normals[..., :2], axis=-1)
-    b = Z.offsets - Z.normals[..., 2] * mz
-    line = Z.valid & (nxy > PARALLEL_RTOL)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.where(line, b / nxy, np.inf)
-    flat_bad = np.any(Z.valid & ~line & (b < 0.0), axis=1)
-    worst = np.maximum(np.min(r, axis=1), 0.0)
-    worst = np.where(flat_bad, 0.0, worst)
-    return np.where(Z.ok, worst, np.nan)
-
-
-def batch_max_moment(Z: ZonotopeBatch) -> tuple[np.ndarray, np.ndarray]:
-    """Largest counter-clockwise and clockwise ``|mz|`` anywhere in each set: two ``(N,)``."""
-    if Z.dim != 3:
-        raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
-    p = Z.matrices[:, 2, :]
-    lo, hi = Z.limits.lo, Z.limits.hi
-    pos = np.sum(np.maximum(hi * p, lo * p), axis=1)
-    neg = np.sum(np.maximum(-hi * p, -lo * p), axis=1)
-    return np.where(Z.ok, pos, np.nan), np.where(Z.ok, neg, np.nan)
-
-
 def batch_inverse_condition(A: Any, moment_scale: float = 1.0) -> np.ndarray:
     """Smallest over largest singular value of each ``A`` with its moment row divided by
     ``moment_scale`` (a length): ``(N,)``; 0 for non-finite or wide-row matrices."""
-    A = _stack(A).copy()
+    A = stack_matrices(A).copy()
     _, m, n = A.shape
     finite = np.all(np.isfinite(A), axis=(1, 2))
     A[~finite] = 0.0

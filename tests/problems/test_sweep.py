@@ -9,20 +9,16 @@ import pytest
 
 from rppm_opt.errors import RankDeficientError
 from rppm_opt.problems.capability import (
+    batch_capacity,
     capacity,
     force_polygon,
     max_moment,
     moment_capacity,
     polygon_lp,
     wrench_zonotope,
-)
-from rppm_opt.problems.sweep import (
-    batch_capability,
-    batch_capacity,
-    batch_inverse_condition,
-    map_chunks,
     zonotope_batch,
 )
+from rppm_opt.problems.sweep import batch_capability, batch_inverse_condition, map_chunks
 
 DIRS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.3, -0.8, 0.05]])
 
