@@ -79,7 +79,6 @@ __all__ = [
     "evaluate_poses",
     "grid_axis",
     "load_sweep",
-    "netcdf_engine",
     "plot_map",
     "save_sweep",
     "sweep",
@@ -739,31 +738,21 @@ def workspace(
 
 
 # ---------------------------------------------------------------------- storage
-def netcdf_engine() -> str:
-    """The xarray netCDF-4 engine to use: ``h5netcdf`` when its h5py back-end is installed,
-    else ``netcdf4``; both write the same netCDF-4/HDF5 files."""
-    import importlib.util
-
-    if importlib.util.find_spec("h5netcdf") and importlib.util.find_spec("h5py"):
-        return "h5netcdf"
-    if importlib.util.find_spec("netCDF4"):
-        return "netcdf4"
-    raise ImportError(
-        "writing netCDF needs h5netcdf with h5py (pip install 'h5netcdf[h5py]') or netCDF4"
-    )
+#: netCDF-4 (HDF5) through h5netcdf and h5py, both declared dependencies.
+NETCDF_ENGINE = "h5netcdf"
 
 
 def save_sweep(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write a sweep dataset as netCDF-4 (see :func:`netcdf_engine`); returns the path."""
+    """Write a sweep dataset as netCDF-4; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(path, engine=netcdf_engine())
+    ds.to_netcdf(path, engine=NETCDF_ENGINE)
     return path
 
 
 def load_sweep(path: str | Path) -> xr.Dataset:
     """Read a dataset written by :func:`save_sweep` (into memory; the file is closed)."""
-    return xr.load_dataset(path, engine=netcdf_engine())
+    return xr.load_dataset(path, engine=NETCDF_ENGINE)
 
 
 # ---------------------------------------------------------------------- plots
