@@ -325,7 +325,7 @@ class RPPM:
 
     def _check_singular(self, pose: np.ndarray, rel_arms: np.ndarray) -> None:
         for q, k in zip(self.actuated, self._columns, strict=True):
-            if abs(rel_arms[k]) < self.singular_tol:
+            if not abs(rel_arms[k]) >= self.singular_tol:  # NaN too: wrist on its base
                 raise SingularPoseError(
                     f"joint {q} is singular at pose {_fmt_pose(pose)}: its "
                     f"associated-reciprocal moment arm is {rel_arms[k]:.3g} of its link "

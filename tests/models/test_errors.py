@@ -39,6 +39,14 @@ def test_singular_shoulder_is_refused():
     assert robot.ik(ro.Pose(0.4, 0.0))["e1"] == pytest.approx(0.0, abs=1e-7)
 
 
+def test_wrist_on_its_base_is_singular_not_nan():
+    """A wrist exactly on its base leaves the elbow force direction 0/0: an error, not NaN."""
+    robot = ro.RPPM(mechanism="8bar", actuated=("e1", "s2", "s3"))
+    off = robot.geometry.wrist_offsets[0]
+    with pytest.raises(SingularPoseError, match="joint e1"):
+        robot.wrench_matrix(ro.Pose(-off[0], -off[1], 0.0))
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_pose(thesis_robot, bad):
     """NaN or infinite pose values are rejected before any computation."""
