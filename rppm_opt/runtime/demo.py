@@ -74,6 +74,7 @@ def run_hybrid_demo(out_dir: Path, duration: float = 5.0, seed: int = 0) -> dict
     run = simulate(
         robot, ctrl, trajectory, duration=duration, seed=seed,
         external_wrench=np.array(DEMO_LOAD), out_dir=out / "hybrid_run",
+        overrun_burst=None,  # a simulation: overruns are counted, they do not stop it
     )  # fmt: skip
     log = run.log
     joints = list(robot.actuated)

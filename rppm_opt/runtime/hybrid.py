@@ -306,6 +306,7 @@ class HybridController(PIDController):
         self._stale = np.zeros(nc, dtype=int)
         self._fault_run = dict.fromkeys(FAULTS, 0)
         self._last_error = ""
+        self._pinv = None
         self.cell_zero = np.zeros((len(robot.branches), 2))
 
     def reset(self, state: ControlState) -> None:
@@ -313,7 +314,7 @@ class HybridController(PIDController):
         self.force_integral[:] = 0.0
         self.solver.reset()
         self._tau_des[:] = 0.0
-        self._cells_prev[:] = np.nan
+        self._cells_prev[:] = self._platform_frame(state).ravel()
         self._stale[:] = 0
         self._fault_run = dict.fromkeys(FAULTS, 0)
         self.cell_zero[:] = self._platform_frame(state) if self.tare else 0.0
@@ -332,9 +333,8 @@ class HybridController(PIDController):
         if kf <= 0.0:
             return
         start = -pd
-        if self.force_space == "internal" and A is not None:
-            with contextlib.suppress(np.linalg.LinAlgError):
-                start = start - A.T @ np.linalg.solve(A @ A.T, A @ start)
+        if self.force_space == "internal" and self._pinv is not None:
+            start = start - self._pinv @ (A @ start)
         np.clip(start / kf, -self._flim, self._flim, out=self.force_integral)
 
     # -- the cycle -----------------------------------------------------------------------
@@ -357,8 +357,9 @@ class HybridController(PIDController):
         if self.policy.stale_cycles is None:
             return False
         f = self._platform_frame(state).ravel()
-        same = np.abs(f - self._cells_prev) <= self.policy.stale_tol_n
-        self._stale = np.where(same, self._stale + 1, 0)
+        moved = np.abs(f - self._cells_prev) > self.policy.stale_tol_n
+        self._stale += 1
+        self._stale[moved] = 0
         self._cells_prev[:] = f
         return bool(np.any(self._stale >= self.policy.stale_cycles))
 
@@ -391,8 +392,8 @@ class HybridController(PIDController):
                 )
                 return "wrench_beyond_capacity"
             self._last_error = f"distribution status {d.status.value}"
-        with contextlib.suppress(np.linalg.LinAlgError):  # singular: keep last tau_des
-            self._tau_des[:] = A.T @ np.linalg.solve(A @ A.T, wrench)  # fallback: A^+ F
+        if self._pinv is not None:  # fallback: A^+ F (singular A: keep the last tau_des)
+            self._tau_des[:] = self._pinv @ wrench
         return "distribution_failure"
 
     def compute(self, state: ControlState, desired: Desired):
@@ -408,16 +409,19 @@ class HybridController(PIDController):
             A = robot.wrench_matrix(pose)
         except RPPMError as exc:
             A, self._last_error = None, f"no wrench matrix at {pose}: {exc}"
+        self._pinv = None  # A^+ of this cycle, once: fallback, projections, reference
+        if A is not None:
+            with contextlib.suppress(np.linalg.LinAlgError):
+                self._pinv = A.T @ np.linalg.inv(A @ A.T)
         faults = set()
         fault = self._distribute(A, np.asarray(wrench, dtype=float), x)
         if fault is not None:
             faults.add(fault)
-        if self.internal is not None and A is not None:
+        if self.internal is not None and self._pinv is not None:
             t_int = self.internal
-            self._tau_des += t_int - A.T @ np.linalg.solve(A @ A.T, A @ t_int)
-        if A is not None and self.method != "pinv":
-            with contextlib.suppress(np.linalg.LinAlgError):  # the pinv reference
-                x[5] = np.max(np.abs(A.T @ np.linalg.solve(A @ A.T, wrench)))
+            self._tau_des += t_int - self._pinv @ (A @ t_int)
+        if self._pinv is not None and self.method != "pinv":
+            x[5] = np.max(np.abs(self._pinv @ wrench))  # the pseudo-inverse's, for reference
 
         if self._cells_stale(state):
             faults.add("load_cell_dropout")
@@ -427,9 +431,8 @@ class HybridController(PIDController):
             tau_sensed = sensed_joint_torques(robot, pose, f)
             x[self._cols["tau_sensed"]] = tau_sensed
             err = self._tau_des - tau_sensed
-            if self.force_space == "internal" and A is not None:
-                with contextlib.suppress(np.linalg.LinAlgError):  # singular: whole error
-                    err -= A.T @ np.linalg.solve(A @ A.T, A @ err)
+            if self.force_space == "internal" and self._pinv is not None:
+                err -= self._pinv @ (A @ err)  # keep the null-space (internal) part
             self.force_integral += err
             np.clip(self.force_integral, -self._flim, self._flim, out=self.force_integral)
             if self.planar:

@@ -85,7 +85,7 @@ def test_sensed_torques_equal_the_motor_torques_at_rest():
     ctrl = ConstantTorque(volts)
     run = simulate(
         robot, ctrl, "hold", duration=0.3, plant=plant, sensors=SensorParams.ideal(),
-        external_wrench=load,
+        external_wrench=load, overrun_burst=None,
     )  # fmt: skip
     assert run.stop_reason == "completed"
     state = ctrl.last
@@ -120,8 +120,9 @@ def test_internal_force_stays_in_the_null_space():
 
 def _pid_and_hybrid(duration: float, **hybrid) -> tuple[dict, dict]:
     robot = six_bar()
-    pid = simulate(robot, "pid", "thesis", duration=duration, seed=0).summary
-    hyb = simulate(robot, HybridController(**hybrid), "thesis", duration=duration, seed=0)
+    kw = {"duration": duration, "seed": 0, "overrun_burst": None}  # the box is shared
+    pid = simulate(robot, "pid", "thesis", **kw).summary
+    hyb = simulate(robot, HybridController(**hybrid), "thesis", **kw)
     return pid, hyb.summary
 
 
@@ -154,7 +155,10 @@ def test_thesis_hybrid_experiment_full_run():
 def _held(method: str, duration: float, **kw):
     robot = ro.RPPM.thesis()
     ctrl = HybridController(wrench=WrenchProfile.hold(LOAD), method=method, **kw)
-    return simulate(robot, ctrl, "thesis", duration=duration, external_wrench=LOAD, seed=1)
+    return simulate(
+        robot, ctrl, "thesis", duration=duration, external_wrench=LOAD, seed=1,
+        overrun_burst=None,
+    )  # fmt: skip
 
 
 def test_eight_bar_holds_a_load_while_tracking():
@@ -190,7 +194,7 @@ def test_minmax_lowers_the_peak_torque_and_qp_has_no_jumps():
 
 
 def _fault_run(ctrl, **kw):
-    return simulate(six_bar(), ctrl, "thesis", duration=1.0, **kw)
+    return simulate(six_bar(), ctrl, "thesis", duration=1.0, overrun_burst=None, **kw)
 
 
 def _assert_named_stop(run, reason: str, at: float):
