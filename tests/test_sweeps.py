@@ -248,17 +248,3 @@ def test_sweep_command_writes_dataset_and_png(tmp_path):
     ds = load_sweep(nc)
     assert ds.sizes["layout"] == 2 and ds.sizes["x"] == 16
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-def test_joint_limits_agree_with_runtime_travel():
-    """The sweep's blocked ranges are the complements of the control loop's allowed arcs."""
-    from rppm_opt.runtime.safety import JointLimits as Travel
-
-    robot = ro.RPPM.thesis()
-    travel = Travel.rppm(robot)
-    jl = JointLimits.thesis(robot.geometry)
-    angles = np.linspace(-np.pi, np.pi, 2001)
-    for name in robot.joints:
-        iv = jl.interval(name)
-        allowed = np.array([travel.margin(name, a) >= 0 for a in angles])
-        assert np.sum(allowed == iv.contains(angles)) <= 2, name

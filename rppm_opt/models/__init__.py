@@ -9,6 +9,7 @@ from rppm_opt.models.layout import (
     Layout,
     Preset,
 )
+from rppm_opt.models.limits import BlockedInterval, JointLimits
 from rppm_opt.models.robot import RPPM, Conditioning, Pose, Screws
 
 __all__ = [
@@ -17,8 +18,10 @@ __all__ = [
     "PRESETS",
     "REDUNDANT_8BAR",
     "RPPM",
+    "BlockedInterval",
     "Conditioning",
     "Geometry",
+    "JointLimits",
     "Layout",
     "Pose",
     "Preset",

@@ -132,7 +132,7 @@ class ControlLoop:
             raise ValueError("give a duration for a trajectory without an end")
         self.period = period
         self.motor = motor or DCMotor.regular()
-        self.limits = limits or JointLimits.rppm(robot)
+        self.limits = limits or JointLimits.for_robot(robot)
         self.safety = SafetyMonitor(
             self.limits, period, overrun_burst, machine.calibrations.load_cells
         )

@@ -10,81 +10,24 @@ names the cause). Checks, in cycle order:
   pose) inside its allowed arc;
 - loop timing: a burst of consecutive cycles over the period.
 
-Travel (reference.md section 6): the shoulder's IR home sensor blocks ~0.62 rad of link-1
-travel, here centred on the direction pointing out of the base triangle; the elbow loses
-~0.62 rad centred on the folded posture (link 2 back over link 1); the wrist keeps 245 deg
-(loses ~2 rad to the load-cell cable) centred where link 2 would swing under the platform.
-These are the intervals of :class:`rppm_opt.studies.JointLimits` (a test checks that).
+Travel: :class:`rppm_opt.models.JointLimits` (reference.md section 6), the same blocked
+intervals the pose sweeps use.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from rppm_opt.errors import SafetyTripError
+from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.calibration import LoadCellCalibration
 
-__all__ = ["JointLimits", "SafetyMonitor", "wrap_angle"]
+__all__ = ["JointLimits", "SafetyMonitor", "wrap_angle"]  # JointLimits: re-exported
 
 
 def wrap_angle(a):
     """Angle(s) wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Allowed arc of each joint: |wrap(q - centre)| <= half_width.
-
-    Attributes:
-        arcs: joint name -> (centre, half_width), rad.
-    """
-
-    arcs: dict[str, tuple[float, float]]
-
-    @classmethod
-    def rppm(
-        cls,
-        robot,
-        shoulder_blocked: float = 0.62,
-        elbow_blocked: float = 0.62,
-        wrist_blocked: float = 2 * np.pi - np.deg2rad(245.0),
-    ) -> JointLimits:
-        """The lab machine's travel for the joints of ``robot``'s present branches."""
-        g = robot.geometry
-        centroid = g.bases.mean(axis=0)
-        arcs: dict[str, tuple[float, float]] = {}
-        for j in robot.branches:
-            out = g.bases[j - 1] - centroid
-            blocked_s = float(np.arctan2(out[1], out[0]))
-            arcs[f"s{j}"] = (float(wrap_angle(blocked_s + np.pi)), np.pi - shoulder_blocked / 2)
-            arcs[f"e{j}"] = (0.0, np.pi - elbow_blocked / 2)
-            if robot.mechanism != "5bar":
-                o = g.wrist_offsets[j - 1]
-                blocked_w = -float(np.arctan2(o[1], o[0]))
-                arcs[f"w{j}"] = (float(wrap_angle(blocked_w + np.pi)), np.pi - wrist_blocked / 2)
-        return cls(arcs)
-
-    def narrowed(self, joint: str, centre: float, half_width: float) -> JointLimits:
-        """A copy with ``joint``'s arc replaced."""
-        arcs = dict(self.arcs)
-        arcs[joint] = (centre, half_width)
-        return JointLimits(arcs)
-
-    def margin(self, joint: str, q: float) -> float:
-        """Distance (rad) from ``q`` to the nearer end of the arc; negative outside."""
-        c, h = self.arcs[joint]
-        return h - abs(float(wrap_angle(q - c)))
-
-    def first_violation(self, q: dict[str, float], extra: float = 0.0) -> str | None:
-        """The first joint of ``q`` more than ``extra`` outside its arc, with its value."""
-        for name, (c, h) in self.arcs.items():
-            v = q.get(name)
-            if v is not None and abs(float(wrap_angle(v - c))) > h + extra:
-                return f"{name} = {v:.4f} rad outside [{c - h:.4f}, {c + h:.4f}]"
-        return None
 
 
 class SafetyMonitor:

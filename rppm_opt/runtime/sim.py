@@ -206,7 +206,7 @@ class SimulatedMachine(Machine):
         self.sensors = sensors or SensorParams()
         self.faults = faults or Faults()
         self.external_wrench = external_wrench
-        self.physical_limits = JointLimits.rppm(robot)
+        self.physical_limits = JointLimits.for_robot(robot)
         n = len(robot.actuated)
         s = self.sensors
         cpr = 274_432

@@ -7,6 +7,7 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import HardwareError
+from rppm_opt.models import BlockedInterval
 from rppm_opt.runtime import (
     Command,
     Faults,
@@ -58,7 +59,10 @@ def test_joint_limit_trips_when_the_trajectory_leaves_the_travel():
     where the IDS of the sensed pose leaves the arc."""
     robot = ro.RPPM.preset("6bar")
     q0 = robot.ik(ro.runtime.start_pose(robot))["s2"]
-    limits = JointLimits.rppm(robot).narrowed("s2", q0, 0.02)
+    # allowed: q0 +- 0.02 rad, i.e. everything else blocked
+    limits = JointLimits.for_robot(robot).with_interval(
+        "s2", BlockedInterval(q0 + np.pi, 2 * np.pi - 0.04)
+    )
     run = simulate(robot, duration=12.0, limits=limits)
     log = _check_stopped(run, "joint_limit")
     assert "s2" in run.summary["stop_detail"]
@@ -136,17 +140,3 @@ def test_write_needs_an_active_machine_and_stop_never_raises():
     assert not m.amplifiers_enabled
     assert m.state is Lifecycle.STOPPED
     assert any("board 0" in e for e in m.stop_errors)
-
-
-def test_travel_limits_agree_with_the_studies_limits():
-    """The loop's travel arcs block exactly the angles rppm_opt.studies.JointLimits blocks."""
-    from rppm_opt.studies import JointLimits as StudyLimits
-
-    robot = ro.RPPM.thesis()
-    ours, theirs = JointLimits.rppm(robot), StudyLimits.thesis(robot.geometry)
-    angles = np.linspace(-np.pi, np.pi, 721)
-    for name in robot.joints:
-        blocked = theirs.interval(name).contains(angles)
-        inside = np.array([ours.margin(name, a) >= 0 for a in angles])
-        edge = np.abs(np.array([ours.margin(name, a) for a in angles])) < 1e-9
-        assert np.all((blocked != inside) | edge), name

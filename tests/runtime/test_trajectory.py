@@ -45,7 +45,7 @@ def test_start_pose_keeps_the_thesis_run_inside_travel_and_away_from_singulariti
     """Along the thesis trajectory every preset is reachable, inside travel and conditioned."""
     robot = ro.RPPM.preset(name)
     tr = ThesisTrajectory.for_robot(robot)
-    limits = JointLimits.rppm(robot)
+    limits = JointLimits.for_robot(robot)
     worst_margin, worst_cond = np.inf, np.inf
     for t in np.arange(0.0, 59.0, 0.1):
         pose = tr.pose(t)
