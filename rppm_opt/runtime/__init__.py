@@ -11,6 +11,7 @@
 - :func:`simulate`: everything above in one call.
 """
 
+from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.calibration import EncoderCalibration, LoadCellCalibration, VoltageSaturation
 from rppm_opt.runtime.control import (
     Command,
@@ -25,7 +26,7 @@ from rppm_opt.runtime.log import RunLog, summarize
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.motor import DCMotor, MotorLaw
 from rppm_opt.runtime.plant import Plant, PlantParams
-from rppm_opt.runtime.safety import JointLimits, SafetyMonitor
+from rppm_opt.runtime.safety import SafetyMonitor
 from rppm_opt.runtime.sim import Faults, SensorParams, SimulatedMachine
 from rppm_opt.runtime.simulate import THESIS_PID, register_controller, simulate
 from rppm_opt.runtime.trajectory import (

@@ -35,11 +35,12 @@ import numpy as np
 
 from rppm_opt.errors import RPPMError, SafetyTripError
 from rppm_opt.models import Pose
+from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.control import Controller, ControlState, Desired
 from rppm_opt.runtime.fds import TrackingFDS
 from rppm_opt.runtime.log import RunLog, summarize
 from rppm_opt.runtime.motor import DCMotor
-from rppm_opt.runtime.safety import JointLimits, SafetyMonitor, wrap_angle
+from rppm_opt.runtime.safety import SafetyMonitor, wrap_angle
 from rppm_opt.runtime.trajectory import Trajectory
 
 __all__ = ["ControlLoop", "PacedClock", "Run"]

@@ -22,7 +22,7 @@ from rppm_opt.errors import SafetyTripError
 from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.calibration import LoadCellCalibration
 
-__all__ = ["JointLimits", "SafetyMonitor", "wrap_angle"]  # JointLimits: re-exported
+__all__ = ["SafetyMonitor", "wrap_angle"]
 
 
 def wrap_angle(a):

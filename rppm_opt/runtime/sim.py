@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.calibration import EncoderCalibration, LoadCellCalibration
 from rppm_opt.runtime.hardware import (
     AxisMap,
@@ -39,7 +40,6 @@ from rppm_opt.runtime.hardware import (
     SafetyIO,
 )
 from rppm_opt.runtime.plant import Plant, PlantParams
-from rppm_opt.runtime.safety import JointLimits
 
 __all__ = ["Faults", "SensorParams", "SimulatedMachine"]
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.control import Controller, PIDController
 from rppm_opt.runtime.hybrid import HybridController
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.plant import PlantParams
-from rppm_opt.runtime.safety import JointLimits
 from rppm_opt.runtime.sim import Faults, SensorParams, SimulatedMachine
 from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, Trajectory, start_pose
 
