@@ -9,12 +9,15 @@ that two integrators do not fight):
 The PD part and the motor law are the PID controller's (:class:`PIDController` with
 ``Ki = 0``); only the force term is new here.
 
-The force integral is a per-cycle sum (no ``dt``), so ``K_F`` is dimensionless. This is the
-reading under which the thesis's observation "K_F = 0.875 works, above ~1 it is unstable"
-makes sense: with the sensed torque lagging the command by one cycle the accumulator
-``I_k = I_{k-1} + d - K_F I_{k-2}`` has the characteristic polynomial ``z^2 - z + K_F``,
-whose roots leave the unit circle at ``K_F = 1``. As a continuous integral gain it is
-``K_F / period`` (875 1/s at 1 ms). The integral is clamped, ``|K_F I| <= force_limit_nm``.
+The force integral is a per-cycle sum (no ``dt``), so ``K_F`` is dimensionless (as a
+continuous integral gain it is ``K_F / period``, 875 1/s at 1 ms). This is the reading under
+which the thesis's "K_F = 0.875 works, above ~1 it is unstable" fits a discrete loop: if the
+sensed torque lags the command by one cycle, ``I_k = I_{k-1} + d - K_F I_{k-2}`` has the
+characteristic polynomial ``z^2 - z + K_F``, whose roots leave the unit circle at
+``K_F = 1``; with no lag (``z = 1 - K_F``) the bound is 2. The simulated cells see the torque
+within the same period, so the simulator tolerates more than the lab machine did (no
+divergence up to ``K_F = 2.5`` on the 6-bar, only growing noise). The integral is clamped,
+``|K_F I| <= force_limit_nm``.
 
 Sensed torques. The load cells give the force each branch exerts on the platform at its
 wrist, ``F_j`` on global axes (``ControlState.wrist_forces``). In static equilibrium the
@@ -369,7 +372,7 @@ class HybridController(PIDController):
             return "distribution_failure"  # no wrench matrix at this pose: hold tau_des
         if not wrench.any():  # free motion: zero torques for every method, no solve needed
             self._tau_des[:] = 0.0
-            x[0], x[1], x[2], x[3] = 0.0, STATUS_CODES[Status.OPTIMAL], 0.0, 1.0
+            x[1], x[2], x[3] = STATUS_CODES[Status.OPTIMAL], 0.0, 1.0  # no solve time
             return None
         try:
             d = self.solver.solve(A, wrench)
@@ -496,6 +499,7 @@ class HybridController(PIDController):
             "distribution_backend": getattr(self.solver, "backend", None),
             "force_gain_kf": self.hybrid_gains.kf,
             "dist_solve_us": _percentiles(solve),
+            "dist_solves": int(solve.size),  # cycles that called the solver (not zero wrench)
             "dist_status_counts": {
                 s.value: int(np.sum(status == code)) for s, code in STATUS_CODES.items()
             },

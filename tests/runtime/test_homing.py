@@ -95,3 +95,25 @@ def test_redundant_homing_needs_approximate_values():
     robot, machine, nominal = _powered_up(("s1", "e1", "s2", "e2"))
     with pytest.raises(ValueError, match="approximate"):
         home(robot, machine, nominal)
+
+
+def test_a_homed_machine_runs_the_hybrid_loop():
+    """After homing, the loop's FDS finds the home pose and the hybrid holds it."""
+    from rppm_opt.runtime.hybrid import HybridController
+    from rppm_opt.runtime.loop import ControlLoop
+    from rppm_opt.runtime.trajectory import Hold
+
+    robot, machine, nominal = _powered_up(("s1", "e1", "s2", "e2"))
+    home(robot, machine, nominal, _approx(robot, machine))
+    homed_at = machine.plant.pose  # the home posture, off by the sensors' mounting errors
+    ctrl = HybridController(force_space="internal")
+    loop = ControlLoop(
+        robot, machine, ctrl, Hold(None), duration=0.5, start_guess=start_pose(robot),
+        overrun_burst=None,
+    )  # fmt: skip
+    run = loop.run()
+    assert run.stop_reason == "completed"
+    first = run.log[["x", "y", "phi"]].iloc[0].to_numpy()
+    assert np.allclose(first, homed_at, atol=5e-3)  # FDS with the homed calibration
+    assert np.allclose(machine.plant.pose, homed_at, atol=1e-3)  # and the hybrid holds it
+    assert run.summary["max_wrist_force_n"] < 2.0
