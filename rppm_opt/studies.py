@@ -84,10 +84,6 @@ DEFAULT_DIRECTIONS: dict[str, tuple[float, float, float]] = {
 REACH_TOL = 1e-12
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.arctan2(np.sin(a), np.cos(a))
-
-
 # ---------------------------------------------------------------------- cases
 def _limits_key(limits: Any, n: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
     lim = torque_limits(limits, n)

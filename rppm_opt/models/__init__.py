@@ -1,6 +1,6 @@
 """The RPPM as symbols: geometry, layouts, kinematics, screws and the wrench matrix [$'*]."""
 
-from rppm_opt.models.geometry import Geometry
+from rppm_opt.models.geometry import Geometry, wrap_angle
 from rppm_opt.models.layout import (
     MECHANISMS,
     NONREDUNDANT_8BAR,
@@ -11,6 +11,7 @@ from rppm_opt.models.layout import (
 )
 from rppm_opt.models.limits import BlockedInterval, JointLimits
 from rppm_opt.models.robot import RPPM, Conditioning, Pose, Screws
+from rppm_opt.models.tracking import TrackingFDS
 
 __all__ = [
     "MECHANISMS",
@@ -26,4 +27,6 @@ __all__ = [
     "Pose",
     "Preset",
     "Screws",
+    "TrackingFDS",
+    "wrap_angle",
 ]

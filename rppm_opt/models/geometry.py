@@ -18,7 +18,12 @@ import numpy as np
 
 from rppm_opt.errors import GeometryError
 
-__all__ = ["Geometry"]
+__all__ = ["Geometry", "wrap_angle"]
+
+
+def wrap_angle(a):
+    """Angle(s) wrapped to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _as_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from rppm_opt.errors import LayoutError
-from rppm_opt.models.geometry import Geometry
+from rppm_opt.models.geometry import Geometry, wrap_angle
 from rppm_opt.models.layout import parse_joint
 
 __all__ = [
@@ -44,10 +44,6 @@ SHOULDER_BLOCK = 0.62
 ELBOW_BLOCK = 0.62
 WRIST_BLOCK_CABLE = 2.0 * np.pi - np.deg2rad(245.0)
 WRIST_BLOCK_FREE = 2.0 * np.pi - np.deg2rad(270.0)
-
-
-def _wrap(a):
-    return np.arctan2(np.sin(a), np.cos(a))
 
 
 @dataclass(frozen=True)
@@ -68,7 +64,7 @@ class BlockedInterval:
 
     def margin(self, q: Any) -> np.ndarray:
         """Angular distance (rad) from ``q`` to the blocked range; negative inside it."""
-        return np.abs(_wrap(np.asarray(q, dtype=float) - self.centre)) - 0.5 * self.width
+        return np.abs(wrap_angle(np.asarray(q, dtype=float) - self.centre)) - 0.5 * self.width
 
 
 @dataclass(frozen=True)
@@ -120,7 +116,7 @@ class JointLimits:
             out += [
                 (f"s{j}", BlockedInterval(float(np.arctan2(out_dir[1], out_dir[0])), shoulder)),
                 (f"e{j}", BlockedInterval(float(np.pi), elbow)),
-                (f"w{j}", BlockedInterval(float(_wrap(np.pi - psi)), wrist)),
+                (f"w{j}", BlockedInterval(float(wrap_angle(np.pi - psi)), wrist)),
             ]
         return cls(tuple(out))
 

@@ -1,4 +1,4 @@
-"""Forward displacement in the loop: Gauss-Newton tracking from the previous pose.
+"""Forward displacement by tracking: Gauss-Newton from the previous pose (the loop's FDS).
 
 The thesis picks, every cycle, the FDS solution nearest the previous pose. Enumerating every
 solution (``robot.fk_nearest``: circle intersections, or the degree-6 polynomial of the
@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from rppm_opt.errors import RPPMError, SensingError
-from rppm_opt.models import Pose
-from rppm_opt.runtime.safety import wrap_angle
+from rppm_opt.models.geometry import wrap_angle
+from rppm_opt.models.robot import Pose
 
 __all__ = ["TrackingFDS"]
 

@@ -3,10 +3,11 @@
 Each cycle (thesis Chapter 3, generalised to every mechanism and layout):
 
 1. ``machine.read()``: latch encoders, sample load cells and safety inputs; check them;
-2. FDS: the forward solution nearest the previous pose, the thesis's choice (Gauss-Newton
-   tracking, falling back to ``robot.fk_nearest``; :mod:`.fds`); IDS at that pose gives
-   every joint (passive and wrists too), checked against the travel limits; the cells'
-   platform-frame forces are rotated to global axes;
+2. FDS: the forward solution nearest the previous pose, the thesis's choice
+   (Gauss-Newton tracking, falling back to ``robot.fk_nearest``;
+   :mod:`rppm_opt.models.tracking`); IDS at that pose gives every joint (passive and
+   wrists too), checked against the travel limits; the cells' platform-frame forces are
+   rotated to global axes;
 3. the desired pose from the trajectory, desired joints by IDS (kept continuous with the
    sensed angles across +-pi), desired rates by finite difference;
 4. ``controller.compute(state, desired)``: torques and voltages;
@@ -35,12 +36,13 @@ import numpy as np
 
 from rppm_opt.errors import RPPMError, SafetyTripError
 from rppm_opt.models import Pose
+from rppm_opt.models.geometry import wrap_angle
 from rppm_opt.models.limits import JointLimits
+from rppm_opt.models.tracking import TrackingFDS
 from rppm_opt.runtime.control import Controller, ControlState, Desired
-from rppm_opt.runtime.fds import TrackingFDS
 from rppm_opt.runtime.log import RunLog, summarize
 from rppm_opt.runtime.motor import DCMotor
-from rppm_opt.runtime.safety import SafetyMonitor, wrap_angle
+from rppm_opt.runtime.safety import SafetyMonitor
 from rppm_opt.runtime.trajectory import Trajectory
 
 __all__ = ["ControlLoop", "PacedClock", "Run"]

@@ -22,12 +22,7 @@ from rppm_opt.errors import SafetyTripError
 from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.calibration import LoadCellCalibration
 
-__all__ = ["SafetyMonitor", "wrap_angle"]
-
-
-def wrap_angle(a):
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+__all__ = ["SafetyMonitor"]
 
 
 class SafetyMonitor:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import rppm_opt as ro
+from rppm_opt.models.tracking import TrackingFDS
 from rppm_opt.runtime import ThesisTrajectory
-from rppm_opt.runtime.fds import TrackingFDS
 
 
 @pytest.mark.parametrize("name", ["6bar", "8bar-a", "8bar-3dor", "5bar", "5bar-2dor"])
