@@ -5,6 +5,9 @@
 - :mod:`.motor`: the DC motor model and the thesis's motor law.
 - :mod:`.plant`, :mod:`.sim`: the MuJoCo plant and the simulated machine (the default).
 - :mod:`.control`: the controller interface and the thesis's PID.
+- :mod:`.hybrid`, :mod:`.wrench_profile`: hybrid position/force control with the torque
+  distribution in the loop, and desired-wrench profiles.
+- :mod:`.homing`: homing the incremental encoders at power-up.
 - :mod:`.trajectory`: the thesis test trajectory and waypoint profiles.
 - :mod:`.safety`: per-cycle safety checks and joint travel.
 - :mod:`.loop`, :mod:`.log`: the control loop and the run log.
@@ -22,6 +25,8 @@ from rppm_opt.runtime.control import (
     PIDGains,
 )
 from rppm_opt.runtime.hardware import Lifecycle, Machine, Reading, SafetyInputs
+from rppm_opt.runtime.homing import HomingResult, home, power_up_machine
+from rppm_opt.runtime.hybrid import FaultPolicy, HybridController, HybridGains
 from rppm_opt.runtime.log import RunLog, summarize
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.motor import DCMotor, MotorLaw
@@ -37,19 +42,30 @@ from rppm_opt.runtime.trajectory import (
     WaypointTrajectory,
     start_pose,
 )
+from rppm_opt.runtime.wrench_profile import (
+    ConstantWrench,
+    RampWrench,
+    StepWrench,
+    WrenchProfile,
+)
 
 __all__ = [
     "START_POSES",
     "THESIS_PID",
     "Command",
+    "ConstantWrench",
     "ControlLoop",
     "ControlState",
     "Controller",
     "DCMotor",
     "Desired",
     "EncoderCalibration",
+    "FaultPolicy",
     "Faults",
     "Hold",
+    "HomingResult",
+    "HybridController",
+    "HybridGains",
     "JointLimits",
     "Lifecycle",
     "LoadCellCalibration",
@@ -59,6 +75,7 @@ __all__ = [
     "PIDGains",
     "Plant",
     "PlantParams",
+    "RampWrench",
     "Reading",
     "Run",
     "RunLog",
@@ -66,10 +83,14 @@ __all__ = [
     "SafetyMonitor",
     "SensorParams",
     "SimulatedMachine",
+    "StepWrench",
     "ThesisTrajectory",
     "Trajectory",
     "VoltageSaturation",
     "WaypointTrajectory",
+    "WrenchProfile",
+    "home",
+    "power_up_machine",
     "register_controller",
     "simulate",
     "start_pose",
