@@ -198,6 +198,41 @@ def demo(
         paths = write_chapter5_figures(out)
     for p in paths:
         console.print(f"wrote {p}")
+    print_hybrid_demo(out)
+
+
+def print_hybrid_demo(out: Path) -> dict:
+    """A short simulated hybrid run of the 8-bar holding a load, with its figures."""
+    from rppm_opt.runtime.demo import DEMO_LOAD, run_hybrid_demo
+
+    console.rule("[bold]Hybrid position/force control, min-max distribution in the loop")
+    with console.status("simulating the 8-bar (all six actuated) holding a load"):
+        s = run_hybrid_demo(out)
+    held = [-v for v in s["mean_measured_wrench"]]
+    rows = [
+        ("external load fx, fy (N), mz (N m)", " ".join(f"{v:g}" for v in DEMO_LOAD)),
+        ("held, as the wrist cells measure it", " ".join(f"{v:.2f}" for v in held)),
+        (
+            "peak distribution torque, min-max / pinv (N m)",
+            f"{s['peak_tau_des_nm']:.3f} / {s['peak_tau_pinv_nm']:.3f}",
+        ),
+        (
+            "distribution solve p50 / p99 (us)",
+            f"{s['dist_solve_us']['p50']:.0f} / {s['dist_solve_us']['p99']:.0f}",
+        ),
+        (
+            "whole cycle p50 / p99 (us), period 1000",
+            f"{s['cycle_compute_us']['p50']:.0f} / {s['cycle_compute_us']['p99']:.0f}",
+        ),
+        ("max joint error (rad)", f"{s['max_joint_error_rad']:.4f}"),
+        ("stop", s["stop_reason"]),
+    ]
+    console.print(
+        _table(f"{s['duration_s']:.0f} s simulated, {s['cycles']} cycles", ["", "value"], rows)
+    )
+    for name in s.get("plots", []):
+        console.print(f"wrote {out / name}")
+    return s
 
 
 @app.command()

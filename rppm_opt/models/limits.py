@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -142,14 +143,26 @@ class JointLimits:
         iv = self.interval(joint)
         return np.inf if iv is None else float(iv.margin(q))
 
+    @cached_property
+    def _arrays(self) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+        names = tuple(q for q, _ in self.blocked)
+        centres = np.array([iv.centre for _, iv in self.blocked])
+        halves = np.array([0.5 * iv.width for _, iv in self.blocked])
+        return names, centres, halves
+
     def first_violation(self, q: Mapping[str, float], extra: float = 0.0) -> str | None:
-        """The first joint of ``q`` more than ``extra`` inside its blocked interval, named."""
-        for name, iv in self.blocked:
-            v = q.get(name)
-            if v is not None and iv.margin(v) < -extra:
-                lo, hi = iv.centre - iv.width / 2, iv.centre + iv.width / 2
-                return f"{name} = {v:.4f} rad inside its blocked range ({lo:.4f}, {hi:.4f})"
-        return None
+        """The first joint of ``q`` more than ``extra`` inside its blocked interval, named.
+
+        Joints missing from ``q`` are not checked. Vectorised: it runs every control cycle.
+        """
+        names, centres, halves = self._arrays
+        values = np.array([q.get(n, np.nan) for n in names])
+        inside = np.abs(wrap_angle(values - centres)) - halves < -extra  # NaN: not inside
+        if not inside.any():
+            return None
+        k = int(np.flatnonzero(inside)[0])
+        lo, hi = centres[k] - halves[k], centres[k] + halves[k]
+        return f"{names[k]} = {values[k]:.4f} rad inside its blocked range ({lo:.4f}, {hi:.4f})"
 
     def blocked_mask(self, joints: Sequence[str], q: np.ndarray) -> np.ndarray:
         """``(N, len(joints))`` True where a joint angle is blocked; ``q`` is ``(N, len)``."""

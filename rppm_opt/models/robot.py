@@ -9,6 +9,7 @@ functions and check the answers: nothing symbolic is built per call.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -92,13 +93,15 @@ class Screws:
 
 def _pose_array(pose) -> np.ndarray:
     if isinstance(pose, Pose):
-        arr = pose.as_array()
-    else:
-        arr = np.asarray(pose, dtype=float).ravel()
-        if arr.size == 2:
-            arr = np.append(arr, 0.0)
-        if arr.size != 3:
-            raise ValueError(f"a pose has 3 values (x, y, phi); got {arr.size}")
+        x, y, phi = pose
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(phi)):
+            raise NonFiniteInputError(f"pose has non-finite values: {tuple(pose)}")
+        return np.array((x, y, phi), dtype=float)
+    arr = np.asarray(pose, dtype=float).ravel()
+    if arr.size == 2:
+        arr = np.append(arr, 0.0)
+    if arr.size != 3:
+        raise ValueError(f"a pose has 3 values (x, y, phi); got {arr.size}")
     if not np.all(np.isfinite(arr)):
         raise NonFiniteInputError(f"pose has non-finite values: {tuple(arr)}")
     return arr
@@ -222,6 +225,13 @@ class RPPM:
         a_global = ca.horzcat(*cols_global)
         a_platform = ca.horzcat(*cols_platform)
         qv, c2v = ca.vertcat(*q), ca.vertcat(*cos2)
+        # wrist forces -> (s_j, e_j) torques: tau_s = (w - b) x F, tau_e = (w - e) x F
+        nb = len(self.branches)
+        torque_map = ca.SX.zeros(2 * nb, 2 * nb)
+        for k, j in enumerate(self.branches):
+            rb, re = wrists[k] - ca.DM(g.bases[j - 1]), wrists[k] - elbows[k]
+            torque_map[2 * k, 2 * k : 2 * k + 2] = ca.horzcat(-rb[1], rb[0])
+            torque_map[2 * k + 1, 2 * k : 2 * k + 2] = ca.horzcat(-re[1], re[0])
         arm_scale = ca.DM([g.links[j - 1, k] for j in self.branches for k in (0, 1)])
         self.functions = _Functions(
             ik=_compiled("ik", [pose], [qv, c2v], ["pose"], ["q", "cos_t2"]),
@@ -245,6 +255,9 @@ class RPPM:
                 [ca.horzcat(*elbows).T, ca.horzcat(*wrists).T],
                 ["pose"],
                 ["elbows", "wrists"],
+            ),
+            torque_map=_compiled(
+                "torque_map", [pose], [torque_map, c2v], ["pose"], ["M", "cos_t2"]
             ),
             screws=_compiled(
                 "screws",
@@ -302,9 +315,9 @@ class RPPM:
 
     # ------------------------------------------------------------------ checks
     def _check_reach(self, pose: np.ndarray, cos2: np.ndarray) -> None:
-        bad = np.flatnonzero(np.abs(cos2) > 1.0 + 1e-12)
-        if bad.size == 0:
+        if np.abs(cos2).max() <= 1.0 + 1e-12:
             return
+        bad = np.flatnonzero(np.abs(cos2) > 1.0 + 1e-12)
         wrists = self.functions.points(pose)[1]
         msgs = []
         for k in bad:
@@ -324,6 +337,8 @@ class RPPM:
         raise UnreachablePoseError(f"pose {_fmt_pose(pose)} unreachable: " + "; ".join(msgs))
 
     def _check_singular(self, pose: np.ndarray, rel_arms: np.ndarray) -> None:
+        if np.abs(rel_arms[self._columns]).min() >= self.singular_tol:  # NaN fails this
+            return
         for q, k in zip(self.actuated, self._columns, strict=True):
             if not abs(rel_arms[k]) >= self.singular_tol:  # NaN too: wrist on its base
                 raise SingularPoseError(
@@ -479,6 +494,18 @@ class RPPM:
             ``{joint: torque}`` for s_j and e_j of every present branch:
             ``tau_s = (w - b) x F`` and ``tau_e = (w - e) x F``.
         """
+        tau = self._torques(pose, wrist_forces)
+        names = [f"{k}{j}" for j in self.branches for k in "se"]
+        return dict(zip(names, tau.tolist(), strict=True))
+
+    def actuated_joint_torques(self, pose, wrist_forces) -> np.ndarray:
+        """:meth:`joint_torques` of the actuated joints, in :attr:`actuated` order (an array).
+
+        What the control loop reads off the wrist load cells (one compiled call).
+        """
+        return self._torques(pose, wrist_forces)[self._columns]
+
+    def _torques(self, pose, wrist_forces) -> np.ndarray:
         forces = np.asarray(wrist_forces, dtype=float)
         if forces.shape != (len(self.branches), 2):
             raise ValueError(
@@ -487,15 +514,9 @@ class RPPM:
         if not np.all(np.isfinite(forces)):
             raise NonFiniteInputError(f"wrist forces have non-finite values: {forces.tolist()}")
         p = _pose_array(pose)
-        self.ik_array(p)
-        elbows, wrists = self.functions.points(p)
-        out = {}
-        for k, j in enumerate(self.branches):
-            w, f = wrists[k], forces[k]
-            rb, re = w - self.geometry.bases[j - 1], w - elbows[k]
-            out[f"s{j}"] = float(rb[0] * f[1] - rb[1] * f[0])
-            out[f"e{j}"] = float(re[0] * f[1] - re[1] * f[0])
-        return out
+        m, cos2 = self.functions.torque_map(p)
+        self._check_reach(p, cos2)
+        return m @ forces.ravel()
 
     def conditioning(self, pose) -> Conditioning:
         """How close ``pose`` is to a singularity (see :class:`Conditioning`)."""
@@ -523,24 +544,25 @@ class CompiledFunction:
     """
 
     def __init__(self, function: ca.Function) -> None:
+        if function.n_in() != 1:
+            raise ValueError("a CompiledFunction takes one vector input")
         self.function = function
         self._buffer, self._eval = function.buffer()
-        self._args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self._arg = np.zeros(function.nnz_in(0))
+        self._buffer.set_arg(0, self._arg)
         self._res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
-        for i, a in enumerate(self._args):
-            self._buffer.set_arg(i, a)
         for i, r in enumerate(self._res):
             self._buffer.set_res(i, r)
-        self._shapes = [function.size_out(i) for i in range(function.n_out())]
+        # column-major views of the result buffers, shaped as the function declares
+        self._views = [
+            r.reshape(function.size_out(i), order="F") if function.size2_out(i) > 1 else r
+            for i, r in enumerate(self._res)
+        ]
 
-    def __call__(self, *args) -> tuple[np.ndarray, ...]:
-        for buf, x in zip(self._args, args, strict=True):
-            buf[:] = np.ravel(x, order="F")
+    def __call__(self, x) -> tuple[np.ndarray, ...]:
+        self._arg[:] = x
         self._eval()
-        return tuple(
-            r.reshape(shape, order="F").copy() if shape[1] > 1 else r.copy()
-            for r, shape in zip(self._res, self._shapes, strict=True)
-        )
+        return tuple([v.copy() for v in self._views])
 
 
 def _compiled(name: str, inputs, outputs, names_in, names_out) -> CompiledFunction:
@@ -556,4 +578,5 @@ class _Functions:
     wrench_matrix: CompiledFunction
     wrench_matrix_platform: CompiledFunction
     points: CompiledFunction
+    torque_map: CompiledFunction
     screws: CompiledFunction

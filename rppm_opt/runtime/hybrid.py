@@ -161,8 +161,7 @@ def sensed_joint_torques(robot, pose, wrist_forces: np.ndarray) -> np.ndarray:
         pose: the (FDS) pose.
         wrist_forces: (nb, 2) force of each branch on the platform, global axes, N.
     """
-    tau = robot.joint_torques(pose, wrist_forces)
-    return np.array([tau[j] for j in robot.actuated])
+    return robot.actuated_joint_torques(pose, wrist_forces)
 
 
 class PinvSolver:

@@ -108,3 +108,23 @@ def test_thesis_capacity_scaling_figures(thesis_pose):
         cap_pi = tau_max / np.abs(np.linalg.pinv(a6) @ d).max()
         assert cap_nr == pytest.approx(nr, rel=3e-3)
         assert cap_pi == pytest.approx(pi, rel=3e-3)
+
+
+def test_joint_torques_reproduce_the_wrist_forces():
+    """Branch torques from wrist forces, pushed back through [$'*], give those forces back."""
+    robot = ro.RPPM.preset("8bar-3dor")
+    rng = np.random.default_rng(8)
+    for pose in random_poses(robot, 8, seed=12):
+        forces = rng.normal(size=(3, 2))
+        tau = robot.joint_torques(pose, forces)
+        a = robot.wrench_matrix(pose)
+        wrists = robot.wrists(pose)
+        c = np.array([pose.x, pose.y])
+        for k, j in enumerate((1, 2, 3)):
+            cols = [robot.actuated.index(f"s{j}"), robot.actuated.index(f"e{j}")]
+            w = a[:, cols] @ [tau[f"s{j}"], tau[f"e{j}"]]
+            f = forces[k]
+            r = wrists[k] - c
+            np.testing.assert_allclose(w, [f[0], f[1], r[0] * f[1] - r[1] * f[0]], atol=1e-12)
+        act = robot.actuated_joint_torques(pose, forces)
+        np.testing.assert_array_equal(act, [tau[q] for q in robot.actuated])
