@@ -102,8 +102,9 @@ def _pose_array(pose) -> np.ndarray:
         arr = np.append(arr, 0.0)
     if arr.size != 3:
         raise ValueError(f"a pose has 3 values (x, y, phi); got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise NonFiniteInputError(f"pose has non-finite values: {tuple(arr)}")
+    x, y, phi = arr.tolist()  # three scalar tests beat a numpy reduction on the hot path
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(phi)):
+        raise NonFiniteInputError(f"pose has non-finite values: {(x, y, phi)}")
     return arr
 
 
