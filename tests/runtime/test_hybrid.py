@@ -190,6 +190,20 @@ def test_minmax_lowers_the_peak_torque_and_qp_has_no_jumps():
     assert runs["qp"]["max_tau_des_step_nm"] < 0.01
 
 
+@pytest.mark.slow
+def test_eight_bar_full_thesis_trajectory_with_the_load():
+    """The whole 59 s trajectory under the load: min-max vs pinv peaks, qp without jumps."""
+    runs = {m: _held(m, 59.0, force_space="internal").summary for m in ("minmax", "pinv", "qp")}
+    assert all(s["stop_reason"] == "completed" for s in runs.values())
+    mm, pv, qp = runs["minmax"], runs["pinv"], runs["qp"]
+    assert mm["max_joint_error_rad"] < 0.03 and mm["max_position_error_m"] < 3e-3
+    assert mm["peak_tau_des_nm"] < 0.8 * pv["peak_tau_des_nm"]
+    assert mm["max_torque_nm"] < 0.85 * pv["max_torque_nm"]
+    assert mm["max_tau_des_step_nm"] > 0.1  # the LP's vertex switches jump ...
+    assert qp["max_tau_des_step_nm"] < 0.02  # ... the regularised QP's do not
+    assert qp["peak_tau_des_nm"] < 1.03 * mm["peak_tau_des_nm"]
+
+
 # -- faults --------------------------------------------------------------------------------
 
 
