@@ -283,11 +283,10 @@ class HybridController(PIDController):
         n = len(robot.actuated)
         self.m = 2 if robot.mechanism == "5bar" else 3
         self.planar = self.m == 3
-        if self.profile is None:
-            self.profile = ConstantWrench(np.zeros(self.m))
-        if self.profile.wrench_size != self.m:
+        self._profile = self.profile or ConstantWrench(np.zeros(self.m))
+        if self._profile.wrench_size != self.m:
             raise ValueError(
-                f"the wrench profile has {self.profile.wrench_size} components; the "
+                f"the wrench profile has {self._profile.wrench_size} components; the "
                 f"{robot.mechanism} needs {self.m}"
             )
         if self.internal is not None and self.internal.shape != (n,):
@@ -405,7 +404,7 @@ class HybridController(PIDController):
         pose = state.pose
         wrench = desired.wrench
         if wrench is None:
-            wrench = self.profile.sample(state.t, self._wrench)
+            wrench = self._profile.sample(state.t, self._wrench)
         x[7 : 7 + self.m] = wrench
         try:
             A = robot.wrench_matrix(pose)
