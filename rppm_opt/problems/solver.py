@@ -186,6 +186,11 @@ class DistributionSolver:
         if not (np.isfinite(A).all() and np.isfinite(w).all()):
             _checks.wrench_matrix(A)
             _checks.vector(w, self.m, "wrench")
+        if not w.any():  # free motion: zero torques are the unique optimum of every method
+            return Distribution(
+                np.zeros(self.n), 0.0, Status.OPTIMAL, 1.0, (), None,
+                time.perf_counter() - t0, self.method, "zero-wrench",
+            )  # fmt: skip
         if self.backend == "zonotope":
             if self._pair is not None:
                 hit = self._warm_facet(A, w, t0)

@@ -368,10 +368,6 @@ class HybridController(PIDController):
         """``tau_des`` for this cycle into ``self._tau_des``; the fault it met, if any."""
         if A is None:
             return "distribution_failure"  # no wrench matrix at this pose: hold tau_des
-        if not wrench.any():  # free motion: zero torques for every method, no solve needed
-            self._tau_des[:] = 0.0
-            x[1], x[2], x[3] = STATUS_CODES[Status.OPTIMAL], 0.0, 1.0  # no solve time
-            return None
         try:
             d = self.solver.solve(A, wrench)
         except Exception as exc:  # any solver failure takes the fallback, never the cycle
@@ -497,7 +493,7 @@ class HybridController(PIDController):
             "distribution_backend": getattr(self.solver, "backend", None),
             "force_gain_kf": self.hybrid_gains.kf,
             "dist_solve_us": _percentiles(solve),
-            "dist_solves": int(solve.size),  # cycles that called the solver (not zero wrench)
+            "dist_solves": int(solve.size),
             "dist_status_counts": {
                 s.value: int(np.sum(status == code)) for s, code in STATUS_CODES.items()
             },

@@ -68,3 +68,16 @@ def test_wrong_shape_raises():
     solver = DistributionSolver(6, 2.0)
     with pytest.raises(ShapeError):
         solver.solve(np.ones((3, 5)), np.ones(3))
+
+
+@pytest.mark.parametrize(("method", "backend"), [("minmax", "zonotope"), ("qp", "daqp")])
+def test_zero_wrench_gives_zero_torques_without_a_solve(method, backend):
+    """Free motion (zero wrench): zero torques, as a cold solve finds, and no solver call."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, 6))
+    solver = DistributionSolver(6, 4.2, method, backend)
+    res = solver.solve(A, np.zeros(3))
+    cold = distribute(A, np.zeros(3), 4.2, method=method)
+    np.testing.assert_allclose(res.tau, cold.tau, atol=1e-12)
+    assert res.status is Status.OPTIMAL and res.max_ratio == 0.0
+    assert solver.cold_solves == 0
