@@ -497,8 +497,10 @@ def sweep(
 
 @app.command()
 def run(
-    preset: Preset = "6bar",
-    controller: Annotated[str, typer.Option(help="pid (hybrid: issue 5)")] = "pid",
+    preset: Annotated[str, typer.Option(help="a named layout (see `presets`)")] = "6bar",
+    controller: Annotated[
+        str, typer.Option(help="pid or hybrid (thesis law, min-max distribution)")
+    ] = "pid",
     trajectory: Annotated[str, typer.Option(help="thesis or hold")] = "thesis",
     duration: Annotated[float, typer.Option(help="run length (s)")] = 59.0,
     seed: Annotated[int, typer.Option(help="seed of the simulated sensors")] = 0,

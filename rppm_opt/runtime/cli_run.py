@@ -44,6 +44,17 @@ def print_summary(summary: dict, console: Console, reference: dict | None = None
         if reference is not None:
             row.append(fmt.format(reference[key]) if key in reference else "-")
         t.add_row(*row)
+    if "max_sensed_torque_nm" in summary:  # a force-controlled run
+        row = ["max sensed torque (N m)", f"{summary['max_sensed_torque_nm']:.3f}"]
+        if reference is not None:
+            ref = reference.get("max_sensed_torque_nm")
+            row.append("-" if ref is None else f"{ref:.3f}")
+        t.add_row(*row)
+        d = summary["dist_solve_us"]
+        t.add_row(
+            f"distribution ({summary['distribution_method']}) solve p50 / p99 (us)",
+            f"{d['p50']:.0f} / {d['p99']:.0f}",
+        )
     c = summary["cycle_compute_us"]
     t.add_row(
         "cycle compute p50 / p99 / max (us)", f"{c['p50']:.0f} / {c['p99']:.0f} / {c['max']:.0f}"
@@ -69,6 +80,7 @@ def run_command(
     """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary."""
     import rppm_opt as ro
     from rppm_opt.runtime import THESIS_PID, simulate
+    from rppm_opt.runtime.hybrid import THESIS_HYBRID
     from rppm_opt.runtime.plots import plot_run
 
     console = console or Console()
@@ -93,8 +105,12 @@ def run_command(
             out_dir=out,
             progress=lambda k, n: bar.update(task, completed=k, total=n),
         )
-    thesis_layout = robot.mechanism == "6bar" and set(robot.actuated) == {"e1", "s2", "e2"}
-    reference = THESIS_PID if thesis_layout and controller == "pid" else None
+    # the thesis's figures where the run is one of its experiments (reference.md section 7)
+    layout = set(robot.actuated) if robot.mechanism == "6bar" else None
+    reference = {
+        ("pid", frozenset({"e1", "s2", "e2"})): THESIS_PID,
+        ("hybrid", frozenset({"s1", "e1", "s2", "e2"})): THESIS_HYBRID,
+    }.get((controller, frozenset(layout or ())))
     print_summary(run.summary, console, reference)
     if out is not None:
         paths = list(run.paths.values()) + (plot_run(run, out) if plots else [])
