@@ -159,6 +159,25 @@ ds[["capacity", "worst_force", "moment_ccw", "max_moment_ccw"]].isel(pose=0).to_
     ["capacity", "worst_force", "moment_ccw", "max_moment_ccw"]
 ].unstack("direction")["capacity"].assign(worst_force=ds.worst_force.isel(pose=0).values)"""
     ),
+    new_markdown_cell(
+        "## Checks\n\n"
+        "The claims of this notebook, each against an independent computation: one LP per "
+        "direction (HiGHS) for the exact capacities, the thesis's figures for the rest."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.problems import capacity, capacity_lp
+
+for q, d in (("fx", (1, 0, 0)), ("fy", (0, 1, 0))):
+    cap = [r.value for r in rows if r.quantity == q and r.method == "minmax"][0]
+    assert abs(cap - capacity_lp(a6, THESIS_TAU_MAX, d)) < 1e-9 * cap
+    assert cap >= [r.thesis for r in rows if r.quantity == q and r.method == "pnorm_bfgs"][0]
+for i, m in enumerate(methods):  # the moment figures lie between the two exact quantities
+    assert pure_v[i] < thesis[i] < big_v[i], m
+assert np.abs(exact.tau).max() < 0.05504  # section 5.5.3: the exact optimum is below the BFGS
+assert float(ds.capacity.sel(layout="8bar-3dor", direction="fx").isel(pose=0)) == capacity(a6, THESIS_TAU_MAX, (1, 0, 0))
+print("checks passed")"""
+    ),
 ]
 
 WORKSPACE = [
@@ -343,6 +362,37 @@ for ax, phi in zip(axes[1:], [0.0, np.pi / 4]):
 fig.tight_layout()
 plt.show()"""
     ),
+    new_markdown_cell(
+        "## Checks\n\n"
+        "The claims of this notebook, each against an independent computation: single-pose "
+        "calls of the model and the capability functions, the subset property of redundant "
+        "layouts, and a Monte-Carlo estimate of the workspace area."
+    ),
+    new_code_cell(
+        """\
+rng = np.random.default_rng(0)
+ok = np.argwhere((ds.status.sel(layout="8bar-c") == Status.OK).values)
+for i, j, k in ok[rng.choice(len(ok), 20, replace=False)]:
+    p = ds.sel(layout="8bar-c").isel(phi=i, y=j, x=k)
+    A = ro.RPPM.preset("8bar-c").wrench_matrix(ro.Pose(float(p.x), float(p.y), float(p.phi)))
+    assert float(p.worst_force) == ro.problems.worst_force(A, 4.2)
+# adding actuators only adds generators to the zonotope: the gain can never fall below 1
+assert float(gain.min()) >= 1.0 - 1e-12
+# workspace area at phi = 0 against a Monte-Carlo estimate with the IDS
+robot = ro.RPPM.thesis()
+pts = rng.uniform((-0.1, -0.2), (0.6, 0.6), size=(20000, 2))
+hits = 0
+for x, y in pts:
+    try:
+        robot.ik(ro.Pose(x, y, 0.0))
+        hits += 1
+    except ro.RPPMError:
+        pass
+area_mc = hits / len(pts) * 0.7 * 0.8
+area = float(ws.area.sel(phi=0.0, method="nearest"))
+assert abs(area - area_mc) < 4 * np.sqrt(area_mc * 0.56 / len(pts)) + 0.01 * area, (area, area_mc)
+print(f"checks passed (area {1e4 * area:.1f} cm2, Monte-Carlo {1e4 * area_mc:.1f} cm2)")"""
+    ),
 ]
 
 CONTROL = [
@@ -448,33 +498,72 @@ print("status along the path:", dict(zip(*np.unique(cap.status, return_counts=Tr
 
 CONTROL += [
     new_markdown_cell(
-        "## The redundant 6-bar under hybrid position/force control\n\n"
-        "The thesis's 1-DOR run (s1 e1 s2 e2 actuated) with the hybrid controller and zero "
-        "desired wrist force: each cycle the torque distribution is solved; its torques "
-        "(`tau_des`) and the commanded totals (`tau`) are plotted against the 4.2 N m limit."
+        "## The distribution in the loop: the 8-bar holding a load\n\n"
+        "The thesis machine (all six joints actuated) follows the first 20 s of the thesis "
+        "trajectory under hybrid position/force control while it holds a constant external "
+        "load of 20 N along x and 0.5 N m. Every cycle the distribution solver is warm-started "
+        "from the previous one. Run twice: min-max torques and pseudo-inverse torques."
     ),
     new_code_cell(
         """\
-robot4 = ro.RPPM.preset("6bar-1dor")
-run4 = simulate(robot4, controller="hybrid", trajectory="thesis", duration=59.0, seed=0)
-log4 = run4.log
-t4 = log4["t"].to_numpy()
-fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
-for q in robot4.actuated:
-    axes[0].plot(t4, log4[f"tau_{q}"] / TAU_MAX, lw=1, label=q)
-    if f"tau_des_{q}" in log4:
-        axes[1].plot(t4, log4[f"tau_des_{q}"] / TAU_MAX, lw=1, label=q)
-for ax in axes:
-    ax.axhline(1, color="k", ls="--", lw=0.8)
-    ax.axhline(-1, color="k", ls="--", lw=0.8)
-    ax.set_ylabel("torque / limit (-)")
-axes[0].set_title("Hybrid 1-DOR run: commanded joint torques relative to the 4.2 N m limit")
-axes[1].set_title("Torques of the per-cycle distribution (tau_des)")
+from rppm_opt.runtime.hybrid import HybridController
+from rppm_opt.runtime.wrench_profile import WrenchProfile
+
+robot8 = ro.RPPM.thesis()
+LOAD = np.array([20.0, 0.0, 0.5])
+runs8 = {}
+for method in ("minmax", "pinv"):
+    ctrl = HybridController(wrench=WrenchProfile.hold(LOAD), method=method, limits=TAU_MAX,
+                            force_space="internal")
+    runs8[method] = simulate(robot8, ctrl, "thesis", duration=20.0, seed=0,
+                             external_wrench=LOAD, overrun_burst=None)
+log8 = runs8["minmax"].log
+t8 = log8["t"].to_numpy()
+fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+for q in robot8.actuated:
+    axes[0].plot(t8, log8[f"tau_des_{q}"] / TAU_MAX, lw=1, label=q)
+axes[0].plot(t8, runs8["pinv"].log["pinv_peak_nm"] / TAU_MAX, "k:", lw=1.2, label="pinv peak")
+for sign in (1, -1):
+    axes[0].axhline(sign, color="k", ls="--", lw=0.8)
+axes[0].set_ylabel("torque / limit (-)")
+axes[0].set_title("Min-max distribution of the held load, per cycle (dashed: the 4.2 N m limit)")
+axes[0].legend(ncol=7, fontsize=8)
+for c, unit in (("fx", "N"), ("mz", "N m")):
+    axes[1].plot(t8, log8[f"wrench_m_{c}"], lw=1, label=f"measured {c} ({unit})")
+    axes[1].plot(t8, log8[f"wrench_d_{c}"], "--", lw=1, label=f"requested {c} ({unit})")
+axes[1].set_title("Platform wrench of the branches, from the wrist cells, against the request")
 axes[1].set_xlabel("time (s)")
-axes[0].legend(ncol=4, fontsize=8)
+axes[1].legend(ncol=4, fontsize=8)
 fig.tight_layout()
 plt.show()
-print("stop:", run4.summary["stop_reason"], "| max position error (m):", run4.summary["max_position_error_m"])"""
+pd.DataFrame(
+    {m: {"peak distribution torque (N m)": r.summary["peak_tau_des_nm"],
+         "peak commanded torque (N m)": r.summary["max_torque_nm"],
+         "solve p50 (us)": r.summary["dist_solve_us"]["p50"],
+         "solve p99 (us)": r.summary["dist_solve_us"]["p99"],
+         "cycle p99 (us)": r.summary["cycle_compute_us"]["p99"]}
+     for m, r in runs8.items()}
+).round(3)"""
+    ),
+    new_markdown_cell(
+        "## Checks\n\n"
+        "The claims of this notebook, each against an independent figure: the thesis's PID "
+        "tracking, the load the simulator applied, and the pseudo-inverse."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.runtime.sim import SensorParams
+
+assert run.summary["stop_reason"] == "completed"
+assert run.summary["max_joint_error_rad"] <= 0.025  # thesis PID: ~0.025 rad
+mm, pv = runs8["minmax"].summary, runs8["pinv"].summary
+assert mm["stop_reason"] == pv["stop_reason"] == "completed"
+assert mm["peak_tau_des_nm"] < pv["peak_tau_des_nm"]  # min-max never above pinv
+# the branches' wrench, measured by six cells, balances the applied load within the sensor model
+bound = 6 * SensorParams().cell_error_bound(float(np.abs(LOAD[:2]).max()) / 2) + 0.35 * 0.5
+settled = log8[log8.t > 0.5][["wrench_m_fx", "wrench_m_fy"]].to_numpy()
+assert np.all(np.abs(settled + LOAD[:2]) < bound)
+print("checks passed")"""
     ),
 ]
 

@@ -37,19 +37,21 @@ def test_notebooks_are_generated_from_the_script():
         assert [c.source for c in nb.cells] == [c.source for c in cells]
 
 
-@pytest.mark.slow
-def test_thesis_chapter5_notebook_runs():
-    """Notebook 1 runs and draws the moment chart, the polygons and the torque plots."""
-    assert _figures(_execute("01_thesis_chapter5.ipynb")) >= 3
+def _checks_passed(outputs: list) -> bool:
+    return any("checks passed" in o.get("text", "") for o in outputs)
 
 
-@pytest.mark.slow
-def test_workspace_notebook_runs():
-    """Notebook 2 runs and draws every map (layouts, best layout, gain, singular, workspace)."""
-    assert _figures(_execute("02_workspace_studies.ipynb")) >= 6
-
-
-@pytest.mark.slow
-def test_control_run_notebook_runs():
-    """Notebook 3 simulates PID and hybrid runs and draws errors, forces, torques, capability."""
-    assert _figures(_execute("03_control_run.ipynb")) >= 5
+@pytest.mark.parametrize(
+    ("name", "figures"),
+    [
+        ("01_thesis_chapter5.ipynb", 3),
+        ("02_workspace_studies.ipynb", 6),
+        ("03_control_run.ipynb", 5),
+    ],
+)
+def test_notebook_runs_and_its_checks_pass(name, figures):
+    """Each notebook runs top to bottom; its closing cell asserts its claims against
+    independent references (LP optimum, thesis figures, single-pose calls, Monte Carlo)."""
+    outputs = _execute(name)
+    assert _checks_passed(outputs)
+    assert _figures(outputs) >= figures
