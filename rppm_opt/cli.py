@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
+import matplotlib
 import numpy as np
 import typer
 from rich.console import Console
@@ -22,6 +23,7 @@ app = typer.Typer(
 )
 # a pipe or a CI log gets wide tables rather than rich's 80-column default
 console = Console(width=None if sys.stdout.isatty() else 130)
+matplotlib.use("Agg")  # the command line only writes figures to files
 
 
 def _table(title: str, columns: list[str], rows, fmt: str = "{:.4f}") -> Table:
@@ -151,9 +153,6 @@ def print_chapter5_table() -> list:
 
 def write_chapter5_figures(out: Path) -> list[Path]:
     """Force polygons with moment shading and torques vs load angle (thesis Figs 5.1-5.7)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     from rppm_opt.plotting import plot_force_polygons, plot_torques_vs_angle
     from rppm_opt.thesis import THESIS_POSE, THESIS_TAU_MAX, chapter5_robots
 

@@ -746,9 +746,6 @@ def sweep_command(
     Returns:
         The dataset and PNG paths.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     unknown = [name for name in layouts if name not in PRESETS]

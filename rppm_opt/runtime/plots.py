@@ -1,4 +1,4 @@
-"""Figures of a run, like the thesis's Figures 3.3-3.16 (matplotlib, Agg backend).
+"""Figures of a run, like the thesis's Figures 3.3-3.16 (matplotlib).
 
 Each function takes a run log (a pandas DataFrame, ``run.log``) and returns the figure;
 :func:`plot_run` writes them all as PNG files.
@@ -8,9 +8,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 __all__ = ["plot_joints", "plot_pose", "plot_run", "plot_voltages", "plot_wrist_forces"]
