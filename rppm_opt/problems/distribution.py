@@ -27,7 +27,7 @@ Methods (``method=``):
         minimise s^2 + eps * sum_i (tau_i / m_i)^2
         subject to A tau = w,   s lo <= tau <= s hi,
 
-    with ``m_i = max(|lo_i|, hi_i)`` and ``eps = regularisation`` (default ``1e-3``). The
+    with ``m_i = max(|lo_i|, hi_i)`` and ``eps = regularisation`` (default ``1e-2``). The
     objective is strictly convex in ``(tau, s)``, so the minimiser is unique and, with a
     full-rank ``A``, continuous in ``(A, w)`` (Berge's maximum theorem); it is positively
     homogeneous in ``w``. Its ratio exceeds the min-max optimum ``s*`` by at most a factor
@@ -94,7 +94,10 @@ METHODS: tuple[str, ...] = ("nonredundant", "pinv", "minmax", "qp", "pnorm_bfgs"
 DEFAULT_BACKENDS = {"minmax": "zonotope", "qp": "daqp"}
 
 #: Default regularisation ``eps`` of the ``"qp"`` method.
-REGULARISATION = 1e-3
+REGULARISATION = 1e-2
+# 1e-2: at 1e-3 the torques still swung ~0.08 N m in one 1 ms cycle where the min-max vertex
+# changes under pose noise (hybrid runs of the 8-bar holding a load); 1e-2 keeps the change
+# below 0.01 N m for a ratio at most sqrt(1 + 6 eps) = 3 % above the optimum with six joints.
 
 #: Relative tolerance of the checks on every result (wrench residual, limits).
 CHECK_RTOL = 1e-9

@@ -64,7 +64,7 @@ import numpy as np
 
 from rppm_opt.errors import RPPMError, SafetyTripError
 from rppm_opt.problems import DistributionSolver
-from rppm_opt.problems.distribution import Distribution, Status
+from rppm_opt.problems.distribution import REGULARISATION, Distribution, Status
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.runtime.control import ControlState, Desired, PIDController, PIDGains
 from rppm_opt.runtime.motor import DCMotor
@@ -214,10 +214,8 @@ class HybridController(PIDController):
             joint-torque direction) or ``"internal"`` (only the null space of ``A``, the
             internal force; the wrench part ``tau_des`` is fed forward instead, so the PD
             keeps full authority over the platform's motion).
-        regularisation: ``eps`` of the ``"qp"`` method. The problems' default (1e-3) still
-            lets the torques swing by ~0.08 N m in one cycle where the min-max vertex
-            changes under the FDS pose's quantisation noise; 1e-2 keeps it below 0.01 N m
-            for a ratio at most ``sqrt(1 + n eps)`` (3 % for six joints) above the optimum.
+        regularisation: ``eps`` of the ``"qp"`` method (the problems' default; see
+            :data:`rppm_opt.problems.distribution.REGULARISATION` for why 1e-2).
         tare: take the cells' reading at :meth:`reset` (machine at rest, unloaded) as their
             zero, as the lab does at power-up. Without it a cell's offset is a wrench the
             force integral can never null on a free platform, and it winds up.
@@ -238,7 +236,7 @@ class HybridController(PIDController):
         policy: FaultPolicy | None = None,
         tare: bool = True,
         force_space: str = "joint",
-        regularisation: float = 1e-2,
+        regularisation: float = REGULARISATION,
     ) -> None:
         if method not in ("minmax", "qp", "pinv"):
             raise ValueError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
