@@ -260,6 +260,9 @@ def capability(
     y: Y = 0.18,
     phi: Phi = -np.pi / 12,
     tau_max: TauMax = "4.2",
+    png: Annotated[
+        Path | None, typer.Option(help="also draw the force polygon over the manipulator here")
+    ] = None,
     as_json: AsJson = False,
 ) -> None:
     """Exact force capability of any layout at any pose: capacities, moments, polygon."""
@@ -292,6 +295,13 @@ def capability(
     if a.shape[0] == 3:
         result["pure_moment_nm"] = list(z.moment_capacity())
         result["max_moment_nm"] = list(z.max_moment())
+    if png is not None:
+        from rppm_opt.plotting import plot_force_polygons
+
+        methods = ("pinv", "minmax") if robot.dor > 0 else ("minmax",)
+        png.parent.mkdir(parents=True, exist_ok=True)
+        plot_force_polygons(robot, pose, _limits(tau_max), methods=methods).savefig(png, dpi=110)
+        result["png"] = str(png)
     if as_json:
         print(json.dumps(result, indent=2))
         return
@@ -324,6 +334,8 @@ def capability(
             fmt="{:.3f}",
         )
     )
+    if png is not None:
+        console.print(f"wrote {png}")
 
 
 @app.command()

@@ -88,7 +88,10 @@ def _method_polygon(A: np.ndarray, limits, method: str, angles: np.ndarray, **kw
     if method == "minmax":
         return np.asarray(force_polygon(A, limits))
     caps = np.array(
-        [method_capacity(A, limits, (np.cos(a), np.sin(a), 0.0), method, **kw) for a in angles]
+        [
+            method_capacity(A, limits, (np.cos(a), np.sin(a), 0.0)[: A.shape[0]], method, **kw)
+            for a in angles
+        ]
     )
     return np.stack([caps * np.cos(angles), caps * np.sin(angles)], axis=-1)
 
@@ -132,7 +135,7 @@ def plot_force_polygons(
     fig, ax = plt.subplots(figsize=(8, 7), layout="constrained")
     draw_manipulator(ax, robot, pose)
     centre = np.array([pose.x, pose.y])
-    if "minmax" in polys:
+    if "minmax" in polys and a.shape[0] == 3:  # the 5-bar has no moment to shade
         poly = polys["minmax"]
         lo, hi = poly.min(axis=0), poly.max(axis=0)
         gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 160), np.linspace(lo[1], hi[1], 160))

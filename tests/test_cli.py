@@ -60,3 +60,32 @@ def test_bad_input_exits_with_a_named_error():
     assert "branch 2" in res.output and "out of reach" in res.output
     res = runner.invoke(app, ["capability", "--actuated", "s1,s2,q3"])
     assert res.exit_code == 2 and "unknown joint" in res.output
+
+
+def test_capability_of_a_five_bar_with_its_figure(tmp_path):
+    """A 2-row (5-bar) layout: fx capacity equals the LP and the polygon figure is written."""
+    png = tmp_path / "poly.png"
+    res = runner.invoke(
+        app,
+        [
+            "capability",
+            "--preset",
+            "5bar-1dor",
+            "--x",
+            "0.25",
+            "--y",
+            "0.25",
+            "--png",
+            str(png),
+            "--json",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    a = ro.RPPM.preset("5bar-1dor").wrench_matrix(ro.Pose(0.25, 0.25))
+    assert out["fx_capacity_n"][0] == pytest.approx(capacity_lp(a, 4.2, (1, 0)), rel=1e-9)
+    # the worst force is the smallest polygon radius (sampled densely, it can only be above)
+    radii = [capacity_lp(a, 4.2, (np.cos(t), np.sin(t))) for t in np.linspace(0, 2 * np.pi, 73)]
+    assert out["worst_case_force_n"] <= min(radii) + 1e-9
+    assert out["worst_case_force_n"] >= 0.97 * min(radii)
+    assert mpimg.imread(png).shape[0] > 300

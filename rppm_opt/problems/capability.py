@@ -566,12 +566,13 @@ def batch_worst_force(Z: ZonotopeBatch, mz: float = 0.0) -> np.ndarray:
 
     The radius of the largest origin-centred disc inside the force polygon (the minimum
     of the polygon's radius over all load angles); NaN where not ``ok``; 0 when ``mz`` is
-    not reachable with zero force.
+    not reachable with zero force. For 2-row matrices (fx, fy) the set is the polygon and
+    ``mz`` must be 0.
     """
-    if Z.dim != 3:
-        raise ShapeError("the worst-case force at a moment needs 3-row wrench matrices")
+    if Z.dim == 2 and mz != 0.0:
+        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
     nxy = np.linalg.norm(Z.normals[..., :2], axis=-1)
-    b = Z.offsets - Z.normals[..., 2] * mz
+    b = Z.offsets - Z.normals[..., 2] * mz if Z.dim == 3 else Z.offsets
     line = Z.valid & (nxy > PARALLEL_RTOL)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(line, b / nxy, np.inf)

@@ -9,7 +9,7 @@
   distribution in the loop, and desired-wrench profiles.
 - :mod:`.homing`: homing the incremental encoders at power-up.
 - :mod:`.trajectory`: the thesis test trajectory and waypoint profiles.
-- :mod:`.safety`: per-cycle safety checks and joint travel.
+- :mod:`.safety`: per-cycle safety checks (joint travel: :class:`rppm_opt.models.JointLimits`).
 - :mod:`.loop`, :mod:`.log`: the control loop and the run log.
 - :func:`simulate`: everything above in one call.
 """
