@@ -523,16 +523,19 @@ def run(
     """Run a controller on the simulated machine; print the summary beside the thesis's."""
     from rppm_opt.runtime.cli_run import run_command
 
-    summary = run_command(
-        preset=preset,
-        controller=controller,
-        trajectory=trajectory,
-        duration=duration,
-        seed=seed,
-        out=out,
-        plots=plots,
-        console=console,
-    )
+    try:  # bad settings are readable errors; a run that stops still writes its log
+        summary = run_command(
+            preset=preset,
+            controller=controller,
+            trajectory=trajectory,
+            duration=duration,
+            seed=seed,
+            out=out,
+            plots=plots,
+            console=console,
+        )
+    except (ro.RPPMError, ValueError) as exc:
+        raise _fail(exc) from None
     if summary["stop_reason"] != "completed":
         raise typer.Exit(code=1)
 

@@ -60,6 +60,8 @@ def test_bad_input_exits_with_a_named_error():
     assert "branch 2" in res.output and "out of reach" in res.output
     res = runner.invoke(app, ["capability", "--actuated", "s1,s2,q3"])
     assert res.exit_code == 2 and "unknown joint" in res.output
+    res = runner.invoke(app, ["run", "--controller", "pdq", "--duration", "0.1"])
+    assert res.exit_code == 2 and "unknown controller 'pdq'" in res.output
 
 
 def test_capability_of_a_five_bar_with_its_figure(tmp_path):
