@@ -66,6 +66,13 @@ def _limits(text: str):
     return vals[0] if len(vals) == 1 else np.array(vals)
 
 
+def _at_pose(preset, mechanism, actuated, modes, x, y, phi, tau_max):
+    """The command's robot, pose, wrench matrix there and torque limits (may raise)."""
+    robot = _robot(preset, mechanism, actuated, modes)
+    pose = ro.Pose(x, y, phi)
+    return robot, pose, robot.wrench_matrix(pose), _limits(tau_max)
+
+
 # ---------------------------------------------------------------- reports
 def print_model_report(robot: ro.RPPM, pose: ro.Pose) -> None:
     """Joint angles, wrists, the wrench matrix and its conditioning, and the FDS at ``pose``."""
@@ -269,12 +276,10 @@ def capability(
     from rppm_opt.problems.capability import worst_force, wrench_zonotope
 
     try:
-        robot = _robot(preset, mechanism, actuated, modes)
-        pose = ro.Pose(x, y, phi)
-        a = robot.wrench_matrix(pose)
-        z = wrench_zonotope(a, _limits(tau_max))
+        robot, pose, a, limits = _at_pose(preset, mechanism, actuated, modes, x, y, phi, tau_max)
+        z = wrench_zonotope(a, limits)
         poly = z.slice(0.0)
-    except ro.RPPMError as exc:
+    except (ro.RPPMError, ValueError) as exc:
         raise _fail(exc) from None
     names = robot.actuated
     result = {
@@ -290,7 +295,7 @@ def capability(
         ],
         "polygon_vertices_n": poly.vertices.tolist(),
         "polygon_edge_joints_at_limit": [[names[i] for i in e] for e in poly.edge_joints_at_limit],
-        "worst_case_force_n": worst_force(a, _limits(tau_max)),
+        "worst_case_force_n": worst_force(a, limits),
     }
     if a.shape[0] == 3:
         result["pure_moment_nm"] = list(z.moment_capacity())
@@ -300,7 +305,7 @@ def capability(
 
         methods = ("pinv", "minmax") if robot.dor > 0 else ("minmax",)
         png.parent.mkdir(parents=True, exist_ok=True)
-        plot_force_polygons(robot, pose, _limits(tau_max), methods=methods).savefig(png, dpi=110)
+        plot_force_polygons(robot, pose, limits, methods=methods).savefig(png, dpi=110)
         result["png"] = str(png)
     if as_json:
         print(json.dumps(result, indent=2))
@@ -359,16 +364,14 @@ def distribute(
     from rppm_opt.problems.distribution import distribute as solve
 
     try:
-        robot = _robot(preset, mechanism, actuated, modes)
-        pose = ro.Pose(x, y, phi)
-        a = robot.wrench_matrix(pose)
+        robot, pose, a, limits = _at_pose(preset, mechanism, actuated, modes, x, y, phi, tau_max)
         wrench = np.array([fx, fy, mz][: a.shape[0]])
         methods = (
             [method]
             if method
             else [m for m in METHODS if m != "nonredundant" or a.shape[0] == a.shape[1]]
         )
-        results = {m: solve(a, wrench, _limits(tau_max), method=m) for m in methods}
+        results = {m: solve(a, wrench, limits, method=m) for m in methods}
     except (ro.RPPMError, ValueError) as exc:
         raise _fail(exc) from None
     if as_json:
