@@ -67,6 +67,7 @@ from rppm_opt.problems import DistributionSolver
 from rppm_opt.problems.distribution import REGULARISATION, Distribution, Status
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.runtime.control import ControlState, Desired, PIDController, PIDGains
+from rppm_opt.runtime.log import nanmax, percentiles
 from rppm_opt.runtime.motor import DCMotor
 from rppm_opt.runtime.wrench_profile import ConstantWrench, WrenchProfile
 
@@ -482,15 +483,15 @@ class HybridController(PIDController):
         sensed = per_joint("tau_sensed")
         tau = log.block("tau")
         fault = col("fault")
-        peak_des = _nanmax(np.abs(tau_des))
-        peak_pinv = _nanmax(col("pinv_peak_nm"))
+        peak_des = nanmax(np.abs(tau_des))
+        peak_pinv = nanmax(col("pinv_peak_nm"))
         wd = np.column_stack([col(f"wrench_d_{a}") for a in ("fx", "fy", "mz")])[:, : self.m]
         wm = np.column_stack([col(f"wrench_m_{a}") for a in ("fx", "fy", "mz")])[:, : self.m]
         out = {
             "distribution_method": self.method,
             "distribution_backend": getattr(self.solver, "backend", None),
             "force_gain_kf": self.hybrid_gains.kf,
-            "dist_solve_us": _percentiles(solve),
+            "dist_solve_us": percentiles(solve),
             "dist_solves": int(solve.size),
             "dist_status_counts": {
                 s.value: int(np.sum(status == code)) for s, code in STATUS_CODES.items()
@@ -498,12 +499,12 @@ class HybridController(PIDController):
             "fault_cycles": {name: int(np.sum(fault == k + 1)) for k, name in enumerate(FAULTS)},
             "peak_tau_des_nm": peak_des,
             "peak_tau_pinv_nm": peak_pinv if self.method != "pinv" else peak_des,
-            "max_tau_des_step_nm": _nanmax(np.abs(np.diff(tau_des, axis=0))),
-            "max_tau_step_nm": _nanmax(np.abs(np.diff(tau, axis=0))),
-            "max_sensed_torque_nm": _nanmax(np.abs(sensed)),
+            "max_tau_des_step_nm": nanmax(np.abs(np.diff(tau_des, axis=0))),
+            "max_tau_step_nm": nanmax(np.abs(np.diff(tau, axis=0))),
+            "max_sensed_torque_nm": nanmax(np.abs(sensed)),
             "mean_measured_wrench": np.nanmean(wm, axis=0).tolist() if wm.size else [],
             # from the second cycle: a load applied at t = 0 reaches the cells one step later
-            "max_wrench_error": _nanmax(np.abs(wm - wd)[1:], axis=0),
+            "max_wrench_error": nanmax(np.abs(wm - wd)[1:], axis=0),
         }
         if self.method != "pinv" and peak_pinv > 0:
             out["peak_tau_des_to_pinv_ratio"] = peak_des / peak_pinv
@@ -512,21 +513,3 @@ class HybridController(PIDController):
             out["dist_warm_hits"] = int(warm)
             out["dist_cold_solves"] = int(self.solver.cold_solves)
         return out
-
-
-def _nanmax(a: np.ndarray, axis=None):
-    a = np.asarray(a, dtype=float)
-    if a.size == 0 or not np.isfinite(a).any():
-        return float("nan") if axis is None else []
-    r = np.nanmax(a, axis=axis)
-    return float(r) if axis is None else r.tolist()
-
-
-def _percentiles(a: np.ndarray) -> dict:
-    if a.size == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {
-        "p50": float(np.percentile(a, 50)),
-        "p99": float(np.percentile(a, 99)),
-        "max": float(a.max()),
-    }

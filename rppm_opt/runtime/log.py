@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RunLog", "summarize"]
+__all__ = ["RunLog", "nanmax", "percentiles", "summarize"]
 
 
 class RunLog:
@@ -86,11 +86,26 @@ def _jsonable(value):
     return str(value)
 
 
-def _nanmax(a: np.ndarray) -> float:
+def nanmax(a: np.ndarray, axis=None):
+    """Largest finite value (a list along ``axis``); NaN (or ``[]``) when there is none."""
     a = np.asarray(a, dtype=float)
     if a.size == 0 or not np.isfinite(a).any():
-        return float("nan")
-    return float(np.nanmax(a))
+        return float("nan") if axis is None else []
+    r = np.nanmax(a, axis=axis)
+    return float(r) if axis is None else r.tolist()
+
+
+def percentiles(a: np.ndarray) -> dict[str, float]:
+    """``{"p50", "p99", "max"}`` of the finite values of ``a`` (NaN when there are none)."""
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
 
 
 def summarize(log: RunLog, *, stop_reason: str, stop_detail: str, overruns: int, **extra) -> dict:
@@ -104,36 +119,28 @@ def summarize(log: RunLog, *, stop_reason: str, stop_detail: str, overruns: int,
     pose_e = log.block("pose_d") - log.block("pose")
     true_e = log.block("pose_d") - log.block("pose_true")
     f = log.block("f").reshape(log.rows, -1, 2)
-    compute = log.column("compute_us")
-    compute = compute[np.isfinite(compute)]
-    pct = (
-        {k: float(np.percentile(compute, p)) for k, p in (("p50", 50), ("p99", 99))}
-        | {"max": float(compute.max())}
-        if compute.size
-        else {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
-    )
     summary = {
         "stop_reason": stop_reason,
         "stop_detail": stop_detail,
         "cycles": int(log.rows),
-        "duration_s": _nanmax(log.column("t")),
-        "max_joint_error_rad": _nanmax(np.abs(e)),
+        "duration_s": nanmax(log.column("t")),
+        "max_joint_error_rad": nanmax(np.abs(e)),
         "max_joint_error_by_joint_rad": {
-            j: _nanmax(np.abs(e[:, k])) for k, j in enumerate(log.joints)
+            j: nanmax(np.abs(e[:, k])) for k, j in enumerate(log.joints)
         },
-        "max_position_error_m": _nanmax(np.hypot(pose_e[:, 0], pose_e[:, 1])),
-        "max_x_error_m": _nanmax(np.abs(pose_e[:, 0])),
-        "max_y_error_m": _nanmax(np.abs(pose_e[:, 1])),
-        "max_orientation_error_rad": _nanmax(np.abs(pose_e[:, 2])),
-        "max_wrist_force_n": _nanmax(np.hypot(f[..., 0], f[..., 1])),
-        "max_cell_force_n": _nanmax(np.abs(log.block("cell"))),
-        "max_voltage_v": _nanmax(np.abs(log.block("v"))),
-        "max_torque_nm": _nanmax(np.abs(log.block("tau"))),
-        "cycle_compute_us": pct,
+        "max_position_error_m": nanmax(np.hypot(pose_e[:, 0], pose_e[:, 1])),
+        "max_x_error_m": nanmax(np.abs(pose_e[:, 0])),
+        "max_y_error_m": nanmax(np.abs(pose_e[:, 1])),
+        "max_orientation_error_rad": nanmax(np.abs(pose_e[:, 2])),
+        "max_wrist_force_n": nanmax(np.hypot(f[..., 0], f[..., 1])),
+        "max_cell_force_n": nanmax(np.abs(log.block("cell"))),
+        "max_voltage_v": nanmax(np.abs(log.block("v"))),
+        "max_torque_nm": nanmax(np.abs(log.block("tau"))),
+        "cycle_compute_us": percentiles(log.column("compute_us")),
         "overruns": int(overruns),
-        "true_max_joint_error_rad": _nanmax(np.abs(log.block("qd") - log.block("q_true"))),
-        "true_max_position_error_m": _nanmax(np.hypot(true_e[:, 0], true_e[:, 1])),
-        "true_max_orientation_error_rad": _nanmax(np.abs(true_e[:, 2])),
+        "true_max_joint_error_rad": nanmax(np.abs(log.block("qd") - log.block("q_true"))),
+        "true_max_position_error_m": nanmax(np.hypot(true_e[:, 0], true_e[:, 1])),
+        "true_max_orientation_error_rad": nanmax(np.abs(true_e[:, 2])),
     }
     summary.update(extra)
     return summary
