@@ -194,12 +194,9 @@ def torques_vs_angle(
     taus = np.empty((len(angles), A.shape[1]))
     for k, a in enumerate(angles):
         d = np.array([np.cos(a), np.sin(a), mz][: A.shape[0]])
-        if method in ("nonredundant", "pinv"):
-            caps[k] = capacity_scaling(A, lim, d, method)
-            res = distribute(A, caps[k] * d, lim, method=method)
-        else:
-            unit = distribute(A, d, lim, method=method, **kwargs)
-            caps[k] = 1.0 / unit.max_ratio
-            res = distribute(A, caps[k] * d, lim, method=method, **kwargs)
-        taus[k] = res.tau
+        # the thesis's procedure for every method: torques for the unit direction, scaled
+        # until the most loaded joint reaches its limit (the torque ratio is homogeneous)
+        unit = distribute(A, d, lim, method=method, **kwargs)
+        caps[k] = 1.0 / unit.max_ratio
+        taus[k] = caps[k] * unit.tau
     return caps, taus

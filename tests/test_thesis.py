@@ -99,3 +99,24 @@ def test_side_by_side_rows_cover_the_tables():
     for r in rows:
         if r.thesis is not None and r.quantity != "mz":
             assert abs(r.relative_difference) < 5e-3
+
+
+def test_torques_vs_angle_figures(matrices):
+    """Figs 5.3-5.7: each angle loads the method's capacity (LP / scaling factors); one joint at
+    its limit for the square inverse and pinv, at least two for the exact min-max."""
+    from rppm_opt.thesis import torques_vs_angle
+
+    a3, a6 = matrices
+    angles = np.linspace(0.0, 2 * np.pi, 19)
+    for method, a in (("nonredundant", a3), ("pinv", a6), ("minmax", a6)):
+        caps, taus = torques_vs_angle(a, THESIS_TAU_MAX, method, angles)
+        for c, t, th in zip(caps, taus, angles, strict=True):
+            d = np.array([np.cos(th), np.sin(th), 0.0])
+            np.testing.assert_allclose(a @ t, c * d, atol=1e-9)
+            at_limit = np.sum(np.abs(np.abs(t) - THESIS_TAU_MAX) < 1e-7)
+            if method == "minmax":
+                assert c == pytest.approx(capacity_lp(a, THESIS_TAU_MAX, d), rel=1e-9)
+                assert at_limit >= 2
+            else:
+                assert c == pytest.approx(method_capacity(a, THESIS_TAU_MAX, d, method), rel=1e-12)
+                assert at_limit >= 1
