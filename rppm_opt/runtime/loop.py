@@ -148,6 +148,7 @@ class ControlLoop:
         self.planar = robot.mechanism != "5bar"
         self.fds = TrackingFDS(robot)
         self.joint_names = tuple(robot.joints)
+        self.actuated_index = np.array([self.joint_names.index(j) for j in robot.actuated])
 
     # -- helpers -----------------------------------------------------------------------
     def _fds(self, q: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -158,12 +159,11 @@ class ControlLoop:
 
     def _desired_joints(self, pose) -> np.ndarray:
         try:
-            qd = self.robot.ik(pose)
+            return self.robot.ik_array(pose)[self.actuated_index]
         except RPPMError as exc:
             raise SafetyTripError(
                 "unreachable_reference", f"desired pose {pose} has no inverse solution: {exc}"
             ) from exc
-        return np.array([qd[j] for j in self.robot.actuated])
 
     def _wrist_forces_global(self, cell_forces: np.ndarray, phi: float) -> np.ndarray:
         if not self.planar:
