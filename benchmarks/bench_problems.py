@@ -1,9 +1,9 @@
 """Benchmarks of rppm_opt.problems: per-cycle min-max vs the thesis's BFGS, exact vs LP polygon.
 
 ``run()`` measures everything in one process and returns one flat dict (``rppm-opt bench
---json`` prints it). The matrices are a smooth synthetic 3x6 sequence ``A(t)`` (a stand-in
-for the 8-bar with all six joints along a pose path) and the wrench is a rotating planar
-force; the limits are the thesis's 4.2 N m.
+--json`` prints it). The matrices are the 8-bar's with all six joints along a smooth pose
+loop around the thesis pose (``benchmarks/paths.py``), the wrench a rotating planar force
+of 20 N, the limits the thesis's 4.2 N m.
 
 Run it directly: ``python benchmarks/bench_problems.py``.
 """
@@ -24,18 +24,6 @@ from rppm_opt.problems import (
 )
 
 TAU_MAX = 4.2
-
-
-def synthetic_path(steps: int = 2000, seed: int = 7) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """A smooth sequence of 3x6 wrench matrices and planar wrenches (fx, fy, 0) of 20 N."""
-    rng = np.random.default_rng(seed)
-    A0 = rng.normal(scale=5.0, size=(3, 6))
-    A0[2] *= 0.08  # moment rows are small next to force rows, as on the RPPM
-    A1, A2 = rng.normal(scale=1.0, size=(2, 3, 6))
-    t = np.linspace(0.0, 1.0, steps)
-    As = [A0 + np.sin(2 * np.pi * s) * A1 + np.sin(4 * np.pi * s + 1.0) * A2 for s in t]
-    ws = [20.0 * np.array([np.cos(2 * np.pi * s), np.sin(2 * np.pi * s), 0.0]) for s in t]
-    return As, ws
 
 
 def _best_of(fn: Callable[[], object], repeat: int) -> float:
@@ -59,8 +47,7 @@ def run(
 
     Args:
         As: Wrench matrices along a path (default: the 8-bar with all six joints on a
-            smooth pose loop, ``benchmarks/paths.py``; :func:`synthetic_path` is a
-            robot-free stand-in).
+            smooth pose loop, ``benchmarks/paths.py``).
         wrenches: One wrench per matrix.
         limits: Torque limits.
         bfgs_samples: Path samples the (slow) BFGS reference is timed on.
