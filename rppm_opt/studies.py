@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -403,7 +403,7 @@ def sweep(
     capability: bool = True,
     chunk_size: int = 20_000,
     executor: Any = None,
-    progress: bool = True,
+    progress: Callable[[int, int], Any] | None = None,
 ) -> xr.Dataset:
     """Sweep capability, reachability and conditioning over poses for one or more layouts.
 
@@ -424,7 +424,8 @@ def sweep(
         chunk_size: Poses per chunk (the unit of work and of progress).
         executor: None (run here), a :class:`concurrent.futures.Executor` or a
             ``dask.distributed.Client``; chunks of every layout are spread over it.
-        progress: Show a progress bar.
+        progress: ``progress(done, total)`` in poses, or None (see
+            :func:`~rppm_opt.problems.sweep.map_chunks`).
 
     Returns:
         A dataset with dimensions ``layout`` and ``(phi, y, x)`` (grid) or ``pose`` (list),
@@ -474,7 +475,6 @@ def sweep(
         executor=executor,
         progress=progress,
         weights=[b - a for _ in cases for a, b in bounds],
-        desc=f"sweep {len(cases)} layout(s)",
     )
     per_case = [results[k * len(bounds) : (k + 1) * len(bounds)] for k in range(len(cases))]
     merged = {
@@ -559,7 +559,7 @@ def workspace(
     joint_limits: JointLimits | None = None,
     base_clearance: float | None = 0.02,
     executor: Any = None,
-    progress: bool = True,
+    progress: Callable[[int, int], Any] | None = None,
 ) -> xr.Dataset:
     """Kinematic workspace against platform orientation, with and without joint limits.
 
@@ -728,7 +728,7 @@ def sweep_command(
     workers: int = 0,
     scheduler: str | None = None,
     chunk_size: int = 20_000,
-    progress: bool = True,
+    progress: Callable[[int, int], Any] | None = None,
 ) -> tuple[Path, Path]:
     """Run a sweep and write the dataset (netCDF) and a map PNG (the ``rppm-opt sweep``).
 
@@ -741,7 +741,8 @@ def sweep_command(
         joint_limits, cable: Use the hardware's joint limits; with the load-cell cable.
         workers: Local worker processes (0: run in this process).
         scheduler: Address of a running dask scheduler to spread the chunks over instead.
-        chunk_size: Poses per chunk. progress: Show a progress bar.
+        chunk_size: Poses per chunk.
+        progress: ``progress(done, total)`` in poses, or None.
 
     Returns:
         The dataset and PNG paths.

@@ -15,8 +15,9 @@ callers mark unreachable and singular poses themselves before the batch (see
 why.
 
 :func:`map_chunks` runs a picklable function over chunks of work: in-process by default,
-or on a :class:`concurrent.futures.Executor` or a ``dask.distributed.Client``, with a tqdm
-progress bar, returning results in chunk order.
+or on a :class:`concurrent.futures.Executor` or a ``dask.distributed.Client``, reporting
+progress to an optional ``progress(done, total)`` callback (the command line passes a
+progress bar; the library draws none), returning results in chunk order.
 """
 
 from __future__ import annotations
@@ -148,12 +149,10 @@ def map_chunks(
     fn: Callable[[Any], Any],
     chunks: Sequence[Any] | Iterable[Any],
     executor: Any = None,
-    progress: bool = True,
+    progress: Callable[[int, int], Any] | bool | None = None,
     weights: Sequence[int] | None = None,
-    desc: str = "sweep",
-    unit: str = "pose",
 ) -> list[Any]:
-    """``[fn(c) for c in chunks]``, locally or spread over workers, with a progress bar.
+    """``[fn(c) for c in chunks]``, locally or spread over workers, reporting progress.
 
     Args:
         fn: A picklable function of one chunk (a module-level function or a
@@ -161,37 +160,37 @@ def map_chunks(
         chunks: The work items.
         executor: None (run here, in order), a :class:`concurrent.futures.Executor`, or a
             ``dask.distributed.Client`` (its chunks run on the cluster's workers).
-        progress: Show a tqdm bar.
+        progress: ``progress(done, total)`` called once before the first chunk and after
+            each chunk, in progress units; anything not callable (None, a bool) reports
+            nothing.
         weights: Progress units per chunk (e.g. poses); 1 each by default.
-        desc, unit: Progress-bar label and unit.
 
     Returns:
         The results in chunk order. An exception in any chunk propagates (chunk functions
         are expected to mark bad points rather than raise).
     """
-    from tqdm import tqdm
-
     chunks = list(chunks)
     w = [1] * len(chunks) if weights is None else list(weights)
-    bar = tqdm(total=sum(w), desc=desc, unit=unit, disable=not progress, leave=False)
+    total, done = sum(w), 0
+    report = progress if callable(progress) else (lambda done, total: None)
+    report(0, total)
     results: list[Any] = [None] * len(chunks)
-    try:
-        if executor is None:
-            for i, c in enumerate(chunks):
-                results[i] = fn(c)
-                bar.update(w[i])
-            return results
-        pool = executor.get_executor(pure=False) if _is_dask_client(executor) else executor
-        futures = {pool.submit(fn, c): i for i, c in enumerate(chunks)}
-        try:
-            for f in cf.as_completed(futures):
-                i = futures[f]
-                results[i] = f.result()
-                bar.update(w[i])
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    if executor is None:
+        for i, c in enumerate(chunks):
+            results[i] = fn(c)
+            done += w[i]
+            report(done, total)
         return results
-    finally:
-        bar.close()
+    pool = executor.get_executor(pure=False) if _is_dask_client(executor) else executor
+    futures = {pool.submit(fn, c): i for i, c in enumerate(chunks)}
+    try:
+        for f in cf.as_completed(futures):
+            i = futures[f]
+            results[i] = f.result()
+            done += w[i]
+            report(done, total)
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+    return results

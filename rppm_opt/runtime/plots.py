@@ -10,7 +10,14 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-__all__ = ["plot_joints", "plot_pose", "plot_run", "plot_voltages", "plot_wrist_forces"]
+__all__ = [
+    "plot_hybrid",
+    "plot_joints",
+    "plot_pose",
+    "plot_run",
+    "plot_voltages",
+    "plot_wrist_forces",
+]
 
 
 def _joints(log) -> list[str]:
@@ -74,6 +81,65 @@ def plot_wrist_forces(log):
     axes[-1, 0].set_xlabel("t (s)")
     fig.tight_layout()
     return fig
+
+
+def _joint_plot(log, joints, kind: str, ylabel: str, title: str, limit=None):
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for j in joints:
+        ax.plot(log.t, log[f"{kind}_{j}"], label=j)
+    if limit is not None:
+        for s in (1, -1):
+            ax.axhline(s * limit, color="k", ls="--", lw=1)
+        ax.text(log.t.iloc[0], limit * 0.93, f"limit +-{limit:g} N m", va="top")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(loc="best", ncol=len(joints))
+    fig.tight_layout()
+    return fig
+
+
+def plot_hybrid(log, limit: float | None = None) -> dict:
+    """The figures of a hybrid (force-controlled) run, by name.
+
+    - ``hybrid_sensed_torques``: joint torques sensed through the wrist cells (like thesis
+      Figure 3.24);
+    - ``hybrid_distribution``: the distribution's torques per cycle against the torque limit
+      ``limit`` (N m, drawn when given), with the pseudo-inverse's peak for comparison;
+    - ``hybrid_wrench``: the platform wrench the cells measure against the requested one.
+
+    Args:
+        log: The run log of a :class:`~rppm_opt.runtime.hybrid.HybridController` run.
+        limit: The symmetric torque limit to draw, N m.
+
+    Returns:
+        ``{name: matplotlib Figure}``.
+    """
+    joints = _joints(log)
+    figures = {
+        "hybrid_sensed_torques": _joint_plot(
+            log, joints, "tau_sensed", "sensed torque (N m)",
+            "Joint torques sensed through the wrist cells (cf. thesis Fig. 3.24)",
+        ),
+        "hybrid_distribution": _joint_plot(
+            log, joints, "tau_des", "tau_des (N m)",
+            "Min-max distribution of the held load, per cycle, against the limits", limit,
+        ),
+    }  # fmt: skip
+    ax = figures["hybrid_distribution"].axes[0]
+    ax.plot(log.t, log.pinv_peak_nm, "k:", label="pinv peak |tau|")
+    ax.legend(loc="best", ncol=len(joints) + 1)
+    fig, axes = plt.subplots(3, 1, figsize=(10, 6), sharex=True)
+    for a, c, unit in zip(axes, ("fx", "fy", "mz"), ("N", "N", "N m"), strict=True):
+        a.plot(log.t, log[f"wrench_m_{c}"], label="measured (cells)")
+        a.plot(log.t, log[f"wrench_d_{c}"], "--", label="requested")
+        a.set_ylabel(f"{c} ({unit})")
+    axes[0].legend(loc="best")
+    axes[0].set_title("Platform wrench of the branches: measured vs requested (-load)")
+    axes[-1].set_xlabel("t (s)")
+    fig.tight_layout()
+    figures["hybrid_wrench"] = fig
+    return figures
 
 
 def plot_run(run, out_dir: Path | str) -> list[Path]:

@@ -314,7 +314,7 @@ def test_gains_are_configurable():
 
 def test_hybrid_demo_writes_its_figures(tmp_path):
     """The demo's short run writes its figures and measures the load it holds."""
-    from rppm_opt.runtime.demo import DEMO_LOAD, run_hybrid_demo
+    from rppm_opt.cli.demo import DEMO_LOAD, run_hybrid_demo
 
     s = run_hybrid_demo(tmp_path, duration=1.5)
     assert s["stop_reason"] == "completed"

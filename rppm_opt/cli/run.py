@@ -1,19 +1,24 @@
 """``rppm-opt run``: simulate a controller on a layout, print the summary beside the thesis.
 
-:func:`run_command` is a plain function; ``rppm_opt/cli.py`` registers it as the ``run``
-command. It shows a rich progress bar, prints the summary (with the thesis's PID figures
-where the layout is the thesis's), and writes the log, summary and plots to ``out``.
+:func:`run_command` simulates with a progress bar, prints the summary (with the thesis's
+figures where the run is one of its experiments) and writes the log, summary and plots to
+``out``; the ``run`` command is a thin wrapper over it.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
+import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
+from rich.text import Text
 
-__all__ = ["print_summary", "run_command"]
+import rppm_opt as ro
+from rppm_opt.cli._common import MACHINE, app, console, fail, progress_bar
+
+__all__ = ["print_summary", "run", "run_command"]
 
 _ROWS = (
     ("max joint error (rad)", "max_joint_error_rad", "{:.4f}"),
@@ -31,8 +36,10 @@ _ROWS = (
 def print_summary(summary: dict, console: Console, reference: dict | None = None) -> None:
     """The run's figures of merit as a table, beside ``reference`` (the thesis's) if given."""
     t = Table(
-        title=f"{summary['mechanism']} {','.join(summary['actuated'])}: "
-        f"{summary['controller']}, stop: {summary['stop_reason']}",
+        title=Text(
+            f"{summary['mechanism']} {','.join(summary['actuated'])}: "
+            f"{summary['controller']}, stop: {summary['stop_reason']}"
+        ),
         title_justify="left",
     )
     t.add_column("quantity")
@@ -62,7 +69,7 @@ def print_summary(summary: dict, console: Console, reference: dict | None = None
     t.add_row("cycles / overruns", f"{summary['cycles']} / {summary['overruns']}")
     console.print(t)
     if summary["stop_detail"]:
-        console.print(f"stop detail: {summary['stop_detail']}")
+        console.print(f"stop detail: {summary['stop_detail']}", markup=False)
 
 
 def run_command(
@@ -75,35 +82,26 @@ def run_command(
     seed: int = 0,
     out: Path | None = Path("runs/latest"),
     plots: bool = True,
-    console: Console | None = None,
+    console: Console = console,
 ) -> dict:
     """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary."""
-    import rppm_opt as ro
     from rppm_opt.runtime import THESIS_PID, simulate
     from rppm_opt.runtime.hybrid import THESIS_HYBRID
     from rppm_opt.runtime.plots import plot_run
 
-    console = console or Console()
     if preset is not None:
         robot = ro.RPPM.preset(preset)
     else:
         robot = ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")))
-    columns = (
-        TextColumn("[bold]simulating"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} cycles"),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, console=console, transient=True) as bar:
-        task = bar.add_task("run", total=round(duration * 1000) + 1)
-        run = simulate(
+    with progress_bar("simulating", "cycles") as progress:
+        result = simulate(
             robot,
             controller=controller,
             trajectory=trajectory,
             duration=duration,
             seed=seed,
             out_dir=out,
-            progress=lambda k, n: bar.update(task, completed=k, total=n),
+            progress=progress,
         )
     # the thesis's figures where the run is one of its experiments (reference.md section 7)
     layout = set(robot.actuated) if robot.mechanism == "6bar" else None
@@ -111,8 +109,39 @@ def run_command(
         ("pid", frozenset({"e1", "s2", "e2"})): THESIS_PID,
         ("hybrid", frozenset({"s1", "e1", "s2", "e2"})): THESIS_HYBRID,
     }.get((controller, frozenset(layout or ())))
-    print_summary(run.summary, console, reference)
+    print_summary(result.summary, console, reference)
     if out is not None:
-        paths = list(run.paths.values()) + (plot_run(run, out) if plots else [])
-        console.print("wrote " + ", ".join(str(p) for p in paths))
-    return run.summary
+        paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
+        console.print("wrote " + ", ".join(str(p) for p in paths), markup=False)
+    return result.summary
+
+
+@app.command(rich_help_panel=MACHINE)
+def run(
+    preset: Annotated[str, typer.Option(help="a named layout (see `presets`)")] = "6bar",
+    controller: Annotated[
+        str, typer.Option(help="pid or hybrid (thesis law, min-max distribution)")
+    ] = "pid",
+    trajectory: Annotated[str, typer.Option(help="thesis or hold")] = "thesis",
+    duration: Annotated[float, typer.Option(help="run length (s)")] = 59.0,
+    seed: Annotated[int, typer.Option(help="seed of the simulated sensors")] = 0,
+    out: Annotated[Path, typer.Option(help="folder for log.parquet, summary.json, plots")] = Path(
+        "runs/latest"
+    ),
+    plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
+) -> None:
+    """Run a controller on the simulated machine; print the summary beside the thesis's."""
+    try:  # bad settings are readable errors; a run that stops still writes its log
+        summary = run_command(
+            preset=preset,
+            controller=controller,
+            trajectory=trajectory,
+            duration=duration,
+            seed=seed,
+            out=out,
+            plots=plots,
+        )
+    except (ro.RPPMError, ValueError) as exc:
+        raise fail(exc) from None
+    if summary["stop_reason"] != "completed":
+        raise typer.Exit(code=1)
