@@ -71,10 +71,20 @@ class SafetyTripError(HardwareError):
     """A safety check of the control loop tripped; ``reason`` names the cause.
 
     Reasons: ``estop``, ``watchdog``, ``amplifier_fault``, ``limit_switch``, ``joint_limit``,
-    ``overrun``, ``nonfinite_reading``, ``saturated_reading``, ``fds_failure``.
+    ``overrun``, ``nonfinite_reading``, ``saturated_reading``, ``implausible_reading`` (a
+    joint moved faster than its motor can), ``sensor_disagreement`` (redundant sensors that
+    no pose reconciles), ``following_error``, ``fds_failure``.
     """
 
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class LogDirectoryError(RPPMError, OSError):
+    """A run's log directory that cannot be created or written (checked before the run)."""
+
+
+class LogFormatError(RPPMError, ValueError):
+    """A run directory without a readable log (neither ``log.parquet`` nor a stream)."""

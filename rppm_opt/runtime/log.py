@@ -1,8 +1,15 @@
-"""The run log: pre-allocated in memory during the run, written at every stop.
+"""The run log: pre-allocated in memory during the run, streamed to disk, written at the stop.
 
 One row per control cycle, one float64 column per logged quantity, allocated before the
-run starts (thesis: data kept in pre-allocated memory and written at shutdown). Written as
-Parquet (``log.parquet``, pandas-readable) plus ``summary.json``.
+run starts (thesis: data kept in pre-allocated memory and written at shutdown). At the stop
+it is written as Parquet (``log.parquet``, pandas-readable) plus ``summary.json``.
+
+During the run a :class:`LogStream` appends the filled rows to ``log.stream`` (raw
+little-endian float64, row after row, beside a ``log.stream.json`` header naming the
+columns) every few hundred cycles, between cycles so outside their timing. A process that
+is killed outright (SIGKILL, a crash) therefore leaves every row up to its last flush on
+disk, readable with :func:`read_log`; the page cache holds what was written even when the
+process dies, so no ``fsync`` is needed for that (only against a power cut).
 
 Columns (``j`` an actuated joint, ``w`` a present branch's wrist):
 ``t, compute_us, x, y, phi`` (FDS pose), ``x_d, y_d, phi_d`` (desired), ``x_true, y_true,
@@ -14,11 +21,26 @@ v_j, q_true_j``, ``fx_w, fy_w`` (measured wrist force, global axes), ``cell_w_a,
 from __future__ import annotations
 
 import json
+import os
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RunLog", "nanmax", "percentiles", "summarize"]
+from rppm_opt.errors import LogDirectoryError, LogFormatError
+
+__all__ = [
+    "LogStream",
+    "RunLog",
+    "check_log_dir",
+    "nanmax",
+    "percentiles",
+    "read_log",
+    "summarize",
+]
+
+STREAM_NAME = "log.stream"
 
 
 class RunLog:
@@ -76,6 +98,144 @@ class RunLog:
         self.frame().to_parquet(paths["log"], index=False)
         paths["summary"].write_text(json.dumps(summary, indent=2, default=_jsonable))
         return paths
+
+    def write_safely(self, out_dir: Path | str, summary: dict) -> dict[str, Path]:
+        """:meth:`write`, and where that fails, to a fresh temporary directory instead.
+
+        A finished run's data are never lost to a write error: the error goes into
+        ``summary["log_write_error"]`` (and the fallback directory into
+        ``summary["log_dir"]``). Returns the paths written ({} if even the fallback failed;
+        the log is then still in memory).
+        """
+        summary["log_dir"] = str(out_dir)
+        try:
+            return self.write(out_dir, summary)
+        except Exception as exc:
+            summary["log_write_error"] = f"{out_dir}: {type(exc).__name__}: {exc}"
+        try:
+            fallback = tempfile.mkdtemp(prefix="rppm_opt-run-")
+            summary["log_dir"] = fallback
+            return self.write(fallback, summary)
+        except Exception as exc:
+            summary["log_write_error"] += f"; fallback: {type(exc).__name__}: {exc}"
+            summary["log_dir"] = None
+            return {}
+
+
+def check_log_dir(out_dir: Path | str) -> Path:
+    """Create ``out_dir`` and prove it writable, before a run starts.
+
+    Raises:
+        LogDirectoryError: the directory cannot be created or written (names the path and
+            the operating system's reason).
+    """
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".rppm_opt-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise LogDirectoryError(
+            f"log directory {str(out)!r} is not writable: {exc.strerror or exc}"
+        ) from exc
+    return out
+
+
+class LogStream:
+    """Appends a :class:`RunLog`'s rows to ``out_dir/log.stream`` as the run goes.
+
+    Args:
+        log: the run log whose rows are streamed.
+        out_dir: the run's directory (checked with :func:`check_log_dir`).
+        every: rows per block; :meth:`due` says when a block is complete.
+
+    The header ``log.stream.json`` (column names, dtype, row size) is written at
+    :meth:`open`; each :meth:`flush` appends the rows filled since the last one with one
+    ``os.write``. :meth:`remove` deletes both files once the final Parquet log is safely on
+    disk.
+    """
+
+    def __init__(self, log: RunLog, out_dir: Path | str, every: int = 250) -> None:
+        if every < 1:
+            raise ValueError(f"every must be a positive number of rows, not {every!r}")
+        self.log = log
+        self.out = Path(out_dir)
+        self.every = int(every)
+        self.path = self.out / STREAM_NAME
+        self.header = self.out / (STREAM_NAME + ".json")
+        self.written = 0
+        self.flush_s: list[float] = []
+        self._fd: int | None = None
+
+    def open(self) -> None:
+        check_log_dir(self.out)
+        header = {
+            "columns": list(self.log.columns),
+            "dtype": "<f8",
+            "row_bytes": 8 * len(self.log.columns),
+        }
+        self.header.write_text(json.dumps(header))
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.written = 0
+
+    def due(self) -> bool:
+        return self._fd is not None and self.log.rows - self.written >= self.every
+
+    def flush(self) -> None:
+        """Append every filled row not yet on disk (a no-op when closed or up to date)."""
+        if self._fd is None or self.log.rows <= self.written:
+            return
+        t0 = time.perf_counter()
+        rows = self.log.rows
+        block = np.ascontiguousarray(self.log.data[self.written : rows], dtype="<f8")
+        view = memoryview(block).cast("B")
+        while view:
+            n = os.write(self._fd, view)
+            view = view[n:]
+        self.written = rows
+        self.flush_s.append(time.perf_counter() - t0)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            try:
+                os.close(self._fd)
+            finally:
+                self._fd = None
+
+    def remove(self) -> None:
+        self.close()
+        for p in (self.path, self.header):
+            p.unlink(missing_ok=True)
+
+
+def read_log(out_dir: Path | str):
+    """A run's log as a pandas DataFrame: ``log.parquet``, or else what was streamed.
+
+    A run that ended normally, by a safety trip, an exception or a signal it could catch
+    leaves ``log.parquet``; one killed outright leaves ``log.stream``, read here up to its
+    last whole row.
+
+    Raises:
+        LogFormatError: neither file is there, or the stream's header is unreadable.
+    """
+    import pandas as pd
+
+    out = Path(out_dir)
+    if (out / "log.parquet").exists():
+        return pd.read_parquet(out / "log.parquet")
+    stream, header = out / STREAM_NAME, out / (STREAM_NAME + ".json")
+    if not stream.exists() or not header.exists():
+        raise LogFormatError(f"no run log in {str(out)!r} (neither log.parquet nor {STREAM_NAME})")
+    try:
+        meta = json.loads(header.read_text())
+        columns = list(meta["columns"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise LogFormatError(f"unreadable stream header {str(header)!r}: {exc}") from exc
+    raw = stream.read_bytes()
+    whole = len(raw) // (8 * len(columns))
+    data = np.frombuffer(raw[: whole * 8 * len(columns)], dtype="<f8").reshape(whole, -1)
+    return pd.DataFrame(data.copy(), columns=columns)
 
 
 def _jsonable(value):

@@ -20,15 +20,23 @@ period. Nothing is built inside the cycle: the robot's CasADi functions and the 
 solvers exist before the first cycle.
 
 Every way out of :meth:`ControlLoop.run` goes through a stop: normal end
-(``machine.deactivate()``), a safety trip, an exception or Ctrl-C (``machine.stop()``, which
-cannot raise); the log is then summarised and, with ``out_dir``, written.
+(``machine.deactivate()``), a safety trip, an exception, Ctrl-C or a termination signal
+(SIGTERM, SIGHUP: ``machine.stop()``, which cannot raise); the log is then summarised and,
+with ``out_dir``, written. With ``out_dir`` the directory is checked before the machine is
+touched, and the log is streamed there in blocks during the run
+(:class:`rppm_opt.runtime.log.LogStream`), so even a process killed outright leaves its
+cycles up to the last block on disk. Once the cycles end, further signals are held off
+until the log is written.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,12 +48,65 @@ from rppm_opt.models.geometry import wrap_angle
 from rppm_opt.models.limits import JointLimits
 from rppm_opt.models.tracking import TrackingFDS
 from rppm_opt.runtime.control import Controller, ControlState, Desired
-from rppm_opt.runtime.log import RunLog, summarize
+from rppm_opt.runtime.log import LogStream, RunLog, check_log_dir, percentiles, summarize
 from rppm_opt.runtime.motor import DCMotor
 from rppm_opt.runtime.safety import SafetyMonitor
 from rppm_opt.runtime.trajectory import Trajectory
 
-__all__ = ["ControlLoop", "PacedClock", "Run"]
+__all__ = ["ControlLoop", "PacedClock", "Run", "StopSignal"]
+
+
+class StopSignal(BaseException):
+    """A termination signal (SIGTERM, SIGHUP) received while the cycles run.
+
+    A ``BaseException`` like ``KeyboardInterrupt``, so that no ``except Exception`` in a
+    controller or driver swallows it on its way to the loop's stop path.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+class _SignalGuard:
+    """Turns SIGTERM/SIGHUP (and Ctrl-C) into exceptions while armed; holds them off after.
+
+    Installed only in the main thread (Python delivers signals there). While ``armed`` a
+    signal raises in the cycle that is running; once the cycles have ended (the stop path,
+    summarising, writing the log) a signal is only remembered, so nothing interrupts the
+    writing of the log. The previous handlers come back on exit.
+    """
+
+    SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+    def __init__(self) -> None:
+        self.armed = True
+        self.held: list[int] = []
+
+    def _handler(self, signum, frame) -> None:
+        if not self.armed:
+            self.held.append(signum)
+            return
+        self.armed = False
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise StopSignal(signum)
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[_SignalGuard]:
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = {}
+        for sig in self.SIGNALS:
+            previous[sig] = signal.signal(sig, self._handler)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._handler)
+        try:
+            yield self
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 class PacedClock:
@@ -105,8 +166,19 @@ class ControlLoop:
         overrun_burst: consecutive overruns that trip the loop (None: never).
         velocity_cutoff_hz: first-order low-pass on the finite-difference joint rates.
         start_guess: pose near which the first FDS solution is picked.
-        out_dir: where to write the log and summary at the stop (None: keep in memory).
+        out_dir: where to stream the log during the run and write it with the summary at
+            the stop (None: keep in memory). Checked here: an unwritable directory raises
+            :class:`rppm_opt.errors.LogDirectoryError` before the machine is touched.
         timer: clock for the compute-time measurement.
+        max_joint_rate: fastest plausible joint reading change, rad/s (default twice the
+            motor's no-load output speed); a faster one trips ``implausible_reading``.
+        max_disagreement: redundant sensing: largest residual of a sensed joint at the FDS
+            pose, rad, before ``sensor_disagreement`` trips (None: no check).
+        max_disagreement_rate: redundant sensing: fastest change of that residual, rad/s
+            (None: no check). See :mod:`rppm_opt.runtime.safety`.
+        max_following_error: largest |q_d - q| of an actuated joint, rad, before
+            ``following_error`` trips (None: no check).
+        stream_every: cycles per block streamed to ``out_dir`` during the run.
     """
 
     def __init__(
@@ -125,6 +197,11 @@ class ControlLoop:
         start_guess=None,
         out_dir: Path | str | None = None,
         timer: Callable[[], float] = time.perf_counter,
+        max_joint_rate: float | None = None,
+        max_disagreement: float | None = 0.06,
+        max_disagreement_rate: float | None = 5.0,
+        max_following_error: float | None = 0.3,
+        stream_every: int = 250,
     ) -> None:
         self.robot = robot
         self.machine = machine
@@ -136,15 +213,27 @@ class ControlLoop:
         self.period = period
         self.motor = motor or DCMotor.regular()
         self.limits = limits or JointLimits.for_robot(robot)
+        if max_joint_rate is None:
+            max_joint_rate = 2.0 * self.motor.no_load_speed
+        self.redundant_sensing = len(robot.actuated) > robot.dof
         self.safety = SafetyMonitor(
-            self.limits, period, overrun_burst, machine.calibrations.load_cells
+            self.limits,
+            period,
+            overrun_burst,
+            machine.calibrations.load_cells,
+            max_joint_rate=max_joint_rate,
+            max_disagreement=max_disagreement,
+            max_disagreement_rate=max_disagreement_rate,
+            max_following_error=max_following_error,
+            joints=tuple(robot.actuated),
         )
         self.alpha = 1.0 - np.exp(-2 * np.pi * velocity_cutoff_hz * period)
         self.start_guess = start_guess
-        self.out_dir = out_dir
+        self.out_dir = None if out_dir is None else check_log_dir(out_dir)
         self.timer = timer
         self.cycles = round(self.duration / period) + 1
         self.log = RunLog(robot, self.cycles, tuple(controller.log_fields))
+        self.stream = None if out_dir is None else LogStream(self.log, out_dir, stream_every)
         self.planar = robot.mechanism != "5bar"
         self.fds = TrackingFDS(robot)
         self.joint_names = tuple(robot.joints)
@@ -174,36 +263,53 @@ class ControlLoop:
     # -- the run -----------------------------------------------------------------------
     def run(self, progress: Callable[[int, int], None] | None = None) -> Run:
         """Activate, run every cycle, stop; returns the :class:`Run` whatever happened."""
-        m, log, period = self.machine, self.log, self.period
+        guard = _SignalGuard()
+        with guard.installed():
+            return self._run(progress, guard)
+
+    def _run(self, progress, guard: _SignalGuard) -> Run:
+        m, log, period, stream = self.machine, self.log, self.period, self.stream
         reason, detail, error = "completed", "", None
         gc_enabled = gc.isenabled()
         gc.collect()
         gc.disable()  # no collector pauses inside the cycles; reference counting frees all
         try:
-            m.configure()
-            m.activate()
-            self._prepare()
-            clock = PacedClock(period) if m.realtime else None
-            for k in range(self.cycles):
-                self._cycle(k)
-                if progress is not None and k % 250 == 0:
-                    progress(k, self.cycles)
-                if k + 1 < self.cycles:
-                    m.advance(period)
-                    if clock is not None:
-                        clock.wait()
-            m.deactivate()
+            try:
+                if stream is not None:
+                    stream.open()
+                m.configure()
+                m.activate()
+                self._prepare()
+                clock = PacedClock(period) if m.realtime else None
+                for k in range(self.cycles):
+                    self._cycle(k)
+                    if stream is not None and stream.due():
+                        stream.flush()  # between cycles: outside the cycle's timing
+                    if progress is not None and k % 250 == 0:
+                        progress(k, self.cycles)
+                    if k + 1 < self.cycles:
+                        m.advance(period)
+                        if clock is not None:
+                            clock.wait()
+                guard.armed = False
+                m.deactivate()
+            finally:
+                guard.armed = False  # from here on, signals wait until the log is written
         except SafetyTripError as exc:
             m.stop()
             reason, detail = exc.reason, exc.detail
         except KeyboardInterrupt:
             m.stop()
             reason, detail = "interrupted", "Ctrl-C"
+        except StopSignal as exc:
+            m.stop()
+            reason, detail = "terminated", f"{exc} received"
         except Exception as exc:  # the stop path is taken on every exception
             m.stop()
             reason, detail, error = "exception", f"{type(exc).__name__}: {exc}", exc
-        if gc_enabled:
-            gc.enable()
+        finally:
+            if gc_enabled:
+                gc.enable()
         if m.amplifiers_enabled:  # belt and braces: never leave the amplifiers on
             m.stop()
         if progress is not None:
@@ -226,8 +332,25 @@ class ControlLoop:
             summary["controller_summary_error"] = repr(exc)
         run = Run(summary, log, error=error, machine=m)
         if self.out_dir is not None:
-            run.paths = log.write(self.out_dir, summary)
+            self._write(run, stream)
+        if guard.held:
+            summary["signals_held_during_stop"] = [signal.Signals(s).name for s in guard.held]
         return run
+
+    def _write(self, run: Run, stream: LogStream | None) -> None:
+        """Every row on disk: the stream brought up to date, then Parquet + summary."""
+        summary = run.summary
+        if stream is not None:
+            try:
+                stream.flush()
+            except OSError as exc:
+                summary["log_stream_error"] = f"{type(exc).__name__}: {exc}"
+            stream.close()
+            if stream.flush_s:
+                summary["log_flush_us"] = percentiles(np.asarray(stream.flush_s) * 1e6)
+        run.paths = run.log_table.write_safely(self.out_dir, summary)
+        if stream is not None and "log_write_error" not in summary:
+            stream.remove()  # the Parquet log holds every row now
 
     def _prepare(self) -> None:
         """First read at activation: initial FDS pose, trajectory rebased, filters primed."""
@@ -278,6 +401,10 @@ class ControlLoop:
         pose = Pose(p[0], p[1], phi)
         joints = dict(zip(self.joint_names, joint_values.tolist(), strict=True))
         self.safety.check_joints(joints)
+        if self.redundant_sensing:
+            self.safety.check_consistency(
+                wrap_angle(joint_values[self.actuated_index] - r.q), r.t - self.t0
+            )
         self.qdot += self.alpha * ((r.q - self.q_prev) / self.period - self.qdot)
         self.q_prev[:] = r.q
         f = self._wrist_forces_global(r.cell_forces, phi)
@@ -292,6 +419,7 @@ class ControlLoop:
         self.qd_prev = qd
         row[g["qd"]] = qd
         row[g["qdotd"]] = qdotd
+        self.safety.check_following(qd - r.q, t)
 
         state = ControlState(t, r.q, self.qdot, pose, f, joints)
         cmd = self.controller.compute(state, Desired(t, pose_d, qd, qdotd))

@@ -87,6 +87,11 @@ class DCMotor:
         raise ValueError(f"unknown motor {name!r}: choose 'regular' or 'supra'")
 
     @property
+    def no_load_speed(self) -> float:
+        """Output-shaft speed at the rated voltage with no load, rad/s (V / (K_emf N))."""
+        return self.rated_voltage / (self.k_emf * self.gear_ratio)
+
+    @property
     def reflected_inertia(self) -> float:
         """Rotor inertia seen at the output shaft, N^2 J_m (kg m^2)."""
         return self.gear_ratio**2 * self.rotor_inertia

@@ -94,6 +94,10 @@ class Faults:
         cell_saturate_at: load-cell channel ``cell_channel`` driven to the rail.
         cell_dropout_at: load-cell channel ``cell_channel`` reads 0 V (cable off).
         cell_channel: the faulty load-cell channel.
+        encoder_jump_at: from this time on, the encoder of ``encoder_jump_joint`` reads
+            ``encoder_jump_rad`` more than the truth (a slipped coupling, a miscounted burst).
+        encoder_jump_joint: index (in actuated order) of the jumping encoder.
+        encoder_jump_rad: size of the jump, rad at the output shaft.
     """
 
     estop_at: float | None = None
@@ -105,6 +109,9 @@ class Faults:
     cell_saturate_at: float | None = None
     cell_dropout_at: float | None = None
     cell_channel: int = 0
+    encoder_jump_at: float | None = None
+    encoder_jump_joint: int = 0
+    encoder_jump_rad: float = 0.2
 
 
 def _due(at: float | None, t: float) -> bool:
@@ -246,8 +253,13 @@ class SimulatedMachine(Machine):
         np.clip(self._motor_side, q - half, q + half, out=self._motor_side)
         cpr = self.calibrations.encoders.counts_per_rev
         self._counts_buf[:] = np.rint(self._motor_side * cpr / (2.0 * np.pi)) + self._raw_offset
-        if _due(self.faults.nan_joint_at, self.plant.time):
-            self._counts_buf[self.faults.nan_joint] = np.nan
+        f = self.faults
+        if _due(f.encoder_jump_at, self.plant.time):
+            self._counts_buf[f.encoder_jump_joint] += np.rint(
+                f.encoder_jump_rad * cpr / (2 * np.pi)
+            )
+        if _due(f.nan_joint_at, self.plant.time):
+            self._counts_buf[f.nan_joint] = np.nan
         return self._counts_buf
 
     def home_sensor_states(self) -> np.ndarray:

@@ -42,8 +42,16 @@ def test_motor_constants_from_the_table(name, k, r):
     m = DCMotor.named(name)
     assert m.k_emf == pytest.approx(k, rel=3e-3)
     assert m.resistance == pytest.approx(r, rel=5e-3)
-    stall = m.output_torque(m.steady_current(12.0, 0.0)) / (m.gear_ratio * m.gear_efficiency)
-    assert stall == pytest.approx({"regular": 16.3, "supra": 26.2}[name] * 0.00706155, rel=1e-9)
+
+
+@pytest.mark.parametrize(("name", "watts"), [("regular", 14.5), ("supra", 26.1)])
+def test_motor_model_delivers_the_catalogue_power(name, watts):
+    """The catalogue's power rating, a figure the constants were not derived from: the
+    model's peak mechanical power at 12 V (scanned over speed) is 14.5 W / 26.1 W."""
+    m = DCMotor.named(name, gear_efficiency=1.0)
+    w_out = np.linspace(0.0, 12.0 / (m.k_emf * m.gear_ratio), 200_001)  # output rad/s
+    power = m.output_torque(m.steady_current(12.0, w_out)) * w_out
+    assert power.max() == pytest.approx(watts, rel=4e-3)
 
 
 def test_motor_law_is_the_steady_dc_motor():

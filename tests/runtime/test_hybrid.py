@@ -9,6 +9,7 @@ import rppm_opt as ro
 from rppm_opt.problems import DistributionSolver
 from rppm_opt.problems.distribution import Distribution, Status
 from rppm_opt.runtime import simulate
+from rppm_opt.runtime.calibration import LoadCellCalibration
 from rppm_opt.runtime.control import Command, Controller, ControlState, Desired
 from rppm_opt.runtime.hybrid import (
     FAULTS,
@@ -162,22 +163,65 @@ def _held(method: str, duration: float, **kw):
 
 
 def test_eight_bar_holds_a_load_while_tracking():
-    """8-bar, all six: the cells measure the load while the platform follows the trajectory."""
+    """8-bar, all six: the cells measure the load while the platform follows the trajectory.
+
+    Two independent checks: Newton-Euler on the simulated platform (the true wrist forces
+    plus the load accelerate its mass and inertia), and the measured wrench against the
+    true one within the sensor model's budget, cycle by cycle (gain error on each channel's
+    force, noise and quantisation twice for the tare, the FDS pose error in the arms).
+    """
     run = _held("minmax", 9.5, force_space="internal")
     s = run.summary
     assert s["stop_reason"] == "completed"
     assert s["max_joint_error_rad"] < 0.03 and s["max_position_error_m"] < 3e-3
-    log = run.log
-    settled = log[log.t > 0.5]
-    measured = settled[["wrench_m_fx", "wrench_m_fy", "wrench_m_mz"]].to_numpy()
-    # sensor error model: per channel offset (tared away) + gain + noise + quantisation,
-    # six channels; plus the platform's inertia (0.35 kg) at the trajectory's accelerations
-    bound = 6 * SensorParams().cell_error_bound(float(np.abs(LOAD[:2]).max()) / 2)
-    assert np.all(np.abs(measured[:, :2] + LOAD[:2]) < bound + 0.35 * 0.5)
-    wrist_radius = 0.2 / (2 * np.cos(np.pi / 6))
-    assert np.all(np.abs(measured[:, 2] + LOAD[2]) < wrist_radius * bound)
     assert s["peak_tau_des_to_pinv_ratio"] < 0.8
     assert s["dist_solve_us"]["p99"] > 0 and s["dist_warm_hits"] > 0.99 * s["cycles"]
+
+    log = run.log[run.log.t > 0.5]
+    robot, params, sensors = ro.RPPM.thesis(), PlantParams(), SensorParams()
+    ws = [f"w{j}" for j in robot.branches]
+    f_true = np.stack([log[[f"fx_true_{w}", f"fy_true_{w}"]].to_numpy() for w in ws], 1)
+    pose_true = log[["x_true", "y_true", "phi_true"]].to_numpy()
+    pose_fds = log[["x", "y", "phi"]].to_numpy()
+    arms_true = np.array([robot.wrists(ro.Pose(*p)) - p[:2] for p in pose_true])
+    arms_fds = np.array([robot.wrists(ro.Pose(*p)) - p[:2] for p in pose_fds])
+
+    def moment(arms, f):
+        return np.sum(arms[..., 0] * f[..., 1] - arms[..., 1] * f[..., 0], axis=1)
+
+    # Newton-Euler on the platform: the true wrist forces and the load accelerate it. The
+    # pose is sampled every 1 ms and the forces are those of the last 0.25 ms physics
+    # step, so both sides are averaged over 10 ms windows before they are compared.
+    acc = np.diff(pose_true, 2, axis=0) / 1e-6
+    residual = np.column_stack(
+        [
+            f_true.sum(1)[1:-1] + LOAD[:2] - params.platform_mass * acc[:, :2],
+            moment(arms_true, f_true)[1:-1] + LOAD[2] - params.platform_inertia * acc[:, 2],
+        ]
+    )
+    n = len(residual) // 10 * 10
+    windowed = residual[:n].reshape(-1, 10, 3).mean(1)
+    assert np.abs(windowed[:, :2]).max() < 0.02  # N, of a 20 N load
+    assert np.abs(windowed[:, 2]).max() < 1e-3  # N m, of 0.5 N m
+
+    # the cells against the truth, within the sensor model's budget: per channel the gain
+    # error on its force, noise (5 sigma) and quantisation twice (reading and tare); the
+    # moment also carries the FDS pose error in the arms
+    measured = log[["wrench_m_fx", "wrench_m_fy", "wrench_m_mz"]].to_numpy()
+    q = LoadCellCalibration().newtons_per_count
+    gain = sensors.cell_gain_error * np.abs(f_true)  # (rows, wrists, 2 channels)
+    eps = np.linalg.norm(gain + 2 * (5 * sensors.cell_noise_n + q), axis=2)
+    f_abs, r_abs = np.linalg.norm(f_true, axis=2), np.linalg.norm(arms_true, axis=2)
+    arm_error = np.linalg.norm(arms_fds - arms_true, axis=2)
+    f_err = np.linalg.norm(measured[:, :2] - f_true.sum(1), axis=1)
+    m_err = measured[:, 2] - moment(arms_true, f_true)
+    assert np.all(f_err <= eps.sum(1))
+    assert np.all(np.abs(m_err) <= np.sum(r_abs * eps + arm_error * (f_abs + eps), axis=1))
+    # noise averages out over the run: the mean moment error is within the bias budget
+    # (gain errors, tare quantisation, arm errors), here 3 % of the held 0.5 N m
+    bias = np.sum(r_abs * (np.linalg.norm(gain, axis=2) + 2 * q) + arm_error * f_abs, axis=1)
+    assert abs(m_err.mean()) <= bias.mean()
+    assert abs(m_err.mean()) < 0.05 * LOAD[2]
 
 
 def test_minmax_lowers_the_peak_torque_and_qp_has_no_jumps():

@@ -9,8 +9,6 @@ import pytest
 import rppm_opt as ro
 from rppm_opt.runtime import (
     THESIS_PID,
-    DCMotor,
-    MotorLaw,
     WaypointTrajectory,
     simulate,
     start_pose,
@@ -43,25 +41,40 @@ def test_thesis_layout_tracks_within_the_thesis_joint_error(thesis_start):
 
 
 def test_voltages_follow_the_motor_law(thesis_start):
-    """Logged voltages are N K_emf qdot_d + R/(N K_T) tau_cmd (thesis motor law)."""
+    """Logged voltages are N K_emf qdot_d + R/(N K_T) tau_cmd, with K and R worked out here
+    from the Micro-Mo 3557 catalogue (12 V, 4800 rpm no-load, 16.3 oz-in stall)."""
     log = thesis_start.log
-    law = MotorLaw.of(DCMotor.regular())
+    k = 12.0 / (4800.0 * 2 * np.pi / 60)  # V s/rad = N m/A
+    r = 12.0 / (16.3 * 0.00706155 / k)  # ohm: 12 V over the stall current
+    n = 134.0
     for j in ("e1", "s2", "e2"):
-        v = law.voltage(log[f"qdotd_{j}"], log[f"tau_{j}"])
-        assert np.allclose(log[f"v_{j}"], v, atol=1e-9)
+        v = n * k * log[f"qdotd_{j}"] + r / (n * k) * log[f"tau_{j}"]
+        assert np.allclose(log[f"v_{j}"], v, rtol=1e-12, atol=1e-12)
     # back-EMF dominates while moving: voltage sign follows the joint rate at peak speed
-    k = int(np.argmax(np.abs(log.qdotd_s2)))
-    assert np.sign(log.v_s2[k]) == np.sign(log.qdotd_s2[k])
+    i = int(np.argmax(np.abs(log.qdotd_s2)))
+    assert np.sign(log.v_s2[i]) == np.sign(log.qdotd_s2[i])
 
 
-def test_fds_pose_matches_the_simulator_within_the_homing_error(thesis_start):
-    """The loop's FDS pose is the true pose up to what +-1.25e-2 rad homing errors allow."""
-    log = thesis_start.log
-    err = np.hypot(log.x - log.x_true, log.y - log.y_true)
-    # 1.25e-2 rad on a 0.2 m link moves a wrist by 2.5 mm; allow the two links and the
-    # lever of the passive branch
-    assert err.max() < 4 * 0.2 * 1.25e-2
-    assert np.abs(log.phi - log.phi_true).max() < 0.06
+def test_fds_pose_error_is_the_homing_error_seen_through_the_jacobian(thesis_start):
+    """The loop's FDS pose differs from the true pose by what the sensed joints' errors
+    (homing, quantisation) make of it: dq = [$'*]^T dp (virtual work), with [$'*] taken at
+    the midpoint of the two poses, so the remainder is third order in the error."""
+    log = thesis_start.log.iloc[::50]
+    robot = ro.RPPM.preset("6bar")
+    dq = log[[f"q_{j}" for j in robot.actuated]].to_numpy()
+    dq = dq - log[[f"q_true_{j}" for j in robot.actuated]].to_numpy()
+    true = log[["x_true", "y_true", "phi_true"]].to_numpy()
+    actual = log[["x", "y", "phi"]].to_numpy() - true
+    predicted = np.array(
+        [
+            np.linalg.solve(robot.wrench_matrix(ro.Pose(*(p + d / 2))).T, e)
+            for p, d, e in zip(true, actual, dq, strict=True)
+        ]
+    )
+    size = np.abs(actual).max(axis=0)
+    assert np.hypot(size[0], size[1]) > 5e-4  # the homing errors move the pose visibly...
+    remainder = np.abs(actual - predicted).max(axis=0)  # measured: ~2e-4 of the size
+    assert np.all(remainder < 1e-3 * size)
 
 
 @pytest.mark.parametrize("name", LAYOUTS)
