@@ -78,3 +78,11 @@ class SafetyTripError(HardwareError):
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class InvalidSettingError(RPPMError, ValueError):
+    """A setting out of its range or unknown (method, back-end, tolerance, exponent, step)."""
+
+
+class NotNumericError(RPPMError, ValueError):
+    """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""

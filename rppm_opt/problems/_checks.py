@@ -1,25 +1,51 @@
-"""Validation of the arrays every problem takes: wrench matrices, wrenches, directions."""
+"""Validation of what every problem takes: wrench matrices, wrenches, directions, settings."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from rppm_opt.errors import NonFiniteInputError, ShapeError
+from rppm_opt.errors import InvalidSettingError, NonFiniteInputError, NotNumericError, ShapeError
 
 #: Relative singular-value threshold below which a wrench matrix counts as rank deficient.
 RANK_RTOL = 1e-12
+
+
+def _short(value: Any, limit: int = 120) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def as_float_array(value: Any, what: str) -> np.ndarray:
+    """``value`` as a float array; a string, ragged list, None or object is a named error.
+
+    Raises:
+        NotNumericError: ``value`` is not a rectangular array of real numbers.
+    """
+    if isinstance(value, np.ndarray) and value.dtype.kind in "fiub":
+        return value.astype(float, copy=False)
+    if isinstance(value, (str, bytes)) or value is None:
+        raise NotNumericError(f"{what} must be numbers, got {_short(value)}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise NotNumericError(
+            f"{what} must be a rectangular array of real numbers, got {_short(value)}"
+        ) from exc
+    return arr
 
 
 def wrench_matrix(A: Any) -> np.ndarray:
     """``A`` as a float ``(m, n)`` array with ``m`` in {2, 3}, finite.
 
     Raises:
+        NotNumericError: Not numbers (a string, a ragged list).
         ShapeError: Not two-dimensional, or not 2 or 3 rows, or no column.
         NonFiniteInputError: A NaN or infinite entry (its row and column are named).
     """
-    arr = np.asarray(A, dtype=float)
+    arr = as_float_array(A, "the wrench matrix")
     if arr.ndim != 2 or arr.shape[0] not in (2, 3) or arr.shape[1] < 1:
         raise ShapeError(
             "a wrench matrix must have shape (3, n) (rows fx, fy, mz) or (2, n) (fx, fy), "
@@ -34,12 +60,34 @@ def wrench_matrix(A: Any) -> np.ndarray:
 
 def vector(v: Any, m: int, what: str) -> np.ndarray:
     """``v`` as a finite float vector of length ``m``; ``what`` names it in errors."""
-    arr = np.asarray(v, dtype=float)
+    arr = as_float_array(v, what)
     if arr.shape != (m,):
-        raise ShapeError(f"{what} must have {m} components, got shape {arr.shape}")
+        raise ShapeError(f"{what} must have {m} components, got shape {arr.shape}: {_short(v)}")
     if not np.isfinite(arr).all():
         raise NonFiniteInputError(f"{what} is not finite: {arr.tolist()}")
     return arr
+
+
+def setting(value: Any, what: str, *, low: float = 0.0, strict: bool = True) -> float:
+    """A real setting above ``low`` (or at least ``low`` with ``strict=False``), finite.
+
+    Raises:
+        InvalidSettingError: Not a real number, NaN, infinite or out of range; quotes it.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidSettingError(f"{what} must be a real number, got {_short(value)}")
+    x = float(value)
+    if not math.isfinite(x) or (x <= low if strict else x < low):
+        bound = f"> {low}" if strict else f">= {low}"
+        raise InvalidSettingError(f"{what} must be finite and {bound}, got {x}")
+    return x
+
+
+def count(value: Any, what: str, *, low: int = 1) -> int:
+    """An integer setting of at least ``low``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise InvalidSettingError(f"{what} must be an integer >= {low}, got {_short(value)}")
+    return int(value)
 
 
 def rank(A: np.ndarray) -> int:

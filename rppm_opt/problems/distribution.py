@@ -65,10 +65,12 @@ import numpy as np
 
 from rppm_opt.errors import (
     InfeasibleWrenchError,
+    InvalidSettingError,
     RankDeficientError,
     SolverError,
+    TorqueLimitError,
 )
-from rppm_opt.problems import _checks
+from rppm_opt.problems import _checks, _minmax
 from rppm_opt.problems.capability import wrench_zonotope
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
@@ -148,11 +150,17 @@ class Distribution:
 
 
 class BFGSResult(NamedTuple):
-    """Outcome of :func:`pnorm_bfgs`: torques, iterations, and whether it converged."""
+    """Outcome of :func:`pnorm_bfgs`: torques, iterations, whether it converged, and why not.
+
+    ``converged`` is True only when the gradient test was met; a stall (an iteration that
+    no longer lowers the objective) or the iteration limit leave it False, ``reason`` says
+    which.
+    """
 
     tau: np.ndarray
     iterations: int
     converged: bool
+    reason: str = ""
 
 
 def _magnitude(lim: TorqueLimits) -> np.ndarray:
@@ -186,29 +194,87 @@ def qp_problem(
 ) -> QPProblem:
     """The regularised QP of method ``"qp"`` (module docstring) as a :class:`QPProblem`."""
     if not regularisation > 0.0:
-        raise ValueError(f"the regularisation must be positive, got {regularisation}")
+        raise InvalidSettingError(f"the regularisation must be positive, got {regularisation}")
     lp = minmax_problem(A, wrench, lim)
     diag = np.append(regularisation / _magnitude(lim) ** 2, 1.0)
     return QPProblem(2.0 * np.diag(diag), np.zeros_like(lp.q), lp.G, lp.h, lp.A, lp.b, lp.lb, lp.ub)
 
 
 def minmax_torques(A: np.ndarray, wrench: np.ndarray, lim: TorqueLimits) -> np.ndarray | None:
-    """Exact min-max torques in closed form from the wrench zonotope's facets.
+    """Exact min-max torques in closed form (``None`` where no scaled copy of the set reaches).
 
-    Returns ``None`` where the closed form does not apply (a degenerate facet, a set of
-    lower dimension, or a wrench no scaled copy of the set reaches); callers use an LP.
+    The facets come from :func:`~rppm_opt.problems.capability.wrench_zonotope` of the
+    joints that carry torque; see :mod:`rppm_opt.problems._minmax` for the construction.
     """
+    A = _checks.wrench_matrix(A)
+    m, n = A.shape
+    w = _checks.vector(wrench, m, "wrench")
+    lim = torque_limits(lim, n)
+    lim.require_zero()
+    res = distribute(A, w, lim, "minmax")
+    if res.status is Status.OPTIMAL:
+        return res.tau
+    if res.status is Status.INFEASIBLE and res.scale > 0.0:
+        return res.tau / res.scale
+    return None
+
+
+class _Scaled(NamedTuple):
+    """A problem scaled by powers of two: ``A = 2^ea A1``, ``w = 2^fw w1``, limits ``2^el L1``.
+
+    ``A1 tau1 = w1`` gives ``tau = 2^(fw - ea) tau1`` and
+    ``ratio(tau) = 2^(fw - ea - el) ratio_L1(tau1)`` (exact: powers of two).
+    """
+
+    A: np.ndarray
+    w: np.ndarray
+    lim: TorqueLimits
+    tau_exp: int
+    ratio_exp: int
+    lim_exp: int
+
+
+def _scaled(A: np.ndarray, w: np.ndarray, lim: TorqueLimits) -> _Scaled:
+    ea = _minmax.normalise(float(np.max(np.abs(A))))
+    fw = _minmax.normalise(float(np.max(np.abs(w), initial=0.0)))
+    el = _minmax.normalise(float(np.max(lim.magnitude, initial=0.0)))
+    L1 = TorqueLimits(np.ldexp(lim.lo, -el), np.ldexp(lim.hi, -el))
+    return _Scaled(np.ldexp(A, -ea), np.ldexp(w, -fw), L1, fw - ea, fw - ea - el, el)
+
+
+def _zonotope_normals(A: np.ndarray, lim: TorqueLimits):
+    """Candidate facet normals of the active joints' zonotope, from the capability module."""
     try:
         zono = wrench_zonotope(A, lim)
     except RankDeficientError:
         return None
-    s, k = zono.gauge(wrench)
-    if s == 0.0:
-        return np.zeros(A.shape[1])
-    if not math.isfinite(s):
-        return None
-    tau = zono.boundary_torques(k, wrench / s)
-    return None if tau is None else s * tau
+    out = []
+    for nrm in zono.normals:  # both signs are in the list; the kernel tries both anyway
+        v = tuple(float(x) for x in nrm)
+        out.append((v, sum(x * x for x in v), ()))
+    return out
+
+
+def _minmax_closed_form(sc: _Scaled, active: np.ndarray) -> tuple[str, np.ndarray | None]:
+    """The closed form on the scaled problem: ``("ok", tau1)``, ``("cone", None)`` or failure."""
+    idx = np.flatnonzero(active)
+    Aa = sc.A[:, idx]
+    la, ha = sc.lim.lo[idx], sc.lim.hi[idx]
+    cols = Aa.T.tolist()
+    lo, hi, w = la.tolist(), ha.tolist(), sc.w.tolist()
+    m = sc.A.shape[0]
+    everyone = list(range(len(idx)))
+    normals = _zonotope_normals(Aa, TorqueLimits(la, ha))
+    ans = _minmax.solve(cols, lo, hi, w, m, everyone, normals)
+    if ans.status == _minmax.FLAT and normals is not None:
+        ans = _minmax.solve(cols, lo, hi, w, m, everyone)  # every pair, not the distinct ones
+    if ans.status == _minmax.CONE:
+        return "cone", None
+    if ans.status != "ok":
+        return "failed", None
+    tau = np.zeros(sc.A.shape[1])
+    tau[idx] = ans.tau
+    return "ok", tau
 
 
 def _pnorm(x: np.ndarray, p: float) -> float:
@@ -280,12 +346,50 @@ def pnorm_bfgs(
             resolve the sharp minimum of the 50-norm, so the gradient test alone is never
             met; the iterates stall a little above the optimum instead (the thesis's
             jaggedness).
+
+    Returns:
+        A :class:`BFGSResult`. A stall is not convergence: ``converged`` is False and
+        ``reason`` names the stall (the thesis's settings always end that way).
+
+    Raises:
+        InvalidSettingError: ``p < 1``, NaN or a non-positive tolerance or perturbation.
+        TorqueLimitError: A joint with a range on one side only (the p-norm of the ratios
+            is then infinite on half of the null space; the method is defined for limits
+            with both sides non-zero; locked joints, ``lo = hi = 0``, are allowed).
+        RankDeficientError: ``A`` (the joints with a range) has rank below its rows.
     """
+    A = _checks.wrench_matrix(A)
+    m, n_all = A.shape
+    wrench = _checks.vector(wrench, m, "wrench")
+    lim = torque_limits(lim, n_all)
+    p = _checks.setting(p, "the p-norm exponent p", low=1.0, strict=False)
+    perturbation = _checks.setting(perturbation, "the BFGS perturbation")
+    gradient_tol = _checks.setting(gradient_tol, "the BFGS gradient tolerance")
+    line_search_tol = _checks.setting(line_search_tol, "the line-search tolerance")
+    max_iter = _checks.count(max_iter, "the BFGS iteration limit")
+    stall_rtol = _checks.setting(stall_rtol, "the stall tolerance", strict=False)
+    moving = lim.hi > lim.lo
+    one_sided = moving & ((lim.hi == 0.0) | (lim.lo == 0.0))
+    if one_sided.any():
+        i = int(np.flatnonzero(one_sided)[0])
+        raise TorqueLimitError(
+            f"the p-norm BFGS needs both torque limits of a joint non-zero (or both zero); "
+            f"joint {i} has [{lim.lo[i]}, {lim.hi[i]}]"
+        )
+    tau_full = np.zeros(n_all)
+    if not wrench.any():
+        return BFGSResult(tau_full, 0, True)
+    A = A[:, moving]
+    lim = TorqueLimits(lim.lo[moving], lim.hi[moving])
     vt = np.linalg.svd(A)[2]
-    m = A.shape[0]
     V = vt[m:].T
     tau0 = pinv_torques(A, wrench)
     ref = float(np.max(lim.magnitude))
+
+    def full(tau: np.ndarray) -> np.ndarray:
+        out = tau_full.copy()
+        out[moving] = tau
+        return out
 
     def f(v: np.ndarray) -> float:
         return ref * _pnorm(lim.ratios(tau0 + V @ v), p)
@@ -301,13 +405,15 @@ def pnorm_bfgs(
     k = V.shape[1]
     v = np.zeros(k)
     if k == 0:
-        return BFGSResult(tau0, 0, True)
+        return BFGSResult(full(tau0), 0, True)
     fv = f(v)
+    if not math.isfinite(fv):
+        return BFGSResult(full(tau0), 0, False, f"the p-norm objective is not finite ({fv})")
     g = grad(v, fv)
     H = np.eye(k)
     for it in range(max_iter):
         if np.linalg.norm(g) < gradient_tol:
-            return BFGSResult(tau0 + V @ v, it, True)
+            return BFGSResult(full(tau0 + V @ v), it, True)
         d = -H @ g
         if g @ d >= 0.0:
             H = np.eye(k)
@@ -327,24 +433,75 @@ def pnorm_bfgs(
             H += rho * np.outer(s_k, s_k)
         if fv - f_new <= stall_rtol * fv:
             best = v_new if f_new < fv else v
-            return BFGSResult(tau0 + V @ best, it + 1, True)
+            gbest = g_new if f_new < fv else g
+            if np.linalg.norm(gbest) < gradient_tol:
+                return BFGSResult(full(tau0 + V @ best), it + 1, True)
+            return BFGSResult(
+                full(tau0 + V @ best), it + 1, False,
+                f"stalled after {it + 1} iterations: the objective fell by less than "
+                f"{stall_rtol:g} of itself with gradient norm {np.linalg.norm(gbest):.3g} "
+                f">= {gradient_tol:g}",
+            )  # fmt: skip
         v, fv, g = v_new, f_new, g_new
-    return BFGSResult(tau0 + V @ v, max_iter, bool(np.linalg.norm(g) < gradient_tol))
+    converged = bool(np.linalg.norm(g) < gradient_tol)
+    return BFGSResult(
+        full(tau0 + V @ v), max_iter, converged,
+        "" if converged else f"iteration limit {max_iter} reached",
+    )  # fmt: skip
 
 
-def _project(A: np.ndarray, tau: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-    """Least-norm correction of ``tau`` onto ``A tau = wrench`` (removes solver round-off)."""
-    return tau + np.linalg.lstsq(A, wrench - A @ tau, rcond=None)[0]
+def _project(
+    A: np.ndarray, tau: np.ndarray, wrench: np.ndarray, active: np.ndarray | None = None
+) -> np.ndarray:
+    """Least-norm correction of ``tau`` onto ``A tau = wrench`` (removes solver round-off).
+
+    Only the ``active`` joints move (those with a torque range), so a locked joint keeps
+    exactly zero torque.
+    """
+    if active is None:
+        return tau + np.linalg.lstsq(A, wrench - A @ tau, rcond=None)[0]
+    out = np.where(active, tau, 0.0)
+    out[active] += np.linalg.lstsq(A[:, active], wrench - A @ out, rcond=None)[0]
+    return out
+
+
+def _snap(tau: np.ndarray, lim: TorqueLimits) -> np.ndarray:
+    """Clip round-off past a bound: a torque beyond ``s lo`` or ``s hi`` by at most 1e-12 of
+    the torque scale is set on it (``s`` the ratio of the joints whose limit is non-zero).
+
+    A one-sided joint at its zero bound then has exactly zero torque, not ``-3e-17`` (which
+    the gauge, correctly, counts as infinitely far outside a zero limit).
+    """
+    tol = 1e-12 * float(np.max(np.abs(tau), initial=0.0))
+    limit = np.where(tau > 0.0, lim.hi, -lim.lo)
+    finite = limit > 0.0
+    s = float(np.max(np.abs(tau[finite]) / limit[finite], initial=0.0))
+    lo, hi = s * lim.lo, s * lim.hi
+    near = ((tau < lo) & (tau >= lo - tol)) | ((tau > hi) & (tau <= hi + tol))
+    return np.where(near, np.clip(tau, lo, hi), tau)
 
 
 def _solve_backend(backend: str, problem: QPProblem):
     try:
         solve = BACKENDS[backend]
     except KeyError:
-        raise ValueError(
+        raise InvalidSettingError(
             f"unknown or unavailable back-end {backend!r}; available: {sorted(BACKENDS)}"
         ) from None
     return solve(problem)
+
+
+def residual_ok(A: np.ndarray, tau: np.ndarray, w: np.ndarray, rtol: float = CHECK_RTOL) -> bool:
+    """``A tau = w`` to ``rtol`` of the backward-error scale ``|A| |tau| + |w|`` (max norms).
+
+    Relative to ``|w|`` alone the test fails for correct answers of an ill-conditioned ``A``
+    (condition 1e10: ``|tau|`` is large and ``A tau`` carries its round-off).
+    """
+    r = float(np.max(np.abs(A @ tau - w), initial=0.0))
+    scale = float(np.max(np.abs(A), initial=0.0)) * float(np.max(np.abs(tau), initial=0.0)) + float(
+        np.max(np.abs(w), initial=0.0)
+    )
+    return r <= rtol * scale
 
 
 def distribute(
@@ -364,11 +521,15 @@ def distribute(
 ) -> Distribution:
     """Joint torques that produce ``wrench`` with the wrench matrix ``A``.
 
+    Every method but ``"pnorm_bfgs"`` (whose tolerances are absolute, in N m, as in the
+    thesis) works on the problem scaled by powers of two, so the answer for ``c A`` is the
+    answer for ``A`` divided by ``c`` for any ``c`` a float can hold.
+
     Args:
         A: Wrench matrix ``(m, n)``, one column per actuated joint.
         wrench: Required wrench ``(m,)``.
         limits: Torque limits (scalar, per joint, or ``(lower, upper)``; zero torque must
-            be allowed).
+            be allowed; ``lower = upper = 0`` locks a joint).
         method: One of :data:`METHODS` (module docstring).
         backend: Solver back-end of ``"minmax"`` (``"zonotope"`` or any of
             :data:`~rppm_opt.problems.solvers.BACKENDS`) or ``"qp"``;
@@ -381,10 +542,12 @@ def distribute(
         A :class:`Distribution`.
 
     Raises:
+        NotNumericError: ``A`` or ``wrench`` is not numbers (a string, a ragged list).
         ShapeError: Misshapen ``A`` or ``wrench``; a non-square ``A`` for
             ``"nonredundant"``.
         NonFiniteInputError: NaN or infinity in ``A`` or ``wrench``.
         TorqueLimitError: Invalid limits, or limits that exclude zero torque.
+        InvalidSettingError: Unknown method or back-end, a setting out of range.
         InfeasibleWrenchError, RankDeficientError, SolverError: With ``strict=True``.
     """
     A = _checks.wrench_matrix(A)
@@ -392,60 +555,167 @@ def distribute(
     w = _checks.vector(wrench, m, "wrench")
     lim = torque_limits(limits, n)
     lim.require_zero()
-    if method not in METHODS:
-        raise ValueError(f"unknown distribution method {method!r}; use one of {METHODS}")
+    if not isinstance(method, str) or method not in METHODS:
+        raise InvalidSettingError(f"unknown distribution method {method!r}; use one of {METHODS}")
     if method == "nonredundant" and m != n:
         nonredundant_torques(A, w)  # raises the ShapeError
     if method in DEFAULT_BACKENDS:
         backend = backend or DEFAULT_BACKENDS[method]
+        if backend != "zonotope" and backend not in BACKENDS:
+            raise InvalidSettingError(
+                f"unknown or unavailable back-end {backend!r}; available: "
+                f"{['zonotope', *sorted(BACKENDS)]}"
+            )
+        if method == "qp" and backend in ("zonotope", "scipy"):
+            raise InvalidSettingError(f"the {backend!r} back-end solves the min-max LP only")
     elif backend is not None:
-        raise ValueError(f"method {method!r} takes no back-end")
+        raise InvalidSettingError(f"method {method!r} takes no back-end, got {backend!r}")
+    if method == "qp":
+        regularisation = _checks.setting(regularisation, "the qp regularisation")
+    if method == "pnorm_bfgs":
+        p = _checks.setting(p, "the p-norm exponent p", low=1.0, strict=False)
+        perturbation = _checks.setting(perturbation, "the BFGS perturbation")
+        gradient_tol = _checks.setting(gradient_tol, "the BFGS gradient tolerance")
+        line_search_tol = _checks.setting(line_search_tol, "the line-search tolerance")
+        max_iter = _checks.count(max_iter, "the BFGS iteration limit")
 
     t0 = time.perf_counter()
+    if not w.any():  # zero wrench: zero torques are every method's (unique) answer
+        return _finish(A, w, lim, np.zeros(n), Status.OPTIMAL, 1.0, None, t0, method,
+                       backend if method == "qp" else None, strict, "")  # fmt: skip
     moving = lim.hi > lim.lo
-    if _checks.rank(A[:, moving]) < m:
-        tau = np.linalg.lstsq(A, w, rcond=None)[0]
+    active = moving & np.any(A != 0.0, axis=0)
+    sc = _scaled(A, w, lim)
+    if _checks.rank(sc.A[:, active]) < m:
+        tau = np.zeros(n)
+        if active.any():
+            tau[active] = np.linalg.lstsq(A[:, active], w, rcond=None)[0]
         return _finish(
             A, w, lim, tau, Status.SINGULAR, 1.0, None, t0, method, None, strict,
             f"the {m}x{n} wrench matrix (joints with a torque range) has rank "
-            f"{_checks.rank(A[:, moving])} < {m}",
+            f"{_checks.rank(sc.A[:, active])} < {m}",
         )  # fmt: skip
 
     iterations: int | None = None
     used: str | None = None
     status = Status.OPTIMAL
-    if method == "nonredundant":
-        tau = nonredundant_torques(A, w)
-    elif method == "pinv":
-        tau = pinv_torques(A, w)
-    elif method == "pnorm_bfgs":
+    message = ""
+    if method == "pnorm_bfgs":
         res = pnorm_bfgs(A, w, lim, p, perturbation, gradient_tol, line_search_tol, max_iter)
         tau, iterations = res.tau, res.iterations
         if not res.converged:
-            status = Status.ITERATION_LIMIT
-    else:
-        tau = None
-        if method == "minmax" and backend == "zonotope":
-            tau, used = minmax_torques(A, w, lim), None
-            if tau is None:
-                backend = "highs"
-        if tau is None:
-            if method == "qp" and backend == "zonotope":
-                raise ValueError("the 'zonotope' back-end solves the min-max LP only")
-            problem = (
-                minmax_problem(A, w, lim)
-                if method == "minmax"
-                else qp_problem(A, w, lim, regularisation)
-            )
-            res = _solve_backend(backend, problem)
-            used, iterations = backend, res.iterations
-            if not res.found:
+            status, message = Status.ITERATION_LIMIT, res.reason
+        return _finish(A, w, lim, tau, status, 1.0, iterations, t0, method, None, strict, message)
+    if method == "nonredundant":
+        tau1 = nonredundant_torques(sc.A, sc.w)
+    elif method == "pinv":
+        tau1 = pinv_torques(sc.A, sc.w)
+    elif method == "minmax" and backend == "zonotope":
+        kind, tau1 = _minmax_closed_form(sc, active)
+        if kind == "cone":
+            return _finish(
+                A, w, lim, np.zeros(n), Status.INFEASIBLE, 0.0, None, t0, method, None, strict,
+                f"the wrench {w.tolist()} is outside the cone of the reachable set: no "
+                "scaled copy of it is reachable (best reachable scale 0)",
+            )  # fmt: skip
+        if tau1 is None:  # the closed form could not place the torques: cross-check by LP
+            backend = "highs" if "highs" in BACKENDS else "scipy"
+    if method in ("minmax", "qp") and backend != "zonotope":
+        la = TorqueLimits(sc.lim.lo[active], sc.lim.hi[active])
+        Aa = sc.A[:, active]
+        problem = (
+            minmax_problem(Aa, sc.w, la)
+            if method == "minmax"
+            else qp_problem(Aa, sc.w, la, regularisation)
+        )
+        res = _solve_backend(backend, problem)
+        used, iterations = backend, res.iterations
+        if not res.found:
+            if _minmax_closed_form(sc, active)[0] == "cone":  # the same feasible set
                 return _finish(
-                    A, w, lim, np.zeros(n), Status.SOLVER_FAILURE, 0.0, iterations, t0,
-                    method, used, strict, f"back-end {backend!r} failed: {res.message}",
+                    A, w, lim, np.zeros(n), Status.INFEASIBLE, 0.0, iterations, t0, method,
+                    used, strict, f"the wrench {w.tolist()} is outside the cone of the "
+                    "reachable set (the LP is infeasible): best reachable scale 0",
                 )  # fmt: skip
-            tau = _project(A, res.x[:n], w)
-    return _finish(A, w, lim, tau, status, 1.0, iterations, t0, method, used, strict, "")
+            return _finish(
+                A, w, lim, np.zeros(n), Status.SOLVER_FAILURE, 0.0, iterations, t0,
+                method, used, strict, f"back-end {backend!r} failed: {res.message}",
+            )  # fmt: skip
+        tau1 = np.zeros(n)
+        tau1[active] = res.x[: int(active.sum())]
+        tau1 = _snap(_project(sc.A, tau1, sc.w, active), sc.lim)
+    return _finish_scaled(sc, A, w, lim, tau1, iterations, t0, method, used, strict)
+
+
+def _finish_scaled(
+    sc: _Scaled,
+    A: np.ndarray,
+    w: np.ndarray,
+    lim: TorqueLimits,
+    tau1: np.ndarray,
+    iterations: int | None,
+    t0: float,
+    method: str,
+    backend: str | None,
+    strict: bool,
+) -> Distribution:
+    """Check the answer of the scaled problem, scale it back and package it."""
+    if not (np.isfinite(tau1).all() and residual_ok(sc.A, tau1, sc.w)):
+        return _finish(
+            A, w, lim, np.zeros(A.shape[1]), Status.SOLVER_FAILURE, 0.0, iterations, t0, method,
+            backend, strict, f"the torques do not produce the wrench {w.tolist()} "
+            f"(method {method!r}, back-end {backend!r})",
+        )  # fmt: skip
+    r1 = sc.lim.ratio(tau1)
+    ratio = math.ldexp(r1, sc.ratio_exp) if math.isfinite(r1) else math.inf
+    if ratio <= 1.0 + CHECK_RTOL:
+        tau = np.ldexp(tau1, sc.tau_exp)
+        return _package(lim, tau, ratio, Status.OPTIMAL, 1.0, iterations, t0, method, backend)
+    if math.isinf(r1) or r1 == 0.0:
+        scale, tau = 0.0, np.zeros(A.shape[1])
+    else:
+        scale = math.ldexp(1.0 / r1, -sc.ratio_exp)
+        tau = np.ldexp(tau1 / r1, sc.lim_exp)  # the torques of scale * w
+        if scale == 0.0:
+            tau = np.zeros(A.shape[1])
+    result = _package(lim, tau, lim.ratio(tau), Status.INFEASIBLE, scale, iterations, t0,
+                      method, backend)  # fmt: skip
+    if strict:
+        raise InfeasibleWrenchError(
+            f"the wrench {w.tolist()} is beyond reach by method {method!r}: torque ratio "
+            f"{ratio:.6g}; best reachable scale {scale:.6g}"
+        )
+    return result
+
+
+def _package(
+    lim: TorqueLimits,
+    tau: np.ndarray,
+    ratio: float,
+    status: Status,
+    scale: float,
+    iterations: int | None,
+    t0: float,
+    method: str,
+    backend: str | None,
+) -> Distribution:
+    ratios = lim.ratios(tau)
+    at_limit = (
+        tuple(int(i) for i in np.flatnonzero(ratios >= ratio * (1.0 - 1e-6)))
+        if ratio > 0.0 and math.isfinite(ratio)
+        else ()
+    )
+    return Distribution(
+        tau=tau,
+        max_ratio=ratio,
+        status=status,
+        scale=scale,
+        joints_at_limit=at_limit,
+        iterations=iterations,
+        solve_time=time.perf_counter() - t0,
+        method=method,
+        backend=backend,
+    )
 
 
 def _finish(
@@ -462,12 +732,12 @@ def _finish(
     strict: bool,
     message: str,
 ) -> Distribution:
-    """Check, scale and package a distribution; raise in strict mode."""
+    """Check, scale and package a distribution of the unscaled problem; raise in strict mode."""
     ratio = lim.ratio(tau)
     if status in (Status.OPTIMAL, Status.ITERATION_LIMIT):
-        residual = float(np.linalg.norm(A @ tau - w))
-        if residual > CHECK_RTOL * max(float(np.linalg.norm(w)), 1e-12):
-            status, message = Status.SOLVER_FAILURE, f"wrench residual {residual:.3g}"
+        if not (np.isfinite(tau).all() and residual_ok(A, tau, w)):
+            status, message = Status.SOLVER_FAILURE, "the torques do not produce the wrench"
+            tau, ratio, scale = np.zeros_like(w, shape=A.shape[1]), 0.0, 0.0
         elif ratio > 1.0 + CHECK_RTOL:
             status, scale = Status.INFEASIBLE, (0.0 if math.isinf(ratio) else 1.0 / ratio)
             tau = tau * scale if scale > 0.0 else np.zeros_like(tau)
@@ -476,21 +746,7 @@ def _finish(
                 f"{ratio:.6g}; best reachable scale {scale:.6g}"
             )
             ratio = lim.ratio(tau)
-    ratios = lim.ratios(tau)
-    at_limit = (
-        tuple(int(i) for i in np.flatnonzero(ratios >= ratio * (1.0 - 1e-6))) if ratio else ()
-    )
-    result = Distribution(
-        tau=tau,
-        max_ratio=ratio,
-        status=status,
-        scale=scale,
-        joints_at_limit=at_limit,
-        iterations=iterations,
-        solve_time=time.perf_counter() - t0,
-        method=method,
-        backend=backend,
-    )
+    result = _package(lim, tau, ratio, status, scale, iterations, t0, method, backend)
     if strict:
         if status is Status.INFEASIBLE:
             raise InfeasibleWrenchError(message)

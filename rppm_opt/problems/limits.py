@@ -44,8 +44,8 @@ class TorqueLimits:
     hi: np.ndarray
 
     def __post_init__(self) -> None:
-        lo = np.array(self.lo, dtype=float).reshape(-1)
-        hi = np.array(self.hi, dtype=float).reshape(-1)
+        lo = _numeric(self.lo, "lower").reshape(-1) + 0.0  # + 0.0 turns -0.0 into 0.0
+        hi = _numeric(self.hi, "upper").reshape(-1) + 0.0
         if lo.shape != hi.shape:
             raise TorqueLimitError(
                 f"lower and upper torque limits differ in length: {lo.size} vs {hi.size}"
@@ -125,10 +125,12 @@ class TorqueLimits:
     def ratios(self, tau: np.ndarray) -> np.ndarray:
         """Per-joint torque ratios whose maximum is :meth:`ratio`."""
         tau = np.asarray(tau, dtype=float)
-        limit = np.where(tau >= 0.0, self.hi, -self.lo)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.abs(tau) / limit
-        return np.where(tau == 0.0, 0.0, r)
+        limit = np.where(tau > 0.0, self.hi, -self.lo)
+        positive = limit > 0.0
+        with np.errstate(over="ignore"):
+            r = np.abs(tau) / np.where(positive, limit, 1.0)
+        # a torque on the side of a zero limit is infinitely far outside the box
+        return np.where(tau == 0.0, 0.0, np.where(positive, r, np.inf))
 
     def at_limit(self, tau: np.ndarray, scale: float = 1.0, rtol: float = 1e-7) -> np.ndarray:
         """Indices of joints whose torque is at ``scale`` times a bound (within ``rtol``)."""
@@ -139,8 +141,17 @@ class TorqueLimits:
         return np.flatnonzero(upper | lower)
 
 
+def _numeric(value: Any, what: str) -> np.ndarray:
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TorqueLimitError(f"{what} torque limits must be numbers, got {value!r}")
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TorqueLimitError(f"{what} torque limits are not numeric: {value!r}") from exc
+
+
 def _per_joint(value: Any, n: int, what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = _numeric(value, what)
     if arr.ndim == 0:
         return np.full(n, float(arr))
     if arr.shape != (n,):
@@ -176,10 +187,7 @@ def torque_limits(limits: Any, n: int) -> TorqueLimits:
         and (n != 2 or any(np.ndim(x) > 0 for x in limits))
     ):
         return TorqueLimits.from_bounds(limits[0], limits[1], n)
-    try:
-        arr = np.asarray(limits, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TorqueLimitError(f"torque limits are not numeric: {limits!r}") from exc
+    arr = _numeric(limits, "the")
     if arr.ndim == 2:
         if arr.shape != (2, n):
             raise TorqueLimitError(
@@ -189,6 +197,8 @@ def torque_limits(limits: Any, n: int) -> TorqueLimits:
     t = _per_joint(arr, n, "symmetric")
     if np.isnan(t).any():
         raise TorqueLimitError(f"torque limit is NaN: {t.tolist()}")
+    if np.isinf(t).any():
+        raise TorqueLimitError(f"torque limit is not finite: {t.tolist()}")
     if (t < 0.0).any():
         i = int(np.flatnonzero(t < 0.0)[0])
         raise TorqueLimitError(

@@ -14,9 +14,13 @@ previous cycle's answer:
     system. The answer is optimal exactly when the spanning joints are within
     ``[s lo, s hi]``: then it is primal feasible with value ``s``, while ``s = n . w / h`` is
     the value of a dual-feasible point (every facet normal is), so the duality gap is zero.
-    Otherwise (the facet changed) one full closed-form solve over all facets follows and
-    its spanning joints become the next warm start. In a smooth sequence the check
-    succeeds in nearly every cycle; it costs a cross product and a few dot products.
+    Otherwise (the facet changed) one full closed-form solve over all facets follows
+    (:mod:`rppm_opt.problems._minmax`, scalar code, no LP) and its spanning joints become
+    the next warm start. Locked joints (``lo = hi``) are left out once at construction,
+    zero columns each cycle; one-sided limits, degenerate facets and wrenches outside the
+    cone of the reachable set are answered by the same closed form. No cycle calls an LP
+    solver. In a smooth sequence the check succeeds in nearly every cycle; it costs a
+    cross product and a few dot products.
 ``method="qp"`` or ``"minmax"`` with ``backend="daqp"``
     DAQP (dual active set) on preallocated arrays updated in place, started from the
     previous primal solution.
@@ -32,14 +36,15 @@ answer) cost many ADMM iterations.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
 
-from rppm_opt.errors import ShapeError
-from rppm_opt.problems import _checks
+from rppm_opt.errors import InvalidSettingError, ShapeError
+from rppm_opt.problems import _checks, _minmax
 from rppm_opt.problems.distribution import (
     CHECK_RTOL,
     REGULARISATION,
@@ -47,17 +52,19 @@ from rppm_opt.problems.distribution import (
     Status,
     _finish,
     _project,
+    _snap,
     distribute,
     minmax_problem,
     qp_problem,
+    residual_ok,
 )
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.problems.solvers.qpsolvers_ import SETTINGS
 
 __all__ = ["DistributionSolver"]
 
-#: Relative tolerance of the warm facet check (spanning joints within their range).
-_FACET_RTOL = 1e-12
+#: Magnitudes of ``A`` and ``w`` the scalar closed form takes without rescaling.
+_SAFE = (2.0**-60, 2.0**60)
 
 
 class DistributionSolver:
@@ -72,10 +79,17 @@ class DistributionSolver:
         n_rows: Wrench components ``m`` (3: fx, fy, mz; 2: fx, fy).
         regularisation: ``eps`` of the ``"qp"`` method.
         strict: Raise instead of returning a non-OPTIMAL status.
+        settings: Options of the ``"osqp"`` workspace (default
+            :data:`~rppm_opt.problems.solvers.qpsolvers_.SETTINGS`).
 
     Attributes:
         warm_hits: Cycles answered from the warm start alone (``"zonotope"``).
         cold_solves: Cycles that needed a full solve.
+
+    Raises:
+        InvalidSettingError: An unknown method or back-end, a bad row or joint count, or
+            OSQP settings it rejects.
+        TorqueLimitError: Bad limits.
     """
 
     def __init__(
@@ -87,36 +101,49 @@ class DistributionSolver:
         n_rows: int = 3,
         regularisation: float = REGULARISATION,
         strict: bool = False,
+        settings: dict | None = None,
     ) -> None:
         if method not in ("minmax", "qp"):
-            raise ValueError(f"the per-cycle solver supports 'minmax' and 'qp', not {method!r}")
+            raise InvalidSettingError(
+                f"the per-cycle solver supports 'minmax' and 'qp', not {method!r}"
+            )
+        n_rows = _checks.count(n_rows, "the number of wrench rows", low=2)
+        n_joints = _checks.count(n_joints, "the number of joints")
         if n_rows not in (2, 3) or n_joints < n_rows:
-            raise ValueError(
+            raise InvalidSettingError(
                 f"need 2 or 3 wrench rows and n_joints >= rows; got {n_rows}, {n_joints}"
             )
         backend = backend or ("zonotope" if method == "minmax" else "daqp")
         if backend not in ("zonotope", "daqp", "osqp"):
-            raise ValueError(f"unknown per-cycle back-end {backend!r}; use zonotope, daqp, osqp")
+            raise InvalidSettingError(
+                f"unknown per-cycle back-end {backend!r}; use zonotope, daqp, osqp"
+            )
         if backend == "zonotope" and method != "minmax":
-            raise ValueError("the 'zonotope' back-end solves the min-max LP only")
+            raise InvalidSettingError("the 'zonotope' back-end solves the min-max LP only")
         self.n, self.m = n_joints, n_rows
         self.limits = torque_limits(limits, n_joints)
         self.limits.require_zero()
         self.method, self.backend = method, backend
-        self.regularisation = regularisation
+        self.regularisation = _checks.setting(regularisation, "the qp regularisation")
         self.strict = strict
+        self.settings = dict(SETTINGS["osqp"] if settings is None else settings)
         self.warm_hits = 0
         self.cold_solves = 0
-        self._lo = self.limits.lo.tolist()
-        self._hi = self.limits.hi.tolist()
-        self._pair: tuple[int, ...] | None = None
+        lim = self.limits
+        self._el = _minmax.normalise(float(np.max(lim.magnitude, initial=0.0)))
+        moving = np.flatnonzero(lim.hi > lim.lo)
+        self._moving = [int(k) for k in moving]
+        self._all_moving = len(self._moving) == n_joints
+        self._lo = np.ldexp(lim.lo[moving], -self._el).tolist()
+        self._hi = np.ldexp(lim.hi[moving], -self._el).tolist()
+        self._facet: tuple[int, ...] | None = None
         self._x: np.ndarray | None = None
         if backend != "zonotope":
             self._setup_solver()
 
     def reset(self) -> None:
         """Forget the warm start (the next cycle solves from scratch)."""
-        self._pair = None
+        self._facet = None
         self._x = None
         if self.backend == "osqp":
             self._setup_solver()
@@ -164,7 +191,12 @@ class DistributionSolver:
             self._u = np.concatenate([np.zeros(m), np.zeros(2 * n), [np.inf]])
             P = sp.csc_matrix(np.zeros((nx, nx)) if prob.P is None else np.triu(prob.P))
             self._osqp = osqp.OSQP()
-            self._osqp.setup(P, prob.q, Cs, self._l, self._u, verbose=False, **SETTINGS["osqp"])
+            try:
+                self._osqp.setup(P, prob.q, Cs, self._l, self._u, verbose=False, **self.settings)
+            except Exception as exc:  # OSQP raises ValueError/TypeError on bad settings
+                raise InvalidSettingError(
+                    f"OSQP rejects the settings {self.settings!r}: {exc}"
+                ) from exc
 
     # --- solving (every cycle) -------------------------------------------------------
 
@@ -173,11 +205,14 @@ class DistributionSolver:
 
         Same result and statuses as :func:`~rppm_opt.problems.distribution.distribute`
         with this solver's method; ``backend`` names the path that answered
-        (``"zonotope-warm"`` for a warm facet hit).
+        (``"zonotope-warm"`` for a warm facet hit, ``"zonotope"`` for the full closed form).
         """
         t0 = time.perf_counter()
-        A = np.asarray(A, dtype=float)
-        w = np.asarray(wrench, dtype=float)
+        if not (isinstance(A, np.ndarray) and A.dtype == float):
+            A = _checks.as_float_array(A, "the wrench matrix")
+        if not (isinstance(wrench, np.ndarray) and wrench.dtype == float):
+            wrench = _checks.as_float_array(wrench, "the wrench")
+        w = wrench
         if A.shape != (self.m, self.n) or w.shape != (self.m,):
             raise ShapeError(
                 f"this solver takes A of shape {(self.m, self.n)} and a wrench of {self.m}, "
@@ -192,120 +227,91 @@ class DistributionSolver:
                 time.perf_counter() - t0, self.method, "zero-wrench",
             )  # fmt: skip
         if self.backend == "zonotope":
-            if self._pair is not None:
-                hit = self._warm_facet(A, w, t0)
-                if hit is not None:
-                    self.warm_hits += 1
-                    return hit
-            return self._cold(A, w)
+            return self._closed_form(A, w, t0)
         return self._solve_workspace(A, w, t0)
 
-    def _cold(self, A: np.ndarray, w: np.ndarray) -> Distribution:
-        self.cold_solves += 1
-        res = distribute(A, w, self.limits, self.method, backend="zonotope", strict=self.strict)
-        self._pair = None
-        if res.status in (Status.OPTIMAL, Status.INFEASIBLE) and res.max_ratio > 0.0:
-            free = np.flatnonzero(self.limits.ratios(res.tau) < res.max_ratio * (1.0 - 1e-9))
-            if free.size == self.m - 1:
-                self._pair = tuple(int(i) for i in free)
-        return res
-
-    def _warm_facet(self, A: np.ndarray, w: np.ndarray, t0: float) -> Distribution | None:
-        """The previous facet rebuilt for this ``A``; ``None`` if it is no longer optimal."""
+    def _closed_form(self, A: np.ndarray, w: np.ndarray, t0: float) -> Distribution:
+        m = self.m
         cols = A.T.tolist()
-        w0, w1 = float(w[0]), float(w[1])
-        if self.m == 3:
-            i, j = self._pair
-            a, b = cols[i], cols[j]
-            n0 = a[1] * b[2] - a[2] * b[1]
-            n1 = a[2] * b[0] - a[0] * b[2]
-            n2 = a[0] * b[1] - a[1] * b[0]
-            w2 = float(w[2])
-            nw = n0 * w0 + n1 * w1 + n2 * w2
-        else:
-            (i,) = self._pair
-            a = cols[i]
-            n0, n1, n2, w2 = -a[1], a[0], 0.0, 0.0
-            nw = n0 * w0 + n1 * w1
-        flip = 1.0
-        if nw < 0.0:  # the facet with the outward normal on the side of w
-            n0, n1, n2, nw, flip = -n0, -n1, -n2, -nw, -1.0
+        if not self._all_moving:
+            cols = [cols[k] for k in self._moving]
+        wl = w.tolist()
+        amax = max(abs(x) for c in cols for x in c) if cols else 0.0
+        wmax = max(abs(x) for x in wl)
+        tau_exp = 0
+        if amax == 0.0:
+            return distribute(A, w, self.limits, "minmax", strict=self.strict)  # SINGULAR
+        if not (_SAFE[0] <= amax <= _SAFE[1] and _SAFE[0] <= wmax <= _SAFE[1]):
+            ea, fw = _minmax.normalise(amax), _minmax.normalise(wmax)
+            cols = [[math.ldexp(x, -ea) for x in c] for c in cols]
+            wl = [math.ldexp(x, -fw) for x in wl]
+            tau_exp = fw - ea
         lo, hi = self._lo, self._hi
-        nn = n0 * n0 + n1 * n1 + n2 * n2
-        h = 0.0
-        proj = []
-        for k, c in enumerate(cols):
-            p = n0 * c[0] + n1 * c[1] + (n2 * c[2] if self.m == 3 else 0.0)
-            proj.append(p)
-            if k not in self._pair:
-                cn = c[0] * c[0] + c[1] * c[1] + (c[2] * c[2] if self.m == 3 else 0.0)
-                if p * p <= 1e-20 * nn * cn:
-                    return None  # another column in the facet plane: degenerate facet
-                h += hi[k] * p if p > 0.0 else lo[k] * p
-        if h <= 0.0:
-            return None
-        s = nw / h
-        tau = [0.0] * self.n
-        r0, r1, r2 = w0, w1, w2
-        for k, c in enumerate(cols):
-            if k not in self._pair:
-                t = s * (hi[k] if proj[k] > 0.0 else lo[k])
-                tau[k] = t
-                r0 -= c[0] * t
-                r1 -= c[1] * t
-                if self.m == 3:
-                    r2 -= c[2] * t
-        if self.m == 3:
-            # r = alpha a + beta b; with n = flip (a x b): alpha = flip (r x b) . n / |n|^2
-            # and beta = flip (a x r) . n / |n|^2
-            alpha = (
-                flip
-                * (
-                    (r1 * b[2] - r2 * b[1]) * n0
-                    + (r2 * b[0] - r0 * b[2]) * n1
-                    + (r0 * b[1] - r1 * b[0]) * n2
-                )
-                / nn
-            )
-            beta = (
-                flip
-                * (
-                    (a[1] * r2 - a[2] * r1) * n0
-                    + (a[2] * r0 - a[0] * r2) * n1
-                    + (a[0] * r1 - a[1] * r0) * n2
-                )
-                / nn
-            )
-            tau[i], tau[j] = alpha, beta
-            free = ((i, alpha), (j, beta))
+        ans = None
+        backend = "zonotope-warm"
+        if self._facet is not None:
+            ans = _minmax.warm_answer(cols, lo, hi, wl, m, self._facet)
+        if ans is None:
+            backend = "zonotope"
+            self.cold_solves += 1
+            ans = _minmax.solve(cols, lo, hi, wl, m)
+            self._facet = ans.span if ans.status == "ok" and len(ans.span) == m - 1 else None
         else:
-            alpha = (a[0] * r0 + a[1] * r1) / (a[0] * a[0] + a[1] * a[1])
-            tau[i] = alpha
-            free = ((i, alpha),)
-        tol = _FACET_RTOL * s * max(max(hi), -min(lo))
-        for k, t in free:
-            if t > s * hi[k] + tol or t < s * lo[k] - tol:
-                return None
-        tau_arr = np.array(tau)
-        if s > 1.0 + CHECK_RTOL:  # beyond reach: status, scale and strict handling
-            return _finish(A, w, self.limits, tau_arr, Status.OPTIMAL, 1.0, None, t0,
-                           self.method, "zonotope-warm", self.strict, "")  # fmt: skip
-        at_limit = tuple(k for k in range(self.n) if k not in self._pair)
-        return Distribution(
-            tau=tau_arr,
-            max_ratio=s,
-            status=Status.OPTIMAL,
-            scale=1.0,
+            self.warm_hits += 1
+        if ans.status == _minmax.CONE:
+            return _finish(
+                A, w, self.limits, np.zeros(self.n), Status.INFEASIBLE, 0.0, None, t0,
+                self.method, backend, self.strict,
+                f"the wrench {w.tolist()} is outside the cone of the reachable set: no "
+                "scaled copy of it is reachable (best reachable scale 0)",
+            )  # fmt: skip
+        if ans.status != "ok":  # the joints with a range do not span the wrench space
+            return distribute(A, w, self.limits, "minmax", strict=self.strict)
+        s1 = ans.s
+        ratio_exp = tau_exp - self._el
+        ratio = math.ldexp(s1, ratio_exp)
+        tau = np.zeros(self.n)
+        t1 = ans.tau
+        span = ans.span
+        at_limit = tuple(self._moving[k] for k in range(len(t1)) if t1[k] != 0.0 and k not in span)
+        if ratio <= 1.0 + CHECK_RTOL:
+            status, scale = Status.OPTIMAL, 1.0
+            vals = [math.ldexp(x, tau_exp) for x in t1]
+        else:
+            status = Status.INFEASIBLE
+            scale = math.ldexp(1.0 / s1, -ratio_exp)
+            vals = [math.ldexp(x / s1, self._el) for x in t1]
+            ratio = 1.0
+            if scale == 0.0:
+                vals, ratio, at_limit = [0.0] * len(t1), 0.0, ()
+        if self._all_moving:
+            tau[:] = vals
+        else:
+            tau[self._moving] = vals
+        result = Distribution(
+            tau=tau,
+            max_ratio=ratio,
+            status=status,
+            scale=scale,
             joints_at_limit=at_limit,
             iterations=None,
             solve_time=time.perf_counter() - t0,
             method=self.method,
-            backend="zonotope-warm",
+            backend=backend,
         )
+        if status is Status.INFEASIBLE and self.strict:
+            from rppm_opt.errors import InfeasibleWrenchError
+
+            raise InfeasibleWrenchError(
+                f"the wrench {w.tolist()} is beyond reach: torque ratio "
+                f"{math.ldexp(s1, ratio_exp):.6g}; best reachable scale {scale:.6g}"
+            )
+        return result
 
     def _solve_workspace(self, A: np.ndarray, w: np.ndarray, t0: float) -> Distribution:
         n, m = self.n, self.m
-        if _checks.rank(A) < m:
+        active = self.limits.hi > self.limits.lo
+        if _checks.rank(A[:, active]) < m:
             return distribute(A, w, self.limits, self.method, strict=self.strict)
         if self.backend == "daqp":
             import daqp
@@ -323,15 +329,25 @@ class DistributionSolver:
             self._Cdata[self._Aidx] = A
             self._l[:m] = w
             self._u[:m] = w
-            self._osqp.update(Ax=self._Cdata, l=self._l, u=self._u)
-            res = self._osqp.solve(raise_error=False)
-            x = res.x
-            found = res.info.status_val in (1, 2) and x is not None and np.isfinite(x).all()
-            iterations = int(res.info.iter)
-        if not found:
+            try:
+                self._osqp.update(Ax=self._Cdata, l=self._l, u=self._u)
+                res = self._osqp.solve(raise_error=False)
+            except Exception:  # an update OSQP rejects: rebuild and solve cold
+                found, x, iterations = False, None, None
+                self._setup_solver()
+            else:
+                x = res.x
+                found = res.info.status_val in (1, 2) and x is not None
+                iterations = int(res.info.iter)
+        tau = None
+        if found and x is not None and np.isfinite(x).all():
+            cand = _snap(_project(A, np.asarray(x, dtype=float)[:n], w, active), self.limits)
+            if residual_ok(A, cand, w) and np.isfinite(self.limits.ratio(cand)):
+                tau = cand
+        if tau is None:  # the workspace's answer does not check out: solve this one cold
             self.cold_solves += 1
+            self._x = None
             return distribute(A, w, self.limits, self.method, strict=self.strict)
         self._x = np.array(x, dtype=float)
-        tau = _project(A, self._x[:n], w)
         return _finish(A, w, self.limits, tau, Status.OPTIMAL, 1.0, iterations, t0, self.method,
                        self.backend, self.strict, "")  # fmt: skip

@@ -1,0 +1,353 @@
+"""Closed-form min-max torque distribution on scalar data (no LP, no array allocation).
+
+The problem (:mod:`rppm_opt.problems.distribution`) is
+
+    minimise s   subject to   A tau = w,   s lo <= tau <= s hi,
+
+with ``lo <= 0 <= hi``. Its value is the gauge of the wrench zonotope
+``Z = {A tau : lo <= tau <= hi}`` at ``w``. For any direction ``n`` and any feasible
+``(tau, s)``, ``n . w = sum_k (n . a_k) tau_k <= s h(n)`` with the support value
+``h(n) = sum_k max(hi_k n . a_k, lo_k n . a_k)``, so ``n . w / h(n)`` is a lower bound of the
+value (weak duality) and the facet normals of ``Z`` attain it. A facet with normal ``n``
+fixes every joint with ``n . a_k != 0`` at ``s`` times the limit on the side of
+``sign(n . a_k)``; the joints whose columns lie in the facet plane (its spanning set) take
+the rest, ``r = w - sum_{k fixed} a_k tau_k``, within ``[s lo, s hi]``. With two spanning
+joints (``m = 3``) or one (``m = 2``) that is a square solve; with more (a degenerate facet:
+coplanar or parallel columns) it is the same min-max problem one dimension lower, on the
+facet plane, solved by this module recursively down to one dimension, where
+``tau_k = t * limit_k`` with ``t = r / sum_k max(hi_k c_k, lo_k c_k)``.
+
+A constructed point is primal feasible with ratio ``s`` and ``s = n . w / h(n)`` is a dual
+bound, so it is the optimum (zero gap). A wrench with ``n . w > 0`` on a facet with
+``h(n) = 0`` (possible with one-sided limits, when zero torque is on the boundary of the
+torque box) lies outside the cone of ``Z``: no scaled copy of it is reachable.
+
+Every routine takes plain Python lists and floats of moderate magnitude (the callers scale
+by powers of two, :func:`normalise`), so that squares and cross products neither overflow
+nor underflow.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["CONE", "FLAT", "Answer", "facet_answer", "normalise", "solve"]
+
+#: Columns whose unit cross product is below this are parallel (no facet of their own).
+PARALLEL_SIN = 1e-10
+#: A column is in a facet plane when ``|n . a_k| <= COPLANAR_COS |n| |a_k|``.
+COPLANAR_COS = 1e-11
+#: Relative tolerance of the spanning joints' range check (to ``s`` times the largest limit).
+RANGE_RTOL = 1e-9
+
+#: Status strings of :func:`solve`.
+CONE = "outside_cone"
+FLAT = "flat"
+
+
+class Answer:
+    """A closed-form answer: ratio ``s``, torques ``tau`` and the spanning joints of the facet.
+
+    ``status`` is ``"ok"``, :data:`CONE` (no scaled copy of ``w`` reachable) or :data:`FLAT`
+    (the columns do not span the wrench space; ``tau`` is then ``None``).
+    """
+
+    __slots__ = ("s", "span", "status", "tau")
+
+    def __init__(self, status: str, s: float, tau: list[float] | None, span: tuple[int, ...]):
+        self.status = status
+        self.s = s
+        self.tau = tau
+        self.span = span
+
+
+def normalise(x: float) -> int:
+    """Exponent ``e`` with ``x / 2**e`` in ``[0.5, 1)`` (0 for ``x == 0``)."""
+    return math.frexp(x)[1] if x > 0.0 else 0
+
+
+def _dot(a, b, m: int) -> float:
+    if m == 3:
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    if m == 2:
+        return a[0] * b[0] + a[1] * b[1]
+    return a[0] * b[0]
+
+
+def _normals(cols, active, m):
+    """Candidate facet normals ``(n, |n|^2, spanning seed)``: pair cross products or perps."""
+    out = []
+    if m == 3:
+        for x, i in enumerate(active):
+            a = cols[i]
+            aa = _dot(a, a, 3)
+            for j in active[x + 1 :]:
+                b = cols[j]
+                n = (
+                    a[1] * b[2] - a[2] * b[1],
+                    a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0],
+                )
+                nn = _dot(n, n, 3)
+                if nn > PARALLEL_SIN * PARALLEL_SIN * aa * _dot(b, b, 3):
+                    out.append((n, nn, (i, j)))
+    elif m == 2:
+        for i in active:
+            a = cols[i]
+            n = (-a[1], a[0])
+            out.append((n, _dot(n, n, 2), (i,)))
+    else:
+        out.append(((1.0,), 1.0, ()))
+    return out
+
+
+def solve(cols, lo, hi, w, m: int, active=None, normals=None) -> Answer:
+    """Exact min-max answer for columns ``cols`` (lists of ``m`` floats) and wrench ``w``.
+
+    Args:
+        cols: One column per joint.
+        lo, hi: Limits per joint (``lo <= 0 <= hi``).
+        w: The wrench, ``m`` floats.
+        m: Rows (1, 2 or 3).
+        active: Joints that can carry torque (default: every joint with a range and a
+            non-zero column); the others get zero torque.
+        normals: Candidate facet normals (default: every pair cross product for ``m = 3``,
+            every column's perpendicular for ``m = 2``).
+
+    Returns:
+        An :class:`Answer`.
+    """
+    nj = len(cols)
+    if active is None:
+        active = [k for k in range(nj) if hi[k] > lo[k] and any(cols[k])]
+    if not any(w):
+        return Answer("ok", 0.0, [0.0] * nj, ())
+    if not active:
+        return Answer(FLAT, math.inf, None, ())
+    if m == 1:
+        return _solve_line(cols, lo, hi, w[0], active, nj)
+    cands = []
+    wn = math.sqrt(_dot(w, w, m))
+    for n, nn, seed in normals if normals is not None else _normals(cols, active, m):
+        nw = _dot(n, w, m)
+        nrm = math.sqrt(nn)
+        hp = hn = 0.0
+        for k in active:
+            if k in seed:
+                continue
+            c = cols[k]
+            p = _dot(n, c, m)
+            if p * p <= COPLANAR_COS * COPLANAR_COS * nn * _dot(c, c, m):
+                continue
+            if p > 0.0:
+                hp += hi[k] * p
+                hn -= lo[k] * p
+            else:
+                hp += lo[k] * p
+                hn -= hi[k] * p
+        for sign, h, val in ((1.0, hp, nw), (-1.0, hn, -nw)):
+            if h > 0.0:
+                cands.append((val / h, sign, n, nn, seed))
+            elif val > COPLANAR_COS * nrm * wn:
+                return Answer(CONE, math.inf, None, ())
+    if not cands:
+        return Answer(FLAT, math.inf, None, ())
+    cands.sort(key=lambda c: -c[0])
+    best = cands[0][0]
+    if best <= 0.0:  # w = 0 within rounding, or not in the span: the caller checks
+        return Answer(FLAT, math.inf, None, ())
+    for val, sign, n, nn, seed in cands:
+        if val < best * (1.0 - 1e-9):
+            break
+        ans = facet_answer(cols, lo, hi, w, m, active, n, nn, seed, sign, best)
+        if ans is not None:
+            return ans
+    return Answer(FLAT, math.inf, None, ())
+
+
+def facet_answer(cols, lo, hi, w, m, active, n, nn, seed, sign, s):
+    """Torques on the facet ``sign * n`` at ratio ``s``; ``None`` when ``w / s`` is off it."""
+    nj = len(cols)
+    tau = [0.0] * nj
+    span = list(seed)
+    r = list(w)
+    for k in active:
+        if k in seed:
+            continue
+        c = cols[k]
+        p = _dot(n, c, m)
+        if p * p <= COPLANAR_COS * COPLANAR_COS * nn * _dot(c, c, m):
+            span.append(k)
+            continue
+        t = s * (hi[k] if sign * p > 0.0 else lo[k])
+        tau[k] = t
+        for q in range(m):
+            r[q] -= c[q] * t
+    tol = RANGE_RTOL * s * max(max(hi), -min(lo))
+    if len(span) == m - 1:
+        if m == 3:
+            i, j = span
+            a, b = cols[i], cols[j]
+            n = (
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            )
+            nn = _dot(n, n, 3)
+            # r = alpha a + beta b, n = a x b: alpha = (r x b) . n / |n|^2,
+            # beta = (a x r) . n / |n|^2
+            alpha = (
+                (r[1] * b[2] - r[2] * b[1]) * n[0]
+                + (r[2] * b[0] - r[0] * b[2]) * n[1]
+                + (r[0] * b[1] - r[1] * b[0]) * n[2]
+            ) / nn
+            beta = (
+                (a[1] * r[2] - a[2] * r[1]) * n[0]
+                + (a[2] * r[0] - a[0] * r[2]) * n[1]
+                + (a[0] * r[1] - a[1] * r[0]) * n[2]
+            ) / nn
+            free = ((i, alpha), (j, beta))
+        else:
+            (i,) = span
+            a = cols[i]
+            free = ((i, _dot(a, r, m) / _dot(a, a, m)),)
+        for k, t in free:
+            lo_k, hi_k = s * lo[k], s * hi[k]
+            if t > hi_k + tol or t < lo_k - tol:
+                return None
+            tau[k] = min(max(t, lo_k), hi_k)
+        return Answer("ok", s, tau, tuple(span))
+    # a degenerate facet: the same problem on the facet plane, one dimension lower
+    sub = _plane_basis(cols[span[0]], n, m)
+    pcols = [[_dot(e, cols[k], m) for e in sub] for k in span]
+    pr = [_dot(e, r, m) for e in sub]
+    ans = solve(pcols, [s * lo[k] for k in span], [s * hi[k] for k in span], pr, m - 1)
+    if ans.status != "ok" or ans.s > 1.0 + RANGE_RTOL:
+        return None
+    for x, k in enumerate(span):
+        tau[k] = ans.tau[x]
+    return Answer("ok", s, tau, tuple(span))
+
+
+def _plane_basis(a, n, m):
+    """Orthonormal basis of the plane normal to ``n`` (``m = 3``) or of the line normal to it."""
+    an = math.sqrt(_dot(a, a, m))
+    e1 = [x / an for x in a]
+    if m == 2:
+        return [e1]
+    nn = math.sqrt(_dot(n, n, 3))
+    u = [x / nn for x in n]
+    e2 = [u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0]]
+    return [e1, e2]
+
+
+def _solve_line(cols, lo, hi, r, active, nj):
+    """One row: ``sum_k c_k tau_k = r``; every joint at ``t`` times the limit on its side."""
+    h = 0.0
+    for k in active:
+        c = cols[k][0]
+        if r > 0.0:
+            h += hi[k] * c if c > 0.0 else lo[k] * c
+        else:
+            h -= lo[k] * c if c > 0.0 else hi[k] * c
+    if h <= 0.0:
+        return Answer(CONE, math.inf, None, ())
+    t = abs(r) / h
+    tau = [0.0] * nj
+    for k in active:
+        c = cols[k][0]
+        if c != 0.0:
+            tau[k] = t * (hi[k] if (c > 0.0) == (r > 0.0) else lo[k])
+    return Answer("ok", t, tau, tuple(active))
+
+
+def warm_answer(cols, lo, hi, w, m: int, seed: tuple[int, ...]) -> Answer | None:
+    """The facet spanned by ``seed`` rebuilt for these columns, if it is still the optimum.
+
+    ``None`` when another column lies in the facet plane, the facet does not face ``w``
+    or a spanning joint leaves its range (then the optimum is on another facet). When it
+    returns an answer, that answer is optimal: primal feasible at ``s`` with ``s`` the dual
+    bound of the facet normal.
+    """
+    if m == 3:
+        i, j = seed
+        a, b = cols[i], cols[j]
+        n0 = a[1] * b[2] - a[2] * b[1]
+        n1 = a[2] * b[0] - a[0] * b[2]
+        n2 = a[0] * b[1] - a[1] * b[0]
+        nw = n0 * w[0] + n1 * w[1] + n2 * w[2]
+    else:
+        (i,) = seed
+        a = cols[i]
+        n0, n1, n2 = -a[1], a[0], 0.0
+        nw = n0 * w[0] + n1 * w[1]
+    sgn = 1.0
+    if nw < 0.0:  # the facet of this pair whose outward normal is on the side of w
+        n0, n1, n2, nw, sgn = -n0, -n1, -n2, -nw, -1.0
+    nn = n0 * n0 + n1 * n1 + n2 * n2
+    cop = COPLANAR_COS * COPLANAR_COS * nn
+    h = 0.0
+    proj = [0.0] * len(cols)
+    for k, c in enumerate(cols):
+        if k in seed:
+            continue
+        if m == 3:
+            p = n0 * c[0] + n1 * c[1] + n2 * c[2]
+            cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+        else:
+            p = n0 * c[0] + n1 * c[1]
+            cc = c[0] * c[0] + c[1] * c[1]
+        if cc == 0.0:
+            continue  # a zero column: no torque
+        if p * p <= cop * cc:
+            return None  # another column in the facet plane: a degenerate facet
+        proj[k] = p
+        h += hi[k] * p if p > 0.0 else lo[k] * p
+    if h <= 0.0:
+        return None
+    s = nw / h
+    tau = [0.0] * len(cols)
+    r0, r1, r2 = w[0], w[1], (w[2] if m == 3 else 0.0)
+    for k, c in enumerate(cols):
+        p = proj[k]
+        if p == 0.0:
+            continue
+        t = s * (hi[k] if p > 0.0 else lo[k])
+        tau[k] = t
+        r0 -= c[0] * t
+        r1 -= c[1] * t
+        if m == 3:
+            r2 -= c[2] * t
+    tol = RANGE_RTOL * s * max(max(hi), -min(lo))
+    if m == 3:
+        # r = alpha a + beta b with sgn n = a x b (Cramer's rule through triple products)
+        alpha = (
+            sgn
+            * (
+                (r1 * b[2] - r2 * b[1]) * n0
+                + (r2 * b[0] - r0 * b[2]) * n1
+                + (r0 * b[1] - r1 * b[0]) * n2
+            )
+            / nn
+        )
+        beta = (
+            sgn
+            * (
+                (a[1] * r2 - a[2] * r1) * n0
+                + (a[2] * r0 - a[0] * r2) * n1
+                + (a[0] * r1 - a[1] * r0) * n2
+            )
+            / nn
+        )
+        if alpha > s * hi[i] + tol or alpha < s * lo[i] - tol:
+            return None
+        if beta > s * hi[j] + tol or beta < s * lo[j] - tol:
+            return None
+        tau[i] = min(max(alpha, s * lo[i]), s * hi[i])
+        tau[j] = min(max(beta, s * lo[j]), s * hi[j])
+    else:
+        alpha = (a[0] * r0 + a[1] * r1) / (a[0] * a[0] + a[1] * a[1])
+        if alpha > s * hi[i] + tol or alpha < s * lo[i] - tol:
+            return None
+        tau[i] = min(max(alpha, s * lo[i]), s * hi[i])
+    return Answer("ok", s, tau, seed)
