@@ -66,6 +66,14 @@ def normalise(x: float) -> int:
     return math.frexp(x)[1] if x > 0.0 else 0
 
 
+def ldexp(x: float, e: int) -> float:
+    """``x * 2**e``, saturating to infinity (``math.ldexp`` raises on overflow)."""
+    try:
+        return math.ldexp(x, e)
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
 def _dot(a, b, m: int) -> float:
     if m == 3:
         return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -184,6 +192,8 @@ def facet_answer(cols, lo, hi, w, m, active, n, nn, seed, sign, s):
         for q in range(m):
             r[q] -= c[q] * t
     tol = RANGE_RTOL * s * max(max(hi), -min(lo))
+    if len(span) < m - 1:  # the normal is not that of a facet within the tolerance
+        return None
     if len(span) == m - 1:
         if m == 3:
             i, j = span

@@ -559,6 +559,7 @@ def distribute(
         raise InvalidSettingError(f"unknown distribution method {method!r}; use one of {METHODS}")
     if method == "nonredundant" and m != n:
         nonredundant_torques(A, w)  # raises the ShapeError
+    default_backend = backend is None
     if method in DEFAULT_BACKENDS:
         backend = backend or DEFAULT_BACKENDS[method]
         if backend != "zonotope" and backend not in BACKENDS:
@@ -588,8 +589,12 @@ def distribute(
     sc = _scaled(A, w, lim)
     if _checks.rank(sc.A[:, active]) < m:
         tau = np.zeros(n)
-        if active.any():
-            tau[active] = np.linalg.lstsq(A[:, active], w, rcond=None)[0]
+        if active.any():  # least squares of the scaled problem, scaled back
+            tau[active] = np.linalg.lstsq(sc.A[:, active], sc.w, rcond=None)[0]
+            with np.errstate(over="ignore"):
+                tau = np.ldexp(tau, sc.tau_exp)
+            if not np.isfinite(tau).all():  # beyond the float range: no torque to report
+                tau = np.zeros(n)
         return _finish(
             A, w, lim, tau, Status.SINGULAR, 1.0, None, t0, method, None, strict,
             f"the {m}x{n} wrench matrix (joints with a torque range) has rank "
@@ -629,6 +634,9 @@ def distribute(
             else qp_problem(Aa, sc.w, la, regularisation)
         )
         res = _solve_backend(backend, problem)
+        if not res.found and default_backend and method == "qp":
+            backend = "highs" if "highs" in BACKENDS else "qpoases"  # cross-check solver
+            res = _solve_backend(backend, problem)
         used, iterations = backend, res.iterations
         if not res.found:
             if _minmax_closed_form(sc, active)[0] == "cone":  # the same feasible set
@@ -667,14 +675,14 @@ def _finish_scaled(
             f"(method {method!r}, back-end {backend!r})",
         )  # fmt: skip
     r1 = sc.lim.ratio(tau1)
-    ratio = math.ldexp(r1, sc.ratio_exp) if math.isfinite(r1) else math.inf
+    ratio = _minmax.ldexp(r1, sc.ratio_exp) if math.isfinite(r1) else math.inf
     if ratio <= 1.0 + CHECK_RTOL:
         tau = np.ldexp(tau1, sc.tau_exp)
         return _package(lim, tau, ratio, Status.OPTIMAL, 1.0, iterations, t0, method, backend)
     if math.isinf(r1) or r1 == 0.0:
         scale, tau = 0.0, np.zeros(A.shape[1])
     else:
-        scale = math.ldexp(1.0 / r1, -sc.ratio_exp)
+        scale = _minmax.ldexp(1.0 / r1, -sc.ratio_exp)
         tau = np.ldexp(tau1 / r1, sc.lim_exp)  # the torques of scale * w
         if scale == 0.0:
             tau = np.zeros(A.shape[1])

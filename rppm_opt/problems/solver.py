@@ -36,7 +36,6 @@ answer) cost many ADMM iterations.
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Literal
 
@@ -243,8 +242,8 @@ class DistributionSolver:
             return distribute(A, w, self.limits, "minmax", strict=self.strict)  # SINGULAR
         if not (_SAFE[0] <= amax <= _SAFE[1] and _SAFE[0] <= wmax <= _SAFE[1]):
             ea, fw = _minmax.normalise(amax), _minmax.normalise(wmax)
-            cols = [[math.ldexp(x, -ea) for x in c] for c in cols]
-            wl = [math.ldexp(x, -fw) for x in wl]
+            cols = [[_minmax.ldexp(x, -ea) for x in c] for c in cols]
+            wl = [_minmax.ldexp(x, -fw) for x in wl]
             tau_exp = fw - ea
         lo, hi = self._lo, self._hi
         ans = None
@@ -269,18 +268,18 @@ class DistributionSolver:
             return distribute(A, w, self.limits, "minmax", strict=self.strict)
         s1 = ans.s
         ratio_exp = tau_exp - self._el
-        ratio = math.ldexp(s1, ratio_exp)
+        ratio = _minmax.ldexp(s1, ratio_exp)
         tau = np.zeros(self.n)
         t1 = ans.tau
         span = ans.span
         at_limit = tuple(self._moving[k] for k in range(len(t1)) if t1[k] != 0.0 and k not in span)
         if ratio <= 1.0 + CHECK_RTOL:
             status, scale = Status.OPTIMAL, 1.0
-            vals = [math.ldexp(x, tau_exp) for x in t1]
+            vals = [_minmax.ldexp(x, tau_exp) for x in t1]
         else:
             status = Status.INFEASIBLE
-            scale = math.ldexp(1.0 / s1, -ratio_exp)
-            vals = [math.ldexp(x / s1, self._el) for x in t1]
+            scale = _minmax.ldexp(1.0 / s1, -ratio_exp)
+            vals = [_minmax.ldexp(x / s1, self._el) for x in t1]
             ratio = 1.0
             if scale == 0.0:
                 vals, ratio, at_limit = [0.0] * len(t1), 0.0, ()
@@ -304,7 +303,7 @@ class DistributionSolver:
 
             raise InfeasibleWrenchError(
                 f"the wrench {w.tolist()} is beyond reach: torque ratio "
-                f"{math.ldexp(s1, ratio_exp):.6g}; best reachable scale {scale:.6g}"
+                f"{_minmax.ldexp(s1, ratio_exp):.6g}; best reachable scale {scale:.6g}"
             )
         return result
 
@@ -340,7 +339,7 @@ class DistributionSolver:
                 found = res.info.status_val in (1, 2) and x is not None
                 iterations = int(res.info.iter)
         tau = None
-        if found and x is not None and np.isfinite(x).all():
+        if found and x is not None and np.isfinite(x).all() and residual_ok(A, x[:n], w):
             cand = _snap(_project(A, np.asarray(x, dtype=float)[:n], w, active), self.limits)
             if residual_ok(A, cand, w) and np.isfinite(self.limits.ratio(cand)):
                 tau = cand

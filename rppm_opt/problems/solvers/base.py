@@ -10,6 +10,9 @@ A problem is data (as in mink/qpsolvers): building it and solving it are separat
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,3 +58,54 @@ class BackendResult:
     solve_time: float
     iterations: int | None = None
     message: str = ""
+
+
+#: Relative tolerance of :func:`violation` (to the backward-error scale of each row).
+CHECK_RTOL = 1e-9
+
+
+def violation(problem: QPProblem, x: np.ndarray | None, rtol: float = CHECK_RTOL) -> str:
+    """Why ``x`` is not a solution of ``problem``'s constraints (``""`` when it is).
+
+    Every back-end's answer is checked here, not trusted: ``A x = b`` to ``rtol`` of
+    ``|A| |x| + |b|`` (max norms), ``G x <= h`` and the bounds likewise. A back-end that
+    reports success on an answer that fails (DAQP on subnormal wrenches, for one) is a
+    failure.
+    """
+    if x is None:
+        return "no solution"
+    x = np.asarray(x, dtype=float)
+    if x.shape != problem.q.shape or not np.isfinite(x).all():
+        return f"solution of shape {x.shape} or not finite"
+    xm = float(np.max(np.abs(x), initial=0.0))
+    if problem.A is not None and problem.A.size:
+        r = np.abs(problem.A @ x - problem.b)
+        scale = np.max(np.abs(problem.A), axis=1) * xm + np.abs(problem.b)
+        if np.any(r > rtol * scale):
+            return f"equality residual {float(np.max(r)):.3g}"
+    if problem.G is not None and problem.G.size:
+        r = problem.G @ x - problem.h
+        scale = np.max(np.abs(problem.G), axis=1) * xm + np.abs(problem.h)
+        if np.any(r > rtol * scale):
+            return f"inequality violated by {float(np.max(r)):.3g}"
+    for bound, sign in ((problem.lb, -1.0), (problem.ub, 1.0)):
+        if bound is not None:
+            b = np.where(np.isfinite(bound), bound, 0.0)
+            r = np.where(np.isfinite(bound), sign * (x - b), -np.inf)
+            if np.any(r > rtol * (xm + np.abs(b))):
+                return f"bound violated by {float(np.max(r)):.3g}"
+    return ""
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """Point file descriptor 1 at ``/dev/null`` for the block (C libraries print banners)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)

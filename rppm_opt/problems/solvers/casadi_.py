@@ -13,7 +13,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from rppm_opt.problems.solvers.base import BackendResult, QPProblem
+from rppm_opt.problems.solvers.base import BackendResult, QPProblem, quiet_stdout, violation
 
 __all__ = ["solve"]
 
@@ -22,12 +22,13 @@ _OPTIONS = {"printLevel": "none", "error_on_fail": False, "terminationTolerance"
 
 @lru_cache(maxsize=16)
 def _conic(nx: int, nc: int) -> ca.Function:
-    return ca.conic(
-        "rppm_qpoases",
-        "qpoases",
-        {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nc, nx)},
-        dict(_OPTIONS),
-    )
+    with quiet_stdout():  # qpOASES prints its banner to the C-level stdout when built
+        return ca.conic(
+            "rppm_qpoases",
+            "qpoases",
+            {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nc, nx)},
+            dict(_OPTIONS),
+        )
 
 
 def solve(problem: QPProblem) -> BackendResult:
@@ -44,13 +45,14 @@ def solve(problem: QPProblem) -> BackendResult:
     res = solver(h=H, g=problem.q, a=C, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
     stats = solver.stats()
     elapsed = time.perf_counter() - t0
-    found = bool(stats.get("success", False))
     x = np.asarray(res["x"]).reshape(-1)
+    why = violation(problem, x) if stats.get("success", False) else "not solved"
+    found = not why
     return BackendResult(
         x if found else None,
         found,
         "qpoases",
         elapsed,
         stats.get("iter_count"),
-        str(stats.get("return_status", "")),
+        f"{stats.get('return_status', '')} {why}".strip(),
     )

@@ -22,7 +22,8 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from rppm_opt.problems.solvers.base import BackendResult, QPProblem
+from rppm_opt.errors import InvalidSettingError
+from rppm_opt.problems.solvers.base import BackendResult, QPProblem, quiet_stdout, violation
 
 __all__ = ["SETTINGS", "solve"]
 
@@ -57,6 +58,8 @@ def solve(name: str, problem: QPProblem, settings: dict[str, Any] | None = None)
         settings: Back-end options; ``None`` uses :data:`SETTINGS` (``{}`` gives the
             back-end's own defaults).
     """
+    if name == "highs":
+        _silence_highs_banner()
     opts = SETTINGS[name] if settings is None else settings
     nx = problem.q.size
     P = problem.P if problem.P is not None else np.zeros((nx, nx))
@@ -73,11 +76,40 @@ def solve(name: str, problem: QPProblem, settings: dict[str, Any] | None = None)
                 "ignore", "The default value of raise_error", PendingDeprecationWarning
             )
             sol = qpsolvers.solve_problem(qp, solver=name, **opts)
+    except (TypeError, ValueError) as exc:
+        if settings is not None:  # the caller's options: a named error, not a status
+            raise InvalidSettingError(f"{name} rejects the settings {settings!r}: {exc}") from exc
+        return BackendResult(None, False, name, time.perf_counter() - t0, message=str(exc))
     except Exception as exc:  # a back-end failure is a status, reported by the caller
         return BackendResult(None, False, name, time.perf_counter() - t0, message=str(exc))
     elapsed = time.perf_counter() - t0
-    found = bool(sol.found) and sol.x is not None and np.all(np.isfinite(sol.x))
-    return BackendResult(sol.x if found else None, found, name, elapsed, _iterations(sol))
+    if not sol.found:
+        return BackendResult(None, False, name, elapsed, _iterations(sol), "not found")
+    why = violation(problem, sol.x)
+    if why:
+        return BackendResult(
+            None, False, name, elapsed, _iterations(sol), f"reported success: {why}"
+        )
+    return BackendResult(sol.x, True, name, elapsed, _iterations(sol))
+
+
+_BANNER_DONE = False
+
+
+def _silence_highs_banner() -> None:
+    """HiGHS prints its banner to the C-level stdout on the first ``Highs()`` of a process
+    (before any option can turn it off), which breaks machine-readable output such as
+    ``--json``. Make that first instance here, with file descriptor 1 pointed at
+    ``/dev/null``; later instances print nothing.
+    """
+    global _BANNER_DONE
+    if _BANNER_DONE:
+        return
+    _BANNER_DONE = True
+    import highspy
+
+    with quiet_stdout():
+        highspy.Highs()
 
 
 def _iterations(sol: qpsolvers.Solution) -> int | None:

@@ -6,7 +6,8 @@ import time
 
 from scipy.optimize import linprog
 
-from rppm_opt.problems.solvers.base import BackendResult, QPProblem
+from rppm_opt.errors import InvalidSettingError
+from rppm_opt.problems.solvers.base import BackendResult, QPProblem, violation
 
 __all__ = ["solve"]
 
@@ -16,7 +17,7 @@ _OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance":
 def solve(problem: QPProblem) -> BackendResult:
     """Solve the LP ``problem`` (``problem.P`` must be ``None``)."""
     if not problem.is_lp:
-        raise ValueError("the 'scipy' back-end (linprog) solves linear programs only")
+        raise InvalidSettingError("the 'scipy' back-end (linprog) solves linear programs only")
     nx = problem.q.size
     lb = [None] * nx if problem.lb is None else problem.lb
     ub = [None] * nx if problem.ub is None else problem.ub
@@ -32,5 +33,6 @@ def solve(problem: QPProblem) -> BackendResult:
         options=_OPTIONS,
     )
     elapsed = time.perf_counter() - t0
-    found = res.status == 0
-    return BackendResult(res.x if found else None, found, "scipy", elapsed, res.nit, res.message)
+    why = violation(problem, res.x) if res.status == 0 else str(res.message)
+    found = not why
+    return BackendResult(res.x if found else None, found, "scipy", elapsed, res.nit, why)
