@@ -88,3 +88,11 @@ class LogDirectoryError(RPPMError, OSError):
 
 class LogFormatError(RPPMError, ValueError):
     """A run directory without a readable log (neither ``log.parquet`` nor a stream)."""
+
+
+class InvalidSettingError(RPPMError, ValueError):
+    """A setting out of its range or unknown (method, back-end, tolerance, exponent, step)."""
+
+
+class NotNumericError(RPPMError, ValueError):
+    """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""
