@@ -366,3 +366,29 @@ def test_hybrid_demo_writes_its_figures(tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000
     assert np.allclose(s["mean_measured_wrench"], -np.array(DEMO_LOAD), atol=0.2)
     assert s["peak_tau_des_to_pinv_ratio"] < 1.0
+
+
+def test_a_joint_limited_to_zero_holds_the_load_on_the_others():
+    """8-bar, all six, e3 limited to 0 N m (a locked actuator): the held load is distributed
+    over the other five for the whole run; the distribution never asks e3 for torque and its
+    peak torque is the LP optimum of the five-joint problem (HiGHS, formulated here)."""
+    from scipy.optimize import linprog
+
+    limits = np.array([4.2] * 5 + [0.0])
+    robot = ro.RPPM.thesis()
+    ctrl = HybridController(wrench=WrenchProfile.hold(LOAD), method="minmax", limits=limits)
+    run = simulate(
+        robot, ctrl, "thesis", duration=0.5, external_wrench=LOAD, seed=1, overrun_burst=None
+    )
+    assert run.stop_reason == "completed", run.summary["stop_detail"]
+    log = run.log
+    tau_des = log[[f"tau_des_{j}" for j in robot.actuated]].to_numpy()
+    assert np.all(tau_des[:, 5] == 0.0)
+    # the last cycle's distribution against an independent LP: min s, A tau = w, |tau| <= s
+    last = log.iloc[-1]
+    A = robot.wrench_matrix(ro.Pose(last.x, last.y, last.phi))[:, :5]
+    c = np.r_[np.zeros(5), 1.0]
+    a_ub = np.block([[np.eye(5), -np.ones((5, 1))], [-np.eye(5), -np.ones((5, 1))]])
+    lp = linprog(c, a_ub, np.zeros(10), np.c_[A, np.zeros(3)], LOAD, bounds=[(None, None)] * 6)
+    assert lp.status == 0
+    assert np.abs(tau_des[-1, :5]).max() == pytest.approx(lp.x[-1], rel=1e-9)
