@@ -78,3 +78,16 @@ class SafetyTripError(HardwareError):
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class OptionValueError(RPPMError, ValueError):
+    """A command-line option given a value it cannot take; names the option, quotes the value.
+
+    ``option`` is the flag (``"--tau-max"``), ``value`` the text or number given.
+    """
+
+    def __init__(self, option: str, value, reason: str) -> None:
+        super().__init__(f"{option} {value!r}: {reason}")
+        self.option = option
+        self.value = value
+        self.reason = reason

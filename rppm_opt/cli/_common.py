@@ -7,8 +7,14 @@ A command module imports :data:`app` from here and decorates its function with
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import json
+import math
+import os
 import sys
+import tempfile
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Annotated
 
 import matplotlib
@@ -20,19 +26,33 @@ from rich.table import Table
 from rich.text import Text
 
 import rppm_opt as ro
+from rppm_opt.errors import OptionValueError, RPPMError
 
 __all__ = [
     "ANALYSIS",
     "MACHINE",
     "PANELS",
     "TOOLS",
+    "about",
     "app",
     "at_pose",
+    "axis_from_text",
+    "computing",
     "console",
     "err_console",
     "fail",
+    "finite",
+    "float_option",
     "heading",
+    "int_option",
+    "joints_from_text",
     "limits_from_text",
+    "modes_from_text",
+    "number",
+    "numbers",
+    "output_path",
+    "positive",
+    "print_json",
     "progress_bar",
     "robot_from_options",
     "table",
@@ -82,6 +102,61 @@ def fail(exc: Exception | str) -> typer.Exit:
     return typer.Exit(code=2)
 
 
+def _flush_c_stdio() -> None:
+    # C libraries buffer their stdout; flush it before fd 1 changes
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).fflush(None)
+
+
+@contextlib.contextmanager
+def computing() -> Iterator[None]:
+    """Run library code: its errors become a readable exit, its stray output goes to stderr.
+
+    While the block runs, file descriptor 1 points at stderr, so whatever a C library writes
+    there (HiGHS prints its banner to stdout) cannot get into a table or a ``--json``
+    document; the command prints its results after the block. A :class:`RPPMError`, a
+    ``ValueError`` or an ``OSError`` (an unwritable output path) ends the command with exit
+    code 2 and its message on stderr.
+    """
+    sys.stdout.flush()
+    _flush_c_stdio()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no fd 1 (embedded): nothing to protect
+        saved = None
+    if saved is not None:
+        os.dup2(2, 1)
+    try:
+        yield
+    except (RPPMError, ValueError, OSError) as exc:
+        raise fail(exc) from None
+    finally:
+        if saved is not None:
+            _flush_c_stdio()
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def print_json(data) -> None:
+    """Print ``data`` as strict JSON on stdout: NaN and infinities become ``null``."""
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {str(k): clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        if isinstance(v, np.ndarray):
+            return clean(v.tolist())
+        if isinstance(v, np.generic):
+            return clean(v.item())
+        return v
+
+    sys.stdout.write(json.dumps(clean(data), indent=2, allow_nan=False, default=str) + "\n")
+    sys.stdout.flush()
+
+
 @contextlib.contextmanager
 def progress_bar(label: str, unit: str) -> Iterator[Callable[[int, int], None]]:
     """A transient rich bar on stderr; yields the ``progress(done, total)`` callback."""
@@ -96,14 +171,162 @@ def progress_bar(label: str, unit: str) -> Iterator[Callable[[int, int], None]]:
         yield lambda done, total: bar.update(task, completed=done, total=total)
 
 
+# ---------------------------------------------------------------- option values
+def finite(option: str, value: float) -> float:
+    """``value`` if it is a finite number, else a named error."""
+    if not math.isfinite(value):
+        raise OptionValueError(option, value, "must be a finite number")
+    return value
+
+
+def positive(option: str, value: float, zero: bool = False) -> float:
+    """A finite ``value`` > 0 (>= 0 with ``zero``), else a named error."""
+    finite(option, value)
+    if value < 0 or (value == 0 and not zero):
+        raise OptionValueError(option, value, f"must be {'>= 0' if zero else '> 0'}")
+    return value
+
+
+def number(option: str, text: str, whole: str | None = None) -> float:
+    """One finite number from the text ``text`` (part of the option value ``whole``)."""
+    whole = text if whole is None else whole
+    try:
+        value = float(text)
+    except ValueError:
+        raise OptionValueError(option, whole, f"{text.strip()!r} is not a number") from None
+    if not math.isfinite(value):
+        raise OptionValueError(option, whole, f"{text.strip()!r} is not a finite number")
+    return value
+
+
+def numbers(option: str, text: str) -> list[float]:
+    """Comma-separated finite numbers, e.g. ``"4.2"`` or ``"4.2,4.2,3"``."""
+    parts = text.split(",")
+    if not text.strip() or any(not p.strip() for p in parts):
+        raise OptionValueError(option, text, "give comma-separated numbers, e.g. 4.2 or 4.2,3,3")
+    return [number(option, p, text) for p in parts]
+
+
+def limits_from_text(text: str, option: str = "--tau-max"):
+    """``--tau-max``: one value >= 0, or a comma-separated one per actuated joint."""
+    vals = numbers(option, text)
+    if any(v < 0 for v in vals):
+        raise OptionValueError(option, text, "torque limits are magnitudes, they must be >= 0")
+    return vals[0] if len(vals) == 1 else np.array(vals)
+
+
+def modes_from_text(text: str | None) -> tuple[int, ...] | None:
+    """``--modes``: -1 or 1 per branch, comma separated."""
+    if text is None:
+        return None
+    parts = [p.strip() for p in text.split(",")]
+    if any(p not in ("-1", "1", "+1") for p in parts):
+        raise OptionValueError(
+            "--modes", text, "give -1 or 1 for each branch, comma separated, e.g. -1,-1,-1"
+        )
+    return tuple(int(p) for p in parts)
+
+
+def joints_from_text(text: str, option: str = "--actuated") -> tuple[str, ...]:
+    """``--actuated``: joint names, comma separated."""
+    parts = tuple(p.strip() for p in text.split(","))
+    if any(not p for p in parts):
+        raise OptionValueError(option, text, "give joint names, comma separated, e.g. s1,s2,s3")
+    return parts
+
+
+def axis_from_text(option: str, text: str, max_points: int = 100_000) -> np.ndarray:
+    """A grid axis: ``"start:stop:num"`` (inclusive, like ``linspace``) or ``"a,b,c"``."""
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise OptionValueError(option, text, "give start:stop:num or comma-separated values")
+        start, stop = number(option, parts[0], text), number(option, parts[1], text)
+        try:
+            num = int(parts[2])
+        except ValueError:
+            raise OptionValueError(
+                option, text, f"the number of points {parts[2].strip()!r} is not a whole number"
+            ) from None
+        if not 1 <= num <= max_points:
+            raise OptionValueError(option, text, f"the number of points must be 1-{max_points}")
+        return np.linspace(start, stop, num)
+    return np.array(numbers(option, text))
+
+
+@contextlib.contextmanager
+def about(option: str, value) -> Iterator[None]:
+    """Name ``option`` and quote ``value`` in any library error raised inside the block."""
+    try:
+        yield
+    except OptionValueError:
+        raise
+    except (RPPMError, ValueError) as exc:
+        raise OptionValueError(option, value, str(exc)) from exc
+
+
+def output_path(option: str, path: Path, folder: bool = False) -> Path:
+    """``path`` (a folder with ``folder``, else a file) after making sure it can be written."""
+    target = path if folder else path.parent
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OptionValueError(option, str(path), f"cannot create {str(target)!r}: "
+                               f"{exc.strerror or exc}") from None  # fmt: skip
+    try:  # root passes os.access everywhere; creating a file is the real test
+        with tempfile.TemporaryFile(dir=target):
+            pass
+    except OSError as exc:
+        raise OptionValueError(
+            option, str(path), f"cannot write in {str(target)!r}: {exc.strerror or exc}"
+        ) from None
+    if not folder and path.is_dir():
+        raise OptionValueError(option, str(path), "is a folder; give a file name")
+    return path
+
+
+def _parse_float(value) -> float:
+    """typer parser of every float option: a finite number, or an error quoting the text."""
+    if isinstance(value, int | float):
+        v = float(value)
+    else:
+        try:
+            v = float(value)
+        except ValueError:
+            raise typer.BadParameter(f"{value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise typer.BadParameter(f"{value!r} is not a finite number")
+    return v
+
+
+def _parse_int(value) -> int:
+    """typer parser of every integer option: a whole number, or an error quoting the text."""
+    if isinstance(value, int):
+        return value
+    try:
+        return int(value)
+    except ValueError:
+        raise typer.BadParameter(f"{value!r} is not a whole number") from None
+
+
+def float_option(help: str, **kwargs) -> typer.models.OptionInfo:
+    """A float option whose bad values ('abc', 'nan', 'inf') name the flag and the text."""
+    return typer.Option(help=help, parser=_parse_float, metavar="<float>", **kwargs)
+
+
+def int_option(help: str, **kwargs) -> typer.models.OptionInfo:
+    """An integer option whose bad values ('1.5', 'x') name the flag and the text."""
+    return typer.Option(help=help, parser=_parse_int, metavar="<int>", **kwargs)
+
+
 # ---------------------------------------------------------------- shared options
 Preset = Annotated[str | None, typer.Option(help="a named layout, e.g. 8bar-a (see `presets`)")]
 Mechanism = Annotated[str, typer.Option(help="5bar, 6bar or 8bar")]
 Actuated = Annotated[str, typer.Option(help="actuated joints, comma separated")]
 Modes = Annotated[str | None, typer.Option(help="working mode per branch, e.g. -1,-1,-1")]
-X = Annotated[float, typer.Option(help="platform centre x (m)")]
-Y = Annotated[float, typer.Option(help="platform centre y (m)")]
-Phi = Annotated[float, typer.Option(help="platform orientation (rad)")]
+X = Annotated[float, float_option("platform centre x (m)")]
+Y = Annotated[float, float_option("platform centre y (m)")]
+Phi = Annotated[float, float_option("platform orientation (rad)")]
 TauMax = Annotated[
     str, typer.Option(help="torque limit (N m): one value, or one per actuated joint")
 ]
@@ -112,20 +335,41 @@ AsJson = Annotated[bool, typer.Option("--json", help="print JSON for scripts")]
 
 def robot_from_options(preset, mechanism, actuated, modes) -> ro.RPPM:
     """The robot of ``--preset`` or of ``--mechanism``/``--actuated``/``--modes``."""
-    modes_t = None if modes is None else tuple(int(m) for m in modes.split(","))
+    modes_t = modes_from_text(modes)
     if preset is not None:
-        return ro.RPPM.preset(preset, modes=modes_t)
-    return ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")), modes=modes_t)
-
-
-def limits_from_text(text: str):
-    """``--tau-max``: one value or a comma-separated one per actuated joint."""
-    vals = [float(v) for v in text.split(",")]
-    return vals[0] if len(vals) == 1 else np.array(vals)
+        if preset not in ro.PRESETS:
+            raise OptionValueError("--preset", preset, f"choose one of {', '.join(ro.PRESETS)}")
+        mechanism = ro.PRESETS[preset].mechanism
+    elif mechanism not in ("5bar", "6bar", "8bar"):
+        raise OptionValueError("--mechanism", mechanism, "choose 5bar, 6bar or 8bar")
+    branches = 3 if mechanism == "8bar" else 2
+    if modes_t is not None and len(modes_t) != branches:
+        raise OptionValueError(
+            "--modes", modes, f"give one mode per branch of the {mechanism} ({branches})"
+        )
+    if preset is not None:
+        with about("--preset", preset):
+            return ro.RPPM.preset(preset, modes=modes_t)
+    joints = joints_from_text(actuated)
+    with about("--actuated", actuated):
+        return ro.RPPM(mechanism=mechanism, actuated=joints, modes=modes_t)
 
 
 def at_pose(preset, mechanism, actuated, modes, x, y, phi, tau_max):
-    """The command's robot, pose, wrench matrix there and torque limits (may raise)."""
+    """The command's robot, pose, wrench matrix there and torque limits (may raise).
+
+    Each option is checked by itself first (a named error quoting it); what only the
+    combination decides (a pose out of reach of this layout) is the library's error.
+    """
+    for option, value in (("--x", x), ("--y", y), ("--phi", phi)):
+        finite(option, value)
+    limits = limits_from_text(tau_max)
     robot = robot_from_options(preset, mechanism, actuated, modes)
     pose = ro.Pose(x, y, phi)
-    return robot, pose, robot.wrench_matrix(pose), limits_from_text(tau_max)
+    a = robot.wrench_matrix(pose)
+    if np.ndim(limits) == 1 and len(limits) != a.shape[1]:
+        raise OptionValueError(
+            "--tau-max", tau_max, f"give one value or {a.shape[1]} (one per actuated joint "
+            f"{', '.join(robot.actuated)}), not {len(limits)}",
+        )  # fmt: skip
+    return robot, pose, a, limits

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -10,7 +9,18 @@ from typing import Annotated
 import typer
 
 import rppm_opt as ro
-from rppm_opt.cli._common import TOOLS, AsJson, app, console, err_console, fail, table
+from rppm_opt.cli._common import (
+    TOOLS,
+    AsJson,
+    app,
+    computing,
+    console,
+    err_console,
+    fail,
+    print_json,
+    table,
+)
+from rppm_opt.errors import OptionValueError
 
 BENCHMARKS = ("problems", "runtime", "hybrid", "sweep")
 
@@ -42,7 +52,12 @@ def bench(
     chosen = only or list(BENCHMARKS)
     unknown = sorted(set(chosen) - set(BENCHMARKS))
     if unknown:
-        raise fail(f"--only: unknown benchmark(s) {unknown}; choose from {BENCHMARKS}")
+        raise fail(
+            OptionValueError(
+                "--only", unknown[0] if len(unknown) == 1 else unknown,
+                f"unknown benchmark; choose from {', '.join(BENCHMARKS)}",
+            )
+        )  # fmt: skip
     results: dict = {}
     for name in chosen:
         try:
@@ -50,7 +65,7 @@ def bench(
         except FileNotFoundError as exc:
             results[name] = {"skipped": str(exc)}
             continue
-        with err_console.status(f"benchmark {name}"):
+        with err_console.status(f"benchmark {name}"), computing():
             results[name] = module.run()
     flat = {
         f"{k}" if name == "problems" else f"{name}.{k}": v
@@ -58,7 +73,7 @@ def bench(
         for k, v in res.items()
     }
     if as_json:
-        print(json.dumps(flat, indent=2, default=float))
+        print_json(flat)
         return
     console.print(
         table(

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
 import numpy as np
 import typer
 
-import rppm_opt as ro
 from rppm_opt.cli._common import (
     ANALYSIS,
     Actuated,
@@ -23,9 +21,11 @@ from rppm_opt.cli._common import (
     Y,
     app,
     at_pose,
+    computing,
     console,
-    fail,
     heading,
+    output_path,
+    print_json,
     table,
 )
 
@@ -48,40 +48,41 @@ def capability(
     """Exact force capability of any layout at any pose: capacities, moments, polygon."""
     from rppm_opt.problems.capability import worst_force, wrench_zonotope
 
-    try:
+    with computing():
         robot, pose, a, limits = at_pose(preset, mechanism, actuated, modes, x, y, phi, tau_max)
+        if png is not None:
+            png = output_path("--png", png)
         z = wrench_zonotope(a, limits)
         poly = z.slice(0.0)
-    except (ro.RPPMError, ValueError) as exc:
-        raise fail(exc) from None
-    names = robot.actuated
-    result = {
-        "robot": repr(robot),
-        "pose": pose._asdict(),
-        "fx_capacity_n": [
-            z.capacity((1, 0, 0)[: a.shape[0]]),
-            z.capacity((-1, 0, 0)[: a.shape[0]]),
-        ],
-        "fy_capacity_n": [
-            z.capacity((0, 1, 0)[: a.shape[0]]),
-            z.capacity((0, -1, 0)[: a.shape[0]]),
-        ],
-        "polygon_vertices_n": poly.vertices.tolist(),
-        "polygon_edge_joints_at_limit": [[names[i] for i in e] for e in poly.edge_joints_at_limit],
-        "worst_case_force_n": worst_force(a, limits),
-    }
-    if a.shape[0] == 3:
-        result["pure_moment_nm"] = list(z.moment_capacity())
-        result["max_moment_nm"] = list(z.max_moment())
-    if png is not None:
-        from rppm_opt.plotting import plot_force_polygons
+        names = robot.actuated
+        result = {
+            "robot": repr(robot),
+            "pose": pose._asdict(),
+            "fx_capacity_n": [
+                z.capacity((1, 0, 0)[: a.shape[0]]),
+                z.capacity((-1, 0, 0)[: a.shape[0]]),
+            ],
+            "fy_capacity_n": [
+                z.capacity((0, 1, 0)[: a.shape[0]]),
+                z.capacity((0, -1, 0)[: a.shape[0]]),
+            ],
+            "polygon_vertices_n": poly.vertices.tolist(),
+            "polygon_edge_joints_at_limit": [
+                [names[i] for i in e] for e in poly.edge_joints_at_limit
+            ],
+            "worst_case_force_n": worst_force(a, limits),
+        }
+        if a.shape[0] == 3:
+            result["pure_moment_nm"] = list(z.moment_capacity())
+            result["max_moment_nm"] = list(z.max_moment())
+        if png is not None:
+            from rppm_opt.plotting import plot_force_polygons
 
-        methods = ("pinv", "minmax") if robot.dor > 0 else ("minmax",)
-        png.parent.mkdir(parents=True, exist_ok=True)
-        plot_force_polygons(robot, pose, limits, methods=methods).savefig(png, dpi=110)
-        result["png"] = str(png)
+            methods = ("pinv", "minmax") if robot.dor > 0 else ("minmax",)
+            plot_force_polygons(robot, pose, limits, methods=methods).savefig(png, dpi=110)
+            result["png"] = str(png)
     if as_json:
-        print(json.dumps(result, indent=2))
+        print_json(result)
         return
     heading(f"{robot!r} at {pose}")
     rows = [

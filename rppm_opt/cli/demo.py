@@ -23,7 +23,16 @@ from rich.table import Table
 from rich.text import Text
 
 import rppm_opt as ro
-from rppm_opt.cli._common import MACHINE, app, console, err_console, heading, table
+from rppm_opt.cli._common import (
+    MACHINE,
+    app,
+    computing,
+    console,
+    err_console,
+    heading,
+    output_path,
+    table,
+)
 from rppm_opt.runtime.simulate import DEMO_LOAD, DEMO_TAU_MAX, hybrid_demo
 
 __all__ = [
@@ -38,10 +47,17 @@ __all__ = [
 
 def print_model_report(robot: ro.RPPM, pose: ro.Pose) -> None:
     """Joint angles, wrists, the wrench matrix and its conditioning, and the FDS at ``pose``."""
+    with computing():
+        q = robot.ik(pose)
+        wrists = robot.wrists(pose)
+        a = robot.wrench_matrix(pose)
+        cond = robot.conditioning(pose)
+        sols = None
+        if robot.mechanism == "8bar":
+            minimal = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"), modes=robot.modes)
+            sols = minimal.fk({k: q[k] for k in minimal.actuated})
     heading(f"{robot!r} at {pose}")
-    q = robot.ik(pose)
     rows = []
-    wrists = robot.wrists(pose)
     for k, j in enumerate(robot.branches):
         rows.append(
             (
@@ -60,7 +76,6 @@ def print_model_report(robot: ro.RPPM, pose: ro.Pose) -> None:
             rows,
         )
     )
-    a = robot.wrench_matrix(pose)
     labels = ("fx (N)", "fy (N)", "mz (N m)")[: a.shape[0]]
     console.print(
         table(
@@ -69,14 +84,11 @@ def print_model_report(robot: ro.RPPM, pose: ro.Pose) -> None:
             [(lab, *map(float, row)) for lab, row in zip(labels, a, strict=True)],
         )
     )
-    cond = robot.conditioning(pose)
     console.print(
         f"conditioning: inverse condition number {cond.inverse_condition:.4f}, "
         f"smallest branch |sin t2| {cond.branch_sine:.4f}"
     )
-    if robot.mechanism == "8bar":
-        minimal = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"), modes=robot.modes)
-        sols = minimal.fk({k: q[k] for k in minimal.actuated})
+    if sols is not None:
         rows = [
             (i + 1, p.x, p.y, p.phi, "<- this pose" if p.distance(pose) < 1e-9 else "")
             for i, p in enumerate(sols)
@@ -94,7 +106,8 @@ def print_chapter5_table() -> list:
     """The thesis's Tables 5.1 and 5.2 beside rppm_opt's values."""
     from rppm_opt.thesis import chapter5_rows
 
-    rows = chapter5_rows()
+    with computing():
+        rows = chapter5_rows()
     t = Table(
         title="Thesis Tables 5.1-5.2 at x = 0.25, y = 0.18, phi = -pi/12, tau_max = 4.2 N m",
         title_justify="left",
@@ -189,7 +202,7 @@ def run_hybrid_demo(out_dir: Path, duration: float = 5.0, seed: int = 0) -> dict
 def print_hybrid_demo(out: Path) -> dict:
     """A short simulated hybrid run of the 8-bar holding a load, with its figures."""
     heading("Hybrid position/force control, min-max distribution in the loop")
-    with err_console.status("simulating the 8-bar (all six actuated) holding a load"):
+    with err_console.status("simulating the 8-bar (all six actuated) holding a load"), computing():
         s = run_hybrid_demo(out)
     held = [-v for v in s["mean_measured_wrench"]]
     rows = [
@@ -225,9 +238,11 @@ def demo(
     """The main job: the thesis machine at the thesis pose, Chapter 5 reproduced."""
     from rppm_opt.thesis import THESIS_POSE
 
+    with computing():
+        out = output_path("--out", out, folder=True)
     print_model_report(ro.RPPM.thesis(), THESIS_POSE)
     print_chapter5_table()
-    with err_console.status("drawing the Chapter 5 figures"):
+    with err_console.status("drawing the Chapter 5 figures"), computing():
         paths = write_chapter5_figures(out)
     for p in paths:
         console.print(Text(f"wrote {p}"))

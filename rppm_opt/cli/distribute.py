@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from typing import Annotated
 
 import numpy as np
 import typer
 
-import rppm_opt as ro
 from rppm_opt.cli._common import (
     ANALYSIS,
     Actuated,
@@ -22,18 +20,22 @@ from rppm_opt.cli._common import (
     Y,
     app,
     at_pose,
+    computing,
     console,
-    fail,
+    finite,
+    float_option,
     heading,
+    print_json,
     table,
 )
+from rppm_opt.errors import OptionValueError
 
 
 @app.command(rich_help_panel=ANALYSIS)
 def distribute(
-    fx: Annotated[float, typer.Option(help="required force x (N)")] = 20.0,
-    fy: Annotated[float, typer.Option(help="required force y (N)")] = 0.0,
-    mz: Annotated[float, typer.Option(help="required moment (N m)")] = 0.0,
+    fx: Annotated[float, float_option("required force x (N)")] = 20.0,
+    fy: Annotated[float, float_option("required force y (N)")] = 0.0,
+    mz: Annotated[float, float_option("required moment (N m)")] = 0.0,
     method: Annotated[str | None, typer.Option(help="one method; all of them when omitted")] = None,
     preset: Preset = None,
     mechanism: Mechanism = "8bar",
@@ -49,7 +51,11 @@ def distribute(
     from rppm_opt.problems.distribution import METHODS
     from rppm_opt.problems.distribution import distribute as solve
 
-    try:
+    with computing():
+        for option, value in (("--fx", fx), ("--fy", fy), ("--mz", mz)):
+            finite(option, value)
+        if method is not None and method not in METHODS:
+            raise OptionValueError("--method", method, f"choose one of {', '.join(METHODS)}")
         robot, pose, a, limits = at_pose(preset, mechanism, actuated, modes, x, y, phi, tau_max)
         wrench = np.array([fx, fy, mz][: a.shape[0]])
         methods = (
@@ -58,25 +64,20 @@ def distribute(
             else [m for m in METHODS if m != "nonredundant" or a.shape[0] == a.shape[1]]
         )
         results = {m: solve(a, wrench, limits, method=m) for m in methods}
-    except (ro.RPPMError, ValueError) as exc:
-        raise fail(exc) from None
     if as_json:
-        print(
-            json.dumps(
-                {
-                    m: {
-                        "tau": r.tau.tolist(),
-                        "max_ratio": r.max_ratio,
-                        "status": r.status.value,
-                        "scale": r.scale,
-                        "joints_at_limit": [robot.actuated[i] for i in r.joints_at_limit],
-                        "solve_time_s": r.solve_time,
-                        "backend": r.backend,
-                    }
-                    for m, r in results.items()
-                },
-                indent=2,
-            )
+        print_json(
+            {
+                m: {
+                    "tau": r.tau.tolist(),
+                    "max_ratio": r.max_ratio,
+                    "status": r.status.value,
+                    "scale": r.scale,
+                    "joints_at_limit": [robot.actuated[i] for i in r.joints_at_limit],
+                    "solve_time_s": r.solve_time,
+                    "backend": r.backend,
+                }
+                for m, r in results.items()
+            }
         )
         return
     heading(f"{robot!r} at {pose}, wrench {wrench.tolist()}")

@@ -16,7 +16,22 @@ from rich.table import Table
 from rich.text import Text
 
 import rppm_opt as ro
-from rppm_opt.cli._common import MACHINE, app, console, fail, progress_bar
+from rppm_opt.cli._common import (
+    MACHINE,
+    about,
+    app,
+    computing,
+    console,
+    float_option,
+    int_option,
+    output_path,
+    positive,
+    progress_bar,
+)
+from rppm_opt.errors import OptionValueError
+
+#: Longest run the command accepts, s: the run log keeps every 1 kHz cycle in memory.
+MAX_DURATION = 3600.0
 
 __all__ = ["print_summary", "run", "run_command"]
 
@@ -84,25 +99,51 @@ def run_command(
     plots: bool = True,
     console: Console = console,
 ) -> dict:
-    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary."""
+    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary.
+
+    Every setting is checked before the run starts; a bad one ends the command with a
+    message naming the option and quoting its value (exit code 2).
+    """
+    from rppm_opt.cli._common import joints_from_text
     from rppm_opt.runtime import THESIS_PID, simulate
     from rppm_opt.runtime.hybrid import THESIS_HYBRID
     from rppm_opt.runtime.plots import plot_run
+    from rppm_opt.runtime.simulate import make_controller, make_trajectory
+    from rppm_opt.runtime.trajectory import start_pose
 
-    if preset is not None:
-        robot = ro.RPPM.preset(preset)
-    else:
-        robot = ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")))
-    with progress_bar("simulating", "cycles") as progress:
-        result = simulate(
-            robot,
-            controller=controller,
-            trajectory=trajectory,
-            duration=duration,
-            seed=seed,
-            out_dir=out,
-            progress=progress,
-        )
+    with computing():
+        positive("--duration", duration)
+        if duration > MAX_DURATION:
+            raise OptionValueError(
+                "--duration", duration, f"at most {MAX_DURATION:g} s (the log keeps every cycle)"
+            )
+        if seed < 0:
+            raise OptionValueError("--seed", seed, "must be >= 0")
+        if preset is not None:
+            with about("--preset", preset):
+                robot = ro.RPPM.preset(preset)
+        else:
+            with about("--actuated", actuated):
+                robot = ro.RPPM(mechanism=mechanism, actuated=joints_from_text(actuated))
+        with about("--controller", controller):
+            ctrl = make_controller(controller)
+        with about("--trajectory", trajectory):
+            traj = make_trajectory(robot, trajectory, start_pose(robot))
+        if out is not None:
+            out = output_path("--out", out, folder=True)
+        with progress_bar("simulating", "cycles") as progress:
+            result = simulate(
+                robot,
+                controller=ctrl,
+                trajectory=traj,
+                duration=duration,
+                seed=seed,
+                out_dir=out,
+                progress=progress,
+            )
+        paths = []
+        if out is not None:
+            paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
     # the thesis's figures where the run is one of its experiments (reference.md section 7)
     layout = set(robot.actuated) if robot.mechanism == "6bar" else None
     reference = {
@@ -110,8 +151,7 @@ def run_command(
         ("hybrid", frozenset({"s1", "e1", "s2", "e2"})): THESIS_HYBRID,
     }.get((controller, frozenset(layout or ())))
     print_summary(result.summary, console, reference)
-    if out is not None:
-        paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
+    if paths:
         console.print("wrote " + ", ".join(str(p) for p in paths), markup=False)
     return result.summary
 
@@ -123,25 +163,24 @@ def run(
         str, typer.Option(help="pid or hybrid (thesis law, min-max distribution)")
     ] = "pid",
     trajectory: Annotated[str, typer.Option(help="thesis or hold")] = "thesis",
-    duration: Annotated[float, typer.Option(help="run length (s)")] = 59.0,
-    seed: Annotated[int, typer.Option(help="seed of the simulated sensors")] = 0,
+    duration: Annotated[
+        float, float_option(f"run length (s), > 0, at most {MAX_DURATION:g}")
+    ] = 59.0,
+    seed: Annotated[int, int_option("seed of the simulated sensors (>= 0)")] = 0,
     out: Annotated[Path, typer.Option(help="folder for log.parquet, summary.json, plots")] = Path(
         "runs/latest"
     ),
     plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
 ) -> None:
     """Run a controller on the simulated machine; print the summary beside the thesis's."""
-    try:  # bad settings are readable errors; a run that stops still writes its log
-        summary = run_command(
-            preset=preset,
-            controller=controller,
-            trajectory=trajectory,
-            duration=duration,
-            seed=seed,
-            out=out,
-            plots=plots,
-        )
-    except (ro.RPPMError, ValueError) as exc:
-        raise fail(exc) from None
+    summary = run_command(
+        preset=preset,
+        controller=controller,
+        trajectory=trajectory,
+        duration=duration,
+        seed=seed,
+        out=out,
+        plots=plots,
+    )
     if summary["stop_reason"] != "completed":
         raise typer.Exit(code=1)
