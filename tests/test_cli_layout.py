@@ -62,3 +62,14 @@ def test_every_command_module_registers_its_command():
     modules = {p.stem for p in (PACKAGE / "cli").glob("*.py") if not p.stem.startswith("_")}
     assert modules <= names
     assert {"demo", "presets", "capability", "distribute", "sweep", "bench", "run"} <= names
+
+
+def test_importing_every_cli_module_runs_no_command(monkeypatch):
+    """Importing each cli module (as autodoc does) parses no argv and runs nothing."""
+    import importlib
+    import sys
+
+    monkeypatch.setattr(sys, "argv", ["sphinx-build", "-W", "--bogus"])
+    for path in sorted((PACKAGE / "cli").glob("*.py")):
+        name = "rppm_opt.cli" if path.stem == "__init__" else f"rppm_opt.cli.{path.stem}"
+        importlib.import_module(name)  # a SystemExit here would fail the test

@@ -2,4 +2,5 @@
 
 from rppm_opt.cli import app
 
-app()
+if __name__ == "__main__":  # importing this module (a docs build does) runs nothing
+    app()
