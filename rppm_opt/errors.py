@@ -96,3 +96,16 @@ class InvalidSettingError(RPPMError, ValueError):
 
 class NotNumericError(RPPMError, ValueError):
     """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""
+
+
+class OptionValueError(RPPMError, ValueError):
+    """A command-line option given a value it cannot take; names the option, quotes the value.
+
+    ``option`` is the flag (``"--tau-max"``), ``value`` the text or number given.
+    """
+
+    def __init__(self, option: str, value, reason: str) -> None:
+        super().__init__(f"{option} {value!r}: {reason}")
+        self.option = option
+        self.value = value
+        self.reason = reason
