@@ -78,3 +78,8 @@ class SafetyTripError(HardwareError):
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class InvalidInputError(RPPMError, ValueError):
+    """An input of the wrong kind or outside its choices: text or ``None`` where numbers
+    are expected, a ragged list, an unknown option, a zero direction."""

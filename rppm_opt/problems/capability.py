@@ -44,13 +44,15 @@ from scipy.optimize import linprog
 
 from rppm_opt.errors import (
     InfeasibleWrenchError,
+    InvalidInputError,
     NonFiniteInputError,
     RankDeficientError,
+    RPPMError,
     ShapeError,
     SolverError,
+    TorqueLimitError,
 )
 from rppm_opt.problems import _checks
-from rppm_opt.problems._checks import RANK_RTOL
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
 
@@ -79,10 +81,30 @@ __all__ = [
     "zonotope_batch",
 ]
 
-#: Relative tolerance for parallel columns and for joints that span a facet.
+#: Relative tolerance for parallel columns (sine of their angle) and for joints that span
+#: a facet (projection on its normal over the column's size).
 PARALLEL_RTOL = 1e-10
-#: Relative tolerance (to the largest facet offset) for membership and vertex tests.
+#: Smallest singular value, relative to the largest, of the unit generating columns for
+#: which the set counts as full-dimensional. Thinner sets are flat for this module
+#: (:class:`~rppm_opt.errors.RankDeficientError`): the rounding of the facet normals
+#: moves their facets by about ``eps / ratio`` of the set's size, which this bound keeps
+#: near 1e-9 (the per-direction LP still answers).
+FLAT_RTOL = 1e-8
+#: Relative tolerance (to the size of the set) for membership and vertex tests.
 SET_RTOL = 1e-10
+#: A facet normal counts as crossing a direction (scaled to a largest entry of 1) when
+#: their product exceeds this; below it the facet is parallel to the direction.
+DIRECTION_RTOL = 1e-13
+#: Tolerance (times the size of the set) of a polygon vertex on the facet inequalities
+#: (about 1e-12): a few thousand units of roundoff, the error of offsets and
+#: intersections near a vertex where several facets nearly meet. Much looser and points
+#: slide along facets nearly parallel to each other or to the slicing plane.
+_EPS = float(np.finfo(float).eps)
+VERTEX_EPS = 4096.0 * _EPS
+#: A facet is a line of a force polygon when its normal's (fx, fy) part exceeds this.
+LINE_RTOL = 1e-12
+#: Two unit facet normals closer than this (largest entry) are the same facet.
+DUPLICATE_ATOL = 1e-12
 
 #: HiGHS options of the LP references: tighter than the 1e-7 defaults.
 HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
@@ -113,7 +135,8 @@ class MomentRange(NamedTuple):
 class WrenchZonotope:
     """H-representation ``{w : normals @ w <= offsets}`` of ``{A tau : lo <= tau <= hi}``.
 
-    Build it with :func:`wrench_zonotope`.
+    Build it with :func:`wrench_zonotope` (the pose of a :class:`ZonotopeBatch` of one,
+    with its candidate facets reduced to the distinct ones).
 
     Attributes:
         matrix: The wrench matrix ``A``, ``(m, n)``.
@@ -121,7 +144,9 @@ class WrenchZonotope:
         normals: Unit facet normals, ``(k, m)``.
         offsets: Facet offsets ``h``, ``(k,)``.
         signs: ``(k, n)`` int8: ``+1`` where a joint is at its upper limit on the facet,
-            ``-1`` at its lower limit, ``0`` where it spans the facet.
+            ``-1`` at its lower limit, ``0`` where it spans the facet or is no generator.
+        generators: ``(n,)`` joints that generate the set: a torque range and a non-zero
+            column (locked joints and zero columns only shift it, or not at all).
     """
 
     matrix: np.ndarray
@@ -129,6 +154,7 @@ class WrenchZonotope:
     normals: np.ndarray
     offsets: np.ndarray
     signs: np.ndarray
+    generators: np.ndarray
 
     @property
     def dim(self) -> int:
@@ -141,7 +167,7 @@ class WrenchZonotope:
         return self.matrix @ self.limits.centre
 
     def _tol(self) -> float:
-        return SET_RTOL * max(float(np.max(np.abs(self.offsets))), 1e-300)
+        return SET_RTOL * _set_size(self.matrix, self.limits)
 
     def joints_at_limit(self, facet: int) -> tuple[int, ...]:
         """Joints at a torque limit on ``facet``."""
@@ -149,52 +175,50 @@ class WrenchZonotope:
 
     def spanning_joints(self, facet: int) -> tuple[int, ...]:
         """Joints free to move on ``facet`` (their columns lie in its plane)."""
-        return tuple(int(i) for i in np.flatnonzero(self.signs[facet] == 0))
+        return tuple(int(i) for i in np.flatnonzero((self.signs[facet] == 0) & self.generators))
 
     def contains(self, wrench: Any) -> bool:
         """True when ``wrench`` is reachable (within a relative tolerance)."""
-        w = _checks.vector(wrench, self.dim, "wrench")
+        w = _vector(wrench, self.dim, "wrench")
         return bool(np.all(self.normals @ w <= self.offsets + self._tol()))
 
     def support(self, direction: Any) -> float:
         """Support value ``max_{w in Z} direction . w`` (closed form, no facets needed)."""
-        d = _checks.vector(direction, self.dim, "direction")
-        p = self.matrix.T @ d
-        return float(np.sum(np.maximum(self.limits.hi * p, self.limits.lo * p)))
+        d = _vector(direction, self.dim, "direction")
+        return _support(self.matrix, self.limits, d)
 
     def ray(self, direction: Any, offset: Any = None) -> RayExit:
         """Exit of the ray ``offset + t * direction`` (``offset`` defaults to zero).
 
         Raises:
             ShapeError, NonFiniteInputError: Bad ``direction`` or ``offset``.
-            ValueError: A zero direction.
+            InvalidInputError: A zero direction.
             InfeasibleWrenchError: The line misses the set, or leaves it behind ``t = 0``
                 never having entered (no reachable point on it).
         """
-        d = _checks.vector(direction, self.dim, "direction")
-        if not np.any(d):
-            raise ValueError("the direction must be non-zero")
-        o = np.zeros(self.dim) if offset is None else _checks.vector(offset, self.dim, "offset")
+        d = _direction(direction, self.dim)
+        o = np.zeros(self.dim) if offset is None else _vector(offset, self.dim, "offset")
+        scale = float(np.max(np.abs(d)))
+        d = d / scale
         nd = self.normals @ d
         slack = self.offsets - self.normals @ o
         tol = self._tol()
-        dtol = PARALLEL_RTOL * float(np.linalg.norm(d))
-        up = nd > dtol
-        down = nd < -dtol
+        up = nd > DIRECTION_RTOL
+        down = nd < -DIRECTION_RTOL
         flat = ~(up | down)
         if np.any(slack[flat] < -tol):
             raise InfeasibleWrenchError(
-                f"the line {o.tolist()} + t {d.tolist()} does not meet the wrench set"
+                f"the line {o.tolist()} + t {(d * scale).tolist()} does not meet the wrench set"
             )
         t_up = slack[up] / nd[up]
         t_max = float(np.min(t_up))
         t_min = float(np.max(slack[down] / nd[down], initial=-np.inf))
-        if t_min > t_max + tol / max(float(np.max(np.abs(nd))), 1e-300):
+        if t_min > t_max + tol / float(np.max(np.abs(nd))):
             raise InfeasibleWrenchError(
-                f"the line {o.tolist()} + t {d.tolist()} does not meet the wrench set"
+                f"the line {o.tolist()} + t {(d * scale).tolist()} does not meet the wrench set"
             )
         facet = int(np.flatnonzero(up)[int(np.argmin(t_up))])
-        return RayExit(t_max, facet, self.joints_at_limit(facet))
+        return RayExit(t_max / scale, facet, self.joints_at_limit(facet))
 
     def capacity(self, direction: Any) -> float:
         """Largest ``t`` with ``t * direction`` reachable (see :func:`capacity`)."""
@@ -208,7 +232,7 @@ class WrenchZonotope:
         scaled copy of the set reaches the wrench (zero is on the boundary).
         """
         self.limits.require_zero()
-        w = _checks.vector(wrench, self.dim, "wrench")
+        w = _vector(wrench, self.dim, "wrench")
         nw = self.normals @ w
         tol = self._tol()
         pos = self.offsets > tol
@@ -222,26 +246,31 @@ class WrenchZonotope:
     def boundary_torques(self, facet: int, wrench: Any) -> np.ndarray | None:
         """Torques within the limits that produce ``wrench``, a point on ``facet``.
 
-        Joints at a limit on the facet take that limit; the spanning joints solve the
-        rest by least squares. Returns ``None`` when the spanning joints would leave their
-        ranges (the point is not on that facet) or when more joints span the facet than
-        the least-squares step can place (a degenerate facet; use an LP).
+        Joints at a limit on the facet take that limit, joints that generate nothing
+        (locked, zero column) the torque in their range nearest zero, and the spanning
+        joints solve the rest by least squares. Returns ``None`` when the spanning joints
+        would leave their ranges (the point is not on that facet) or when more joints
+        span the facet than the least-squares step can place (a degenerate facet; use an
+        LP).
         """
-        w = _checks.vector(wrench, self.dim, "wrench")
+        w = _vector(wrench, self.dim, "wrench")
+        lo, hi = self.limits.lo, self.limits.hi
         sg = self.signs[facet]
-        tau = np.where(sg > 0, self.limits.hi, self.limits.lo).astype(float)
-        free = sg == 0
+        free = (sg == 0) & self.generators
+        tau = np.where(sg > 0, hi, np.where(sg < 0, lo, np.clip(0.0, lo, hi))).astype(float)
         if np.count_nonzero(free) > self.dim - 1:
             return None
-        rest = w - self.matrix[:, ~free] @ tau[~free]
-        tau[free] = np.linalg.lstsq(self.matrix[:, free], rest, rcond=None)[0]
-        span = float(np.max(self.limits.hi - self.limits.lo, initial=0.0))
+        if free.any():
+            rest = w - self.matrix[:, ~free] @ tau[~free]
+            tau[free] = np.linalg.lstsq(self.matrix[:, free], rest, rcond=None)[0]
+        span = float(np.max(hi - lo, initial=0.0))
         tol = 1e-9 * max(span, 1e-300)
-        if np.any(tau < self.limits.lo - tol) or np.any(tau > self.limits.hi + tol):
+        if np.any(tau < lo - tol) or np.any(tau > hi + tol):
             return None
-        if np.linalg.norm(self.matrix @ tau - w) > 1e-9 * max(float(np.linalg.norm(w)), tol):
+        size = _set_size(self.matrix, self.limits)
+        if np.linalg.norm(self.matrix @ tau - w) > 1e-9 * max(float(np.linalg.norm(w)), size):
             return None
-        return np.clip(tau, self.limits.lo, self.limits.hi)
+        return np.clip(tau, lo, hi)
 
     def moment_capacity(self) -> MomentRange:
         """Pure-moment capacity: largest ``mz`` of each sign with ``fx = fy = 0``."""
@@ -255,34 +284,42 @@ class WrenchZonotope:
 
     def _require_moment(self) -> None:
         if self.dim != 3:
-            raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+            raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
 
     def slice(self, mz: float = 0.0) -> ForcePolygon:
         """The force polygon ``{(fx, fy) : (fx, fy, mz) in Z}`` (the set itself if m = 2).
 
+        The vertices are the pairwise intersections of the facet lines that satisfy every
+        facet inequality of the 3-D set (tested in wrench units, so a facet nearly
+        parallel to the slicing plane cannot magnify the tolerance); their convex hull is
+        the polygon.
+
         Raises:
             InfeasibleWrenchError: No reachable wrench has this ``mz``.
-            ValueError: ``mz`` non-zero with a 2-row matrix.
+            ShapeError: ``mz`` non-zero with a 2-row matrix.
         """
+        mz = _scalar(mz, "mz")
+        tol = self._tol()
         if self.dim == 2:
             if mz != 0.0:
-                raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
-            lines, b, index = self.normals, self.offsets.copy(), np.arange(len(self.offsets))
+                raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
+            nxy, b3 = self.normals, self.offsets.copy()
         else:
-            if not np.isfinite(mz):
-                raise NonFiniteInputError(f"mz is not finite: {mz}")
             top, bottom = self.max_moment()
-            if not -bottom - self._tol() <= mz <= top + self._tol():
+            if not -bottom - tol <= mz <= top + tol:
                 raise InfeasibleWrenchError(
                     f"no reachable wrench has mz = {mz}; mz ranges over [{-bottom}, {top}]"
                 )
             nxy = self.normals[:, :2]
-            b = self.offsets - self.normals[:, 2] * mz
-            norm = np.linalg.norm(nxy, axis=1)
-            index = np.flatnonzero(norm > PARALLEL_RTOL)
-            lines = nxy[index] / norm[index, None]
-            b = b[index] / norm[index]
-        vertices, edge_lines = _halfplane_polygon(lines, b, self._tol())
+            b3 = self.offsets - self.normals[:, 2] * mz
+        norm = np.linalg.norm(nxy, axis=1)
+        index = np.flatnonzero(norm > LINE_RTOL)
+        lines = nxy[index] / norm[index, None]
+        b = b3[index] / norm[index]
+        # vertices are tested against the rounding error of the facet offsets only: a
+        # looser tolerance lets points slide along facets nearly parallel to the plane
+        vertex_tol = VERTEX_EPS * _set_size(self.matrix, self.limits)
+        vertices, edge_lines = _halfplane_polygon(nxy, b3, lines, b, vertex_tol)
         facets = index[edge_lines]
         return ForcePolygon(
             vertices=vertices,
@@ -343,7 +380,7 @@ class ForcePolygon:
         u = np.stack([np.cos(th), np.sin(th)], axis=-1)
         nu = u @ self.edge_normals.T
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(nu > PARALLEL_RTOL, self.edge_offsets / nu, np.inf)
+            t = np.where(nu > DIRECTION_RTOL, self.edge_offsets / nu, np.inf)
         return np.min(t, axis=-1)
 
     def area(self) -> float:
@@ -352,60 +389,204 @@ class ForcePolygon:
         return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def _halfplane_polygon(lines: np.ndarray, b: np.ndarray, tol: float):
-    """Vertices (counter-clockwise) of ``{f : lines @ f <= b}`` and each edge's line index.
+def _halfplane_polygon(nxy, b3, lines, b, tol: float):
+    """Vertices (counter-clockwise) of ``{f : nxy @ f <= b3}`` and each edge's line index.
 
-    Small sets (tens of half-planes): every pairwise intersection is tested against every
-    constraint, which is exact up to rounding and needs no special case for redundant or
-    coincident lines.
+    ``lines``/``b`` are the rows of ``nxy``/``b3`` with a non-negligible ``nxy``, scaled to
+    unit normals. Small sets (tens of half-planes): every pairwise intersection of the
+    lines is a candidate, kept when it satisfies every (unscaled) inequality within
+    ``tol`` plus their own rounding; the kept points are all on the boundary and include
+    every vertex, so their convex hull is the polygon, with no special case for redundant
+    or coincident lines.
     """
     k = len(b)
     I, J = np.triu_indices(k, 1)
     det = lines[I, 0] * lines[J, 1] - lines[I, 1] * lines[J, 0]
-    ok = np.abs(det) > PARALLEL_RTOL
+    ok = det != 0.0
     I, J, det = I[ok], J[ok], det[ok]
     x = (b[I] * lines[J, 1] - b[J] * lines[I, 1]) / det
     y = (lines[I, 0] * b[J] - lines[J, 0] * b[I]) / det
     pts = np.stack([x, y], axis=1)
-    pts = pts[np.all(lines @ pts.T <= b[:, None] + tol, axis=0)]
+    # rounding moves an intersection along its lines by about
+    # eps (|b_I| + |b_J| + |f|) / |det|; a facet sees that movement through the component
+    # of its (fx, fy) part along line I
+    iso = 8.0 * _EPS * (np.abs(b[I]) + np.abs(b[J]) + np.abs(x) + np.abs(y))
+    tangent = np.stack([-lines[I, 1], lines[I, 0]], axis=1)
+    slack = (
+        tol
+        + np.linalg.norm(nxy, axis=1)[:, None] * iso[None, :]
+        + np.abs(nxy @ tangent.T) * (iso / np.abs(det))[None, :]
+    )
+    inside = np.all(nxy @ pts.T <= b3[:, None] + slack, axis=0) & np.all(np.isfinite(pts), 1)
+    pts = pts[inside]
     if len(pts) == 0:
         raise InfeasibleWrenchError("the force polygon is empty")
-    centre = pts.mean(axis=0)
-    order = np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
-    pts = pts[order]
-    keep = np.ones(len(pts), dtype=bool)
-    last = pts[0]
-    for i in range(1, len(pts)):
-        if np.linalg.norm(pts[i] - last) <= 10.0 * tol:
-            keep[i] = False
-        else:
-            last = pts[i]
-    pts = pts[keep]
-    if len(pts) > 1 and np.linalg.norm(pts[-1] - pts[0]) <= 10.0 * tol:
-        pts = pts[:-1]
-    mid = 0.5 * (pts + np.roll(pts, -1, axis=0))
-    edge_lines = np.argmin(np.abs(lines @ mid.T - b[:, None]), axis=0)
-    return pts, edge_lines
+    hull = _convex_hull(pts)
+    diameter = float(np.max(np.ptp(hull, axis=0)))
+    if len(hull) > 1:
+        # merge vertices closer than the set's tolerance (a vertex met by many lines)
+        keep = [0]
+        for i in range(1, len(hull)):
+            if np.max(np.abs(hull[i] - hull[keep[-1]])) > SET_RTOL * diameter:
+                keep.append(i)
+        if len(keep) > 1 and np.max(np.abs(hull[keep[-1]] - hull[0])) <= SET_RTOL * diameter:
+            keep.pop()
+        hull = hull[keep]
+    nxt = np.roll(hull, -1, axis=0)
+    # each edge lies on the line that both its end points satisfy most tightly
+    scale = np.linalg.norm(nxy, axis=1)
+    idx = np.flatnonzero(scale > LINE_RTOL)
+    res = np.maximum(
+        np.abs(nxy[idx] @ hull.T - b3[idx, None]), np.abs(nxy[idx] @ nxt.T - b3[idx, None])
+    )
+    edge_lines = np.argmin(res, axis=0)
+    return hull, edge_lines
 
 
-def _facet_normals(G: np.ndarray) -> np.ndarray:
-    """Distinct unit facet normals (both signs) of the zonotope generated by columns ``G``."""
-    m, n = G.shape
-    norms = np.linalg.norm(G, axis=0)
+def _convex_hull(pts: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull of 2-D points (Andrew's monotone chain)."""
+    pts = np.unique(pts, axis=0)
+    if len(pts) <= 2:
+        return pts
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[np.ndarray] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0.0:
+            lower.pop()
+        lower.append(p)
+    upper: list[np.ndarray] = []
+    for p in pts[::-1]:
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0.0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+# --------------------------------------------------------------------------- facets
+# One construction for every caller: a stack of wrench matrices (a single matrix is a
+# stack of one). Scale: each column is scaled by a power of two (exact in floating point)
+# so that its largest entry is in [0.5, 1), the cross products are formed from those with
+# an error-free product transformation, and only then normalised, so nothing overflows or
+# underflows for any scale of A and nearly parallel columns keep an accurate normal.
+
+_SPLIT = 134217729.0  # 2**27 + 1 (Veltkamp splitting of a double)
+
+
+def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``p + e == a * b`` exactly (Dekker), for entries below 1 in magnitude."""
+    p = a * b
+    ca, cb = _SPLIT * a, _SPLIT * b
+    ah = ca - (ca - a)
+    bh = cb - (cb - b)
+    al, bl = a - ah, b - bh
+    e = ((ah * bh - p) + ah * bl + al * bh) + al * bl
+    return p, e
+
+
+def _cross_product(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``u x v`` along the last axis, each component ``a b - c d`` to a few ulps."""
+
+    def dop(a, b, c, d):
+        p, e = _two_product(a, b)
+        q, f = _two_product(c, d)
+        return (p - q) + (e - f)
+
+    return np.stack(
+        [
+            dop(u[..., 1], v[..., 2], u[..., 2], v[..., 1]),
+            dop(u[..., 2], v[..., 0], u[..., 0], v[..., 2]),
+            dop(u[..., 0], v[..., 1], u[..., 1], v[..., 0]),
+        ],
+        axis=-1,
+    )
+
+
+def _pow2_normalise(x: np.ndarray, axis: int) -> np.ndarray:
+    """``x`` scaled along ``axis`` by a power of two so its largest magnitude is in [0.5, 1)."""
+    big = np.max(np.abs(x), axis=axis, keepdims=True)
+    _, e = np.frexp(big)
+    return np.ldexp(x, -np.where(big > 0.0, e, 0))
+
+
+def _unit_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``x`` (last axis) divided by their norm, and which rows are non-zero."""
+    s = _pow2_normalise(x, axis=-1)
+    norm = np.linalg.norm(s, axis=-1)
+    nonzero = norm > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(nonzero[..., None], s / norm[..., None], 0.0)
+    return u, nonzero
+
+
+def _generators(A: np.ndarray, lim: TorqueLimits) -> np.ndarray:
+    """``(..., n)`` joints with a torque range and a non-zero column."""
+    return (lim.hi > lim.lo) & np.any(A != 0.0, axis=-2)
+
+
+def _candidate_normals(A: np.ndarray, gen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit candidate facet normals (one sign) of a stack ``(N, m, n)`` and their mask.
+
+    ``gen`` ``(N, n)`` marks the generating columns. ``m = 3``: one normal per column pair
+    (masked where the pair is parallel within ``PARALLEL_RTOL``); ``m = 2``: one per
+    column.
+    """
+    _, m, n = A.shape
+    cols = np.swapaxes(A, 1, 2)  # (N, n, m)
+    unit, _ = _unit_rows(cols)
     if m == 2:
-        C = np.stack([-G[1], G[0]], axis=1)
-        keep = norms > 0.0
-        C, cn = C[keep], norms[keep]
-    else:
-        I, J = np.triu_indices(n, 1)
-        C = np.cross(G[:, I].T, G[:, J].T)
-        cn = np.linalg.norm(C, axis=1)
-        keep = cn > PARALLEL_RTOL * norms[I] * norms[J]
-        C, cn = C[keep], cn[keep]
-    N = C / cn[:, None]
-    dup = np.triu(np.abs(N @ N.T) > 1.0 - 1e-12, 1).any(axis=0)
-    N = N[~dup]
-    return np.vstack([N, -N])
+        C = np.stack([-unit[..., 1], unit[..., 0]], axis=-1)
+        return C, gen.copy()
+    I, J = np.triu_indices(n, 1)
+    scaled = _pow2_normalise(cols, axis=-1)
+    C = _cross_product(scaled[:, I], scaled[:, J])
+    U, nonzero = _unit_rows(C)
+    # |a x b| / (|a| |b|) is the sine of the angle between the columns
+    na = np.linalg.norm(scaled, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sine = _norm(C) / (na[:, I] * na[:, J])
+    keep = nonzero & gen[:, I] & gen[:, J] & (sine > PARALLEL_RTOL)
+    return np.where(keep[..., None], U, 0.0), keep
+
+
+def _norm(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Euclidean norm along ``axis`` without overflow or underflow of the squares."""
+    big = np.max(np.abs(x), axis=axis)
+    _, e = np.frexp(big)
+    return np.ldexp(np.linalg.norm(_pow2_normalise(x, axis), axis=axis), e)
+
+
+def _set_size(A: np.ndarray, lim: TorqueLimits) -> float:
+    """A length scale of the reachable set: ``|centre| + sum_i |a_i| (hi_i - lo_i) / 2``."""
+    size = float(np.sum(_norm(A, axis=0) * lim.half_range) + _norm(A @ lim.centre))
+    return size if size > 0.0 else 1e-300
+
+
+def _support(A: np.ndarray, lim: TorqueLimits, d: np.ndarray) -> float:
+    p = A.T @ d
+    return float(np.sum(np.maximum(lim.hi * p, lim.lo * p)))
+
+
+def _offsets(normals: np.ndarray, A: np.ndarray, lim: TorqueLimits) -> np.ndarray:
+    proj = normals @ A
+    return np.sum(np.maximum(lim.hi * proj, lim.lo * proj), axis=-1)
+
+
+def _rank(A: np.ndarray, gen: np.ndarray) -> np.ndarray:
+    """``(N,)`` numerical rank of each stack entry's generating columns, scaled to unit length.
+
+    Unit columns make the rank a property of the directions only (any scale of ``A``, any
+    torque range); the threshold is :data:`~rppm_opt.problems._checks.RANK_RTOL`.
+    """
+    N, _, n = A.shape
+    unit, _ = _unit_rows(np.swapaxes(A, 1, 2))
+    unit = np.where(gen[..., None], unit, 0.0)
+    if n == 0:
+        return np.zeros(N, dtype=int)
+    sv = np.linalg.svd(unit, compute_uv=False)
+    return np.sum(sv > FLAT_RTOL * np.maximum(sv[:, :1], 1e-300), axis=1) * (sv[:, 0] > 0.0)
 
 
 def wrench_zonotope(A: Any, limits: Any) -> WrenchZonotope:
@@ -416,36 +597,49 @@ def wrench_zonotope(A: Any, limits: Any) -> WrenchZonotope:
         limits: Torque limits (see :func:`~rppm_opt.problems.limits.torque_limits`).
 
     Returns:
-        The facets of ``{A tau : lo <= tau <= hi}``.
+        The distinct facets of ``{A tau : lo <= tau <= hi}``.
 
     Raises:
         RankDeficientError: The columns with a non-zero torque range do not span ``m``
             dimensions (parallel or coplanar columns only, zero ranges): the set is flat.
     """
-    A = _checks.wrench_matrix(A)
+    A, lim = _checked(A, limits)
+    Z = _zonotope_batch(A[None], lim)
     m, n = A.shape
-    lim = torque_limits(limits, n)
-    moving = lim.hi > lim.lo
-    r = _checks.rank(A[:, moving])
-    if r < m:
+    if not Z.ok[0]:
+        r = int(_rank(A[None], _generators(A[None], lim))[0])
         raise RankDeficientError(
             f"the reachable wrench set of this {m}x{n} wrench matrix is {r}-dimensional "
             f"(columns with a torque range span only {r} of {m} directions); it has no "
             "facets; use capacity_lp for a direction inside it"
         )
-    N = _facet_normals(A[:, moving])
-    proj = N @ A
-    tol = PARALLEL_RTOL * np.linalg.norm(A, axis=0)
+    half = Z.normals.shape[1] // 2
+    U = Z.normals[0, :half][Z.valid[0, :half]]
+    distinct = np.ones(len(U), dtype=bool)
+    for i in range(1, len(U)):
+        d = np.minimum(np.max(np.abs(U[:i] - U[i]), axis=1), np.max(np.abs(U[:i] + U[i]), axis=1))
+        distinct[i] = not np.any(distinct[:i] & (d < DUPLICATE_ATOL))
+    U = U[distinct]
+    normals = np.vstack([U, -U])
+    gen = _generators(A, lim)
+    proj = normals @ A
+    tol = PARALLEL_RTOL * np.max(np.abs(A), axis=0)
     signs = np.where(proj > tol, 1, np.where(proj < -tol, -1, 0)).astype(np.int8)
-    signs[:, ~moving] = 0
-    h = np.sum(np.maximum(lim.hi * proj, lim.lo * proj), axis=1)
-    return WrenchZonotope(matrix=A, limits=lim, normals=N, offsets=h, signs=signs)
+    signs[:, ~gen] = 0
+    return WrenchZonotope(
+        matrix=A,
+        limits=lim,
+        normals=normals,
+        offsets=_offsets(normals, A, lim),
+        signs=signs,
+        generators=gen,
+    )
 
 
 # --------------------------------------------------------------------------- batches
-# The same closed form on a stack of wrench matrices, one per pose. The single-pose
-# capacity, moment and worst-force functions below are this code on a batch of one, so a
-# pose sweep and a single call give the same numbers.
+# The same facets on a stack of wrench matrices, one per pose. The single-pose capacity,
+# moment and worst-force functions below are this code on a batch of one, so a pose sweep
+# and a single call give the same numbers.
 
 
 @dataclass(frozen=True, eq=False)
@@ -481,7 +675,7 @@ class ZonotopeBatch:
 
 def stack_matrices(A: Any) -> np.ndarray:
     """``(N, m, n)`` float array of wrench matrices (one ``(m, n)`` matrix is a stack of one)."""
-    arr = np.asarray(A, dtype=float)
+    arr = _array(A, "a batch of wrench matrices")
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1] not in (2, 3) or arr.shape[2] < 1:
@@ -489,6 +683,20 @@ def stack_matrices(A: Any) -> np.ndarray:
             f"a batch of wrench matrices must have shape (N, 3, n) or (N, 2, n), got {arr.shape}"
         )
     return arr
+
+
+def _zonotope_batch(A: np.ndarray, lim: TorqueLimits) -> ZonotopeBatch:
+    m = A.shape[1]
+    finite = np.all(np.isfinite(A), axis=(1, 2))
+    A = np.where(finite[:, None, None], A, 0.0)
+    gen = _generators(A, lim)
+    ok = finite & (_rank(A, gen) >= m)
+    U, keep = _candidate_normals(A, gen)
+    keep &= ok[:, None]
+    U = np.where(keep[..., None], U, 0.0)
+    normals = np.concatenate([U, -U], axis=1)
+    valid = np.concatenate([keep, keep], axis=1)
+    return ZonotopeBatch(A, lim, normals, _offsets(normals, A, lim), valid, ok)
 
 
 def zonotope_batch(A: Any, limits: Any) -> ZonotopeBatch:
@@ -504,37 +712,9 @@ def zonotope_batch(A: Any, limits: Any) -> ZonotopeBatch:
         The batch of H-representations; see :class:`ZonotopeBatch`.
     """
     A = stack_matrices(A)
-    N, m, n = A.shape
-    lim = torque_limits(limits, n)
+    lim = _limits(limits, A.shape[2])
     lim.require_zero()
-    finite = np.all(np.isfinite(A), axis=(1, 2))
-    A = np.where(finite[:, None, None], A, 0.0)
-    moving = lim.hi > lim.lo
-    G = A[:, :, moving]
-    if G.shape[2] == 0:
-        ok = np.zeros(N, dtype=bool)
-    else:
-        sv = np.linalg.svd(G, compute_uv=False)
-        rank = np.sum(sv > RANK_RTOL * sv[:, :1], axis=1)
-        ok = finite & (sv[:, 0] > 0.0) & (rank >= m)
-    norms = np.linalg.norm(G, axis=1)
-    if m == 2:
-        C = np.stack([-G[:, 1], G[:, 0]], axis=-1)
-        cn = norms
-        keep = cn > 0.0
-    else:
-        I, J = np.triu_indices(G.shape[2], 1)
-        C = np.cross(np.swapaxes(G[:, :, I], 1, 2), np.swapaxes(G[:, :, J], 1, 2))
-        cn = np.linalg.norm(C, axis=-1)
-        keep = cn > PARALLEL_RTOL * norms[:, I] * norms[:, J]
-    keep &= ok[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        U = np.where(keep[..., None], C / cn[..., None], 0.0)
-    normals = np.concatenate([U, -U], axis=1)
-    valid = np.concatenate([keep, keep], axis=1)
-    proj = normals @ A
-    offsets = np.sum(np.maximum(lim.hi * proj, lim.lo * proj), axis=-1)
-    return ZonotopeBatch(A, lim, normals, offsets, valid, ok)
+    return _zonotope_batch(A, lim)
 
 
 def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
@@ -545,19 +725,21 @@ def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
         directions: ``(D, m)`` wrench directions, used as given (unit directions give N
             or N m), or one ``(m,)`` direction.
     """
-    d = np.asarray(directions, dtype=float)
+    d = _array(directions, "directions")
     if d.ndim == 1:
         d = d[None]
-    if d.ndim != 2 or d.shape[1] != Z.dim:
+    if d.ndim != 2 or d.shape[1] != Z.dim or d.shape[0] == 0:
         raise ShapeError(f"directions must have shape (D, {Z.dim}), got {d.shape}")
-    if not np.all(np.isfinite(d)) or np.any(~np.any(d, axis=1)):
-        raise ValueError("directions must be finite and non-zero")
-    nd = Z.normals @ d.T
-    dtol = PARALLEL_RTOL * np.linalg.norm(d, axis=1)
-    up = (nd > dtol) & Z.valid[..., None]
+    if not np.all(np.isfinite(d)):
+        raise NonFiniteInputError(f"directions are not finite: {d.tolist()}")
+    if np.any(~np.any(d, axis=1)):
+        raise InvalidInputError(f"directions must be non-zero: {d.tolist()}")
+    scale = np.max(np.abs(d), axis=1)
+    nd = Z.normals @ (d / scale[:, None]).T
+    up = (nd > DIRECTION_RTOL) & Z.valid[..., None]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(up, Z.offsets[..., None] / nd, np.inf)
-    cap = np.min(t, axis=1)
+    cap = np.min(t, axis=1) / scale
     return np.where(Z.ok[:, None], cap, np.nan)
 
 
@@ -569,11 +751,12 @@ def batch_worst_force(Z: ZonotopeBatch, mz: float = 0.0) -> np.ndarray:
     not reachable with zero force. For 2-row matrices (fx, fy) the set is the polygon and
     ``mz`` must be 0.
     """
+    mz = _scalar(mz, "mz")
     if Z.dim == 2 and mz != 0.0:
-        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+        raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
     nxy = np.linalg.norm(Z.normals[..., :2], axis=-1)
     b = Z.offsets - Z.normals[..., 2] * mz if Z.dim == 3 else Z.offsets
-    line = Z.valid & (nxy > PARALLEL_RTOL)
+    line = Z.valid & (nxy > LINE_RTOL)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(line, b / nxy, np.inf)
     flat_bad = np.any(Z.valid & ~line & (b < 0.0), axis=1)
@@ -609,23 +792,68 @@ def capacity(A: Any, limits: Any, direction: Any) -> float:
 
     Raises:
         RankDeficientError: The reachable set is flat (see :func:`wrench_zonotope`).
+        InfeasibleWrenchError: Limits that exclude zero torque and a ray that misses the set.
     """
     A, lim = _checked(A, limits)
-    d = _checks.vector(direction, A.shape[0], "direction")
+    d = _direction(direction, A.shape[0])
     if not lim.contains_zero:
         return wrench_zonotope(A, lim).capacity(d)
-    if not np.any(d):
-        raise ValueError("the direction must be non-zero")
     return float(batch_capacity(_batch_of_one(A, lim), d)[0, 0])
 
 
+def _array(value: Any, what: str) -> np.ndarray:
+    """``value`` as a float array; :class:`InvalidInputError` quoting it otherwise."""
+    if value is None or isinstance(value, str | bytes):
+        raise InvalidInputError(f"{what} must be numbers, got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        text = repr(value)
+        text = text if len(text) <= 200 else text[:200] + "..."
+        raise InvalidInputError(
+            f"{what} must be a rectangular array of numbers, got {text}"
+        ) from exc
+
+
+def _scalar(value: Any, what: str) -> float:
+    arr = _array(value, what)
+    if arr.shape != ():
+        raise ShapeError(f"{what} must be one number, got shape {arr.shape}: {value!r}")
+    v = float(arr)
+    if not np.isfinite(v):
+        raise NonFiniteInputError(f"{what} is not finite: {v}")
+    return v
+
+
+def _vector(value: Any, m: int, what: str) -> np.ndarray:
+    return _checks.vector(_array(value, what), m, what)
+
+
+def _direction(value: Any, m: int) -> np.ndarray:
+    d = _vector(value, m, "direction")
+    if not np.any(d):
+        raise InvalidInputError(f"the direction must be non-zero, got {d.tolist()}")
+    return d
+
+
+def _limits(limits: Any, n: int) -> TorqueLimits:
+    if limits is None or isinstance(limits, str | bytes):
+        raise TorqueLimitError(f"torque limits must be numbers, got {limits!r}")
+    try:
+        return torque_limits(limits, n)
+    except RPPMError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise TorqueLimitError(f"torque limits are not numeric: {limits!r}") from exc
+
+
 def _checked(A: Any, limits: Any) -> tuple[np.ndarray, TorqueLimits]:
-    A = _checks.wrench_matrix(A)
-    return A, torque_limits(limits, A.shape[1])
+    A = _checks.wrench_matrix(_array(A, "the wrench matrix"))
+    return A, _limits(limits, A.shape[1])
 
 
 def _batch_of_one(A: np.ndarray, lim: TorqueLimits) -> ZonotopeBatch:
-    Z = zonotope_batch(A[None], lim)
+    Z = _zonotope_batch(A[None], lim)
     if not Z.ok[0]:
         wrench_zonotope(A, lim)  # raises the RankDeficientError that explains it
     return Z
@@ -639,7 +867,7 @@ def worst_force(A: Any, limits: Any, mz: float = 0.0) -> float:
     """
     A, lim = _checked(A, limits)
     lim.require_zero()
-    return float(batch_worst_force(_batch_of_one(A, lim), float(mz))[0])
+    return float(batch_worst_force(_batch_of_one(A, lim), _scalar(mz, "mz"))[0])
 
 
 def force_polygon(A: Any, limits: Any, mz: float = 0.0) -> ForcePolygon:
@@ -656,7 +884,7 @@ def moment_capacity(A: Any, limits: Any) -> MomentRange:
     """Exact pure-moment capacity (``fx = fy = 0``), counter-clockwise and clockwise."""
     A, lim = _checked(A, limits)
     if A.shape[0] != 3:
-        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+        raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
     if not lim.contains_zero:
         return wrench_zonotope(A, lim).moment_capacity()
     ccw, cw = batch_capacity(_batch_of_one(A, lim), _PURE_MOMENTS)[0]
@@ -667,11 +895,9 @@ def max_moment(A: Any, limits: Any) -> MomentRange:
     """Largest ``|mz|`` of each sign anywhere in the reachable set (closed form)."""
     A, lim = _checked(A, limits)
     if A.shape[0] != 3:
-        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
-    p = A[2]
+        raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
     return MomentRange(
-        float(np.sum(np.maximum(lim.hi * p, lim.lo * p))),
-        float(np.sum(np.maximum(-lim.hi * p, -lim.lo * p))),
+        _support(A, lim, np.array([0.0, 0.0, 1.0])), _support(A, lim, np.array([0.0, 0.0, -1.0]))
     )
 
 

@@ -8,11 +8,11 @@ and the ``batch_*`` reductions). The single-pose functions ``capacity``,
 point and a single call give identical numbers.
 
 A wrench matrix that is not finite, or whose moving columns span fewer than ``m``
-directions (relative singular-value threshold :data:`~rppm_opt.problems._checks.RANK_RTOL`,
-as in the single-pose rank test), gets status :attr:`Status.DEGENERATE` and NaN values;
-callers mark unreachable and singular poses themselves before the batch (see
-:mod:`rppm_opt.studies`). Every NaN in a sweep result therefore has a status code saying
-why.
+directions (relative singular-value threshold of the unit columns,
+:data:`~rppm_opt.problems.capability.FLAT_RTOL`, as in the single-pose rank test), gets
+status :attr:`Status.DEGENERATE` and NaN values; callers mark unreachable and singular
+poses themselves before the batch (see :mod:`rppm_opt.studies`). Every NaN in a sweep
+result therefore has a status code saying why.
 
 :func:`map_chunks` runs a picklable function over chunks of work: in-process by default,
 or on a :class:`concurrent.futures.Executor` or a ``dask.distributed.Client``, with a tqdm

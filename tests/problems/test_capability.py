@@ -8,7 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from rppm_opt.errors import InfeasibleWrenchError, RankDeficientError
+from rppm_opt.errors import (
+    InfeasibleWrenchError,
+    InvalidInputError,
+    NonFiniteInputError,
+    RankDeficientError,
+    ShapeError,
+    TorqueLimitError,
+)
 from rppm_opt.problems import (
     capacity,
     capacity_lp,
@@ -20,6 +27,12 @@ from rppm_opt.problems import (
     ray_lp,
     torque_limits,
     wrench_zonotope,
+)
+from rppm_opt.problems.capability import (
+    batch_capacity,
+    batch_worst_force,
+    worst_force,
+    zonotope_batch,
 )
 from tests.problems.cases import random_case
 
@@ -164,3 +177,207 @@ def test_slice_beyond_max_moment_is_empty():
     top = max_moment(A, limits).positive
     with pytest.raises(InfeasibleWrenchError, match="mz"):
         force_polygon(A, limits, mz=1.01 * top)
+
+
+# ----------------------------------------------------------------- edges (issue 13)
+# The references below are LPs formulated here with scipy's HiGHS, with the columns
+# scaled to unit length so that HiGHS sees a well-scaled problem at any scale of A.
+
+THESIS_A = np.array(
+    [
+        [-5.44, 0.55, -7.77, 9.28, 2.24, -8.99],
+        [-4.27, -10.57, 7.21, 3.65, 9.67, 3.76],
+        [0.59, 0.80, -0.44, 0.66, -0.51, -0.95],
+    ]
+)
+
+
+def _lp_capacity(A, lo, hi, d, offset=None):
+    """max t s.t. A tau = offset + t d, lo <= tau <= hi (HiGHS, unit columns)."""
+    A = np.asarray(A, float)
+    m, n = A.shape
+    cs = np.linalg.norm(A, axis=0)
+    cs[cs == 0.0] = 1.0
+    rs = np.max(np.abs(A / cs), axis=1)
+    rs[rs == 0.0] = 1.0
+    B = (A / cs) / rs[:, None]
+    o = np.zeros(m) if offset is None else np.asarray(offset, float)
+    d = np.asarray(d, float)
+    res = linprog(
+        np.r_[np.zeros(n), -1.0],
+        A_eq=np.c_[B, -d / rs],
+        b_eq=o / rs,
+        bounds=[*zip(lo * cs, hi * cs, strict=True), (None, None)],
+        method="highs",
+        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    )
+    assert res.status == 0, res.message
+    return float(res.x[-1])
+
+
+def _lp_wrench_distance(A, lo, hi, w):
+    """min ||A tau - w||_inf over the torque box (HiGHS, unit columns)."""
+    m, n = A.shape
+    cs = np.linalg.norm(A, axis=0)
+    cs[cs == 0.0] = 1.0
+    B = A / cs
+    res = linprog(
+        np.r_[np.zeros(n), 1.0],
+        A_ub=np.block([[B, -np.ones((m, 1))], [-B, -np.ones((m, 1))]]),
+        b_ub=np.r_[w, -w],
+        bounds=[*zip(lo * cs, hi * cs, strict=True), (0, None)],
+        method="highs",
+        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    )
+    assert res.status == 0, res.message
+    return float(res.x[-1])
+
+
+def _size(A, lo, hi):
+    return float(np.sum(np.linalg.norm(A, axis=0) * (hi - lo) / 2))
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1e-100, 1e-20, 1e20, 1e100, 1e150])
+def test_scale_invariance(scale):
+    """A scaled by 1e-150..1e150 scales capacity, moments, worst force and polygon exactly."""
+    lim = 4.2
+    lo, hi = np.full(6, -lim), np.full(6, lim)
+    for d in ((1, 0, 0), (0, -1, 0), (0.3, 0.4, -0.05)):
+        ref = _lp_capacity(THESIS_A, lo, hi, d)
+        assert capacity(scale * THESIS_A, lim, d) / scale == pytest.approx(ref, rel=1e-9)
+    mc = moment_capacity(scale * THESIS_A, lim)
+    assert mc.positive / scale == pytest.approx(_lp_capacity(THESIS_A, lo, hi, (0, 0, 1)), 1e-9)
+    assert mc.negative / scale == pytest.approx(_lp_capacity(THESIS_A, lo, hi, (0, 0, -1)), 1e-9)
+    poly = force_polygon(scale * THESIS_A, lim)
+    ref_poly = force_polygon(THESIS_A, lim)
+    np.testing.assert_allclose(poly.vertices / scale, ref_poly.vertices, rtol=1e-12, atol=1e-12)
+    for th in np.linspace(0, 2 * np.pi, 7):
+        u = (np.cos(th), np.sin(th), 0.0)
+        assert poly.radius(th) / scale == pytest.approx(_lp_capacity(THESIS_A, lo, hi, u), 1e-9)
+    assert worst_force(scale * THESIS_A, lim) / scale == pytest.approx(
+        min(_lp_capacity(THESIS_A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in
+            np.linspace(0, 2 * np.pi, 721)), rel=1e-4)  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_near_singular_polygon_vertices_reachable(seed):
+    """Near-singular A (condition 1e4-1e8): every vertex is reachable (LP distance in
+    wrench units within 1e-9 of the set's size) and every edge is on the boundary (LP
+    capacity through its midpoint is 1, within 1e-9 or the slice's conditioning
+    4 eps / sigma_min of the size, whichever is larger)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 7))
+    U, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    sv = np.array([1.0, rng.uniform(0.1, 1.0), 10.0 ** -rng.uniform(4, 8)])
+    A = U @ np.diag(sv) @ V[:3]
+    lo, hi = -rng.uniform(0.5, 4, n), rng.uniform(0.5, 4, n)
+    poly = force_polygon(A, (lo, hi))
+    size = _size(A, lo, hi)
+    V2 = poly.vertices
+    for k, v in enumerate(V2):
+        assert _lp_wrench_distance(A, lo, hi, np.r_[v, 0.0]) <= 1e-9 * size
+        mid = 0.5 * (v + V2[(k + 1) % len(V2)])
+        t = _lp_capacity(A, lo, hi, np.r_[mid, 0.0])
+        tol = max(1e-9, 4 * np.finfo(float).eps / sv[2]) * size
+        assert t * np.linalg.norm(mid) == pytest.approx(np.linalg.norm(mid), abs=tol)
+
+
+@pytest.mark.parametrize(
+    "limits",
+    [
+        ([-4.2] * 5 + [0.0], [4.2] * 5 + [0.0]),  # a locked joint
+        ([0.0] * 6, [4.2] * 6),  # push only
+        ([-4.2] * 6, [0.0] * 6),  # pull only
+        ([-4.2, 0.0, -1.0, -2.0, 0.0, -4.2], [0.0, 4.2, 1.0, 0.0, 3.0, 4.2]),  # mixed
+        ([-4.2, -1.0, 0.5, 0.5, -4.2, -1.0], [4.2, 1.0, 0.5, 0.5, 4.2, 2.0]),  # locked off zero
+    ],
+)
+@pytest.mark.parametrize("zero_column", [False, True])
+def test_zero_generators_and_one_sided_limits(limits, zero_column):
+    """Locked joints, zero columns and one-sided limits: capacity, moment, worst force and
+    polygon radii equal the LP (a zero column adds nothing)."""
+    A = THESIS_A.copy()
+    if zero_column:
+        A[:, 2] = 0.0
+    lo, hi = (np.asarray(x, float) for x in limits)
+    rng = np.random.default_rng(1)
+    for d in [*rng.normal(size=(8, 3)), (1, 0, 0), (0, 0, -1)]:
+        try:
+            ref = _lp_capacity(A, lo, hi, d)
+        except AssertionError:  # the ray misses a set that excludes zero torque
+            with pytest.raises(InfeasibleWrenchError):
+                capacity(A, limits, d)
+            continue
+        assert capacity(A, limits, d) == pytest.approx(ref, rel=1e-9, abs=1e-9 * _size(A, lo, hi))
+    if np.all(lo <= 0) and np.all(hi >= 0):
+        mc = moment_capacity(A, limits)
+        assert mc.positive == pytest.approx(_lp_capacity(A, lo, hi, (0, 0, 1)), abs=1e-9)
+        assert mc.negative == pytest.approx(_lp_capacity(A, lo, hi, (0, 0, -1)), abs=1e-9)
+        th = np.linspace(0, 2 * np.pi, 181)
+        radii = [_lp_capacity(A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in th]
+        wf = worst_force(A, limits)
+        assert wf <= min(radii) + 1e-9 and wf >= 0.0
+        if wf > 0:
+            poly = force_polygon(A, limits)
+            np.testing.assert_allclose(poly.radius(th), radii, rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "quoted"),
+    [
+        (lambda: capacity([[1, 2], [3]], 1.0, (1, 0)), InvalidInputError, "[[1, 2], [3]]"),
+        (lambda: capacity("abc", 1.0, (1, 0, 0)), InvalidInputError, "'abc'"),
+        (lambda: capacity(None, 1.0, (1, 0, 0)), InvalidInputError, "None"),
+        (lambda: capacity(np.zeros((3, 0)), 1.0, (1, 0, 0)), ShapeError, "(3, 0)"),
+        (lambda: capacity(np.zeros((0, 0)), 1.0, (1, 0, 0)), ShapeError, "(0, 0)"),
+        (lambda: capacity(THESIS_A, "abc", (1, 0, 0)), TorqueLimitError, "'abc'"),
+        (lambda: capacity(THESIS_A, ("a", 1.0), (1, 0, 0)), TorqueLimitError, "'a'"),
+        (lambda: capacity(THESIS_A, np.nan, (1, 0, 0)), TorqueLimitError, "nan"),
+        (lambda: capacity(THESIS_A, 1.0, "abc"), InvalidInputError, "'abc'"),
+        (lambda: capacity(THESIS_A, 1.0, [1, [2], 3]), InvalidInputError, "[1, [2], 3]"),
+        (lambda: capacity(THESIS_A, 1.0, (0, 0, 0)), InvalidInputError, "[0.0, 0.0, 0.0]"),
+        (lambda: capacity(THESIS_A, 1.0, (1, np.nan, 0)), NonFiniteInputError, "nan"),
+        (lambda: capacity(THESIS_A, 1.0, (1, 0)), ShapeError, "(2,)"),
+        (lambda: force_polygon(THESIS_A, 1.0, mz="a"), InvalidInputError, "'a'"),
+        (lambda: force_polygon(THESIS_A, 1.0, mz=np.nan), NonFiniteInputError, "nan"),
+        (lambda: force_polygon(THESIS_A, 1.0, mz=[1, 2]), ShapeError, "[1, 2]"),
+        (lambda: worst_force(THESIS_A, 1.0, mz="a"), InvalidInputError, "'a'"),
+        (lambda: moment_capacity(THESIS_A[:2], 1.0), ShapeError, "2-row"),
+        (lambda: moment_capacity(np.full((3, 3), np.inf), 1.0), NonFiniteInputError, "inf"),
+        (lambda: zonotope_batch(np.zeros((2, 4, 3)), 1.0), ShapeError, "(2, 4, 3)"),
+        (lambda: batch_capacity(zonotope_batch(THESIS_A, 1.0), []), ShapeError, "(1, 0)"),
+    ],
+)
+def test_bad_input_named_errors(call, error, quoted):
+    """Ragged, text, None, empty, NaN and misshapen inputs raise a named error quoting them."""
+    with pytest.raises(error) as info:
+        call()
+    assert quoted in str(info.value)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_batch_of_one_and_batch_equal_lp(seed):
+    """zonotope_batch + batch_capacity / batch_worst_force (the single-pose shortcut) equal
+    LPs formulated here, pose by pose, for a stack of random matrices."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 7))
+    A = rng.normal(size=(3, 3, n))
+    lo, hi = -rng.uniform(0.2, 4, n), rng.uniform(0.2, 4, n)
+    dirs = rng.normal(size=(3, 3))
+    Z = zonotope_batch(A, (lo, hi))
+    cap = batch_capacity(Z, dirs)
+    wf = batch_worst_force(Z)
+    th = np.linspace(0, 2 * np.pi, 37)
+    for p in range(3):
+        for k, d in enumerate(dirs):
+            ref = _lp_capacity(A[p], lo, hi, d)
+            assert cap[p, k] == pytest.approx(ref, rel=1e-9)
+            assert capacity(A[p], (lo, hi), d) == pytest.approx(ref, rel=1e-9)
+        radii = [_lp_capacity(A[p], lo, hi, (np.cos(t), np.sin(t), 0)) for t in th]
+        assert wf[p] <= min(radii) * (1 + 1e-9)
+        assert wf[p] == pytest.approx(
+            min(force_polygon(A[p], (lo, hi)).radius(np.linspace(0, 2 * np.pi, 20001))),
+            rel=1e-6,
+        )
