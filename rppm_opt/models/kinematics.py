@@ -187,18 +187,59 @@ def _three_circles(offsets, cons) -> list[np.ndarray]:
         return []
     while len(poly) > 1 and abs(poly[0]) < 1e-12 * scale and abs(poly[-1]) < 1e-12 * scale:
         poly = poly[1:-1]
-    roots = np.roots(poly)
-    found: list[np.ndarray] = []
+    roots = [z for z in np.roots(poly) if abs(abs(z) - 1.0) <= ROOT_CIRCLE_TOL]
+    size = float(np.max(np.abs(cc)) + np.max(rr) + np.max(np.abs(o)))
+    tol = ROOT_RESIDUAL_RTOL * size
+
+    def residual(x):
+        w = x[:2, None] + rot(x[2]) @ o.T
+        return np.hypot(*(w - cc.T)) - rr
+
+    def err(x):
+        return float(np.max(np.abs(residual(x))))
+
+    poses: list[np.ndarray] = []
     for z in roots:
-        if abs(abs(z) - 1.0) > 1e-4:
-            continue
         phi = float(np.angle(z))
         nx, ny, det, _ = centre_and_f(np.array([phi]))
         if abs(det[0]) < 1e-14:
             continue
-        pose = np.array([nx[0] / det[0], ny[0] / det[0], phi])
-        found.append(pose)
+        pose = _gauss_newton(np.array([nx[0] / det[0], ny[0] / det[0], phi]), residual, 20)
+        # a real root satisfies all three circles to rounding; the angle of a complex pair
+        # near the unit circle (beyond a tangency) leaves a residual: no pose
+        if err(pose) <= tol:
+            poses.append(pose)
+    # one multiple root: rounding splits a double root (a tangency, where the residual is
+    # flat to second order) into poses up to ~1e-5 apart; two candidates are one solution
+    # when the pose halfway between them satisfies the constraints as tightly
+    poses.sort(key=lambda x: x[2])
+    found: list[np.ndarray] = []
+    for x in poses:
+        if found:
+            y = found[-1]
+            d = x - y
+            d[2] = np.arctan2(np.sin(d[2]), np.cos(d[2]))
+            if np.max(np.abs(d)) < ROOT_MERGE_TOL and err(y + 0.5 * d) <= tol:
+                found[-1] = y + 0.5 * d
+                continue
+        found.append(x)
+    if len(found) > 1:
+        d = found[0] - found[-1]
+        d[2] = np.arctan2(np.sin(d[2]), np.cos(d[2]))
+        if np.max(np.abs(d)) < ROOT_MERGE_TOL and err(found[-1] + 0.5 * d) <= tol:
+            found[0] = found[-1] + 0.5 * d
+            found.pop()
     return found
+
+
+#: Roots of the FDS polynomial this far off the unit circle are candidates (a double root
+#: split by rounding, about 1e-8 off); the pose residual then decides.
+ROOT_CIRCLE_TOL = 1e-4
+#: Candidate poses closer than this (m, rad) are tested for being one multiple root.
+ROOT_MERGE_TOL = 1e-3
+#: Largest constraint residual, relative to the size of the mechanism, of an exact FDS
+#: solution of minimal sensing (a few thousand roundoffs).
+ROOT_RESIDUAL_RTOL = 1e-12
 
 
 def solve_platform(offsets, cons: list[BranchConstraint], tol: float) -> list[np.ndarray]:

@@ -81,15 +81,27 @@ class Layout:
         locked: int | None = None,
     ) -> Layout:
         """Validate a layout and fill in the defaults (see :class:`rppm_opt.models.RPPM`)."""
-        if mechanism not in MECHANISMS:
+        if not isinstance(mechanism, str) or mechanism not in MECHANISMS:
             raise LayoutError(f"unknown mechanism {mechanism!r}: choose one of {MECHANISMS}")
         if isinstance(actuated, str):
             actuated = (actuated,)
-        actuated = tuple(actuated)
+        try:
+            actuated = tuple(actuated)
+        except TypeError:
+            raise LayoutError(
+                f"actuated must be joint names such as ('s1', 's2', 's3'); got {actuated!r}"
+            ) from None
         parsed = [parse_joint(q) for q in actuated]
         if len(set(actuated)) != len(actuated):
             dup = sorted({q for q in actuated if actuated.count(q) > 1})
             raise LayoutError(f"joints actuated twice: {', '.join(dup)}")
+        if branches is not None:
+            try:
+                branches = tuple(branches)
+            except TypeError:
+                raise LayoutError(f"branches must be branch numbers; got {branches!r}") from None
+            if not all(isinstance(b, int) and not isinstance(b, bool) for b in branches):
+                raise LayoutError(f"branches must be branch numbers 1, 2, 3; got {branches!r}")
         if branches is None:
             if mechanism == "8bar":
                 branches = (1, 2, 3)
@@ -116,17 +128,23 @@ class Layout:
                 f"a {mechanism} has {dof} DOF but only {len(actuated)} actuated joint(s) "
                 f"{actuated}: it would be under-actuated"
             )
+        given = modes
         if modes is None:
             modes = (-1,) * len(branches)
-        elif isinstance(modes, int):
+        elif isinstance(modes, int | float) and not isinstance(modes, bool):
             modes = (modes,) * len(branches)
-        modes = tuple(int(m) for m in modes)
-        if len(modes) != len(branches) or any(m not in (-1, 1) for m in modes):
+        elif isinstance(modes, str) or not hasattr(modes, "__len__"):
+            modes = (given,)  # reported below
+        modes = tuple(modes)
+        if len(modes) != len(branches) or not all(
+            not isinstance(m, bool | str) and m in (-1, 1) for m in modes
+        ):
             raise LayoutError(
-                f"modes must be -1 or +1 for each of the branches {branches}; got {modes}"
+                f"modes must be -1 or +1 for each of the branches {branches}; got {given!r}"
             )
+        modes = tuple(int(m) for m in modes)
         if mechanism == "5bar":
-            locked = branches[0] if locked is None else int(locked)
+            locked = branches[0] if locked is None else locked
             if locked not in branches:
                 raise LayoutError(f"locked branch {locked} is not one of {branches}")
         elif locked is not None:

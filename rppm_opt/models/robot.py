@@ -10,6 +10,7 @@ functions and check the answers: nothing symbolic is built per call.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -17,9 +18,11 @@ import casadi as ca
 import numpy as np
 
 from rppm_opt.errors import (
+    InvalidInputError,
     LayoutError,
     NonFiniteInputError,
     SensingError,
+    ShapeError,
     SingularPoseError,
     UnknownJointError,
     UnreachablePoseError,
@@ -97,15 +100,26 @@ def _pose_array(pose) -> np.ndarray:
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(phi)):
             raise NonFiniteInputError(f"pose has non-finite values: {tuple(pose)}")
         return np.array((x, y, phi), dtype=float)
-    arr = np.asarray(pose, dtype=float).ravel()
+    if pose is None or isinstance(pose, str | bytes | dict):
+        raise InvalidInputError(f"a pose is (x, y, phi) numbers or a Pose; got {pose!r}")
+    try:
+        arr = np.asarray(pose, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"a pose is (x, y, phi) numbers or a Pose; got {pose!r}") from None
     if arr.size == 2:
         arr = np.append(arr, 0.0)
     if arr.size != 3:
-        raise ValueError(f"a pose has 3 values (x, y, phi); got {arr.size}")
+        raise ShapeError(f"a pose has 3 values (x, y, phi); got {arr.size}: {pose!r}")
     x, y, phi = arr.tolist()  # three scalar tests beat a numpy reduction on the hot path
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(phi)):
         raise NonFiniteInputError(f"pose has non-finite values: {(x, y, phi)}")
     return arr
+
+
+#: A wrist closer to its base than this fraction of the branch's reach makes the shoulder
+#: angle undetermined (its rounding error grows as eps over this ratio; the distance is
+#: computed from cos t2, whose rounding limits it to about 1e-8 of the reach).
+WRIST_ON_BASE_RTOL = 1e-7
 
 
 def _fmt_pose(p: np.ndarray) -> str:
@@ -148,8 +162,18 @@ class RPPM:
     ) -> None:
         self.layout = Layout.build(mechanism, actuated, modes, branches, locked)
         self.geometry = geometry if geometry is not None else Geometry.thesis()
-        self.singular_tol = float(singular_tol)
+        try:
+            tol = float(singular_tol)
+        except (TypeError, ValueError):
+            tol = math.nan
+        if not (math.isfinite(tol) and 0.0 <= tol < 1.0):
+            raise InvalidInputError(
+                f"singular_tol must be a number in [0, 1) (a moment arm over a link length); "
+                f"got {singular_tol!r}"
+            )
+        self.singular_tol = tol
         self._columns = self._actuated_columns()
+        self._links = np.array([self.geometry.links[j - 1] for j in self.branches], dtype=float)
         self._build()
 
     # ------------------------------------------------------------------ construction
@@ -337,6 +361,21 @@ class RPPM:
                 )
         raise UnreachablePoseError(f"pose {_fmt_pose(pose)} unreachable: " + "; ".join(msgs))
 
+    def _check_wrist_on_base(self, pose: np.ndarray, cos2: np.ndarray) -> None:
+        # |w - b|^2 = l1^2 + l2^2 + 2 l1 l2 cos t2: zero only for l1 = l2, folded; there the
+        # shoulder angle atan2(0, 0) is any angle at all
+        links = self._links
+        dist2 = links[:, 0] ** 2 + links[:, 1] ** 2 + 2.0 * links[:, 0] * links[:, 1] * cos2
+        if dist2.min() > (WRIST_ON_BASE_RTOL * links.sum(axis=1)).max() ** 2:
+            return
+        k = int(np.argmin(dist2))
+        j = self.branches[k]
+        raise SingularPoseError(
+            f"branch {j} has its wrist on its base at pose {_fmt_pose(pose)} "
+            f"({math.sqrt(max(float(dist2[k]), 0.0)):.3g} m away): its shoulder angle is "
+            "undetermined"
+        )
+
     def _check_singular(self, pose: np.ndarray, rel_arms: np.ndarray) -> None:
         if np.abs(rel_arms[self._columns]).min() >= self.singular_tol:  # NaN fails this
             return
@@ -354,6 +393,7 @@ class RPPM:
         p = _pose_array(pose)
         q, cos2 = self.functions.ik(p)
         self._check_reach(p, cos2)
+        self._check_wrist_on_base(p, cos2)
         if self.mechanism == "5bar":
             q = np.delete(q, np.arange(2, q.size, 3))
         return q
@@ -378,6 +418,14 @@ class RPPM:
         per_branch: dict[int, dict[str, float]] = {}
         for name, value in sensed.items():
             kind, j = parse_joint(name)
+            if value is None or isinstance(value, str | bytes):
+                raise InvalidInputError(f"sensed joint {name} must be an angle; got {value!r}")
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise InvalidInputError(
+                    f"sensed joint {name} must be an angle; got {value!r}"
+                ) from None
             if j not in self.branches:
                 raise UnknownJointError(
                     f"joint {name} is not in the {self.mechanism} with branches {self.branches}"
@@ -418,8 +466,19 @@ class RPPM:
         Raises:
             SensingError: the sensed joints do not determine the pose, or no pose fits.
         """
+        if not isinstance(sensed, Mapping):
+            raise InvalidInputError(
+                f"sensed joints are a mapping {{joint: angle}}, e.g. {{'s1': 0.1, ...}}; "
+                f"got {sensed!r}"
+            )
         if not sensed:
             raise SensingError("no sensed joints given")
+        try:
+            tol = float(tol)
+        except (TypeError, ValueError):
+            tol = math.nan
+        if not (math.isfinite(tol) and tol > 0.0):
+            raise InvalidInputError(f"the FDS tolerance must be a positive length; got {tol!r}")
         cons = self._constraints(sensed)
         try:
             if self.mechanism == "5bar":
@@ -468,7 +527,7 @@ class RPPM:
         elif frame == "platform":
             f = self.functions.wrench_matrix_platform
         else:
-            raise ValueError(f"frame must be 'global' or 'platform', got {frame!r}")
+            raise InvalidInputError(f"frame must be 'global' or 'platform', got {frame!r}")
         p = _pose_array(pose)
         a, rel_arms, cos2 = f(p)
         self._check_reach(p, cos2)

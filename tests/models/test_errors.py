@@ -133,3 +133,62 @@ def test_errors_share_one_base():
         SensingError,
     ):
         assert issubclass(exc, ro.RPPMError)
+
+
+def test_ik_wrist_on_base_names_branch_and_pose(thesis_robot):
+    """ik with a wrist on its base (shoulder angle undetermined) raises SingularPoseError
+    naming the branch and the pose, instead of returning an arbitrary shoulder angle."""
+    off = thesis_robot.geometry.wrist_offsets[0]
+    pose = ro.Pose(-off[0], -off[1], 0.0)
+    with pytest.raises(SingularPoseError, match="branch 1 has its wrist on its base") as info:
+        thesis_robot.ik(pose)
+    assert f"{-off[0]:.6g}" in str(info.value)
+    # a millimetre away the IDS is well defined: its branch FK puts the wrist there
+    near = ro.Pose(-off[0] + 1e-3, -off[1], 0.0)
+    q = thesis_robot.ik(near)
+    l1, l2 = thesis_robot.geometry.links[0]
+    w = l1 * np.exp(1j * q["s1"]) + l2 * np.exp(1j * (q["s1"] + q["e1"]))
+    assert abs(w - 1e-3) < 1e-12
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "quoted"),
+    [
+        (lambda r: r.ik((0.25, 0.18, 0.0, 1.0)), ro.errors.ShapeError, "(0.25, 0.18, 0.0, 1.0)"),
+        (lambda r: r.ik("abc"), ro.errors.InvalidInputError, "'abc'"),
+        (lambda r: r.ik(None), ro.errors.InvalidInputError, "None"),
+        (lambda r: r.ik([0.25, [0.18], 0.0]), ro.errors.InvalidInputError, "[0.25, [0.18], 0.0]"),
+        (lambda r: r.wrench_matrix((0.25,)), ro.errors.ShapeError, "(0.25,)"),
+        (lambda r: r.fk([0.1, 0.2, 0.3]), ro.errors.InvalidInputError, "[0.1, 0.2, 0.3]"),
+        (lambda r: r.fk(None), ro.errors.InvalidInputError, "None"),
+        (lambda r: r.fk({"s1": None, "s2": 0.1, "s3": 0.2}), ro.errors.InvalidInputError, "None"),
+        (lambda r: r.fk({"s1": "x", "s2": 0.1, "s3": 0.2}), ro.errors.InvalidInputError, "'x'"),
+        (
+            lambda r: r.fk({"s1": 0.1, "s2": 0.1, "s3": 0.2}, tol=np.nan),
+            ro.errors.InvalidInputError,
+            "nan",
+        ),
+        (
+            lambda r: r.wrench_matrix((0.25, 0.18, 0.0), frame="x"),
+            ro.errors.InvalidInputError,
+            "'x'",
+        ),
+        (lambda r: ro.RPPM(modes="ab"), LayoutError, "'ab'"),
+        (lambda r: ro.RPPM(modes=(1, -1, 0.5)), LayoutError, "0.5"),
+        (lambda r: ro.RPPM(modes=(True, -1, 1)), LayoutError, "True"),
+        (lambda r: ro.RPPM(actuated=None), LayoutError, "None"),
+        (lambda r: ro.RPPM(actuated=(1, 2, 3)), UnknownJointError, "1"),
+        (lambda r: ro.RPPM(mechanism=None), LayoutError, "None"),
+        (lambda r: ro.RPPM(mechanism="6bar", branches=("a", 2)), LayoutError, "'a'"),
+        (lambda r: ro.RPPM(singular_tol=np.nan), ro.errors.InvalidInputError, "nan"),
+        (lambda r: ro.RPPM(singular_tol="x"), ro.errors.InvalidInputError, "'x'"),
+        (lambda r: ro.RPPM(singular_tol=-1.0), ro.errors.InvalidInputError, "-1.0"),
+    ],
+)
+def test_bad_user_input_named_errors(thesis_robot, call, error, quoted):
+    """Everything a user can pass wrongly to the model raises a named rppm_opt error
+    quoting the value (no raw numpy/Python exception)."""
+    with pytest.raises(error) as info:
+        call(thesis_robot)
+    assert isinstance(info.value, ro.RPPMError)
+    assert quoted in str(info.value)

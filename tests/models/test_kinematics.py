@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.optimize import least_squares
 
 import rppm_opt as ro
-from rppm_opt.errors import UnreachablePoseError
+from rppm_opt.errors import SensingError, UnreachablePoseError
 from rppm_opt.models import PRESETS
 from tests.conftest import random_poses
 
@@ -203,3 +203,53 @@ def test_six_real_solutions_exist_and_match_brute_force():
     assert len(brute) == 6
     for b in brute:
         assert min(p.distance(ro.Pose(*b)) for p in sols) < 1e-7
+
+
+# s1, s2 of the thesis pose and the s3 at which two FDS solutions of the minimally
+# sensed 8-bar meet (a fold: the wrist-3 circle becomes tangent), found by bisection.
+FOLD_S3 = 0.09621727209870645
+
+
+def _fold_sensed(dv: float) -> dict[str, float]:
+    robot = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"))
+    q = robot.ik(ro.Pose(0.25, 0.18, -np.pi / 12))
+    return {"s1": q["s1"], "s2": q["s2"], "s3": FOLD_S3 + dv}
+
+
+@pytest.mark.parametrize("dv", [1e-10, 1e-9, 1e-8, 1e-7, 0.0, -1e-10, -1e-8, -1e-6])
+def test_fds_near_a_fold_returns_only_true_poses(dv):
+    """Near a double root every returned pose reproduces the sensed angles through the
+    IDS to 1e-12 rad (no ghost pose from a complex pair near the unit circle)."""
+    robot = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"))
+    sensed = _fold_sensed(dv)
+    try:
+        poses = robot.fk(sensed)
+    except SensingError:
+        return
+    for p in poses:
+        q = robot.ik(p)
+        for k, v in sensed.items():
+            assert abs(np.angle(np.exp(1j * (q[k] - v)))) < 1e-12
+
+
+def test_fds_fold_separation_follows_square_root_law():
+    """Approaching a fold the two poses close as sqrt(distance to the fold) (a double
+    root), and at the fold itself they are one pose, not two a few micrometres apart."""
+    robot = ro.RPPM(mechanism="8bar", actuated=("s1", "s2", "s3"))
+    seps = []
+    for dv in (-1e-6, -1e-8):
+        a, b = robot.fk(_fold_sensed(dv))
+        seps.append(np.max(np.abs(a.as_array() - b.as_array())))
+    assert seps[1] / seps[0] == pytest.approx(0.1, rel=0.05)
+    # at 1e-17 from the fold the square-root law puts them ~5e-9 apart: one pose
+    for dv in (0.0, 1e-12):
+        poses = robot.fk(_fold_sensed(dv))
+        assert (
+            len(poses) <= 1
+            or min(
+                np.max(np.abs(a.as_array() - b.as_array()))
+                for i, a in enumerate(poses)
+                for b in poses[i + 1 :]
+            )
+            > 1e-4
+        )
