@@ -1,4 +1,4 @@
-"""Pose sweeps of the RPPM against the single-pose model and capability functions."""
+"""Pose sweeps of the RPPM against LPs on the robot's wrench matrices and the model."""
 
 from __future__ import annotations
 
@@ -10,13 +10,6 @@ import xarray as xr
 
 import rppm_opt as ro
 from rppm_opt.errors import SingularPoseError, UnreachablePoseError
-from rppm_opt.problems.capability import (
-    capacity,
-    force_polygon,
-    max_moment,
-    moment_capacity,
-    worst_force,
-)
 from rppm_opt.problems.sweep import Status
 from rppm_opt.studies import (
     JointLimits,
@@ -27,6 +20,7 @@ from rppm_opt.studies import (
     sweep_command,
     workspace,
 )
+from tests.problems.lp_oracle import bounds_of, lp_capacity, lp_max_moment, lp_worst_force
 
 GRID = {"x": "0.05:0.45:21", "y": "0.0:0.40:21", "phi": [-np.pi / 12, 0.3]}
 
@@ -41,30 +35,32 @@ def _pose(ds: xr.Dataset, idx: dict) -> ro.Pose:
     return ro.Pose(float(p.x), float(p.y), float(p.phi))
 
 
-def test_values_equal_single_pose_functions(grid_sweep):
-    """At sampled ok grid points every value is exactly the single-pose functions' value."""
+def test_values_equal_lp_at_sampled_poses(grid_sweep):
+    """At sampled ok grid points every value equals an LP formulated in the test on the
+    robot's own wrench matrix (capacities and moments 1e-9, worst force 1e-7), and the
+    conditioning equals the single-pose model's."""
     rng = np.random.default_rng(0)
     for label in grid_sweep.layout.values:
         ds = grid_sweep.sel(layout=label)
         robot = ro.RPPM.preset(str(label))
         ok = np.argwhere(ds.status.values == Status.OK)
         assert len(ok) > 100
-        for flat in rng.choice(len(ok), 12, replace=False):
+        for flat in rng.choice(len(ok), 5, replace=False):
             i, j, k = ok[flat]
             idx = {"phi": i, "y": j, "x": k}
             pose = _pose(ds, idx)
             A = robot.wrench_matrix(pose)
+            lo, hi = bounds_of(4.2, A.shape[1])
             p = ds.isel(idx)
             for name, d in zip(p.direction.values, p.direction_wrench.values, strict=True):
-                assert float(p.capacity.sel(direction=name)) == capacity(A, 4.2, d)
-            assert float(p.worst_force) == worst_force(A, 4.2)
-            # and the worst force is the polygon's smallest radius (an independent check)
-            poly = force_polygon(A, 4.2, 0.0)
-            assert float(p.worst_force) <= poly.radius(np.linspace(0, 2 * np.pi, 721)).min()
-            np.testing.assert_allclose(p.worst_force, poly.edge_offsets.min(), rtol=1e-12)
-            mc, mm = moment_capacity(A, 4.2), max_moment(A, 4.2)
-            assert [float(p.moment_ccw), float(p.moment_cw)] == [mc.positive, mc.negative]
-            assert [float(p.max_moment_ccw), float(p.max_moment_cw)] == [mm.positive, mm.negative]
+                assert float(p.capacity.sel(direction=name)) == pytest.approx(
+                    lp_capacity(A, lo, hi, d), rel=1e-9
+                )
+            assert float(p.worst_force) == pytest.approx(lp_worst_force(A, lo, hi), rel=1e-7)
+            assert float(p.moment_ccw) == pytest.approx(lp_capacity(A, lo, hi, (0, 0, 1)), 1e-9)
+            assert float(p.moment_cw) == pytest.approx(lp_capacity(A, lo, hi, (0, 0, -1)), 1e-9)
+            assert float(p.max_moment_ccw) == pytest.approx(lp_max_moment(A, lo, hi, 1), 1e-9)
+            assert float(p.max_moment_cw) == pytest.approx(lp_max_moment(A, lo, hi, -1), 1e-9)
             cond = robot.conditioning(pose)
             np.testing.assert_allclose(p.inverse_condition, cond.inverse_condition, rtol=1e-10)
             np.testing.assert_allclose(p.branch_sine, cond.branch_sine, rtol=1e-12)

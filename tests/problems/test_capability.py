@@ -35,6 +35,7 @@ from rppm_opt.problems.capability import (
     zonotope_batch,
 )
 from tests.problems.cases import random_case
+from tests.problems.lp_oracle import lp_capacity, lp_wrench_distance, size_of
 
 
 @settings(max_examples=150, deadline=None)
@@ -180,8 +181,7 @@ def test_slice_beyond_max_moment_is_empty():
 
 
 # ----------------------------------------------------------------- edges (issue 13)
-# The references below are LPs formulated here with scipy's HiGHS, with the columns
-# scaled to unit length so that HiGHS sees a well-scaled problem at any scale of A.
+# The references are LPs formulated in tests/problems/lp_oracle.py.
 
 THESIS_A = np.array(
     [
@@ -192,70 +192,25 @@ THESIS_A = np.array(
 )
 
 
-def _lp_capacity(A, lo, hi, d, offset=None):
-    """max t s.t. A tau = offset + t d, lo <= tau <= hi (HiGHS, unit columns)."""
-    A = np.asarray(A, float)
-    m, n = A.shape
-    cs = np.linalg.norm(A, axis=0)
-    cs[cs == 0.0] = 1.0
-    rs = np.max(np.abs(A / cs), axis=1)
-    rs[rs == 0.0] = 1.0
-    B = (A / cs) / rs[:, None]
-    o = np.zeros(m) if offset is None else np.asarray(offset, float)
-    d = np.asarray(d, float)
-    res = linprog(
-        np.r_[np.zeros(n), -1.0],
-        A_eq=np.c_[B, -d / rs],
-        b_eq=o / rs,
-        bounds=[*zip(lo * cs, hi * cs, strict=True), (None, None)],
-        method="highs",
-        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
-    )
-    assert res.status == 0, res.message
-    return float(res.x[-1])
-
-
-def _lp_wrench_distance(A, lo, hi, w):
-    """min ||A tau - w||_inf over the torque box (HiGHS, unit columns)."""
-    m, n = A.shape
-    cs = np.linalg.norm(A, axis=0)
-    cs[cs == 0.0] = 1.0
-    B = A / cs
-    res = linprog(
-        np.r_[np.zeros(n), 1.0],
-        A_ub=np.block([[B, -np.ones((m, 1))], [-B, -np.ones((m, 1))]]),
-        b_ub=np.r_[w, -w],
-        bounds=[*zip(lo * cs, hi * cs, strict=True), (0, None)],
-        method="highs",
-        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
-    )
-    assert res.status == 0, res.message
-    return float(res.x[-1])
-
-
-def _size(A, lo, hi):
-    return float(np.sum(np.linalg.norm(A, axis=0) * (hi - lo) / 2))
-
-
 @pytest.mark.parametrize("scale", [1e-150, 1e-100, 1e-20, 1e20, 1e100, 1e150])
 def test_scale_invariance(scale):
     """A scaled by 1e-150..1e150 scales capacity, moments, worst force and polygon exactly."""
     lim = 4.2
     lo, hi = np.full(6, -lim), np.full(6, lim)
     for d in ((1, 0, 0), (0, -1, 0), (0.3, 0.4, -0.05)):
-        ref = _lp_capacity(THESIS_A, lo, hi, d)
+        ref = lp_capacity(THESIS_A, lo, hi, d)
         assert capacity(scale * THESIS_A, lim, d) / scale == pytest.approx(ref, rel=1e-9)
     mc = moment_capacity(scale * THESIS_A, lim)
-    assert mc.positive / scale == pytest.approx(_lp_capacity(THESIS_A, lo, hi, (0, 0, 1)), 1e-9)
-    assert mc.negative / scale == pytest.approx(_lp_capacity(THESIS_A, lo, hi, (0, 0, -1)), 1e-9)
+    assert mc.positive / scale == pytest.approx(lp_capacity(THESIS_A, lo, hi, (0, 0, 1)), 1e-9)
+    assert mc.negative / scale == pytest.approx(lp_capacity(THESIS_A, lo, hi, (0, 0, -1)), 1e-9)
     poly = force_polygon(scale * THESIS_A, lim)
     ref_poly = force_polygon(THESIS_A, lim)
     np.testing.assert_allclose(poly.vertices / scale, ref_poly.vertices, rtol=1e-12, atol=1e-12)
     for th in np.linspace(0, 2 * np.pi, 7):
         u = (np.cos(th), np.sin(th), 0.0)
-        assert poly.radius(th) / scale == pytest.approx(_lp_capacity(THESIS_A, lo, hi, u), 1e-9)
+        assert poly.radius(th) / scale == pytest.approx(lp_capacity(THESIS_A, lo, hi, u), 1e-9)
     assert worst_force(scale * THESIS_A, lim) / scale == pytest.approx(
-        min(_lp_capacity(THESIS_A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in
+        min(lp_capacity(THESIS_A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in
             np.linspace(0, 2 * np.pi, 721)), rel=1e-4)  # fmt: skip
 
 
@@ -273,12 +228,12 @@ def test_near_singular_polygon_vertices_reachable(seed):
     A = U @ np.diag(sv) @ V[:3]
     lo, hi = -rng.uniform(0.5, 4, n), rng.uniform(0.5, 4, n)
     poly = force_polygon(A, (lo, hi))
-    size = _size(A, lo, hi)
+    size = size_of(A, lo, hi)
     V2 = poly.vertices
     for k, v in enumerate(V2):
-        assert _lp_wrench_distance(A, lo, hi, np.r_[v, 0.0]) <= 1e-9 * size
+        assert lp_wrench_distance(A, lo, hi, np.r_[v, 0.0]) <= 1e-9 * size
         mid = 0.5 * (v + V2[(k + 1) % len(V2)])
-        t = _lp_capacity(A, lo, hi, np.r_[mid, 0.0])
+        t = lp_capacity(A, lo, hi, np.r_[mid, 0.0])
         tol = max(1e-9, 4 * np.finfo(float).eps / sv[2]) * size
         assert t * np.linalg.norm(mid) == pytest.approx(np.linalg.norm(mid), abs=tol)
 
@@ -304,18 +259,18 @@ def test_zero_generators_and_one_sided_limits(limits, zero_column):
     rng = np.random.default_rng(1)
     for d in [*rng.normal(size=(8, 3)), (1, 0, 0), (0, 0, -1)]:
         try:
-            ref = _lp_capacity(A, lo, hi, d)
+            ref = lp_capacity(A, lo, hi, d)
         except AssertionError:  # the ray misses a set that excludes zero torque
             with pytest.raises(InfeasibleWrenchError):
                 capacity(A, limits, d)
             continue
-        assert capacity(A, limits, d) == pytest.approx(ref, rel=1e-9, abs=1e-9 * _size(A, lo, hi))
+        assert capacity(A, limits, d) == pytest.approx(ref, rel=1e-9, abs=1e-9 * size_of(A, lo, hi))
     if np.all(lo <= 0) and np.all(hi >= 0):
         mc = moment_capacity(A, limits)
-        assert mc.positive == pytest.approx(_lp_capacity(A, lo, hi, (0, 0, 1)), abs=1e-9)
-        assert mc.negative == pytest.approx(_lp_capacity(A, lo, hi, (0, 0, -1)), abs=1e-9)
+        assert mc.positive == pytest.approx(lp_capacity(A, lo, hi, (0, 0, 1)), abs=1e-9)
+        assert mc.negative == pytest.approx(lp_capacity(A, lo, hi, (0, 0, -1)), abs=1e-9)
         th = np.linspace(0, 2 * np.pi, 181)
-        radii = [_lp_capacity(A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in th]
+        radii = [lp_capacity(A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in th]
         wf = worst_force(A, limits)
         assert wf <= min(radii) + 1e-9 and wf >= 0.0
         if wf > 0:
@@ -372,10 +327,10 @@ def test_batch_of_one_and_batch_equal_lp(seed):
     th = np.linspace(0, 2 * np.pi, 37)
     for p in range(3):
         for k, d in enumerate(dirs):
-            ref = _lp_capacity(A[p], lo, hi, d)
+            ref = lp_capacity(A[p], lo, hi, d)
             assert cap[p, k] == pytest.approx(ref, rel=1e-9)
             assert capacity(A[p], (lo, hi), d) == pytest.approx(ref, rel=1e-9)
-        radii = [_lp_capacity(A[p], lo, hi, (np.cos(t), np.sin(t), 0)) for t in th]
+        radii = [lp_capacity(A[p], lo, hi, (np.cos(t), np.sin(t), 0)) for t in th]
         assert wf[p] <= min(radii) * (1 + 1e-9)
         assert wf[p] == pytest.approx(
             min(force_polygon(A[p], (lo, hi)).radius(np.linspace(0, 2 * np.pi, 20001))),

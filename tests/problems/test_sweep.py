@@ -1,4 +1,4 @@
-"""Batched wrench zonotopes and the chunk runner against the single-pose functions and LPs."""
+"""Batched wrench zonotopes against LPs formulated in the tests, and the chunk runner."""
 
 from __future__ import annotations
 
@@ -10,15 +10,11 @@ import pytest
 from rppm_opt.errors import RankDeficientError
 from rppm_opt.problems.capability import (
     batch_capacity,
-    capacity,
-    force_polygon,
-    max_moment,
-    moment_capacity,
-    polygon_lp,
     wrench_zonotope,
     zonotope_batch,
 )
 from rppm_opt.problems.sweep import batch_capability, batch_inverse_condition, map_chunks
+from tests.problems.lp_oracle import bounds_of, lp_capacity, lp_max_moment, lp_worst_force
 
 DIRS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.3, -0.8, 0.05]])
 
@@ -31,34 +27,24 @@ def _stack(n_cols: int, count: int, seed: int) -> np.ndarray:
 @pytest.mark.parametrize(
     "limits", [4.2, (np.array([-1.0, -2.0, -0.5, -3.0, -1.0, -2.0]), 1.5)], ids=["sym", "asym"]
 )
-def test_batch_equals_single_pose_functions(n_cols, limits):
-    """Every batched value equals capacity/force_polygon/moment functions pose by pose."""
+def test_batch_equals_lp(n_cols, limits):
+    """Every batched value equals an LP formulated in the test (capacities, pure and
+    largest moments to 1e-9, the worst-case force to 1e-7 against a refined LP minimum
+    over the load angle)."""
     if isinstance(limits, tuple):
         limits = (limits[0][:n_cols], limits[1])
-    A = _stack(n_cols, 40, seed=n_cols)
+    A = _stack(n_cols, 6, seed=n_cols)
+    lo, hi = bounds_of(limits, n_cols)
     bc = batch_capability(A, limits, DIRS)
     assert not bc.degenerate.any()
     for i in range(len(A)):
         for k, d in enumerate(DIRS):
-            np.testing.assert_allclose(bc.capacity[i, k], capacity(A[i], limits, d), rtol=1e-12)
-        poly = force_polygon(A[i], limits, 0.0)
-        np.testing.assert_allclose(bc.worst_force[i], poly.edge_offsets.min(), rtol=1e-12)
-        mc, mm = moment_capacity(A[i], limits), max_moment(A[i], limits)
-        np.testing.assert_allclose(
-            [bc.moment_ccw[i], bc.moment_cw[i], bc.max_moment_ccw[i], bc.max_moment_cw[i]],
-            [mc.positive, mc.negative, mm.positive, mm.negative],
-            rtol=1e-12,
-        )
-
-
-def test_worst_force_matches_lp_polygon_minimum():
-    """The worst-case force is the minimum radius of an LP-sampled force polygon."""
-    A = _stack(6, 2, seed=7)
-    bc = batch_capability(A, 4.2, DIRS)
-    for i in range(len(A)):
-        lp = polygon_lp(A[i], 4.2, n=720)
-        assert lp.radii.min() >= bc.worst_force[i] * (1 - 1e-8)
-        np.testing.assert_allclose(lp.radii.min(), bc.worst_force[i], rtol=1e-4)
+            assert bc.capacity[i, k] == pytest.approx(lp_capacity(A[i], lo, hi, d), rel=1e-9)
+        assert bc.moment_ccw[i] == pytest.approx(lp_capacity(A[i], lo, hi, (0, 0, 1)), rel=1e-9)
+        assert bc.moment_cw[i] == pytest.approx(lp_capacity(A[i], lo, hi, (0, 0, -1)), rel=1e-9)
+        assert bc.max_moment_ccw[i] == pytest.approx(lp_max_moment(A[i], lo, hi, 1), rel=1e-9)
+        assert bc.max_moment_cw[i] == pytest.approx(lp_max_moment(A[i], lo, hi, -1), rel=1e-9)
+        assert bc.worst_force[i] == pytest.approx(lp_worst_force(A[i], lo, hi), rel=1e-7)
 
 
 def test_degenerate_matrices_marked_not_raised():
@@ -75,7 +61,10 @@ def test_degenerate_matrices_marked_not_raised():
             wrench_zonotope(A[i], 4.2)
     cap = batch_capacity(Z, DIRS)
     assert np.isnan(cap[~Z.ok]).all() and np.isfinite(cap[Z.ok]).all()
-    np.testing.assert_allclose(cap[5, 0], capacity(A[5], 4.2, DIRS[0]), rtol=1e-12)
+    lo, hi = bounds_of(4.2, 4)
+    for i in (0, 5):
+        for k, d in enumerate(DIRS):
+            assert cap[i, k] == pytest.approx(lp_capacity(A[i], lo, hi, d), rel=1e-9)
 
 
 def test_inverse_condition_is_reciprocal_condition_number():

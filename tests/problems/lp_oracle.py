@@ -1,0 +1,109 @@
+"""Reference LPs for the capability tests, formulated here (not the library's LP helpers).
+
+Each is one scipy HiGHS LP with the columns of ``A`` scaled to unit length (and the rows
+to a largest entry of 1), so that HiGHS sees a well-scaled problem at any scale of ``A``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linprog
+
+HIGHS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+
+
+def _scaled(A):
+    A = np.asarray(A, float)
+    cs = np.linalg.norm(A, axis=0)
+    cs[cs == 0.0] = 1.0
+    rs = np.max(np.abs(A / cs), axis=1)
+    rs[rs == 0.0] = 1.0
+    return (A / cs) / rs[:, None], cs, rs
+
+
+def bounds_of(limits, n):
+    """``(lo, hi)`` arrays of a scalar, per-joint or ``(lower, upper)`` limit."""
+    if isinstance(limits, tuple):
+        return (np.broadcast_to(np.asarray(x, float), (n,)).copy() for x in limits)
+    t = np.broadcast_to(np.asarray(limits, float), (n,))
+    return -t.copy(), t.copy()
+
+
+def lp_capacity(A, lo, hi, d, offset=None) -> float:
+    """``max t`` s.t. ``A tau = offset + t d``, ``lo <= tau <= hi``; AssertionError if none."""
+    B, cs, rs = _scaled(A)
+    m, n = B.shape
+    o = np.zeros(m) if offset is None else np.asarray(offset, float)
+    d = np.asarray(d, float)
+    res = linprog(
+        np.r_[np.zeros(n), -1.0],
+        A_eq=np.c_[B, -d / rs],
+        b_eq=o / rs,
+        bounds=[*zip(lo * cs, hi * cs, strict=True), (None, None)],
+        method="highs",
+        options=HIGHS,
+    )
+    assert res.status == 0, res.message
+    return float(res.x[-1])
+
+
+def lp_wrench_distance(A, lo, hi, w) -> float:
+    """``min ||A tau - w||_inf`` over the torque box."""
+    A = np.asarray(A, float)
+    m, n = A.shape
+    cs = np.linalg.norm(A, axis=0)
+    cs[cs == 0.0] = 1.0
+    B = A / cs
+    res = linprog(
+        np.r_[np.zeros(n), 1.0],
+        A_ub=np.block([[B, -np.ones((m, 1))], [-B, -np.ones((m, 1))]]),
+        b_ub=np.r_[w, -w],
+        bounds=[*zip(lo * cs, hi * cs, strict=True), (0, None)],
+        method="highs",
+        options=HIGHS,
+    )
+    assert res.status == 0, res.message
+    return float(res.x[-1])
+
+
+def lp_max_moment(A, lo, hi, sign: float) -> float:
+    """``max sign * mz`` over the whole reachable set (any force)."""
+    res = linprog(
+        -sign * np.asarray(A, float)[2],
+        bounds=list(zip(lo, hi, strict=True)),
+        method="highs",
+        options=HIGHS,
+    )
+    assert res.status == 0, res.message
+    return float(-res.fun)
+
+
+def lp_worst_force(A, lo, hi, n_angles: int = 72) -> float:
+    """Smallest LP capacity over all load angles at mz = 0: the best of ``n_angles``
+    samples refined by a bounded scalar minimisation (near its minimum the capacity is
+    ``b / cos(theta - theta_0)``, smooth)."""
+    from scipy.optimize import minimize_scalar
+
+    m = np.asarray(A).shape[0]
+
+    def cap(th):
+        d = np.zeros(m)
+        d[:2] = np.cos(th), np.sin(th)
+        return lp_capacity(A, lo, hi, d)
+
+    step = 2 * np.pi / n_angles
+    angles = step * np.arange(n_angles)
+    caps = [cap(th) for th in angles]
+    k = int(np.argmin(caps))
+    res = minimize_scalar(
+        cap,
+        bounds=(angles[k] - step, angles[k] + step),
+        method="bounded",
+        options={"xatol": 1e-10},
+    )
+    return float(min(res.fun, caps[k]))
+
+
+def size_of(A, lo, hi) -> float:
+    """``sum_i |a_i| (hi_i - lo_i) / 2``: a length scale of the reachable set."""
+    return float(np.sum(np.linalg.norm(A, axis=0) * (np.asarray(hi) - np.asarray(lo)) / 2))
