@@ -166,16 +166,28 @@ ds[["capacity", "worst_force", "moment_ccw", "max_moment_ccw"]].isel(pose=0).to_
     ),
     new_code_cell(
         """\
-from rppm_opt.problems import capacity, capacity_lp
+from scipy.optimize import linprog
+
+
+def lp_capacity(A, tau_max, d):  # max t with A tau = t d, |tau_i| <= tau_max (HiGHS)
+    n = A.shape[1]
+    res = linprog(np.r_[np.zeros(n), -1.0], A_eq=np.c_[A, -np.asarray(d, float)],
+                  b_eq=np.zeros(3), bounds=[(-tau_max, tau_max)] * n + [(None, None)],
+                  method="highs", options={"primal_feasibility_tolerance": 1e-10})
+    return res.x[-1]
+
 
 for q, d in (("fx", (1, 0, 0)), ("fy", (0, 1, 0))):
     cap = [r.value for r in rows if r.quantity == q and r.method == "minmax"][0]
-    assert abs(cap - capacity_lp(a6, THESIS_TAU_MAX, d)) < 1e-9 * cap
+    assert abs(cap - lp_capacity(a6, THESIS_TAU_MAX, d)) < 1e-9 * cap
     assert cap >= [r.thesis for r in rows if r.quantity == q and r.method == "pnorm_bfgs"][0]
 for i, m in enumerate(methods):  # the moment figures lie between the two exact quantities
     assert pure_v[i] < thesis[i] < big_v[i], m
 assert np.abs(exact.tau).max() < 0.05504  # section 5.5.3: the exact optimum is below the BFGS
-assert float(ds.capacity.sel(layout="8bar-3dor", direction="fx").isel(pose=0)) == capacity(a6, THESIS_TAU_MAX, (1, 0, 0))
+swept = ds.sel(layout="8bar-3dor").isel(pose=0)  # the sweep engine against the LP too
+for name, d in zip(swept.direction.values, swept.direction_wrench.values):
+    ref = lp_capacity(a6, THESIS_TAU_MAX, d)
+    assert abs(float(swept.capacity.sel(direction=name)) - ref) < 1e-9 * ref, name
 print("checks passed")"""
     ),
 ]
@@ -364,18 +376,36 @@ plt.show()"""
     ),
     new_markdown_cell(
         "## Checks\n\n"
-        "The claims of this notebook, each against an independent computation: single-pose "
-        "calls of the model and the capability functions, the subset property of redundant "
-        "layouts, and a Monte-Carlo estimate of the workspace area."
+        "The claims of this notebook, each against an independent computation: LPs on the "
+        "model's wrench matrices for the swept worst-case force, the subset property of "
+        "redundant layouts, and a Monte-Carlo estimate of the workspace area."
     ),
     new_code_cell(
         """\
+from scipy.optimize import linprog, minimize_scalar
+
+
+def lp_radius(A, th):  # force capacity along load angle th at mz = 0 (HiGHS)
+    n = A.shape[1]
+    d = np.array([np.cos(th), np.sin(th), 0.0])
+    res = linprog(np.r_[np.zeros(n), -1.0], A_eq=np.c_[A, -d], b_eq=np.zeros(3),
+                  bounds=[(-4.2, 4.2)] * n + [(None, None)], method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10})
+    return res.x[-1]
+
+
 rng = np.random.default_rng(0)
 ok = np.argwhere((ds.status.sel(layout="8bar-c") == Status.OK).values)
-for i, j, k in ok[rng.choice(len(ok), 20, replace=False)]:
+for i, j, k in ok[rng.choice(len(ok), 6, replace=False)]:
     p = ds.sel(layout="8bar-c").isel(phi=i, y=j, x=k)
     A = ro.RPPM.preset("8bar-c").wrench_matrix(ro.Pose(float(p.x), float(p.y), float(p.phi)))
-    assert float(p.worst_force) == ro.problems.worst_force(A, 4.2)
+    # the worst-case force is the smallest LP radius over the load angle (sampled, refined)
+    th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    best = th[np.argmin([lp_radius(A, t) for t in th])]
+    step = th[1]
+    low = minimize_scalar(lambda t: lp_radius(A, t), bounds=(best - step, best + step),
+                          method="bounded", options={"xatol": 1e-10}).fun
+    assert abs(float(p.worst_force) - low) < 1e-7 * low, (float(p.worst_force), low)
 # adding actuators only adds generators to the zonotope: the gain can never fall below 1
 assert float(gain.min()) >= 1.0 - 1e-12
 # workspace area at phi = 0 against a Monte-Carlo estimate with the IDS

@@ -739,7 +739,8 @@ def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
     up = (nd > DIRECTION_RTOL) & Z.valid[..., None]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(up, Z.offsets[..., None] / nd, np.inf)
-    cap = np.min(t, axis=1) / scale
+    with np.errstate(over="ignore"):  # a tiny direction: a capacity beyond the floats
+        cap = np.min(t, axis=1) / scale
     return np.where(Z.ok[:, None], cap, np.nan)
 
 

@@ -35,6 +35,8 @@ def lp_capacity(A, lo, hi, d, offset=None) -> float:
     m, n = B.shape
     o = np.zeros(m) if offset is None else np.asarray(offset, float)
     d = np.asarray(d, float)
+    k = float(np.max(np.abs(d)))  # t d = (t k) (d / k): solve for a largest entry of 1
+    d = d / k
     res = linprog(
         np.r_[np.zeros(n), -1.0],
         A_eq=np.c_[B, -d / rs],
@@ -44,7 +46,7 @@ def lp_capacity(A, lo, hi, d, offset=None) -> float:
         options=HIGHS,
     )
     assert res.status == 0, res.message
-    return float(res.x[-1])
+    return float(res.x[-1]) / k
 
 
 def lp_wrench_distance(A, lo, hi, w) -> float:
