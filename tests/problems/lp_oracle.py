@@ -31,6 +31,11 @@ def bounds_of(limits, n):
 
 def lp_capacity(A, lo, hi, d, offset=None) -> float:
     """``max t`` s.t. ``A tau = offset + t d``, ``lo <= tau <= hi``; AssertionError if none."""
+    return lp_ray(A, lo, hi, d, offset)[0]
+
+
+def lp_ray(A, lo, hi, d, offset=None) -> tuple[float, np.ndarray]:
+    """:func:`lp_capacity` and the torques that reach ``offset + t d``."""
     B, cs, rs = _scaled(A)
     m, n = B.shape
     o = np.zeros(m) if offset is None else np.asarray(offset, float)
@@ -46,7 +51,7 @@ def lp_capacity(A, lo, hi, d, offset=None) -> float:
         options=HIGHS,
     )
     assert res.status == 0, res.message
-    return float(res.x[-1]) / k
+    return float(res.x[-1]) / k, res.x[:-1] / cs
 
 
 def lp_wrench_distance(A, lo, hi, w) -> float:

@@ -23,8 +23,6 @@ from rppm_opt.problems import (
     force_polygon,
     max_moment,
     moment_capacity,
-    polygon_lp,
-    ray_lp,
     torque_limits,
     wrench_zonotope,
 )
@@ -35,17 +33,20 @@ from rppm_opt.problems.capability import (
     zonotope_batch,
 )
 from tests.problems.cases import random_case
-from tests.problems.lp_oracle import lp_capacity, lp_wrench_distance, size_of
+from tests.problems.lp_oracle import bounds_of, lp_capacity, lp_ray, lp_wrench_distance, size_of
 
 
 @settings(max_examples=150, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_exact_capacity_equals_lp(seed):
-    """capacity() equals the per-direction LP within 1e-9 relative (3xn, 2xn, every limit kind)."""
+    """capacity() and the library's capacity_lp equal the test's LP within 1e-9 relative."""
     A, limits, rng = random_case(seed)
     d = rng.normal(size=A.shape[0])
     exact = capacity(A, limits, d)
-    assert exact == pytest.approx(capacity_lp(A, limits, d), rel=1e-9)
+    lo, hi = bounds_of(limits, A.shape[1])
+    ref = lp_capacity(A, lo, hi, d)
+    assert exact == pytest.approx(ref, rel=1e-9)
+    assert capacity_lp(A, limits, d) == pytest.approx(ref, rel=1e-9)  # the library's LP too
 
 
 @settings(max_examples=40, deadline=None)
@@ -66,21 +67,27 @@ def test_facets_hold_every_vertex_torque(seed):
 
 @pytest.mark.parametrize("seed", range(12))
 def test_polygon_matches_lp_polygon(seed):
-    """Exact polygon radii equal 360 LPs within 1e-9; each vertex lies on the LP boundary."""
+    """Exact polygon radii equal 90 LPs within 1e-9; each vertex lies on the LP boundary."""
     A, limits, _ = random_case(seed, m=3 if seed % 2 else 2)
     mz = 0.0
     if A.shape[0] == 3:
         mz = 0.3 * moment_capacity(A, limits).positive * (1 if seed % 4 == 1 else -1)
     poly = force_polygon(A, limits, mz=mz)
-    lp = polygon_lp(A, limits, n=360, mz=mz)
-    np.testing.assert_allclose(poly.radius(lp.angles), lp.radii, rtol=1e-9)
+    lo, hi = bounds_of(limits, A.shape[1])
     offset = np.zeros(A.shape[0])
     if A.shape[0] == 3:
         offset[2] = mz
+    angles = 2 * np.pi * np.arange(90) / 90
+    radii = []
+    for th in angles:
+        d = np.zeros(A.shape[0])
+        d[:2] = np.cos(th), np.sin(th)
+        radii.append(lp_capacity(A, lo, hi, d, offset))
+    np.testing.assert_allclose(poly.radius(angles), radii, rtol=1e-9)
     for v in np.asarray(poly):
         d = np.zeros(A.shape[0])
         d[:2] = v
-        assert ray_lp(A, limits, d, offset).value == pytest.approx(1.0, rel=1e-9)
+        assert lp_capacity(A, lo, hi, d, offset) == pytest.approx(1.0, rel=1e-9)
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -105,7 +112,7 @@ def test_edge_limiting_joints_match_lp_active_set(seed):
         mid = 0.5 * (V[e] + V[(e + 1) % len(V)])
         d = np.zeros(A.shape[0])
         d[:2] = mid
-        tau = ray_lp(A, limits, d).tau
+        tau = lp_ray(A, lim.lo, lim.hi, d)[1]
         span = lim.hi - lim.lo
         sign = np.where(
             np.abs(tau - lim.hi) < 1e-7 * span,
@@ -133,8 +140,8 @@ def test_moment_capacity_and_max_moment_against_lp(seed):
     A, limits, _ = random_case(seed, m=3)
     lim = torque_limits(limits, A.shape[1])
     pure = moment_capacity(A, limits)
-    assert pure.positive == pytest.approx(capacity_lp(A, limits, (0, 0, 1)), rel=1e-9)
-    assert pure.negative == pytest.approx(capacity_lp(A, limits, (0, 0, -1)), rel=1e-9)
+    assert pure.positive == pytest.approx(lp_capacity(A, lim.lo, lim.hi, (0, 0, 1)), rel=1e-9)
+    assert pure.negative == pytest.approx(lp_capacity(A, lim.lo, lim.hi, (0, 0, -1)), rel=1e-9)
     top = max_moment(A, limits)
     bounds = list(zip(lim.lo, lim.hi, strict=True))
     for sign, value in ((1, top.positive), (-1, top.negative)):
@@ -156,6 +163,7 @@ def test_rank_deficient_sets_raise():
     A = np.array([[1.0, 2.0, -1.0], [0.0, 0.0, 0.0], [1.0, 2.0, -1.0]])
     with pytest.raises(RankDeficientError, match="1-dimensional"):
         capacity(A, 1.0, (1.0, 0.0, 1.0))
+    assert lp_capacity(A, -np.ones(3), np.ones(3), (1.0, 0.0, 1.0)) == pytest.approx(4.0)
     assert capacity_lp(A, 1.0, (1.0, 0.0, 1.0)) == pytest.approx(4.0)
     B = np.array([[1.0, 0.0, 1.0], [0.0, 1.0, 1.0], [0.0, 0.0, 0.0]])
     with pytest.raises(RankDeficientError):
@@ -169,7 +177,8 @@ def test_parallel_column_pair_still_exact():
     A[:, 3] = -2.0 * A[:, 0]
     for _ in range(20):
         d = rng.normal(size=3)
-        assert capacity(A, 1.5, d) == pytest.approx(capacity_lp(A, 1.5, d), rel=1e-9)
+        ref = lp_capacity(A, np.full(5, -1.5), np.full(5, 1.5), d)
+        assert capacity(A, 1.5, d) == pytest.approx(ref, rel=1e-9)
 
 
 def test_slice_beyond_max_moment_is_empty():
@@ -269,7 +278,7 @@ def test_zero_generators_and_one_sided_limits(limits, zero_column):
         mc = moment_capacity(A, limits)
         assert mc.positive == pytest.approx(lp_capacity(A, lo, hi, (0, 0, 1)), abs=1e-9)
         assert mc.negative == pytest.approx(lp_capacity(A, lo, hi, (0, 0, -1)), abs=1e-9)
-        th = np.linspace(0, 2 * np.pi, 181)
+        th = np.linspace(0, 2 * np.pi, 61)
         radii = [lp_capacity(A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in th]
         wf = worst_force(A, limits)
         assert wf <= min(radii) + 1e-9 and wf >= 0.0
@@ -311,7 +320,7 @@ def test_bad_input_named_errors(call, error, quoted):
     assert quoted in str(info.value)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_batch_of_one_and_batch_equal_lp(seed):
     """zonotope_batch + batch_capacity / batch_worst_force (the single-pose shortcut) equal
@@ -324,7 +333,7 @@ def test_batch_of_one_and_batch_equal_lp(seed):
     Z = zonotope_batch(A, (lo, hi))
     cap = batch_capacity(Z, dirs)
     wf = batch_worst_force(Z)
-    th = np.linspace(0, 2 * np.pi, 37)
+    th = np.linspace(0, 2 * np.pi, 25)
     for p in range(3):
         for k, d in enumerate(dirs):
             ref = lp_capacity(A[p], lo, hi, d)

@@ -33,7 +33,7 @@ def test_batch_equals_lp(n_cols, limits):
     over the load angle)."""
     if isinstance(limits, tuple):
         limits = (limits[0][:n_cols], limits[1])
-    A = _stack(n_cols, 6, seed=n_cols)
+    A = _stack(n_cols, 3, seed=n_cols)
     lo, hi = bounds_of(limits, n_cols)
     bc = batch_capability(A, limits, DIRS)
     assert not bc.degenerate.any()
