@@ -345,3 +345,31 @@ def test_batch_of_one_and_batch_equal_lp(seed):
             min(force_polygon(A[p], (lo, hi)).radius(np.linspace(0, 2 * np.pi, 20001))),
             rel=1e-6,
         )
+
+
+@pytest.mark.parametrize("locked", [5, 2])
+def test_locked_joint_facet_torques_equal_lp(locked):
+    """A locked joint (lo = hi = 0) is no generator: the gauge of a wrench is the LP's
+    min-max ratio and the facet torques reach it with the locked joint at 0."""
+    t = np.full(6, 4.2)
+    t[locked] = 0.0
+    z = wrench_zonotope(THESIS_A, t)
+    for w in (np.array([20.0, 0.0, 0.5]), np.array([-3.0, 7.0, -0.2])):
+        # LP: min s s.t. A tau = w, -s t_i <= tau_i <= s t_i
+        n = 6
+        res = linprog(
+            np.r_[np.zeros(n), 1.0],
+            A_ub=np.block([[np.eye(n), -t[:, None]], [-np.eye(n), -t[:, None]]]),
+            b_ub=np.zeros(2 * n),
+            A_eq=np.c_[THESIS_A, np.zeros(3)],
+            b_eq=w,
+            bounds=[(None, None)] * n + [(0, None)],
+            method="highs",
+        )
+        s, k = z.gauge(w)
+        assert s == pytest.approx(res.x[-1], rel=1e-9)
+        tau = z.boundary_torques(k, w / s)
+        assert tau is not None
+        assert tau[locked] == 0.0
+        np.testing.assert_allclose(THESIS_A @ tau, w / s, atol=1e-9 * np.linalg.norm(w))
+        assert np.all(np.abs(tau) <= t + 1e-12)
