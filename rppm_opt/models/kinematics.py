@@ -12,7 +12,7 @@ Inverse displacement solution (IDS), in working mode sigma = sign(t2)::
 
 Forward displacement solutions (FDS) from sensed joints. Each branch constrains its wrist:
 both joints sensed put it at a known point; a sensed shoulder puts it on the circle of
-radius l2 about the elbow; a sensed elbow on the circle of radius |l1 + l2 e^{i t2}| about
+radius l2 about the elbow; a sensed elbow on the circle of radius ``|l1 + l2 e^{i t2}|`` about
 the base. The platform pose follows from
 
 - two or more known wrists: a least-squares rigid fit (unique);
@@ -23,7 +23,11 @@ the base. The platform pose follows from
   the centre back into one equation leaves a trigonometric polynomial in phi (the
   degree-6 polynomial of Gosselin and Merlet, 1994, written in z = e^{i phi}). Its
   coefficients are computed exactly from samples by an FFT and its roots on the unit
-  circle are the real solutions (up to six).
+  circle are the real solutions (up to six). A root is kept only when its pose, polished
+  by Gauss-Newton, satisfies all three circles to 1e-12 of the mechanism's size (the angle
+  of a complex pair near the circle does not), and two poses are one double root (a fold,
+  which rounding splits by up to ~1e-5) when the pose halfway between them satisfies the
+  circles as tightly.
 
 Redundant sensing keeps only the candidates consistent with every constraint, refined by
 Gauss-Newton on all of them.

@@ -507,7 +507,7 @@ class RPPM:
 
     # ------------------------------------------------------------------ statics
     def wrench_matrix(self, pose, frame: str = "global") -> np.ndarray:
-        """[$'*]: the platform wrench per unit torque of each actuated joint.
+        """``[$'*]``: the platform wrench per unit torque of each actuated joint.
 
         Args:
             pose: platform pose.
