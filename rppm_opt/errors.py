@@ -109,3 +109,6 @@ class OptionValueError(RPPMError, ValueError):
         self.option = option
         self.value = value
         self.reason = reason
+class InvalidInputError(RPPMError, ValueError):
+    """An input of the wrong kind or outside its choices: text or ``None`` where numbers
+    are expected, a ragged list, an unknown option, a zero direction."""
