@@ -257,7 +257,7 @@ class DistributionSolver:
             self._facet = ans.span if ans.status == "ok" and len(ans.span) == m - 1 else None
         else:
             self.warm_hits += 1
-        if ans.status == _minmax.CONE:
+        if ans.status == _minmax.CONE and self._spans(A):
             return _finish(
                 A, w, self.limits, np.zeros(self.n), Status.INFEASIBLE, 0.0, None, t0,
                 self.method, backend, self.strict,
@@ -306,6 +306,12 @@ class DistributionSolver:
                 f"{_minmax.ldexp(s1, ratio_exp):.6g}; best reachable scale {scale:.6g}"
             )
         return result
+
+    def _spans(self, A: np.ndarray) -> bool:
+        """True when the columns with a torque range span the wrench space (rare path)."""
+        act = (self.limits.hi > self.limits.lo) & np.any(A != 0.0, axis=0)
+        scale = float(np.max(np.abs(A)))
+        return _checks.rank(A[:, act] / scale) == self.m if act.any() else False
 
     def _solve_workspace(self, A: np.ndarray, w: np.ndarray, t0: float) -> Distribution:
         n, m = self.n, self.m

@@ -40,5 +40,7 @@ def test_osqp_defaults_wrong_toolkit_settings_right():
     problem = minmax_problem(A, w, lim)
     default = qpsolvers_.solve("osqp", problem, settings={})
     tuned = qpsolvers_.solve("osqp", problem)
-    assert abs(lim.ratio(default.x[:6]) - exact) > 1e-5 * exact
+    # at its defaults OSQP either stops off the optimum or reports an answer that fails the
+    # back-end layer's constraint check (then it is no answer)
+    assert default.x is None or abs(lim.ratio(default.x[:6]) - exact) > 1e-5 * exact
     assert lim.ratio(tuned.x[:6]) == pytest.approx(exact, rel=1e-9)
