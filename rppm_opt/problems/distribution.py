@@ -95,6 +95,10 @@ METHODS: tuple[str, ...] = ("nonredundant", "pinv", "minmax", "qp", "pnorm_bfgs"
 #: Default back-end per optimisation method (chosen by measurement, see benchmarks/).
 DEFAULT_BACKENDS = {"minmax": "zonotope", "qp": "daqp"}
 
+#: QP back-ends tried in turn when the default one fails (ill-conditioned matrices defeat
+#: DAQP and HiGHS's QP, not always the others); only when no back-end was asked for.
+QP_FALLBACKS = ("highs", "clarabel", "qpoases")
+
 #: Default regularisation ``eps`` of the ``"qp"`` method.
 REGULARISATION = 1e-2
 # 1e-2: at 1e-3 the torques still swung ~0.08 N m in one 1 ms cycle where the min-max vertex
@@ -626,17 +630,26 @@ def distribute(
         if tau1 is None:  # the closed form could not place the torques: cross-check by LP
             backend = "highs" if "highs" in BACKENDS else "scipy"
     if method in ("minmax", "qp") and backend != "zonotope":
-        la = TorqueLimits(sc.lim.lo[active], sc.lim.hi[active])
         Aa = sc.A[:, active]
+        # the optimum does not change when the limits are scaled (only its ratio does): give
+        # the back-end limits of the size of the least-squares torques, so that s is O(1)
+        ls = np.linalg.lstsq(Aa, sc.w, rcond=None)[0]
+        k = _minmax.normalise(float(np.max(np.abs(ls)))) - _minmax.normalise(
+            float(np.max(sc.lim.magnitude[active]))
+        )
+        la = TorqueLimits(np.ldexp(sc.lim.lo[active], k), np.ldexp(sc.lim.hi[active], k))
         problem = (
             minmax_problem(Aa, sc.w, la)
             if method == "minmax"
             else qp_problem(Aa, sc.w, la, regularisation)
         )
         res = _solve_backend(backend, problem)
-        if not res.found and default_backend and method == "qp":
-            backend = "highs" if "highs" in BACKENDS else "qpoases"  # cross-check solver
-            res = _solve_backend(backend, problem)
+        if default_backend and method == "qp":  # the default failed: the other QP solvers
+            for other in QP_FALLBACKS:
+                if res.found:
+                    break
+                if other in BACKENDS:
+                    backend, res = other, _solve_backend(other, problem)
         used, iterations = backend, res.iterations
         if not res.found:
             if _minmax_closed_form(sc, active)[0] == "cone":  # the same feasible set

@@ -169,3 +169,221 @@ def test_bad_input_raises(A, w, limits, method, error):
     """Non-finite or misshapen A / wrench and bad limits raise the specific RPPM error."""
     with pytest.raises(error):
         distribute(A, w, limits, method)
+
+
+# --- regressions: the wrong answers at the edges (issue 13), each against an LP or a solve
+
+
+def _thesis_matrix():
+    from rppm_opt.thesis import THESIS_POSE, chapter5_robots
+
+    return chapter5_robots()[1].wrench_matrix(THESIS_POSE)
+
+
+def _lp(A, w, lo, hi):
+    from tests.problems.test_properties_distribution import lp_value
+
+    return lp_value(np.asarray(A, float), np.asarray(w, float), np.asarray(lo, float),
+                    np.asarray(hi, float))  # fmt: skip
+
+
+def test_locked_joint_minmax_equals_lp():
+    """Thesis matrix, joint 6 locked (limit 0): min-max is OPTIMAL at the LP optimum 0.334."""
+    A = _thesis_matrix()
+    res = distribute(A, (20.0, 0.0, 0.5), [4.2] * 5 + [0.0])
+    expected = _lp(A, (20.0, 0.0, 0.5), [-4.2] * 5 + [0.0], [4.2] * 5 + [0.0])
+    assert expected == pytest.approx(0.334, abs=1e-3)
+    assert res.status is Status.OPTIMAL
+    assert res.max_ratio == pytest.approx(expected, rel=1e-9)
+    assert res.tau[5] == 0.0
+
+
+@pytest.mark.parametrize("backend", ["highs", "scipy", "clarabel", "qpoases"])
+def test_locked_joint_backends_leave_exact_zero(backend):
+    """LP back-ends with a locked joint: OPTIMAL at the LP optimum, exactly zero on the joint."""
+    A = _thesis_matrix()
+    res = distribute(A, (20.0, 0.0, 0.5), [4.2] * 5 + [0.0], backend=backend)
+    expected = _lp(A, (20.0, 0.0, 0.5), [-4.2] * 5 + [0.0], [4.2] * 5 + [0.0])
+    assert res.status is Status.OPTIMAL
+    assert res.max_ratio == pytest.approx(expected, rel=1e-8)
+    assert res.tau[5] == 0.0
+
+
+@pytest.mark.parametrize("method", ["pinv", "nonredundant"])
+def test_violated_zero_limit_is_not_optimal(method):
+    """A closed-form torque on the side of a zero limit: INFEASIBLE, scale 0 (not OPTIMAL)."""
+    rng = np.random.default_rng(5)
+    n = 3 if method == "nonredundant" else 6
+    A = rng.normal(size=(3, n))
+    w = np.array([0.1, 0.05, 0.0])
+    tau = np.linalg.lstsq(A, w, rcond=None)[0]
+    k = int(np.argmin(tau))
+    assert tau[k] < 0.0
+    lo = np.full(n, -10.0)
+    lo[k] = 0.0  # joint k may only push, the method's torque pulls
+    res = distribute(A, w, (lo, np.full(n, 10.0)), method)
+    assert res.status is Status.INFEASIBLE and res.scale == 0.0
+    assert not res.tau.any()
+
+
+def test_one_sided_ratio_counts_a_violated_zero_limit():
+    """The gauge of a torque on the side of a zero (or -0.0) limit is infinite, not -inf."""
+    from rppm_opt.problems.limits import TorqueLimits
+
+    lim = TorqueLimits([0.0, -1.0, -0.0], [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(lim.ratios([-1.0, 0.5, 1e-17]), [np.inf, np.inf, np.inf])
+    assert lim.ratio([0.5, -0.5, 0.0]) == 0.5
+
+
+def test_wrench_outside_the_cone_is_infeasible_scale_zero():
+    """Push-only joints and a wrench no scaled copy of the set reaches: INFEASIBLE, scale 0."""
+    A = _thesis_matrix()
+    limits = ([0.0] * 6, [4.2] * 6)
+    w = -A @ np.ones(6)  # reachable only with pulling torques
+    assert _lp(A, w, *limits) == np.inf
+    for backend in ("zonotope", "highs"):
+        res = distribute(A, w, limits, backend=backend)
+        assert res.status is Status.INFEASIBLE and res.scale == 0.0, backend
+    with pytest.raises(InfeasibleWrenchError):
+        distribute(A, w, limits, strict=True)
+
+
+@pytest.mark.parametrize("cond", [1e8, 1e9, 1e10])
+def test_ill_conditioned_matrix_is_not_a_solver_failure(cond):
+    """Condition 1e8-1e10: OPTIMAL (backward-error residual test), ratio equal to the solve."""
+    rng = np.random.default_rng(2)
+    U = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    V = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    A = U @ np.diag([1.0, 0.5, 1.0 / cond]) @ V.T
+    w = np.array([1.0, 2.0, 0.5])
+    tau = np.linalg.solve(A, w)
+    limit = 2.0 * np.abs(tau).max()
+    # the QP back-ends themselves fail at condition 1e10 (a true SOLVER_FAILURE)
+    methods = (
+        ("nonredundant", "pinv", "minmax", "qp")
+        if cond < 1e10
+        else ("nonredundant", "pinv", "minmax")
+    )
+    for method in methods:
+        res = distribute(A, w, limit, method)
+        assert res.status is Status.OPTIMAL, (method, res)
+        assert res.max_ratio == pytest.approx(np.abs(tau).max() / limit, rel=1e-15 * cond)
+
+
+@pytest.mark.parametrize("c", [1e-150, 1e-100, 1e100, 1e150])
+@pytest.mark.parametrize("method", ["nonredundant", "pinv", "minmax", "qp"])
+def test_scaled_matrix_gives_the_scaled_answer(c, method):
+    """tau(c A, c w) = tau(A, w) for c from 1e-150 to 1e150: no crash, inf or NaN."""
+    A = _thesis_matrix()[:, :3] if method == "nonredundant" else _thesis_matrix()
+    w = np.array([20.0, 0.0, 0.5])
+    ref = distribute(A, w, 4.2, method)
+    res = distribute(c * A, c * w, 4.2, method)
+    assert res.status is ref.status
+    np.testing.assert_allclose(res.tau, ref.tau, rtol=1e-12, atol=1e-12)
+    assert res.max_ratio == pytest.approx(ref.max_ratio, rel=1e-12)
+
+
+def test_scaled_matrix_alone_scales_the_ratio():
+    """A scaled by 1e-150 with the same wrench: ratio 1e150 times larger, INFEASIBLE scale."""
+    A = _thesis_matrix()
+    w = np.array([20.0, 0.0, 0.5])
+    s = _lp(A, w, [-4.2] * 6, [4.2] * 6)
+    res = distribute(1e-150 * A, w, 4.2)
+    assert res.status is Status.INFEASIBLE
+    assert res.scale == pytest.approx(1e-150 / s, rel=1e-9)
+    np.testing.assert_allclose(1e-150 * A @ res.tau, res.scale * w, rtol=1e-9)
+
+
+def test_subnormal_wrench_is_answered_exactly_by_every_backend():
+    """A wrench of 1e-310: every back-end's answer produces it (or is a failure status)."""
+    A = _thesis_matrix()
+    w = np.array([1e-310, 0.0, 5e-311])
+    s = _lp(A, np.array([1.0, 0.0, 0.5]), [-4.2] * 6, [4.2] * 6) * 1e-310
+    for backend in ("zonotope", "highs", "daqp", "clarabel", "osqp", "scipy"):
+        res = distribute(A, w, 4.2, backend=backend)
+        if res.status is Status.OPTIMAL:
+            assert res.max_ratio == pytest.approx(s, rel=1e-6), backend
+            assert np.abs(A @ res.tau - w).max() <= 1e-6 * np.abs(w).max(), backend
+        else:
+            assert res.status is Status.SOLVER_FAILURE, backend
+
+
+@pytest.mark.parametrize(
+    ("bad", "what"),
+    [
+        ([[1.0, 2.0], [3.0]], "rectangular"),
+        ("abc", "numbers"),
+        ([["a", "b", "c"], ["d", "e", "f"]], "rectangular"),
+        (None, "numbers"),
+    ],
+)
+def test_non_numeric_matrix_is_a_named_error(bad, what):
+    """Ragged lists, strings and None: NotNumericError quoting the value, not a numpy error."""
+    from rppm_opt.errors import NotNumericError
+
+    with pytest.raises(NotNumericError, match=what):
+        distribute(bad, [1.0, 0.0], 1.0)
+
+
+def test_non_numeric_limits_and_wrench_are_named_errors():
+    """A string limit or wrench: TorqueLimitError / NotNumericError quoting it."""
+    from rppm_opt.errors import NotNumericError
+
+    with pytest.raises(TorqueLimitError, match="abc"):
+        distribute(np.eye(3), [1.0, 0.0, 0.0], "abc")
+    with pytest.raises(TorqueLimitError, match="x"):
+        distribute(np.eye(3), [1.0, 0.0, 0.0], (["x"] * 3, [1.0] * 3))
+    with pytest.raises(NotNumericError, match="oops"):
+        distribute(np.eye(3), "oops", 1.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"p": float("nan")}, "nan"),
+        ({"p": 0.0}, "0.0"),
+        ({"perturbation": 0.0}, "perturbation"),
+        ({"gradient_tol": -1.0}, "-1.0"),
+    ],
+)
+def test_bfgs_bad_settings_are_named_errors(kwargs, fragment):
+    """p = NaN, p = 0, a zero perturbation: InvalidSettingError quoting the value."""
+    from rppm_opt.errors import InvalidSettingError
+
+    with pytest.raises(InvalidSettingError, match=fragment):
+        distribute(_thesis_matrix(), [1.0, 0.0, 0.0], 4.2, "pnorm_bfgs", **kwargs)
+
+
+def test_bfgs_stall_is_not_convergence():
+    """The thesis settings stall above the optimum: not converged, ITERATION_LIMIT status."""
+    from rppm_opt.problems import pnorm_bfgs, torque_limits
+
+    A = _thesis_matrix()
+    res = pnorm_bfgs(A, np.array([1.0, 0.0, 0.0]), torque_limits(4.2, 6))
+    assert not res.converged and "stalled" in res.reason
+    d = distribute(A, [1.0, 0.0, 0.0], 4.2, "pnorm_bfgs")
+    assert d.status is Status.ITERATION_LIMIT
+    # a tight gradient tolerance with a fine perturbation converges
+    tight = pnorm_bfgs(A, np.array([1.0, 0.0, 0.0]), torque_limits(4.2, 6), p=8,
+                       perturbation=1e-7, gradient_tol=1e-4, stall_rtol=0.0)  # fmt: skip
+    assert tight.converged
+
+
+def test_highs_prints_nothing_to_stdout():
+    """A HiGHS solve in a fresh process writes nothing to stdout (so --json output parses)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    code = (
+        "import numpy as np\n"
+        "from rppm_opt.problems import distribute\n"
+        "r = distribute(np.eye(3), [1.0, 0.0, 0.0], 2.0, backend='highs')\n"
+        "r = distribute(np.eye(3), [1.0, 0.0, 0.0], 2.0, backend='qpoases')\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=root,
+        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"}, check=True,
+    )  # fmt: skip
+    assert out.stdout == ""

@@ -81,3 +81,90 @@ def test_zero_wrench_gives_zero_torques_without_a_solve(method, backend):
     np.testing.assert_allclose(res.tau, cold.tau, atol=1e-12)
     assert res.status is Status.OPTIMAL and res.max_ratio == 0.0
     assert solver.cold_solves == 0
+
+
+def test_warm_sequences_with_a_zero_limit_equal_the_lp():
+    """2,000 warm cycles (smooth, with jumps) with a locked and a one-sided joint equal the LP."""
+    from tests.problems.test_properties_distribution import lp_value
+
+    rng = np.random.default_rng(7)
+    lo, hi = np.full(6, -2.0), np.full(6, 2.0)
+    lo[5] = hi[5] = 0.0  # locked
+    lo[0] = 0.0  # push only
+    As, ws = _path(3, 6, 2000, seed=8)
+    solver = DistributionSolver(6, (lo, hi))
+    wrong = 0
+    for t, (A, w) in enumerate(zip(As, ws, strict=True)):
+        if t % 250 == 100:
+            A = rng.normal(size=(3, 6))
+        res = solver.solve(A, w)
+        s = lp_value(A, w, lo, hi)
+        ok = (
+            res.status is Status.OPTIMAL and res.max_ratio == pytest.approx(s, rel=1e-9)
+            if s <= 1.0
+            else res.status is Status.INFEASIBLE and res.scale == pytest.approx(1 / s, rel=1e-9)
+        )
+        wrong += not ok
+        assert res.tau[5] == 0.0 and res.tau[0] >= 0.0
+    assert wrong == 0
+    assert solver.cold_solves < 200
+
+
+@pytest.mark.parametrize(
+    "limits", [([0.0] * 6, [2.0] * 6), ([-2.0] * 5 + [0.0], [2.0] * 5 + [0.0])]
+)
+def test_no_cycle_calls_an_lp_solver(limits, monkeypatch):
+    """Locked, one-sided, zero columns, jumps: the per-cycle min-max never calls a back-end."""
+    from rppm_opt.problems import solvers
+
+    def boom(*args, **kwargs):
+        raise AssertionError("a back-end was called")
+
+    for name in list(solvers.BACKENDS):
+        monkeypatch.setitem(solvers.BACKENDS, name, boom)
+    As, ws = _path(3, 6, 300)
+    solver = DistributionSolver(6, limits)
+    rng = np.random.default_rng(1)
+    for t, (A, w) in enumerate(zip(As, ws, strict=True)):
+        A = A.copy()
+        if t % 50 == 10:
+            A[:, 2] = 0.0  # a zero column
+        if t % 70 == 20:
+            A = rng.normal(size=(3, 6))  # a jump
+        res = solver.solve(A, w if t % 90 < 45 else -w)
+        assert res.status in (Status.OPTIMAL, Status.INFEASIBLE)
+
+
+def test_osqp_settings_it_rejects_are_a_named_error():
+    """OSQP settings that make it throw: InvalidSettingError naming them."""
+    from rppm_opt.errors import InvalidSettingError
+
+    with pytest.raises(InvalidSettingError, match="bogus"):
+        DistributionSolver(6, 2.0, "qp", "osqp", settings={"bogus": 1})
+
+
+def test_osqp_update_failure_is_handled(monkeypatch):
+    """An OSQP update that throws: the cycle is solved cold and still equals distribute()."""
+    As, ws = _path(3, 6, 5)
+    solver = DistributionSolver(6, 2.0, "qp", "osqp")
+    solver.solve(As[0], ws[0])
+
+    def broken(**kwargs):
+        raise ValueError("update rejected")
+
+    monkeypatch.setattr(solver._osqp, "update", broken)
+    res = solver.solve(As[1], ws[1])
+    cold = distribute(As[1], ws[1], 2.0, "qp")
+    assert res.status is cold.status
+    np.testing.assert_allclose(res.tau, cold.tau, atol=1e-6)
+
+
+def test_non_numeric_input_to_the_solver_is_a_named_error():
+    """A string or ragged matrix given to solve(): NotNumericError."""
+    from rppm_opt.errors import NotNumericError
+
+    solver = DistributionSolver(6, 2.0)
+    with pytest.raises(NotNumericError):
+        solver.solve("abc", [1.0, 0.0, 0.0])
+    with pytest.raises(NotNumericError):
+        solver.solve([[1.0] * 6, [1.0] * 5, [1.0] * 6], [1.0, 0.0, 0.0])

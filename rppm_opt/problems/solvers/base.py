@@ -11,6 +11,8 @@ A problem is data (as in mink/qpsolvers): building it and solving it are separat
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import io
 import os
 import sys
 from dataclasses import dataclass
@@ -99,13 +101,19 @@ def violation(problem: QPProblem, x: np.ndarray | None, rtol: float = CHECK_RTOL
 
 @contextlib.contextmanager
 def quiet_stdout():
-    """Point file descriptor 1 at ``/dev/null`` for the block (C libraries print banners)."""
+    """Send stdout (file descriptor 1 and ``sys.stdout``) to nowhere for the block.
+
+    HiGHS and qpOASES print banners that no option turns off; machine-readable output
+    (``--json``) must not carry them.
+    """
     sys.stdout.flush()
     saved = os.dup(1)
     try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(io.StringIO()):
+            os.dup2(null.fileno(), 1)  # C libraries write to fd 1, CasADi to sys.stdout
             yield
     finally:
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).fflush(None)  # C stdio buffers, written while fd 1 is null
         os.dup2(saved, 1)
         os.close(saved)

@@ -42,7 +42,8 @@ def solve(problem: QPProblem) -> BackendResult:
     ubx = np.full(nx, np.inf) if problem.ub is None else problem.ub
     t0 = time.perf_counter()
     solver = _conic(nx, C.shape[0])
-    res = solver(h=H, g=problem.q, a=C, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+    with quiet_stdout():  # and on its first solve
+        res = solver(h=H, g=problem.q, a=C, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
     stats = solver.stats()
     elapsed = time.perf_counter() - t0
     x = np.asarray(res["x"]).reshape(-1)
