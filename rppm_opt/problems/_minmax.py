@@ -134,6 +134,11 @@ def solve(cols, lo, hi, w, m: int, active=None, normals=None) -> Answer:
         return Answer(FLAT, math.inf, None, ())
     if m == 1:
         return _solve_line(cols, lo, hi, w[0], active, nj)
+    if m == 3 and normals is None:
+        cands = _candidates3(cols, lo, hi, w, active)
+        if cands is None:
+            return Answer(CONE, math.inf, None, ())
+        return _best(cols, lo, hi, w, m, active, cands)
     cands = []
     wn = math.sqrt(_dot(w, w, m))
     for n, nn, seed in normals if normals is not None else _normals(cols, active, m):
@@ -158,6 +163,59 @@ def solve(cols, lo, hi, w, m: int, active=None, normals=None) -> Answer:
                 cands.append((val / h, sign, n, nn, seed))
             elif val > COPLANAR_COS * nrm * wn:
                 return Answer(CONE, math.inf, None, ())
+    return _best(cols, lo, hi, w, m, active, cands)
+
+
+def _candidates3(cols, lo, hi, w, active):
+    """Every pair's facet value ``(n . w / h, sign, n, |n|^2, pair)`` for ``m = 3``, inlined;
+    ``None`` when a facet through the origin faces ``w`` (outside the cone)."""
+    w0, w1, w2 = w
+    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    norms = {k: cols[k][0] ** 2 + cols[k][1] ** 2 + cols[k][2] ** 2 for k in active}
+    par = PARALLEL_SIN * PARALLEL_SIN
+    cop = COPLANAR_COS * COPLANAR_COS
+    cands = []
+    for x, i in enumerate(active):
+        a0, a1, a2 = cols[i]
+        aa = norms[i]
+        for j in active[x + 1 :]:
+            b0, b1, b2 = cols[j]
+            n0 = a1 * b2 - a2 * b1
+            n1 = a2 * b0 - a0 * b2
+            n2 = a0 * b1 - a1 * b0
+            nn = n0 * n0 + n1 * n1 + n2 * n2
+            if nn <= par * aa * norms[j]:
+                continue
+            hp = hn = 0.0
+            tol = cop * nn
+            for k in active:
+                if k in (i, j):
+                    continue
+                c = cols[k]
+                p = n0 * c[0] + n1 * c[1] + n2 * c[2]
+                if p * p <= tol * norms[k]:
+                    continue
+                if p > 0.0:
+                    hp += hi[k] * p
+                    hn -= lo[k] * p
+                else:
+                    hp += lo[k] * p
+                    hn -= hi[k] * p
+            nw = n0 * w0 + n1 * w1 + n2 * w2
+            n = (n0, n1, n2)
+            if hp > 0.0:
+                cands.append((nw / hp, 1.0, n, nn, (i, j)))
+            elif nw > COPLANAR_COS * math.sqrt(nn) * wn:
+                return None
+            if hn > 0.0:
+                cands.append((-nw / hn, -1.0, n, nn, (i, j)))
+            elif -nw > COPLANAR_COS * math.sqrt(nn) * wn:
+                return None
+    return cands
+
+
+def _best(cols, lo, hi, w, m, active, cands):
+    """The answer on the facet of largest value (ties: the first that places the torques)."""
     if not cands:
         return Answer(FLAT, math.inf, None, ())
     cands.sort(key=lambda c: -c[0])

@@ -36,6 +36,7 @@ answer) cost many ADMM iterations.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Literal
 
@@ -217,26 +218,31 @@ class DistributionSolver:
                 f"this solver takes A of shape {(self.m, self.n)} and a wrench of {self.m}, "
                 f"got {A.shape} and {w.shape}"
             )
-        if not (np.isfinite(A).all() and np.isfinite(w).all()):
+        flat = A.ravel().tolist()
+        wl = w.tolist()
+        if not (
+            math.isfinite(sum(flat)) and math.isfinite(sum(wl))
+        ):  # NaN or inf somewhere (or a sum that overflows): the full check names it
             _checks.wrench_matrix(A)
             _checks.vector(w, self.m, "wrench")
-        if not w.any():  # free motion: zero torques are the unique optimum of every method
+        if not any(wl):  # free motion: zero torques are the unique optimum of every method
             return Distribution(
                 np.zeros(self.n), 0.0, Status.OPTIMAL, 1.0, (), None,
                 time.perf_counter() - t0, self.method, "zero-wrench",
             )  # fmt: skip
         if self.backend == "zonotope":
-            return self._closed_form(A, w, t0)
+            return self._closed_form(A, w, wl, flat, t0)
         return self._solve_workspace(A, w, t0)
 
-    def _closed_form(self, A: np.ndarray, w: np.ndarray, t0: float) -> Distribution:
+    def _closed_form(
+        self, A: np.ndarray, w: np.ndarray, wl: list, flat: list, t0: float
+    ) -> Distribution:
         m = self.m
         cols = A.T.tolist()
         if not self._all_moving:
             cols = [cols[k] for k in self._moving]
-        wl = w.tolist()
-        amax = max(abs(x) for c in cols for x in c) if cols else 0.0
-        wmax = max(abs(x) for x in wl)
+        amax = max(max(flat), -min(flat))
+        wmax = max(max(wl), -min(wl))
         tau_exp = 0
         if amax == 0.0:
             return distribute(A, w, self.limits, "minmax", strict=self.strict)  # SINGULAR
@@ -284,7 +290,7 @@ class DistributionSolver:
             if scale == 0.0:
                 vals, ratio, at_limit = [0.0] * len(t1), 0.0, ()
         if self._all_moving:
-            tau[:] = vals
+            tau = np.array(vals)
         else:
             tau[self._moving] = vals
         result = Distribution(
