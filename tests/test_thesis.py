@@ -54,11 +54,32 @@ def test_minmax_at_or_above_bfgs(matrices, quantity, direction):
     assert exact == pytest.approx(capacity_lp(a6, THESIS_TAU_MAX, direction), rel=1e-9)
 
 
+def _pnorm_minimiser(A, p):
+    """Independent reference: the p-norm-minimal torques for unit fx, by Nelder-Mead (no
+    gradient) over the null space of A."""
+    from scipy.optimize import minimize
+
+    V = np.linalg.svd(A)[2][A.shape[0] :].T
+    t0 = np.linalg.lstsq(A, [1.0, 0.0, 0.0], rcond=None)[0]
+
+    def f(v):
+        t = t0 + V @ v
+        return 100.0 * np.sum(np.abs(t / 0.06) ** p) ** (1.0 / p)
+
+    opts = {"xatol": 1e-13, "fatol": 1e-15, "maxiter": 40000, "maxfev": 40000}
+    r = minimize(f, np.zeros(V.shape[1]), method="Nelder-Mead", options=opts)
+    return t0 + V @ r.x
+
+
+def _pnorm(t, p):
+    return float(np.sum(np.abs(t) ** p) ** (1.0 / p))
+
+
 def test_worked_example_section_5_5_3(matrices):
-    """Unit fx: min-max value < 0.05504 and the tight p = 100 BFGS reproduces the thesis vector."""
+    """Unit fx: the tight p = 100 BFGS gives the thesis vector (5 decimals) and the p-norm
+    minimiser found by Nelder-Mead; the exact min-max is below both."""
     a6 = matrices[1]
     exact = distribute(a6, [1.0, 0.0, 0.0], THESIS_TAU_MAX, method="minmax")
-    assert np.abs(exact.tau).max() < 0.05504
     tight = distribute(
         a6,
         [1.0, 0.0, 0.0],
@@ -69,11 +90,33 @@ def test_worked_example_section_5_5_3(matrices):
         gradient_tol=1e-8,
     )
     thesis_tight = [-0.05504, -0.04563, 0.05403, 0.00514, -0.05500, 0.05431]
-    np.testing.assert_allclose(tight.tau, thesis_tight, atol=3e-5)
+    # the thesis prints 5 decimals (rounding 5e-6); the method lands within 3e-6 of the minimiser
+    np.testing.assert_allclose(tight.tau, thesis_tight, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(tight.tau, _pnorm_minimiser(a6, 100), atol=3e-6, rtol=0)
+    assert exact.max_ratio * THESIS_TAU_MAX < np.abs(tight.tau).max()
+    assert exact.max_ratio == pytest.approx(
+        1.0 / capacity_lp(a6, THESIS_TAU_MAX, (1.0, 0.0, 0.0)), rel=1e-9
+    )
+
+
+def test_thesis_bfgs_settings_stall_near_the_pnorm_minimum(matrices):
+    """The thesis's loose settings (p = 50, perturbation 5e-4) stall within 1e-4 (relative) of
+    the true 50-norm minimum and below the thesis's own vector's 50-norm; the largest torque
+    is the thesis's 0.05528 N m to 1e-3 and within the p-norm bound of the exact min-max."""
+    a6 = matrices[1]
     loose = distribute(a6, [1.0, 0.0, 0.0], THESIS_TAU_MAX, method="pnorm_bfgs")
-    thesis_loose = [-0.05528, -0.04490, 0.05213, 0.00771, -0.05517, 0.05397]
-    np.testing.assert_allclose(loose.tau, thesis_loose, atol=2.5e-3)
-    assert np.abs(loose.tau).max() == pytest.approx(0.05528, abs=1e-4)
+    assert loose.status.value == "iteration_limit"  # a stall, not convergence
+    best = _pnorm_minimiser(a6, 50)
+    thesis_loose = np.array([-0.05528, -0.04490, 0.05213, 0.00771, -0.05517, 0.05397])
+    f = _pnorm(loose.tau, 50)
+    assert _pnorm(best, 50) * (1 - 1e-9) <= f <= _pnorm(best, 50) * (1 + 1e-4)
+    assert f < _pnorm(thesis_loose, 50)
+    # the entries: within what a stall leaves (measured 2.1e-4 N m), of the true minimiser
+    np.testing.assert_allclose(loose.tau, best, atol=2.5e-4, rtol=0)
+    assert np.abs(loose.tau).max() == pytest.approx(0.05528, rel=1e-3)
+    s = distribute(a6, [1.0, 0.0, 0.0], THESIS_TAU_MAX).max_ratio * THESIS_TAU_MAX
+    # ||t||_inf <= ||t||_p <= ||t*||_p <= 6^(1/p) ||t*||_inf for the p-norm minimiser t
+    assert s <= np.abs(loose.tau).max() <= s * 6 ** (1 / 50) * (1 + 1e-4)
 
 
 def test_thesis_moments_lie_between_the_two_exact_quantities(matrices):

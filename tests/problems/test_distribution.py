@@ -55,12 +55,48 @@ def test_minmax_ratio_is_inverse_lp_capacity(seed):
 
 @pytest.mark.parametrize("seed", range(8))
 def test_minmax_never_above_pinv_or_bfgs(seed):
-    """The min-max ratio is at most the pseudo-inverse's and the p-norm BFGS's (and qp's)."""
+    """The min-max ratio is at most the pseudo-inverse's, the p-norm BFGS's and qp's."""
     A, limits, rng = random_case(seed, m=3, n=6)
     w = _feasible_wrench(A, limits, rng, 0.2)
     best = distribute(A, w, limits, "minmax").max_ratio
+    assert best == pytest.approx(1.0 / capacity_lp(A, limits, w), rel=1e-9)
     for method in ("pinv", "pnorm_bfgs", "qp"):
         assert best <= distribute(A, w, limits, method).max_ratio * (1 + 1e-12)
+
+
+def _pnorm_objective(A, w, lim, p):
+    """The BFGS objective over the null space (largest limit times the p-norm of the ratios)
+    and its minimum by Nelder-Mead, a derivative-free method independent of the BFGS."""
+    from scipy.optimize import minimize
+
+    V = np.linalg.svd(A)[2][A.shape[0] :].T
+    t0 = np.linalg.lstsq(A, w, rcond=None)[0]
+    ref = float(np.max(lim.magnitude))
+
+    def f(t):
+        r = np.where(t > 0, t / lim.hi, t / lim.lo)
+        return ref * float(np.sum(np.abs(r) ** p) ** (1.0 / p))
+
+    opts = {"xatol": 1e-12, "fatol": 1e-14, "maxiter": 40000, "maxfev": 40000}
+    res = minimize(lambda v: f(t0 + V @ v), np.zeros(V.shape[1]), method="Nelder-Mead",
+                   options=opts)  # fmt: skip
+    return f, float(res.fun)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bfgs_reaches_the_pnorm_minimum_with_any_limits(seed):
+    """BFGS (symmetric, per-joint and asymmetric limits) ends within 1e-5 of the p-norm
+    minimum found by Nelder-Mead, and strictly below the pseudo-inverse's p-norm where that
+    is not already minimal (the pseudo-inverse ignores asymmetric limits)."""
+    A, limits, rng = random_case(seed, m=3, n=5)
+    lim = torque_limits(limits, A.shape[1])
+    w = _feasible_wrench(A, limits, rng, 0.2)
+    f, fmin = _pnorm_objective(A, w, lim, 50.0)
+    res = distribute(A, w, limits, "pnorm_bfgs")
+    pinv = distribute(A, w, limits, "pinv")
+    assert fmin * (1 - 1e-9) <= f(res.tau) <= fmin * (1 + 1e-5)  # measured <= 1.2e-6
+    if f(pinv.tau) > fmin * (1 + 1e-2):
+        assert f(res.tau) < f(pinv.tau) - 0.5 * (f(pinv.tau) - fmin)
 
 
 @pytest.mark.parametrize("seed", range(8))
