@@ -16,11 +16,15 @@ Methods (``method=``):
     the limit on its own side (``hi_i`` if positive, ``-lo_i`` if negative). The optimal
     value is the gauge of the wrench set at ``w`` (Gouttefarde and Krut 2010; see
     :mod:`rppm_opt.problems.capability`), so the default back-end ``"zonotope"`` solves it
-    in closed form: the facet that attains ``max_k n_k . w / h_k`` fixes every joint not
-    spanning it at ``s`` times a limit, and a small least-squares step places the rest.
-    Degenerate facets fall back to HiGHS. The optimal vertex can switch abruptly along a
-    smooth path (a column's projection on the active facet normal changes sign), so the
-    torques may jump.
+    in closed form (:mod:`rppm_opt.problems._minmax`): the facet that attains
+    ``max_k n_k . w / h_k`` fixes every joint not spanning it at ``s`` times a limit and a
+    square solve places the rest; a degenerate facet (coplanar or parallel columns) is the
+    same problem one dimension lower. Locked joints (``lo = hi = 0``), one-sided limits
+    and zero columns need no special case; a wrench outside the cone of the reachable set
+    (one-sided limits) is INFEASIBLE with scale 0. HiGHS is only a cross-check, used if the
+    closed form cannot place the torques (not met in the property tests). The optimal
+    vertex can switch abruptly along a smooth path (a column's projection on the active
+    facet normal changes sign), so the torques may jump.
 ``"qp"``
     A unique, continuous variant: the strictly convex QP::
 

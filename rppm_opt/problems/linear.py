@@ -23,7 +23,9 @@ def nonredundant_torques(A: np.ndarray, wrench: np.ndarray) -> np.ndarray:
         ShapeError: ``A`` is not square (use ``pinv_torques`` for a redundant layout).
         RankDeficientError: ``A`` is singular.
     """
+    A = _checks.wrench_matrix(A)
     m, n = A.shape
+    wrench = _checks.vector(wrench, m, "wrench")
     if m != n:
         raise ShapeError(
             f"the non-redundant inverse needs a square wrench matrix, got {m}x{n}; "
@@ -40,7 +42,9 @@ def pinv_torques(A: np.ndarray, wrench: np.ndarray) -> np.ndarray:
     Raises:
         RankDeficientError: ``A`` has rank below its number of rows.
     """
+    A = _checks.wrench_matrix(A)
     m, n = A.shape
+    wrench = _checks.vector(wrench, m, "wrench")
     r = _checks.rank(A)
     if r < m:
         raise RankDeficientError(f"the {m}x{n} wrench matrix has rank {r} < {m}")
