@@ -80,9 +80,14 @@ class SafetyTripError(HardwareError):
         self.detail = message
 
 
-class InvalidSettingError(RPPMError, ValueError):
+class InvalidInputError(RPPMError, ValueError):
+    """An input of the wrong kind or outside its choices: text or ``None`` where numbers
+    are expected, a ragged list, an unknown option, a zero direction."""
+
+
+class InvalidSettingError(InvalidInputError):
     """A setting out of its range or unknown (method, back-end, tolerance, exponent, step)."""
 
 
-class NotNumericError(RPPMError, ValueError):
+class NotNumericError(InvalidInputError):
     """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""
