@@ -330,16 +330,21 @@ def test_scaled_matrix_alone_scales_the_ratio():
     np.testing.assert_allclose(1e-150 * A @ res.tau, res.scale * w, rtol=1e-9)
 
 
-def test_subnormal_wrench_is_answered_exactly_by_every_backend():
-    """A wrench of 1e-310: every back-end's answer produces it (or is a failure status)."""
+@pytest.mark.parametrize("size", [1e-310, 1e-320])
+def test_subnormal_wrench_is_answered_exactly_by_every_backend(size):
+    """Subnormal wrenches: every back-end's OPTIMAL answer has the LP ratio to the last
+    subnormal place and produces the wrench (or the status is a failure)."""
     A = _thesis_matrix()
-    w = np.array([1e-310, 0.0, 5e-311])
-    s = _lp(A, np.array([1.0, 0.0, 0.5]), [-4.2] * 6, [4.2] * 6) * 1e-310
+    unit = np.array([1.0, 0.0, 0.5])
+    w = unit * size
+    s = _lp(A, unit, [-4.2] * 6, [4.2] * 6) * size
+    ulp = 5e-324  # the spacing of subnormal floats
     for backend in ("zonotope", "highs", "daqp", "clarabel", "osqp", "scipy"):
         res = distribute(A, w, 4.2, backend=backend)
         if res.status is Status.OPTIMAL:
-            assert res.max_ratio == pytest.approx(s, rel=1e-6), backend
-            assert np.abs(A @ res.tau - w).max() <= 1e-6 * np.abs(w).max(), backend
+            assert res.max_ratio == pytest.approx(s, rel=1e-9, abs=2 * ulp), backend
+            floor = 6 * np.abs(A).max() * ulp  # torques carry up to half an ulp each
+            assert np.abs(A @ res.tau - w).max() <= 1e-9 * np.abs(w).max() + floor, backend
         else:
             assert res.status is Status.SOLVER_FAILURE, backend
 
