@@ -16,11 +16,15 @@ Methods (``method=``):
     the limit on its own side (``hi_i`` if positive, ``-lo_i`` if negative). The optimal
     value is the gauge of the wrench set at ``w`` (Gouttefarde and Krut 2010; see
     :mod:`rppm_opt.problems.capability`), so the default back-end ``"zonotope"`` solves it
-    in closed form: the facet that attains ``max_k n_k . w / h_k`` fixes every joint not
-    spanning it at ``s`` times a limit, and a small least-squares step places the rest.
-    Degenerate facets fall back to HiGHS. The optimal vertex can switch abruptly along a
-    smooth path (a column's projection on the active facet normal changes sign), so the
-    torques may jump.
+    in closed form (:mod:`rppm_opt.problems._minmax`): the facet that attains
+    ``max_k n_k . w / h_k`` fixes every joint not spanning it at ``s`` times a limit and a
+    square solve places the rest; a degenerate facet (coplanar or parallel columns) is the
+    same problem one dimension lower. Locked joints (``lo = hi = 0``), one-sided limits
+    and zero columns need no special case; a wrench outside the cone of the reachable set
+    (one-sided limits) is INFEASIBLE with scale 0. HiGHS is only a cross-check, used if the
+    closed form cannot place the torques (not met in the property tests). The optimal
+    vertex can switch abruptly along a smooth path (a column's projection on the active
+    facet normal changes sign), so the torques may jump.
 ``"qp"``
     A unique, continuous variant: the strictly convex QP::
 
@@ -94,6 +98,10 @@ METHODS: tuple[str, ...] = ("nonredundant", "pinv", "minmax", "qp", "pnorm_bfgs"
 
 #: Default back-end per optimisation method (chosen by measurement, see benchmarks/).
 DEFAULT_BACKENDS = {"minmax": "zonotope", "qp": "daqp"}
+
+#: QP back-ends tried in turn when the default one fails (ill-conditioned matrices defeat
+#: DAQP and HiGHS's QP, not always the others); only when no back-end was asked for.
+QP_FALLBACKS = ("highs", "clarabel", "qpoases")
 
 #: Default regularisation ``eps`` of the ``"qp"`` method.
 REGULARISATION = 1e-2
@@ -626,17 +634,26 @@ def distribute(
         if tau1 is None:  # the closed form could not place the torques: cross-check by LP
             backend = "highs" if "highs" in BACKENDS else "scipy"
     if method in ("minmax", "qp") and backend != "zonotope":
-        la = TorqueLimits(sc.lim.lo[active], sc.lim.hi[active])
         Aa = sc.A[:, active]
+        # the optimum does not change when the limits are scaled (only its ratio does): give
+        # the back-end limits of the size of the least-squares torques, so that s is O(1)
+        ls = np.linalg.lstsq(Aa, sc.w, rcond=None)[0]
+        k = _minmax.normalise(float(np.max(np.abs(ls)))) - _minmax.normalise(
+            float(np.max(sc.lim.magnitude[active]))
+        )
+        la = TorqueLimits(np.ldexp(sc.lim.lo[active], k), np.ldexp(sc.lim.hi[active], k))
         problem = (
             minmax_problem(Aa, sc.w, la)
             if method == "minmax"
             else qp_problem(Aa, sc.w, la, regularisation)
         )
         res = _solve_backend(backend, problem)
-        if not res.found and default_backend and method == "qp":
-            backend = "highs" if "highs" in BACKENDS else "qpoases"  # cross-check solver
-            res = _solve_backend(backend, problem)
+        if default_backend and method == "qp":  # the default failed: the other QP solvers
+            for other in QP_FALLBACKS:
+                if res.found:
+                    break
+                if other in BACKENDS:
+                    backend, res = other, _solve_backend(other, problem)
         used, iterations = backend, res.iterations
         if not res.found:
             if _minmax_closed_form(sc, active)[0] == "cone":  # the same feasible set

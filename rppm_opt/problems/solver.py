@@ -36,6 +36,7 @@ answer) cost many ADMM iterations.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Literal
 
@@ -217,26 +218,31 @@ class DistributionSolver:
                 f"this solver takes A of shape {(self.m, self.n)} and a wrench of {self.m}, "
                 f"got {A.shape} and {w.shape}"
             )
-        if not (np.isfinite(A).all() and np.isfinite(w).all()):
+        flat = A.ravel().tolist()
+        wl = w.tolist()
+        if not (
+            math.isfinite(sum(flat)) and math.isfinite(sum(wl))
+        ):  # NaN or inf somewhere (or a sum that overflows): the full check names it
             _checks.wrench_matrix(A)
             _checks.vector(w, self.m, "wrench")
-        if not w.any():  # free motion: zero torques are the unique optimum of every method
+        if not any(wl):  # free motion: zero torques are the unique optimum of every method
             return Distribution(
                 np.zeros(self.n), 0.0, Status.OPTIMAL, 1.0, (), None,
                 time.perf_counter() - t0, self.method, "zero-wrench",
             )  # fmt: skip
         if self.backend == "zonotope":
-            return self._closed_form(A, w, t0)
+            return self._closed_form(A, w, wl, flat, t0)
         return self._solve_workspace(A, w, t0)
 
-    def _closed_form(self, A: np.ndarray, w: np.ndarray, t0: float) -> Distribution:
+    def _closed_form(
+        self, A: np.ndarray, w: np.ndarray, wl: list, flat: list, t0: float
+    ) -> Distribution:
         m = self.m
         cols = A.T.tolist()
         if not self._all_moving:
             cols = [cols[k] for k in self._moving]
-        wl = w.tolist()
-        amax = max(abs(x) for c in cols for x in c) if cols else 0.0
-        wmax = max(abs(x) for x in wl)
+        amax = max(max(flat), -min(flat))
+        wmax = max(max(wl), -min(wl))
         tau_exp = 0
         if amax == 0.0:
             return distribute(A, w, self.limits, "minmax", strict=self.strict)  # SINGULAR
@@ -257,7 +263,7 @@ class DistributionSolver:
             self._facet = ans.span if ans.status == "ok" and len(ans.span) == m - 1 else None
         else:
             self.warm_hits += 1
-        if ans.status == _minmax.CONE:
+        if ans.status == _minmax.CONE and self._spans(A):
             return _finish(
                 A, w, self.limits, np.zeros(self.n), Status.INFEASIBLE, 0.0, None, t0,
                 self.method, backend, self.strict,
@@ -284,7 +290,7 @@ class DistributionSolver:
             if scale == 0.0:
                 vals, ratio, at_limit = [0.0] * len(t1), 0.0, ()
         if self._all_moving:
-            tau[:] = vals
+            tau = np.array(vals)
         else:
             tau[self._moving] = vals
         result = Distribution(
@@ -306,6 +312,12 @@ class DistributionSolver:
                 f"{_minmax.ldexp(s1, ratio_exp):.6g}; best reachable scale {scale:.6g}"
             )
         return result
+
+    def _spans(self, A: np.ndarray) -> bool:
+        """True when the columns with a torque range span the wrench space (rare path)."""
+        act = (self.limits.hi > self.limits.lo) & np.any(A != 0.0, axis=0)
+        scale = float(np.max(np.abs(A)))
+        return _checks.rank(A[:, act] / scale) == self.m if act.any() else False
 
     def _solve_workspace(self, A: np.ndarray, w: np.ndarray, t0: float) -> Distribution:
         n, m = self.n, self.m
