@@ -90,11 +90,16 @@ class LogFormatError(RPPMError, ValueError):
     """A run directory without a readable log (neither ``log.parquet`` nor a stream)."""
 
 
-class InvalidSettingError(RPPMError, ValueError):
+class InvalidInputError(RPPMError, ValueError):
+    """An input of the wrong kind or outside its choices: text or ``None`` where numbers
+    are expected, a ragged list, an unknown option, a zero direction."""
+
+
+class InvalidSettingError(InvalidInputError):
     """A setting out of its range or unknown (method, back-end, tolerance, exponent, step)."""
 
 
-class NotNumericError(RPPMError, ValueError):
+class NotNumericError(InvalidInputError):
     """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""
 
 
@@ -109,14 +114,3 @@ class OptionValueError(RPPMError, ValueError):
         self.option = option
         self.value = value
         self.reason = reason
-class InvalidInputError(RPPMError, ValueError):
-    """An input of the wrong kind or outside its choices: text or ``None`` where numbers
-    are expected, a ragged list, an unknown option, a zero direction."""
-
-
-class InvalidSettingError(InvalidInputError):
-    """A setting out of its range or unknown (method, back-end, tolerance, exponent, step)."""
-
-
-class NotNumericError(InvalidInputError):
-    """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""
