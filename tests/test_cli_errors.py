@@ -185,3 +185,17 @@ def test_json_stdout_stays_clean_when_c_libraries_print():
     assert "HiGHS" in proc.stderr  # the library did speak ...
     out = _strict_json(proc.stdout)  # ... and stdout is only the JSON document
     assert set(out) == {"pinv", "minmax", "qp", "pnorm_bfgs"}
+
+
+@pytest.mark.slow  # importing distributed and a connect timeout: several seconds
+def test_unreachable_scheduler_is_named(tmp_path):
+    """A dask scheduler nobody listens at is an error of --scheduler quoting the address."""
+    dask = pytest.importorskip("dask")
+    pytest.importorskip("distributed")
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        _fails(
+            ["sweep", "--x", "0.2,0.3", "--y", "0.1", "--out", str(tmp_path / "s.nc"),
+             "--scheduler", "tcp://127.0.0.1:9"],
+            "--scheduler", "'tcp://127.0.0.1:9'", "cannot reach",
+        )  # fmt: skip
+    assert not (tmp_path / "s.nc").exists()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -21,6 +23,17 @@ from rppm_opt.cli._common import (
     progress_bar,
 )
 from rppm_opt.errors import OptionValueError
+
+
+@contextlib.contextmanager
+def _naming_scheduler(scheduler: str | None) -> Iterator[None]:
+    """A dask scheduler that cannot be reached is an error of ``--scheduler``."""
+    try:
+        yield
+    except OSError as exc:
+        if scheduler is None:
+            raise
+        raise OptionValueError("--scheduler", scheduler, f"cannot reach it: {exc}") from None
 
 
 @app.command(rich_help_panel=ANALYSIS)
@@ -75,7 +88,7 @@ def sweep(
         )
         if not ok:
             raise OptionValueError("--variable", variable, f"choose one of {', '.join(choices)}")
-        with progress_bar("sweeping", "poses") as progress:
+        with progress_bar("sweeping", "poses") as progress, _naming_scheduler(scheduler):
             nc, image = sweep_command(
                 layouts=layouts,
                 x=axes["--x"],
