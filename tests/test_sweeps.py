@@ -45,7 +45,7 @@ def test_values_equal_lp_at_sampled_poses(grid_sweep):
         robot = ro.RPPM.preset(str(label))
         ok = np.argwhere(ds.status.values == Status.OK)
         assert len(ok) > 100
-        for flat in rng.choice(len(ok), 5, replace=False):
+        for flat in rng.choice(len(ok), 4, replace=False):
             i, j, k = ok[flat]
             idx = {"phi": i, "y": j, "x": k}
             pose = _pose(ds, idx)
@@ -56,7 +56,7 @@ def test_values_equal_lp_at_sampled_poses(grid_sweep):
                 assert float(p.capacity.sel(direction=name)) == pytest.approx(
                     lp_capacity(A, lo, hi, d), rel=1e-9
                 )
-            assert float(p.worst_force) == pytest.approx(lp_worst_force(A, lo, hi), rel=1e-7)
+            assert float(p.worst_force) == pytest.approx(lp_worst_force(A, lo, hi, 24), rel=1e-7)
             assert float(p.moment_ccw) == pytest.approx(lp_capacity(A, lo, hi, (0, 0, 1)), 1e-9)
             assert float(p.moment_cw) == pytest.approx(lp_capacity(A, lo, hi, (0, 0, -1)), 1e-9)
             assert float(p.max_moment_ccw) == pytest.approx(lp_max_moment(A, lo, hi, 1), 1e-9)

@@ -86,9 +86,9 @@ def lp_max_moment(A, lo, hi, sign: float) -> float:
 
 
 def lp_worst_force(A, lo, hi, n_angles: int = 72) -> float:
-    """Smallest LP capacity over all load angles at mz = 0: the best of ``n_angles``
-    samples refined by a bounded scalar minimisation (near its minimum the capacity is
-    ``b / cos(theta - theta_0)``, smooth)."""
+    """Smallest LP capacity over all load angles at mz = 0: ``n_angles`` samples, the
+    lowest local minima refined by a bounded scalar minimisation (near a minimum the
+    capacity is ``b / cos(theta - theta_0)``, smooth)."""
     from scipy.optimize import minimize_scalar
 
     m = np.asarray(A).shape[0]
@@ -100,15 +100,22 @@ def lp_worst_force(A, lo, hi, n_angles: int = 72) -> float:
 
     step = 2 * np.pi / n_angles
     angles = step * np.arange(n_angles)
-    caps = [cap(th) for th in angles]
-    k = int(np.argmin(caps))
-    res = minimize_scalar(
-        cap,
-        bounds=(angles[k] - step, angles[k] + step),
-        method="bounded",
-        options={"xatol": 1e-10},
-    )
-    return float(min(res.fun, caps[k]))
+    caps = np.array([cap(th) for th in angles])
+    # refine around each of the three lowest local minima of the samples (another edge's
+    # minimum may hide between two samples)
+    local = [
+        k for k in range(n_angles) if caps[k] <= caps[k - 1] and caps[k] <= caps[(k + 1) % n_angles]
+    ]
+    best = float(caps.min())
+    for k in sorted(local, key=lambda k: caps[k])[:3]:
+        res = minimize_scalar(
+            cap,
+            bounds=(angles[k] - step, angles[k] + step),
+            method="bounded",
+            options={"xatol": 1e-10},
+        )
+        best = min(best, float(res.fun))
+    return best
 
 
 def size_of(A, lo, hi) -> float:

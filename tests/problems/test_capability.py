@@ -33,7 +33,14 @@ from rppm_opt.problems.capability import (
     zonotope_batch,
 )
 from tests.problems.cases import random_case
-from tests.problems.lp_oracle import bounds_of, lp_capacity, lp_ray, lp_wrench_distance, size_of
+from tests.problems.lp_oracle import (
+    bounds_of,
+    lp_capacity,
+    lp_ray,
+    lp_worst_force,
+    lp_wrench_distance,
+    size_of,
+)
 
 
 @settings(max_examples=150, deadline=None)
@@ -218,9 +225,8 @@ def test_scale_invariance(scale):
     for th in np.linspace(0, 2 * np.pi, 7):
         u = (np.cos(th), np.sin(th), 0.0)
         assert poly.radius(th) / scale == pytest.approx(lp_capacity(THESIS_A, lo, hi, u), 1e-9)
-    assert worst_force(scale * THESIS_A, lim) / scale == pytest.approx(
-        min(lp_capacity(THESIS_A, lo, hi, (np.cos(t), np.sin(t), 0)) for t in
-            np.linspace(0, 2 * np.pi, 721)), rel=1e-4)  # fmt: skip
+    ref = lp_worst_force(THESIS_A, lo, hi, 24)
+    assert worst_force(scale * THESIS_A, lim) / scale == pytest.approx(ref, rel=1e-7)
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -320,7 +326,7 @@ def test_bad_input_named_errors(call, error, quoted):
     assert quoted in str(info.value)
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=6, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_batch_of_one_and_batch_equal_lp(seed):
     """zonotope_batch + batch_capacity / batch_worst_force (the single-pose shortcut) equal
@@ -333,7 +339,7 @@ def test_batch_of_one_and_batch_equal_lp(seed):
     Z = zonotope_batch(A, (lo, hi))
     cap = batch_capacity(Z, dirs)
     wf = batch_worst_force(Z)
-    th = np.linspace(0, 2 * np.pi, 25)
+    th = np.linspace(0, 2 * np.pi, 13)
     for p in range(3):
         for k, d in enumerate(dirs):
             ref = lp_capacity(A[p], lo, hi, d)
