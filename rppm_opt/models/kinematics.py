@@ -208,7 +208,7 @@ def _three_circles(offsets, cons) -> list[np.ndarray]:
         nx, ny, det, _ = centre_and_f(np.array([phi]))
         if abs(det[0]) < 1e-14:
             continue
-        pose = _gauss_newton(np.array([nx[0] / det[0], ny[0] / det[0], phi]), residual, 20)
+        pose = _gauss_newton(np.array([nx[0] / det[0], ny[0] / det[0], phi]), residual, 12)
         # a real root satisfies all three circles to rounding; the angle of a complex pair
         # near the unit circle (beyond a tangency) leaves a residual: no pose
         if err(pose) <= tol:
