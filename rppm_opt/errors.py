@@ -78,3 +78,8 @@ class SafetyTripError(HardwareError):
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class MassParamsError(RPPMError, ValueError):
+    """Physically impossible mass or friction parameters (negative mass, non-positive
+    inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""

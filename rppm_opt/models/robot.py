@@ -519,6 +519,19 @@ class RPPM:
         self._check_reach(p, cos2)
         return m @ forces.ravel()
 
+    def dynamics(self, params=None):
+        """The closed chain's dynamics with ``params`` (:class:`MassParams`; thesis values
+        by default), built once per parameter set and cached
+        (:class:`rppm_opt.models.dynamics.Dynamics`)."""
+        from rppm_opt.models.dynamics import Dynamics, MassParams
+
+        if params is None:
+            params = MassParams.thesis(self.geometry)
+        cache = self.__dict__.setdefault("_dynamics", {})
+        if params not in cache:
+            cache[params] = Dynamics(self, params)
+        return cache[params]
+
     def conditioning(self, pose) -> Conditioning:
         """How close ``pose`` is to a singularity (see :class:`Conditioning`)."""
         p = _pose_array(pose)

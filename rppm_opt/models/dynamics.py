@@ -1,0 +1,750 @@
+"""Rigid-body dynamics of the closed chain in task space: mass parameters, M(x), h(x, xdot).
+
+The platform pose ``x`` ((x, y, phi); (x, y) for the 5-bar) is the set of generalised
+coordinates: every joint of every present branch is a function ``q(x)`` of it (the IDS in the
+branch's working mode), so the kinetic energy of the whole chain is a quadratic form in the
+twist ``xdot``,
+
+.. math::
+
+    T(x, \\dot x) = \\tfrac12 \\dot x^T M(x) \\dot x, \\qquad
+    M(x) = \\sum_b m_b J_b^T J_b + I_b \\omega_b^T \\omega_b
+         + \\sum_{i \\in \\text{act}} N_i^2 J_{m,i} a_i^T a_i,
+
+summed over the rigid bodies ``b`` (link 1 and link 2 of each branch, the elbow drive's
+housing where it rides on link 1, the platform or the 5-bar's end point): ``J_b`` is the
+Jacobian of the body's centre of mass, ``omega_b`` the row gradient of its angle, ``m_b``
+and ``I_b`` its mass and inertia about its centre of mass. Each actuated joint adds its
+rotor's inertia reflected through the gearhead, ``N^2 J_m``, with ``a_i = dq_i/dx`` (the
+usual reflected-inertia model: the rotor's own rotation with the link it rides on,
+``J_m omega_link``, is about 1e-4 of ``N^2 J_m`` and is left out, as the simulator's
+``armature`` does). Passive shoulders and elbows carry their link inertia like the others.
+
+Lagrange's equations with the actuator torques ``tau`` (output shaft) as generalised forces
+``A(x) tau`` (power balance: ``A = (dq_a/dx)^T`` is the wrench matrix [$'*]) give
+
+.. math::
+
+    A(x)\\,\\tau = w = M(x)\\,\\ddot x + h(x, \\dot x) + w_f(x, \\dot x), \\qquad
+    h = \\frac{\\partial (M \\dot x)}{\\partial x} \\dot x - \\frac{\\partial T}{\\partial x}^T,
+
+with ``h`` quadratic in ``xdot`` (Coriolis and centrifugal terms; no gravity, the machine lies
+flat). Both derivatives are taken by CasADi (``jtimes`` and ``gradient`` of the symbolic
+``T``), never by hand.
+
+Friction (a design choice, kept consistent with the simulator):
+
+- a gearhead's friction is a joint torque at its own actuated joint: the motor must supply
+  ``tau + tau_f(qdot_a)``, ``tau_f = F_c sgn(qdot) + b qdot``, on top of the distributed
+  torques ``tau`` (it does not enter the wrench);
+- a passive joint's bearing friction (passive shoulders and elbows, the wrists, the 5-bar's
+  end-point revolute) is a torque ``f_p`` opposing the joint's motion, so it enters the
+  wrench the actuators must supply as ``w_f = J_p^T f_p`` with ``J_p = dq_p/dx``.
+
+In the symbolic functions ``sgn(v)`` is ``tanh(v / v_c)`` with ``v_c =
+MassParams.coulomb_velocity`` (smooth, for optimal control and feed-forward).
+
+Path form (time-optimal planning along ``x(s)``): with ``x' = dx/ds``,
+
+.. math:: w = M x' \\ddot s + (M x'' + h(x, x')) \\dot s^2 \\quad (+ w_f).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from rppm_opt.errors import (
+    MassParamsError,
+    NonFiniteInputError,
+    ShapeError,
+    SingularPoseError,
+)
+from rppm_opt.models.geometry import Geometry
+from rppm_opt.models.kinematics import rot
+
+__all__ = [
+    "BEARINGS",
+    "DRIVES",
+    "ROTOR_INERTIA",
+    "Body",
+    "Dynamics",
+    "DynamicsFunctions",
+    "InverseDynamics",
+    "MassParams",
+    "composite",
+]
+
+#: Joints that may carry a drive (motor + gearhead), the order of per-drive arrays.
+DRIVES = ("s1", "e1", "s2", "e2", "s3", "e3")
+#: Every revolute of the three branches, the order of per-bearing arrays.
+BEARINGS = ("s1", "e1", "w1", "s2", "e2", "w2", "s3", "e3", "w3")
+
+#: Rotor inertia of the Micro-Mo 3557 variants at the motor shaft, kg m^2. The thesis's
+#: scanned datasheet (Appendix A) gives only the order of magnitude, about 10 g cm^2; 12 g
+#: cm^2 is the catalogue figure of the 3557 class, taken for both variants (assumption).
+ROTOR_INERTIA = {"regular": 1.2e-6, "supra": 1.2e-6}
+#: Planetary gearhead ratio of every drive (thesis Chapter 2: 134:1).
+GEAR_RATIO = 134.0
+
+
+class Body:
+    """A planar rigid body: mass, centre of mass (local frame) and inertia about it (z)."""
+
+    __slots__ = ("com", "inertia", "mass")
+
+    def __init__(self, mass: float, com, inertia: float) -> None:
+        self.mass = float(mass)
+        self.com = np.asarray(com, dtype=float).reshape(2)
+        self.inertia = float(inertia)
+
+    def __repr__(self) -> str:
+        return f"Body(mass={self.mass:g}, com={self.com.tolist()}, inertia={self.inertia:g})"
+
+
+def composite(bodies) -> Body:
+    """The single rigid body of several bodies fixed together (parallel-axis theorem)."""
+    bodies = list(bodies)
+    m = sum(b.mass for b in bodies)
+    if m <= 0.0:
+        return Body(0.0, (0.0, 0.0), sum(b.inertia for b in bodies))
+    c = sum(b.mass * b.com for b in bodies) / m
+    i = sum(b.inertia + b.mass * float(np.sum((b.com - c) ** 2)) for b in bodies)
+    return Body(m, c, i)
+
+
+def _array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise MassParamsError(f"{name} must be numeric, got {value!r}") from None
+    if arr.shape != shape:
+        try:
+            arr = np.broadcast_to(arr, shape).copy()
+        except ValueError:
+            raise MassParamsError(
+                f"{name} must have shape {shape} (or broadcast to it), got {arr.shape}"
+            ) from None
+    if not np.all(np.isfinite(arr)):
+        raise MassParamsError(f"{name} has non-finite entries: {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _labels(shape: tuple[int, ...], names) -> list[str]:
+    if names is None:
+        return [str(i) for i in np.ndindex(shape)]
+    return list(names)
+
+
+def _require(name: str, arr: np.ndarray, ok: np.ndarray, what: str, names=None) -> None:
+    if np.all(ok):
+        return
+    labels = _labels(arr.shape, names)
+    bad = [
+        f"{labels[k]} = {v:g}"
+        for k, (v, good) in enumerate(zip(arr.ravel(), ok.ravel(), strict=True))
+        if not good
+    ]
+    raise MassParamsError(f"{name} must be {what}: " + ", ".join(bad))
+
+
+_LINKS = [f"branch {j} link {k}" for j in (1, 2, 3) for k in (1, 2)]
+
+
+@dataclass(frozen=True, eq=False)
+class MassParams:
+    """Mass, inertia and friction of the RPPM's moving parts (SI units, planar: inertia about z).
+
+    Per-branch arrays are indexed by branch (1, 2, 3 -> rows 0, 1, 2); per-drive arrays follow
+    :data:`DRIVES` (s1, e1, s2, e2, s3, e3) and apply where that joint is actuated; per-bearing
+    arrays follow :data:`BEARINGS` (s1, e1, w1, ...) and apply where that joint is passive.
+    Scalars broadcast. :meth:`thesis` gives the lab machine's values and their sources.
+
+    Attributes:
+        link_mass: (3, 2) mass of link 1 and link 2 of each branch, kg.
+        link_com: (3, 2, 2) centre of mass of each link in its own frame (x along the link
+            from its proximal joint), m.
+        link_inertia: (3, 2) inertia of each link about its centre of mass, kg m^2.
+        platform_mass: the platform with its load cells and slides, kg.
+        platform_com: its centre of mass in the platform frame, from the platform centre, m.
+        platform_inertia: about its centre of mass, kg m^2.
+        end_point_mass: the 5-bar's end point (joint hardware lumped as a point mass), kg.
+        drive_mass: (6,) motor + gearhead + encoder of each drive, kg. An elbow drive rides on
+            link 1 of its branch, its centre at the elbow axis; a shoulder drive sits on the
+            base and adds no moving mass.
+        drive_inertia: (6,) inertia of an elbow drive's housing about its own axis, kg m^2.
+        motors: (6,) motor variant of each drive, ``"regular"`` or ``"supra"`` (labels).
+        rotor_inertia: (6,) rotor inertia at the motor shaft, kg m^2.
+        gear_ratio: (6,) gearhead ratio N (motor turns per output turn).
+        gear_efficiency: (6,) fraction of the motor torque delivered at the output, (0, 1].
+        gear_coulomb: (6,) Coulomb friction of each drive at the output shaft, N m.
+        gear_viscous: (6,) viscous friction of each drive at the output shaft, N m s/rad.
+        bearing_coulomb: (9,) Coulomb friction of each passive revolute, N m.
+        bearing_viscous: (9,) viscous friction of each passive revolute, N m s/rad.
+        coulomb_velocity: joint rate at which the model's smooth Coulomb term
+            ``tanh(qdot / v_c)`` reaches 76 % of its value, rad/s.
+    """
+
+    link_mass: Any = 0.08
+    link_com: Any = ((0.1, 0.0), (0.1, 0.0))
+    link_inertia: Any = 2.708e-4
+    platform_mass: float = 0.35
+    platform_com: Any = (0.0, 0.0)
+    platform_inertia: float = 1.5e-3
+    end_point_mass: float = 0.10
+    drive_mass: Any = 0.40
+    drive_inertia: Any = 6.1e-5
+    motors: Any = "regular"
+    rotor_inertia: Any = 1.2e-6
+    gear_ratio: Any = GEAR_RATIO
+    gear_efficiency: Any = 0.8
+    gear_coulomb: Any = 0.05
+    gear_viscous: Any = 0.02
+    bearing_coulomb: Any = 0.005
+    bearing_viscous: Any = 0.002
+    coulomb_velocity: float = 0.01
+
+    def __post_init__(self) -> None:
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        put("link_mass", _array("link_mass", self.link_mass, (3, 2)))
+        put("link_com", _array("link_com", self.link_com, (3, 2, 2)))
+        put("link_inertia", _array("link_inertia", self.link_inertia, (3, 2)))
+        put("platform_com", _array("platform_com", self.platform_com, (2,)))
+        for name in ("platform_mass", "platform_inertia", "end_point_mass", "coulomb_velocity"):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise MassParamsError(f"{name} must be a number, got {v!r}") from None
+            if not math.isfinite(v):
+                raise MassParamsError(f"{name} must be finite, got {v}")
+            put(name, v)
+        for name in ("drive_mass", "drive_inertia", "rotor_inertia", "gear_ratio",
+                     "gear_efficiency", "gear_coulomb", "gear_viscous"):  # fmt: skip
+            put(name, _array(name, getattr(self, name), (6,)))
+        for name in ("bearing_coulomb", "bearing_viscous"):
+            put(name, _array(name, getattr(self, name), (9,)))
+        motors = (self.motors,) * 6 if isinstance(self.motors, str) else tuple(self.motors)
+        if len(motors) != 6 or any(m not in ROTOR_INERTIA for m in motors):
+            raise MassParamsError(
+                f"motors must be 'regular' or 'supra' for each of {DRIVES}, got {self.motors!r}"
+            )
+        put("motors", motors)
+        self._validate()
+
+    def _validate(self) -> None:
+        _require("link_mass", self.link_mass, self.link_mass > 0, "positive (kg)", _LINKS)
+        _require(
+            "link_inertia", self.link_inertia, self.link_inertia > 0,
+            "positive (kg m^2; a planar inertia is positive definite only if > 0)", _LINKS,
+        )  # fmt: skip
+        if not self.platform_mass > 0:
+            raise MassParamsError(f"platform_mass must be positive, got {self.platform_mass:g} kg")
+        if not self.platform_inertia > 0:
+            raise MassParamsError(
+                f"platform_inertia must be positive (positive definite), got "
+                f"{self.platform_inertia:g} kg m^2"
+            )
+        if not self.end_point_mass > 0:
+            raise MassParamsError(
+                f"end_point_mass must be positive, got {self.end_point_mass:g} kg"
+            )
+        if not self.coulomb_velocity > 0:
+            raise MassParamsError(
+                f"coulomb_velocity must be positive, got {self.coulomb_velocity:g} rad/s"
+            )
+        for name, what in (
+            ("drive_mass", "non-negative (kg)"),
+            ("drive_inertia", "non-negative (kg m^2)"),
+            ("rotor_inertia", "non-negative (kg m^2)"),
+            ("gear_coulomb", "non-negative (N m)"),
+            ("gear_viscous", "non-negative (N m s/rad)"),
+        ):
+            a = getattr(self, name)
+            _require(name, a, a >= 0, what, DRIVES)
+        _require("gear_ratio", self.gear_ratio, self.gear_ratio > 0, "positive", DRIVES)
+        e = self.gear_efficiency
+        _require("gear_efficiency", e, (e > 0) & (e <= 1), "in (0, 1]", DRIVES)
+        for name in ("bearing_coulomb", "bearing_viscous"):
+            a = getattr(self, name)
+            _require(name, a, a >= 0, "non-negative", BEARINGS)
+
+    # -- construction ------------------------------------------------------------------
+    @classmethod
+    def thesis(cls, geometry: Geometry | None = None, motors="regular", **overrides) -> MassParams:
+        """The lab machine's values (SI units) and where each comes from.
+
+        - Links: aluminium bars 25 x 6 mm, as long as the geometry's links (0.2 m):
+          2700 kg/m^3 x 0.025 x 0.006 x 0.2 = 0.081 kg, taken as 0.08 kg; centre of mass at
+          mid-length; inertia of a bar ``m (l^2 + w^2) / 12``. Section 8 of the project's
+          reference (aluminium links with lightening holes) and the simulator's former
+          values; the bar section is an assumption (the thesis gives no link masses).
+        - Elbow drive (motor + 134:1 gearhead + encoder): 0.40 kg at the elbow axis, its
+          housing a 35 mm cylinder, ``m r^2 / 2`` = 6.1e-5 kg m^2. The thesis says each first
+          link carries the elbow motor; the mass is an assumption of the order of the
+          3557 + gearhead catalogue weights.
+        - Platform with six load cells on crossed-roller slides: 0.35 kg, 1.5e-3 kg m^2 about
+          its centre (assumption, the simulator's former value). 5-bar end point: 0.10 kg.
+        - Rotors: :data:`ROTOR_INERTIA` (about 10 g cm^2 in the thesis's datasheet);
+          gearhead 134:1 (thesis Chapter 2).
+        - Gear efficiency 0.8: the simulator's former value, between the datasheet's motor
+          efficiency (75-78 %) and above typical planetary heads (60-70 %); to be calibrated.
+        - Friction: drives 0.05 N m Coulomb and 0.02 N m s/rad viscous at the output, bearings
+          0.005 N m and 0.002 N m s/rad: the simulator's former values, assumptions well
+          below the datasheet's motor friction (0.27-0.54 N m at the output through 134:1,
+          reference section 8); the calibration against the thesis's runs replaces them.
+
+        Args:
+            geometry: link lengths for the links' centres and inertias (thesis geometry).
+            motors: ``"regular"``, ``"supra"`` or one per drive (:data:`DRIVES`); sets
+                ``rotor_inertia`` from :data:`ROTOR_INERTIA`.
+            overrides: any field, replacing the value above.
+        """
+        g = geometry if geometry is not None else Geometry.thesis()
+        lengths = np.asarray(g.links, dtype=float)
+        width = 0.025
+        mass = 0.08
+        kinds = (motors,) * 6 if isinstance(motors, str) else tuple(motors)
+        try:
+            rotor = [ROTOR_INERTIA[k] for k in kinds]
+        except (KeyError, TypeError):
+            raise MassParamsError(f"motors must be 'regular' or 'supra', got {motors!r}") from None
+        values = dict(
+            link_mass=np.full((3, 2), mass),
+            link_com=np.stack([0.5 * lengths, np.zeros((3, 2))], axis=-1),
+            link_inertia=mass * (lengths**2 + width**2) / 12.0,
+            platform_mass=0.35,
+            platform_com=(0.0, 0.0),
+            platform_inertia=1.5e-3,
+            end_point_mass=0.10,
+            drive_mass=0.40,
+            drive_inertia=0.5 * 0.40 * 0.0175**2,
+            motors=kinds,
+            rotor_inertia=rotor,
+            gear_ratio=GEAR_RATIO,
+            gear_efficiency=0.8,
+            gear_coulomb=0.05,
+            gear_viscous=0.02,
+            bearing_coulomb=0.005,
+            bearing_viscous=0.002,
+            coulomb_velocity=0.01,
+        )
+        unknown = set(overrides) - {f.name for f in fields(cls)}
+        if unknown:
+            raise MassParamsError(f"unknown MassParams field(s): {sorted(unknown)}")
+        values.update(overrides)
+        return cls(**values)
+
+    def replace(self, **changes) -> MassParams:
+        """A copy with some fields changed (validated again)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        unknown = set(changes) - set(values)
+        if unknown:
+            raise MassParamsError(f"unknown MassParams field(s): {sorted(unknown)}")
+        values.update(changes)
+        return MassParams(**values)
+
+    def frictionless(self) -> MassParams:
+        """The same masses with every friction term zero."""
+        return self.replace(gear_coulomb=0.0, gear_viscous=0.0, bearing_coulomb=0.0,
+                            bearing_viscous=0.0)  # fmt: skip
+
+    # -- derived -----------------------------------------------------------------------
+    def reflected_inertia(self, joint: str) -> float:
+        """``N^2 J_m`` of the drive at ``joint`` (s1 ... e3), kg m^2 at the output shaft."""
+        k = DRIVES.index(joint)
+        return float(self.gear_ratio[k] ** 2 * self.rotor_inertia[k])
+
+    def link_body(self, branch: int, link: int) -> Body:
+        """Link ``link`` (1 or 2) of ``branch`` alone, in its own frame."""
+        j, k = branch - 1, link - 1
+        return Body(self.link_mass[j, k], self.link_com[j, k], self.link_inertia[j, k])
+
+    def drive_body(self, branch: int, link1_length: float) -> Body:
+        """The elbow drive of ``branch`` in link 1's frame (at the elbow axis)."""
+        k = DRIVES.index(f"e{branch}")
+        return Body(self.drive_mass[k], (link1_length, 0.0), self.drive_inertia[k])
+
+    # -- identity ----------------------------------------------------------------------
+    def _key(self) -> tuple:
+        out = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            out.append(tuple(np.ravel(v).tolist()) if isinstance(v, np.ndarray) else v)
+        return tuple(out)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MassParams):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __repr__(self) -> str:
+        return (
+            f"MassParams(links={self.link_mass.ravel().tolist()} kg, platform="
+            f"{self.platform_mass:g} kg, drives={self.drive_mass.tolist()} kg, motors="
+            f"{self.motors[0] if len(set(self.motors)) == 1 else self.motors})"
+        )
+
+
+# ---------------------------------------------------------------------------- dynamics
+@dataclass(frozen=True)
+class DynamicsFunctions:
+    """The symbolic model as :class:`casadi.Function` (SX), callable on numbers, SX or MX.
+
+    ``m`` is the DOF (3; 2 for the 5-bar), ``n`` the number of actuated joints. Inputs:
+    ``pose`` (m), ``twist`` (m), ``accel`` (m), ``tau`` (n), ``qdot`` (n).
+
+    Attributes:
+        mass_matrix: ``pose -> M`` (m x m).
+        kinetic_energy: ``(pose, twist) -> T``.
+        velocity_terms: ``(pose, twist) -> h`` (m), quadratic in the twist.
+        friction_wrench: ``(pose, twist) -> w_f`` (m), the passive joints' friction.
+        required_wrench: ``(pose, twist, accel) -> w = M accel + h + w_f`` (m).
+        rigid_wrench: ``(pose, twist, accel) -> M accel + h`` (frictionless).
+        wrench_matrix: ``pose -> A`` (m x n), the robot's [$'*].
+        actuated_jacobian: ``pose -> J_a = dq_a/dx`` (n x m); ``J_a^T = A``.
+        actuated_rates: ``(pose, twist) -> qdot_a = J_a twist`` (n).
+        actuated_bias: ``(pose, twist) -> Jdot_a twist`` (n), so
+            ``qddot_a = J_a accel + Jdot_a twist``.
+        actuated_friction: ``qdot -> tau_f`` (n), the drives' friction torque.
+        forward_dynamics: ``(pose, twist, tau) -> accel`` with the drives' and bearings'
+            friction.
+        path_terms: ``(pose, dpose, ddpose) -> (a, b)``: the frictionless wrench along a path
+            ``x(s)`` is ``a sdd + b sd^2`` with ``a = M x'`` and ``b = M x'' + h(x, x')``.
+    """
+
+    mass_matrix: ca.Function
+    kinetic_energy: ca.Function
+    velocity_terms: ca.Function
+    friction_wrench: ca.Function
+    required_wrench: ca.Function
+    rigid_wrench: ca.Function
+    wrench_matrix: ca.Function
+    actuated_jacobian: ca.Function
+    actuated_rates: ca.Function
+    actuated_bias: ca.Function
+    actuated_friction: ca.Function
+    forward_dynamics: ca.Function
+    path_terms: ca.Function
+
+
+@dataclass(frozen=True)
+class InverseDynamics:
+    """Joint torques for a motion at one instant (``robot.actuated`` order, output shaft, N m).
+
+    Attributes:
+        tau: what each drive must deliver, ``tau_dynamic + tau_friction``.
+        tau_dynamic: the distributed torques, ``A tau_dynamic = wrench`` (or the reachable
+            fraction ``scale`` of it when the status is not OPTIMAL).
+        tau_friction: the drives' own friction at the motion's joint rates.
+        wrench: the required wrench ``M accel + h + w_f``.
+        status: the distribution's status (``Status.OPTIMAL`` within the limits).
+        scale: fraction of the wrench reached within the limits (1 when OPTIMAL).
+        max_ratio: largest ``|tau| / limit`` of ``tau``.
+    """
+
+    tau: np.ndarray
+    tau_dynamic: np.ndarray
+    tau_friction: np.ndarray
+    wrench: np.ndarray
+    status: Any
+    scale: float
+    max_ratio: float
+
+    @property
+    def ok(self) -> bool:
+        return getattr(self.status, "value", self.status) == "optimal"
+
+
+def _smooth_sign(v, scale: float):
+    return ca.tanh(v / scale)
+
+
+class Dynamics:
+    """The dynamics of one :class:`~rppm_opt.models.robot.RPPM` with one :class:`MassParams`.
+
+    Made by :meth:`RPPM.dynamics` (cached per parameter set). Everything symbolic is built
+    once here (see the module docstring); the methods below only evaluate.
+
+    Args:
+        robot: the mechanism, layout and geometry.
+        params: masses and friction (:meth:`MassParams.thesis` by default).
+
+    Example:
+        >>> import rppm_opt as ro
+        >>> dyn = ro.RPPM.thesis().dynamics()
+        >>> M = dyn.mass_matrix(ro.Pose(0.25, 0.18, -0.26))
+    """
+
+    def __init__(self, robot, params: MassParams | None = None) -> None:
+        if params is not None and not isinstance(params, MassParams):
+            raise MassParamsError(f"params must be a MassParams, got {type(params).__name__}")
+        self.robot = robot
+        self.params = params if params is not None else MassParams.thesis(robot.geometry)
+        self.dof = robot.dof
+        self.n = len(robot.actuated)
+        self.functions = self._build()
+        self._num = {f.name: getattr(self.functions, f.name) for f in fields(DynamicsFunctions)}
+
+    # -- the symbolic model ------------------------------------------------------------
+    def _build(self) -> DynamicsFunctions:
+        robot, p, g = self.robot, self.params, self.robot.geometry
+        m = self.dof
+        five = robot.mechanism == "5bar"
+        x = ca.SX.sym("pose", m)
+        xd = ca.SX.sym("twist", m)
+        xdd = ca.SX.sym("accel", m)
+        pose3 = ca.vertcat(x, 0.0) if five else x
+        q_all = robot.functions.ik.function(pose3)[0]  # s_j, e_j, w_j per present branch
+        # kinetic energy, body by body: (mass, centre-of-mass position, angle, inertia)
+        bodies = []
+        angles = {}
+        for k, j in enumerate(robot.branches):
+            t1, t2 = q_all[3 * k], q_all[3 * k + 1]
+            angles[f"s{j}"], angles[f"e{j}"] = t1, t2
+            base = ca.DM(g.bases[j - 1])
+            l1 = float(g.links[j - 1, 0])
+            e = base + l1 * ca.vertcat(ca.cos(t1), ca.sin(t1))
+            b1, b2 = p.link_body(j, 1), p.link_body(j, 2)
+            bodies.append((b1.mass, base + rot(t1) @ ca.DM(b1.com), t1, b1.inertia))
+            bodies.append((b2.mass, e + rot(t1 + t2) @ ca.DM(b2.com), t1 + t2, b2.inertia))
+            if f"e{j}" in robot.actuated:
+                d = p.drive_body(j, l1)
+                bodies.append((d.mass, base + rot(t1) @ ca.DM(d.com), t1, d.inertia))
+        if five:
+            bodies.append((p.end_point_mass, x, None, 0.0))
+            a, b = robot.branches
+            locked = robot.layout.locked or a
+            other = b if locked == a else a
+            ka, kb = robot.branches.index(other), robot.branches.index(locked)
+            # the end-point revolute turns between the two forearms
+            angles[f"w{other}"] = (q_all[3 * ka] + q_all[3 * ka + 1]) - (
+                q_all[3 * kb] + q_all[3 * kb + 1]
+            )
+        else:
+            com = x[:2] + rot(x[2]) @ ca.DM(p.platform_com)
+            bodies.append((p.platform_mass, com, x[2], p.platform_inertia))
+            for k, j in enumerate(robot.branches):
+                angles[f"w{j}"] = x[2] - q_all[3 * k] - q_all[3 * k + 1]
+        M = ca.SX.zeros(m, m)
+        for mass, c, angle, inertia in bodies:
+            jc = ca.jacobian(c, x)
+            M += mass * (jc.T @ jc)
+            if angle is not None and inertia > 0.0:
+                jw = ca.jacobian(angle, x)
+                M += inertia * (jw.T @ jw)
+        q_act = ca.vertcat(*[angles[q] for q in robot.actuated])
+        ja = ca.jacobian(q_act, x)
+        for i, q in enumerate(robot.actuated):
+            M += p.reflected_inertia(q) * (ja[i, :].T @ ja[i, :])
+        T = 0.5 * ca.dot(xd, M @ xd)
+        h = ca.jtimes(M @ xd, x, xd) - ca.gradient(T, x)
+        # friction
+        passive = [q for q in angles if q not in robot.actuated]
+        q_pas = ca.vertcat(*[angles[q] for q in passive])
+        jp = ca.jacobian(q_pas, x)
+        qd_p = jp @ xd
+        bc = ca.DM([p.bearing_coulomb[BEARINGS.index(q)] for q in passive])
+        bv = ca.DM([p.bearing_viscous[BEARINGS.index(q)] for q in passive])
+        vc = p.coulomb_velocity
+        f_p = bc * _smooth_sign(qd_p, vc) + bv * qd_p
+        w_f = jp.T @ f_p
+        qd_a = ca.SX.sym("qdot", self.n)
+        idx = [DRIVES.index(q) for q in robot.actuated]
+        gc, gv = ca.DM(p.gear_coulomb[idx]), ca.DM(p.gear_viscous[idx])
+        tau_f = gc * _smooth_sign(qd_a, vc) + gv * qd_a
+        a_mat = ca.densify(robot.functions.wrench_matrix.function(pose3)[0])
+        tau = ca.SX.sym("tau", self.n)
+        rates = ja @ xd
+        f_a = ca.substitute(tau_f, qd_a, rates)
+        rhs = a_mat @ (tau - f_a) - h - w_f
+        accel = ca.solve(M, rhs)
+        dx, ddx = ca.SX.sym("dpose", m), ca.SX.sym("ddpose", m)
+        h_s = ca.substitute(h, xd, dx)
+        M_fn = ca.Function("mass_matrix", [x], [M], ["pose"], ["M"])
+        pt_a = M @ dx
+        pt_b = M @ ddx + h_s
+
+        def fn(name, ins, outs, nin, nout):
+            return ca.Function(name, ins, [ca.densify(o) for o in outs], nin, nout)
+
+        return DynamicsFunctions(
+            mass_matrix=M_fn,
+            kinetic_energy=fn("kinetic_energy", [x, xd], [T], ["pose", "twist"], ["T"]),
+            velocity_terms=fn("velocity_terms", [x, xd], [h], ["pose", "twist"], ["h"]),
+            friction_wrench=fn("friction_wrench", [x, xd], [w_f], ["pose", "twist"], ["w_f"]),
+            required_wrench=fn(
+                "required_wrench", [x, xd, xdd], [M @ xdd + h + w_f],
+                ["pose", "twist", "accel"], ["w"],
+            ),
+            rigid_wrench=fn(
+                "rigid_wrench", [x, xd, xdd], [M @ xdd + h], ["pose", "twist", "accel"], ["w"]
+            ),
+            wrench_matrix=fn("wrench_matrix", [x], [a_mat], ["pose"], ["A"]),
+            actuated_jacobian=fn("actuated_jacobian", [x], [ja], ["pose"], ["J_a"]),
+            actuated_rates=fn("actuated_rates", [x, xd], [rates], ["pose", "twist"], ["qdot"]),
+            actuated_bias=fn(
+                "actuated_bias", [x, xd], [ca.jtimes(rates, x, xd)], ["pose", "twist"], ["bias"]
+            ),
+            actuated_friction=fn("actuated_friction", [qd_a], [tau_f], ["qdot"], ["tau_f"]),
+            forward_dynamics=fn(
+                "forward_dynamics", [x, xd, tau], [accel], ["pose", "twist", "tau"], ["accel"]
+            ),
+            path_terms=fn(
+                "path_terms", [x, dx, ddx], [pt_a, pt_b], ["pose", "dpose", "ddpose"], ["a", "b"]
+            ),
+        )  # fmt: skip
+
+    # -- numeric checks ----------------------------------------------------------------
+    def _pose(self, pose) -> np.ndarray:
+        from rppm_opt.models.robot import _pose_array
+
+        p = _pose_array(pose)
+        self.robot.ik_array(p)  # reach check (named error)
+        return p[: self.dof]
+
+    def _vec(self, name: str, value, size: int) -> np.ndarray:
+        v = np.asarray(value, dtype=float).ravel()
+        if v.size != size:
+            raise ShapeError(f"{name} must have {size} values, got {v.size}")
+        if not np.all(np.isfinite(v)):
+            raise NonFiniteInputError(f"{name} has non-finite values: {v.tolist()}")
+        return v
+
+    def _call(self, name: str, *args) -> np.ndarray:
+        out = self._num[name](*args)
+        return np.array(out.full() if isinstance(out, ca.DM) else out, dtype=float)
+
+    def _finite(self, what: str, arr: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        if not np.all(np.isfinite(arr)):
+            raise SingularPoseError(
+                f"the {what} is unbounded at pose {tuple(np.round(pose, 6).tolist())}: "
+                "a branch is stretched or folded"
+            )
+        return arr
+
+    # -- numeric wrappers --------------------------------------------------------------
+    def mass_matrix(self, pose) -> np.ndarray:
+        """Task-space mass matrix M(x), (m, m), symmetric positive definite."""
+        p = self._pose(pose)
+        return self._finite("mass matrix", self._call("mass_matrix", p), p)
+
+    def kinetic_energy(self, pose, twist) -> float:
+        """``T = twist . M twist / 2``, J."""
+        p = self._pose(pose)
+        return self._call("kinetic_energy", p, self._vec("twist", twist, self.dof)).item()
+
+    def velocity_terms(self, pose, twist) -> np.ndarray:
+        """h(x, xdot), (m,): the Coriolis and centrifugal wrench."""
+        p = self._pose(pose)
+        h = self._call("velocity_terms", p, self._vec("twist", twist, self.dof)).ravel()
+        return self._finite("velocity terms", h, p)
+
+    def required_wrench(self, pose, twist, accel, friction: bool = True) -> np.ndarray:
+        """The wrench the actuators must apply to the platform for the motion, (m,).
+
+        ``M accel + h (+ w_f)``, so that ``A(pose) tau = w``.
+        """
+        p = self._pose(pose)
+        v = self._vec("twist", twist, self.dof)
+        a = self._vec("accel", accel, self.dof)
+        name = "required_wrench" if friction else "rigid_wrench"
+        return self._finite("required wrench", self._call(name, p, v, a).ravel(), p)
+
+    def actuated_rates(self, pose, twist) -> np.ndarray:
+        """``qdot_a = J_a(x) twist`` of the actuated joints, (n,)."""
+        p = self._pose(pose)
+        r = self._call("actuated_rates", p, self._vec("twist", twist, self.dof)).ravel()
+        return self._finite("joint rate", r, p)
+
+    def actuated_friction(self, qdot) -> np.ndarray:
+        """The drives' friction torque at joint rates ``qdot`` (smooth Coulomb + viscous)."""
+        return self._call("actuated_friction", self._vec("qdot", qdot, self.n)).ravel()
+
+    def inverse_dynamics(
+        self,
+        pose,
+        twist,
+        accel,
+        method: str = "minmax",
+        limits=4.2,
+        friction: bool = True,
+        **options,
+    ) -> InverseDynamics:
+        """The drive torques for a motion (see :class:`InverseDynamics`).
+
+        The required wrench is distributed over the actuators by
+        :func:`rppm_opt.problems.distribute` (``"minmax"``, ``"qp"`` or ``"pinv"``; in a
+        non-redundant layout every method gives ``A^-1 w``); the drives' friction is added.
+        The distribution's limits are the torque limits less the friction torque, so that
+        the total stays within ``limits``.
+
+        Args:
+            pose, twist, accel: the motion at this instant.
+            method: distribution method.
+            limits: torque limits (scalar, per joint or (lower, upper)), N m; the thesis's
+                4.2 N m by default.
+            friction: include the bearings' and drives' friction.
+            options: passed on to :func:`~rppm_opt.problems.distribute`.
+        """
+        from rppm_opt.problems import Status, distribute, torque_limits
+
+        if method not in ("minmax", "qp", "pinv"):
+            raise ValueError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
+        p = self._pose(pose)
+        v = self._vec("twist", twist, self.dof)
+        w = self.required_wrench(p, v, accel, friction=friction)
+        A = self.robot.wrench_matrix(p if self.dof == 3 else np.append(p, 0.0))
+        lim = torque_limits(limits, self.n)
+        if friction:
+            tau_f = self._finite("joint rate", self.actuated_friction(self.actuated_rates(p, v)), p)
+        else:
+            tau_f = np.zeros(self.n)
+        lo, hi = lim.lo - tau_f, lim.hi - tau_f
+        if np.any(lo > 0) or np.any(hi < 0):  # friction alone beyond a limit
+            tau_d = np.zeros(self.n)
+            status, scale = Status.INFEASIBLE, 0.0
+        else:
+            d = distribute(A, w, (lo, hi), method, **options)
+            tau_d, status, scale = d.tau, d.status, d.scale
+        tau = tau_d + tau_f
+        return InverseDynamics(tau, tau_d, tau_f, w, status, float(scale), lim.ratio(tau))
+
+    def forward_dynamics(self, pose, twist, tau, friction: bool = True) -> np.ndarray:
+        """The platform's acceleration under drive torques ``tau`` (output shaft), (m,).
+
+        ``M accel = A (tau - tau_f) - h - w_f`` (``tau_f``, ``w_f`` dropped with
+        ``friction=False``).
+        """
+        p = self._pose(pose)
+        v = self._vec("twist", twist, self.dof)
+        t = self._vec("tau", tau, self.n)
+        if friction:
+            acc = self._call("forward_dynamics", p, v, t).ravel()
+        else:
+            M = self.mass_matrix(p)
+            A = self._call("wrench_matrix", p)
+            h = self.velocity_terms(p, v)
+            acc = np.linalg.solve(M, A @ t - h)
+        return self._finite("acceleration", acc, p)
+
+    def path_terms(self, pose, dpose, ddpose) -> tuple[np.ndarray, np.ndarray]:
+        """``(a, b)`` with the frictionless wrench ``a sdd + b sd^2`` along a path ``x(s)``."""
+        p = self._pose(pose)
+        a, b = self._num["path_terms"](
+            p, self._vec("dpose", dpose, self.dof), self._vec("ddpose", ddpose, self.dof)
+        )
+        return np.array(a).ravel(), np.array(b).ravel()
+
+    def __repr__(self) -> str:
+        return f"Dynamics({self.robot!r}, {self.params!r})"
