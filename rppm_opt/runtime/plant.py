@@ -19,9 +19,13 @@ torque applied as a generalised force from the DC-motor model of
 :class:`rppm_opt.runtime.motor.DCMotor` (current integrated exactly over each physics step).
 Passive joints are free apart from bearing friction.
 
-Parameters (:class:`PlantParams`) are plausible for the lab machine: 25 x 6 mm aluminium
-bars 0.2 m long (0.08 kg), the elbow motor with gearhead and encoder (0.40 kg) at the distal
-end of link 1, a 0.35 kg platform with its six load cells.
+Masses, inertias and friction come from :class:`rppm_opt.models.dynamics.MassParams`
+(``PlantParams.mass``), the same parameters the model's dynamics uses
+(``robot.dynamics(params.mass)``), so the model and the simulator can be held against each
+other: link 1 carries the elbow drive's mass and housing inertia where the elbow is actuated
+(one composite body), each actuated joint has the drive's reflected rotor inertia
+``N^2 J_m`` as armature and its gear friction, each passive shoulder or elbow its bearing
+friction. The wrists (connect equalities) have no bearing friction in the simulator.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from rppm_opt.errors import MassParamsError
+from rppm_opt.models.dynamics import BEARINGS, DRIVES, MassParams, composite
 from rppm_opt.runtime.motor import DCMotor
 
 __all__ = ["Plant", "PlantParams"]
@@ -41,44 +47,62 @@ class PlantParams:
     """Physical parameters of the simulated machine (SI units).
 
     Attributes:
-        motor: the DC motor on every actuated joint.
-        link_mass: mass of each link (aluminium bar), kg.
-        link_width: bar width (for the link's inertia about its centre), m.
-        elbow_motor_mass: motor + gearhead + encoder at the elbow, carried by link 1, kg.
-            Only where the elbow is actuated; a shoulder motor sits on the base.
-        platform_mass: platform with load cells and slides, kg.
-        platform_inertia: about its centre, kg m^2.
-        end_point_mass: the 5-bar's end point (locked forearm and platform lumped), kg.
-        actuated_friction: dry friction at an actuated joint (motor + gearhead), N m.
-        actuated_damping: viscous friction at an actuated joint, N m s/rad.
-        passive_friction: dry friction of a passive bearing, N m.
-        passive_damping: viscous friction of a passive bearing, N m s/rad.
+        motor: the DC motor on every actuated joint (its electrical constants). None: the
+            motor of ``mass.motors`` with the gear ratio, efficiency and rotor inertia of
+            ``mass``; a given motor must agree with ``mass`` on those three.
+        mass: masses, inertias and friction (:class:`MassParams`, thesis values).
         timestep: physics step, s.
         constraint_timeconst: stiffness of the loop-closure constraints (MuJoCo solref), s.
     """
 
-    motor: DCMotor = field(default_factory=lambda: DCMotor.regular(gear_efficiency=0.8))
-    link_mass: float = 0.08
-    link_width: float = 0.025
-    elbow_motor_mass: float = 0.40
-    platform_mass: float = 0.35
-    platform_inertia: float = 1.5e-3
-    end_point_mass: float = 0.10
-    actuated_friction: float = 0.05
-    actuated_damping: float = 0.02
-    passive_friction: float = 0.005
-    passive_damping: float = 0.002
+    motor: DCMotor | None = None
+    mass: MassParams = field(default_factory=MassParams.thesis)
     timestep: float = 2.5e-4
     constraint_timeconst: float = 2e-3
 
+    def __post_init__(self) -> None:
+        m = self.mass
+        if not isinstance(m, MassParams):
+            raise MassParamsError(f"PlantParams.mass must be a MassParams, got {m!r}")
+        for name in ("gear_ratio", "gear_efficiency", "rotor_inertia"):
+            if np.ptp(getattr(m, name)) != 0.0:
+                raise MassParamsError(
+                    f"the simulator drives every joint with one motor: mass.{name} must be "
+                    f"the same for every drive, got {getattr(m, name).tolist()}"
+                )
+        ratio, eff, rotor = m.gear_ratio[0], m.gear_efficiency[0], m.rotor_inertia[0]
+        if self.motor is None:
+            motor = DCMotor.named(
+                m.motors[0], gear_ratio=ratio, gear_efficiency=eff, rotor_inertia=rotor
+            )
+            object.__setattr__(self, "motor", motor)
+            return
+        for name, value in (("gear_ratio", ratio), ("gear_efficiency", eff),
+                            ("rotor_inertia", rotor)):  # fmt: skip
+            if not np.isclose(getattr(self.motor, name), value, rtol=1e-12, atol=0.0):
+                raise MassParamsError(
+                    f"motor.{name} = {getattr(self.motor, name):g} disagrees with "
+                    f"mass.{name} = {value:g}"
+                )
 
-def _link_inertia(mass: float, length: float, width: float) -> float:
-    return mass * (length**2 + width**2) / 12.0
+    @classmethod
+    def frictionless(cls, **kwargs) -> PlantParams:
+        """The default machine without friction in drives and bearings."""
+        kwargs.setdefault("mass", MassParams.thesis().frictionless())
+        return cls(**kwargs)
 
 
 def _diag(i_z: float) -> str:
-    """Diagonal inertia of a bar along x with inertia ``i_z`` about z (and y)."""
+    """Diagonal inertia of a planar body with inertia ``i_z`` about z (and y)."""
     return f"{i_z / 10:.9g} {i_z:.9g} {i_z:.9g}"
+
+
+def _inertial(body) -> str:
+    cx, cy = body.com
+    return (
+        f'<inertial pos="{cx:.12g} {cy:.12g} 0" mass="{body.mass:.9g}" '
+        f'diaginertia="{_diag(body.inertia)}"/>'
+    )
 
 
 def build_xml(robot, params: PlantParams) -> str:
@@ -88,11 +112,15 @@ def build_xml(robot, params: PlantParams) -> str:
     actuated = set(robot.actuated)
     p = params
 
+    mp = p.mass
+
     def joint(name: str) -> str:
         if name in actuated:
-            arm, fr, damp = p.motor.reflected_inertia, p.actuated_friction, p.actuated_damping
+            k = DRIVES.index(name)
+            arm, fr, damp = mp.reflected_inertia(name), mp.gear_coulomb[k], mp.gear_viscous[k]
         else:
-            arm, fr, damp = 0.0, p.passive_friction, p.passive_damping
+            k = BEARINGS.index(name)
+            arm, fr, damp = 0.0, mp.bearing_coulomb[k], mp.bearing_viscous[k]
         return (
             f'<joint name="{name}" type="hinge" axis="0 0 1" armature="{arm:.9g}" '
             f'frictionloss="{fr:.9g}" damping="{damp:.9g}"/>'
@@ -102,25 +130,19 @@ def build_xml(robot, params: PlantParams) -> str:
     for j in robot.branches:
         a1, a2 = g.links[j - 1]
         bx, by = g.bases[j - 1]
-        m1 = p.link_mass
-        i1 = _link_inertia(m1, a1, p.link_width)
-        com1 = 0.5 * a1
-        if f"e{j}" in actuated:  # elbow motor carried at the distal end of link 1
-            mm = p.elbow_motor_mass
-            com1 = (m1 * 0.5 * a1 + mm * a1) / (m1 + mm)
-            i1 += m1 * (0.5 * a1 - com1) ** 2 + mm * (a1 - com1) ** 2
-            m1 += mm
-        m2 = p.link_mass
-        i2 = _link_inertia(m2, a2, p.link_width)
+        parts = [mp.link_body(j, 1)]
+        if f"e{j}" in actuated:  # the elbow drive rides on link 1, at the elbow axis
+            parts.append(mp.drive_body(j, a1))
+        b1, b2 = composite(parts), mp.link_body(j, 2)
         bodies.append(
             f"""
     <body name="link1_{j}" pos="{bx:.12g} {by:.12g} 0">
       {joint(f"s{j}")}
-      <inertial pos="{com1:.12g} 0 0" mass="{m1:.9g}" diaginertia="{_diag(i1)}"/>
+      {_inertial(b1)}
       <geom type="capsule" fromto="0 0 0 {a1:.12g} 0 0" size="0.008" contype="0" conaffinity="0"/>
       <body name="link2_{j}" pos="{a1:.12g} 0 0">
         {joint(f"e{j}")}
-        <inertial pos="{0.5 * a2:.12g} 0 0" mass="{m2:.9g}" diaginertia="{_diag(i2)}"/>
+        {_inertial(b2)}
         <geom type="capsule" fromto="0 0 0 {a2:.12g} 0 0" size="0.006" contype="0" conaffinity="0"/>
         <site name="tip_{j}" pos="{a2:.12g} 0 0"/>
       </body>
@@ -132,18 +154,22 @@ def build_xml(robot, params: PlantParams) -> str:
     <body name="platform" pos="0 0 0">
       <joint name="px" type="slide" axis="1 0 0"/>
       <joint name="py" type="slide" axis="0 1 0"/>
-      <inertial pos="0 0 0" mass="{p.end_point_mass:.9g}" diaginertia="{im} {im} {im}"/>
+      <inertial pos="0 0 0" mass="{mp.end_point_mass:.9g}" diaginertia="{im} {im} {im}"/>
       <geom type="sphere" size="0.01" contype="0" conaffinity="0"/>"""
         for j in robot.branches:
             plat += f'\n      <site name="wrist_{j}" pos="0 0 0"/>'
     else:
-        ip = p.platform_inertia
+        ip, (cx, cy) = mp.platform_inertia, mp.platform_com
+        plat_inertial = (
+            f'<inertial pos="{cx:.12g} {cy:.12g} 0" mass="{mp.platform_mass:.9g}" '
+            f'diaginertia="{ip / 2:.9g} {ip / 2:.9g} {ip:.9g}"/>'
+        )
         plat = f"""
     <body name="platform" pos="0 0 0">
       <joint name="px" type="slide" axis="1 0 0"/>
       <joint name="py" type="slide" axis="0 1 0"/>
       <joint name="pphi" type="hinge" axis="0 0 1"/>
-      <inertial pos="0 0 0" mass="{p.platform_mass:.9g}" diaginertia="{ip / 2} {ip / 2} {ip}"/>"""
+      {plat_inertial}"""
         for j in robot.branches:
             ox, oy = g.wrist_offsets[j - 1]
             plat += f'\n      <site name="wrist_{j}" pos="{ox:.12g} {oy:.12g} 0"/>'

@@ -75,7 +75,7 @@ def test_sensed_torques_equal_the_motor_torques_at_rest():
     """At rest under constant torques and a balancing load, the cells give back the torques."""
     robot = ro.RPPM.thesis()
     start = start_pose(robot)
-    plant = PlantParams(actuated_friction=0.0, passive_friction=0.0)
+    plant = PlantParams.frictionless()
     motor = plant.motor
     tau_cmd = np.array([0.6, -0.4, 0.3, 0.5, -0.2, 0.35])  # has an internal-force part
     volts = MotorLaw.of(motor).voltage(np.zeros(6), tau_cmd)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import rppm_opt as ro
+from rppm_opt.models.dynamics import BEARINGS, DRIVES
 from rppm_opt.runtime import PlantParams, SensorParams, simulate
 
 WRENCH = {"8bar-a": (6.0, -4.0, 0.3), "6bar": (-5.0, 3.0, -0.2), "5bar": (4.0, 5.0)}
@@ -60,7 +61,8 @@ def test_wrist_forces_give_the_motor_torques_through_the_model_statics():
     p = PlantParams()
     for name, value in tau.items():
         if name in motor:  # dry friction of the gearhead holds up to actuated_friction
-            assert value == pytest.approx(motor[name], abs=p.actuated_friction + 0.01)
+            k = DRIVES.index(name)
+            assert value == pytest.approx(motor[name], abs=p.mass.gear_coulomb[k] + 0.01)
         else:
-            assert abs(value) <= p.passive_friction + 0.01
+            assert abs(value) <= p.mass.bearing_coulomb[BEARINGS.index(name)] + 0.01
     assert max(abs(v) for v in motor.values()) > 0.5  # the load is really carried
