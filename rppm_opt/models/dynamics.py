@@ -411,6 +411,9 @@ class DynamicsFunctions:
         friction_wrench: ``(pose, twist) -> w_f`` (m), the passive joints' friction.
         required_wrench: ``(pose, twist, accel) -> w = M accel + h + w_f`` (m).
         rigid_wrench: ``(pose, twist, accel) -> M accel + h`` (frictionless).
+        platform_wrench: ``(pose, twist, accel) -> w_p``: the wrench the branches apply to
+            the platform (5-bar: the end point) alone for the motion, its own inertia's
+            share of ``w`` (what the wrist load cells feel; moment about the centre).
         wrench_matrix: ``pose -> A`` (m x n), the robot's [$'*].
         actuated_jacobian: ``pose -> J_a = dq_a/dx`` (n x m); ``J_a^T = A``.
         actuated_rates: ``(pose, twist) -> qdot_a = J_a twist`` (n).
@@ -429,6 +432,7 @@ class DynamicsFunctions:
     friction_wrench: ca.Function
     required_wrench: ca.Function
     rigid_wrench: ca.Function
+    platform_wrench: ca.Function
     wrench_matrix: ca.Function
     actuated_jacobian: ca.Function
     actuated_rates: ca.Function
@@ -536,13 +540,21 @@ class Dynamics:
             bodies.append((p.platform_mass, com, x[2], p.platform_inertia))
             for k, j in enumerate(robot.branches):
                 angles[f"w{j}"] = x[2] - q_all[3 * k] - q_all[3 * k + 1]
-        M = ca.SX.zeros(m, m)
-        for mass, c, angle, inertia in bodies:
-            jc = ca.jacobian(c, x)
-            M += mass * (jc.T @ jc)
-            if angle is not None and inertia > 0.0:
-                jw = ca.jacobian(angle, x)
-                M += inertia * (jw.T @ jw)
+
+        def body_mass_matrix(parts):
+            out = ca.SX.zeros(m, m)
+            for mass, c, angle, inertia in parts:
+                jc = ca.jacobian(c, x)
+                out += mass * (jc.T @ jc)
+                if angle is not None and inertia > 0.0:
+                    jw = ca.jacobian(angle, x)
+                    out += inertia * (jw.T @ jw)
+            return out
+
+        M = body_mass_matrix(bodies)
+        M_p = body_mass_matrix(bodies[-1:])  # the platform (5-bar: end point) alone
+        T_p = 0.5 * ca.dot(xd, M_p @ xd)
+        w_plat = M_p @ xdd + ca.jtimes(M_p @ xd, x, xd) - ca.gradient(T_p, x)
         q_act = ca.vertcat(*[angles[q] for q in robot.actuated])
         ja = ca.jacobian(q_act, x)
         for i, q in enumerate(robot.actuated):
@@ -589,6 +601,9 @@ class Dynamics:
             ),
             rigid_wrench=fn(
                 "rigid_wrench", [x, xd, xdd], [M @ xdd + h], ["pose", "twist", "accel"], ["w"]
+            ),
+            platform_wrench=fn(
+                "platform_wrench", [x, xd, xdd], [w_plat], ["pose", "twist", "accel"], ["w_p"]
             ),
             wrench_matrix=fn("wrench_matrix", [x], [a_mat], ["pose"], ["A"]),
             actuated_jacobian=fn("actuated_jacobian", [x], [ja], ["pose"], ["J_a"]),
@@ -660,6 +675,13 @@ class Dynamics:
         a = self._vec("accel", accel, self.dof)
         name = "required_wrench" if friction else "rigid_wrench"
         return self._finite("required wrench", self._call(name, p, v, a).ravel(), p)
+
+    def platform_wrench(self, pose, twist, accel) -> np.ndarray:
+        """The wrench the branches apply to the platform alone for the motion, (m,)."""
+        p = self._pose(pose)
+        v = self._vec("twist", twist, self.dof)
+        a = self._vec("accel", accel, self.dof)
+        return self._call("platform_wrench", p, v, a).ravel()
 
     def actuated_rates(self, pose, twist) -> np.ndarray:
         """``qdot_a = J_a(x) twist`` of the actuated joints, (n,)."""

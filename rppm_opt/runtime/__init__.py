@@ -8,7 +8,9 @@
 - :mod:`.hybrid`, :mod:`.wrench_profile`: hybrid position/force control with the torque
   distribution in the loop, and desired-wrench profiles.
 - :mod:`.homing`: homing the incremental encoders at power-up.
-- :mod:`.trajectory`: the thesis test trajectory and waypoint profiles.
+- :mod:`.trajectory`: the thesis test trajectory and waypoint profiles (speed scaling).
+- :mod:`.feedforward`: the model's feed-forward torques of a trajectory, computed before
+  the run.
 - :mod:`.safety`: per-cycle safety checks (joint travel: :class:`rppm_opt.models.JointLimits`).
 - :mod:`.loop`, :mod:`.log`: the control loop and the run log.
 - :func:`simulate`: everything above in one call.
@@ -24,6 +26,7 @@ from rppm_opt.runtime.control import (
     PIDController,
     PIDGains,
 )
+from rppm_opt.runtime.feedforward import FeedforwardTable, ModelFeedforward, feedforward_table
 from rppm_opt.runtime.hardware import Lifecycle, Machine, Reading, SafetyInputs
 from rppm_opt.runtime.homing import HomingResult, home, power_up_machine
 from rppm_opt.runtime.hybrid import FaultPolicy, HybridController, HybridGains
@@ -38,6 +41,7 @@ from rppm_opt.runtime.trajectory import (
     START_POSES,
     Hold,
     ThesisTrajectory,
+    TimeScaled,
     Trajectory,
     WaypointTrajectory,
     start_pose,
@@ -62,6 +66,7 @@ __all__ = [
     "EncoderCalibration",
     "FaultPolicy",
     "Faults",
+    "FeedforwardTable",
     "Hold",
     "HomingResult",
     "HybridController",
@@ -70,6 +75,7 @@ __all__ = [
     "Lifecycle",
     "LoadCellCalibration",
     "Machine",
+    "ModelFeedforward",
     "MotorLaw",
     "PIDController",
     "PIDGains",
@@ -85,10 +91,12 @@ __all__ = [
     "SimulatedMachine",
     "StepWrench",
     "ThesisTrajectory",
+    "TimeScaled",
     "Trajectory",
     "VoltageSaturation",
     "WaypointTrajectory",
     "WrenchProfile",
+    "feedforward_table",
     "home",
     "power_up_machine",
     "register_controller",

@@ -16,7 +16,20 @@ Units (the thesis does not state them): e in rad at the output shaft, tau in N m
 output shaft, so Kp = 100 N m/rad, Kv = 20 N m s/rad, Ki = 10 N m/(rad s), and the motor law
 taken through the gearhead (:class:`rppm_opt.runtime.motor.MotorLaw`). This reading gives
 voltages of the thesis's size (a few volts). The feed-forward rate ``qdot_ff`` is the
-desired joint rate (default) or the measured one. The integral is clamped (anti-windup) so
+desired joint rate (default) or the measured one. With ``feedforward="model"`` the law
+also adds the model's feed-forward torque ``Desired.tau_ff`` (computed before the run,
+:mod:`rppm_opt.runtime.feedforward`) to the feedback torque before the motor law, and uses
+the desired rate:
+
+    tau = tau_ff + Kp e + Kv edot + Ki integral(e dt).
+
+Under model feed-forward the rate error compares like with like: the desired rate passes
+through the same first-order low-pass as the loop's measured rate (``rate_cutoff_hz``, the
+loop's 50 Hz by default). Otherwise the filter's lag, about ``1 / (2 pi f_c)`` = 3.2 ms,
+turns ``Kv (qdot_d - qdot)`` into a hidden acceleration feed-forward of
+``Kv / (2 pi f_c)`` = 0.064 N m s^2/rad per joint, which the model's inertia torque would
+then count twice (measured: joint errors twice as large with the feed-forward as without
+it at 3x speed, before this filter). The integral is clamped (anti-windup) so
 that Ki * |integral| <= ``integral_limit_nm``: in a redundant layout the joints' targets
 are never exactly consistent (homing errors) and an unclamped integral would wind up the
 actuators against each other.
@@ -31,7 +44,11 @@ import numpy as np
 
 from rppm_opt.runtime.motor import DCMotor, MotorLaw
 
-__all__ = ["Command", "ControlState", "Controller", "Desired", "PIDController"]
+__all__ = ["FEEDFORWARDS", "Command", "ControlState", "Controller", "Desired", "PIDController"]
+
+#: Feed-forward settings of the controllers: the rate in the motor law's back-EMF term
+#: (desired or measured), or the desired rate plus the model's torque (``"model"``).
+FEEDFORWARDS = ("desired", "measured", "model")
 
 
 @dataclass
@@ -65,6 +82,12 @@ class Desired:
         q: desired actuated joint angles (IDS of ``pose``), rad.
         qdot: desired joint rates (finite difference of ``q``), rad/s.
         wrench: desired platform wrench (fx, fy, mz) for force control; None in free motion.
+        tau_ff: feed-forward torque command per actuated joint at the output shaft, N m,
+            computed before the run from the trajectory (the model's inverse dynamics,
+            :mod:`rppm_opt.runtime.feedforward`); None without one.
+        wrench_ff: the platform's own inertial wrench of the desired motion (what the wrist
+            cells feel from it), which the hybrid controller adds to its desired wrench
+            under model feed-forward; None without one.
     """
 
     t: float
@@ -72,6 +95,8 @@ class Desired:
     q: np.ndarray
     qdot: np.ndarray
     wrench: np.ndarray | None = None
+    tau_ff: np.ndarray | None = None
+    wrench_ff: np.ndarray | None = None
 
 
 @dataclass
@@ -121,16 +146,25 @@ class PIDController(Controller):
 
     Args:
         gains: PID gains.
-        feedforward: ``"desired"`` (qdot_d in the back-EMF term) or ``"measured"``.
+        feedforward: ``"desired"`` (qdot_d in the back-EMF term), ``"measured"``, or
+            ``"model"`` (qdot_d and the model's torque ``Desired.tau_ff``).
+        rate_cutoff_hz: cut-off of the loop's low-pass on the measured joint rates, which
+            the desired rate goes through under model feed-forward.
     """
 
     name = "pid"
 
-    def __init__(self, gains: PIDGains | None = None, feedforward: str = "desired") -> None:
-        if feedforward not in ("desired", "measured"):
-            raise ValueError(f"feedforward must be 'desired' or 'measured', not {feedforward!r}")
+    def __init__(
+        self,
+        gains: PIDGains | None = None,
+        feedforward: str = "desired",
+        rate_cutoff_hz: float = 50.0,
+    ) -> None:
+        if feedforward not in FEEDFORWARDS:
+            raise ValueError(f"feedforward must be one of {FEEDFORWARDS}, not {feedforward!r}")
         self.gains = gains or PIDGains()
         self.feedforward = feedforward
+        self.rate_cutoff_hz = float(rate_cutoff_hz)
         self.law: MotorLaw | None = None
         self.period = 1e-3
         self.integral = np.zeros(0)
@@ -143,9 +177,12 @@ class PIDController(Controller):
         self._tau = np.zeros(n)
         self._volts = np.zeros(n)
         self._ilim = self.gains.integral_limit_nm / self.gains.ki if self.gains.ki else np.inf
+        self._alpha = 1.0 - np.exp(-2 * np.pi * self.rate_cutoff_hz * period)
+        self._rate_d = np.zeros(n)
 
     def reset(self, state: ControlState) -> None:
         self.integral[:] = 0.0
+        self._rate_d[:] = 0.0
 
     def position_torque(self, state: ControlState, desired: Desired) -> np.ndarray:
         """``Kp e + Kv edot + Ki integral(e)``; advances the integral (call once a cycle)."""
@@ -154,11 +191,25 @@ class PIDController(Controller):
         if g.ki:
             self.integral += e * self.period
             np.clip(self.integral, -self._ilim, self._ilim, out=self.integral)
-        return g.kp * e + g.kv * (desired.qdot - state.qdot) + g.ki * self.integral
+        rate_d = desired.qdot
+        if self.feedforward == "model":  # filtered like the measured rate (module docstring)
+            self._rate_d += self._alpha * (desired.qdot - self._rate_d)
+            rate_d = self._rate_d
+        return g.kp * e + g.kv * (rate_d - state.qdot) + g.ki * self.integral
 
     def command(self, state: ControlState, desired: Desired, tau: np.ndarray) -> Command:
-        """The motor law's voltages for joint torques ``tau`` (feed-forward rate per setting)."""
-        rate = desired.qdot if self.feedforward == "desired" else state.qdot
+        """The motor law's voltages for joint torques ``tau`` (feed-forward per setting).
+
+        With ``feedforward="model"`` the model's torque ``desired.tau_ff`` is added first.
+        """
+        if self.feedforward == "model":
+            if desired.tau_ff is None:
+                raise ValueError(
+                    "feedforward='model' needs Desired.tau_ff from the trajectory: use "
+                    "simulate(..., feedforward='model') or a ModelFeedforward trajectory"
+                )
+            tau = tau + desired.tau_ff
+        rate = state.qdot if self.feedforward == "measured" else desired.qdot
         return Command(tau, self.law.voltage(rate, tau))
 
     def compute(self, state: ControlState, desired: Desired) -> Command:

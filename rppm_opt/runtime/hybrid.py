@@ -209,7 +209,11 @@ class HybridController(PIDController):
         limits: torque limits of the distribution (scalar, per joint or (lower, upper));
             the thesis's Chapter 5 value 4.2 N m by default.
         backend: per-cycle back-end of the solver (None: its default).
-        feedforward: rate in the motor law's back-EMF term, ``"desired"`` or ``"measured"``.
+        feedforward: rate in the motor law's back-EMF term, ``"desired"`` or ``"measured"``;
+            or ``"model"``: the desired rate, the model's torque ``Desired.tau_ff`` added
+            to the command, and the platform's inertial wrench ``Desired.wrench_ff`` added
+            to the desired wrench (so the force loop does not fight the motion's own
+            inertial forces at the cells).
         policy: fault handling.
         force_space: where the force integral acts: ``"joint"`` (the thesis's law, every
             joint-torque direction) or ``"internal"`` (only the null space of ``A``, the
@@ -400,6 +404,8 @@ class HybridController(PIDController):
         wrench = desired.wrench
         if wrench is None:
             wrench = self._profile.sample(state.t, self._wrench)
+        if self.feedforward == "model" and desired.wrench_ff is not None:
+            wrench = wrench + desired.wrench_ff  # the platform's own inertia, felt by the cells
         x[7 : 7 + self.m] = wrench
         try:
             A = robot.wrench_matrix(pose)

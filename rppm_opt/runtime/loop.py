@@ -294,7 +294,11 @@ class ControlLoop:
         row[g["qdotd"]] = qdotd
 
         state = ControlState(t, r.q, self.qdot, pose, f, joints)
-        cmd = self.controller.compute(state, Desired(t, pose_d, qd, qdotd))
+        desired = Desired(t, pose_d, qd, qdotd)
+        ff = self.trajectory.feedforward(t)  # a table lookup (computed at activation)
+        if ff is not None:
+            desired.tau_ff, desired.wrench_ff = ff
+        cmd = self.controller.compute(state, desired)
         if not np.all(np.isfinite(cmd.volts)):
             raise SafetyTripError("nonfinite_command", f"controller voltages {cmd.volts}")
         sent = m.write(cmd.volts)

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from rppm_opt.models.limits import JointLimits
-from rppm_opt.runtime.control import Controller, PIDController
+from rppm_opt.runtime.control import FEEDFORWARDS, Controller, PIDController
+from rppm_opt.runtime.feedforward import ModelFeedforward
 from rppm_opt.runtime.hybrid import HybridController
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.plant import PlantParams
@@ -34,16 +35,29 @@ THESIS_PID = {
 _CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController, "hybrid": HybridController}
 
 
-def make_controller(controller: str | Controller) -> Controller:
-    """A controller instance from a name (``"pid"``) or the instance itself."""
+def make_controller(controller: str | Controller, feedforward: str | None = None) -> Controller:
+    """A controller instance from a name (``"pid"``) or the instance itself.
+
+    ``feedforward`` (``"desired"``, ``"measured"``, ``"model"``) is passed to a controller
+    made by name; an instance must already have it.
+    """
+    if feedforward is not None and feedforward not in FEEDFORWARDS:
+        raise ValueError(f"feedforward must be one of {FEEDFORWARDS}, not {feedforward!r}")
     if isinstance(controller, Controller):
+        have = getattr(controller, "feedforward", None)
+        if feedforward is not None and have != feedforward:
+            raise ValueError(
+                f"the controller instance has feedforward={have!r}; construct it with "
+                f"feedforward={feedforward!r}"
+            )
         return controller
     try:
-        return _CONTROLLERS[controller]()
+        cls = _CONTROLLERS[controller]
     except KeyError:
         raise ValueError(
             f"unknown controller {controller!r}: choose one of {sorted(_CONTROLLERS)}"
         ) from None
+    return cls() if feedforward is None else cls(feedforward=feedforward)
 
 
 def register_controller(name: str, cls: type[Controller]) -> None:
@@ -51,15 +65,17 @@ def register_controller(name: str, cls: type[Controller]) -> None:
     _CONTROLLERS[name] = cls
 
 
-def make_trajectory(robot, trajectory: str | Trajectory, start) -> Trajectory:
-    """``"thesis"``, ``"hold"`` or a :class:`Trajectory` instance."""
+def make_trajectory(robot, trajectory: str | Trajectory, start, speed: float = 1.0) -> Trajectory:
+    """``"thesis"``, ``"hold"`` or a :class:`Trajectory` instance, run ``speed`` times faster."""
     if isinstance(trajectory, Trajectory):
-        return trajectory
-    if trajectory == "thesis":
-        return ThesisTrajectory(start, planar=robot.mechanism != "5bar")
-    if trajectory == "hold":
-        return Hold(None)
-    raise ValueError(f"unknown trajectory {trajectory!r}: choose 'thesis' or 'hold'")
+        traj = trajectory
+    elif trajectory == "thesis":
+        traj = ThesisTrajectory(start, planar=robot.mechanism != "5bar")
+    elif trajectory == "hold":
+        traj = Hold(None)
+    else:
+        raise ValueError(f"unknown trajectory {trajectory!r}: choose 'thesis' or 'hold'")
+    return traj if speed == 1.0 else traj.scaled(speed)
 
 
 def simulate(
@@ -79,6 +95,9 @@ def simulate(
     overrun_burst: int | None = 20,
     out_dir: Path | str | None = None,
     progress=None,
+    feedforward: str | None = None,
+    speed: float = 1.0,
+    feedforward_limits=4.2,
 ) -> Run:
     """Run ``controller`` on the simulated ``robot`` along ``trajectory``.
 
@@ -97,6 +116,12 @@ def simulate(
         overrun_burst: consecutive overruns that trip the loop (None: never trip).
         out_dir: write ``log.parquet`` and ``summary.json`` there at the stop.
         progress: ``callback(cycle, cycles)`` called every 250 cycles.
+        feedforward: the controller's feed-forward (``"model"``: the model's inverse
+            dynamics of the desired motion, :mod:`rppm_opt.runtime.feedforward`, with the
+            plant's own mass parameters); None: the controller's default.
+        speed: run the trajectory this many times faster along the same path; ``duration``
+            is then in the trajectory's own time (the run lasts ``duration / speed``).
+        feedforward_limits: torque limits the feed-forward is checked against, N m.
 
     Returns:
         The run; ``run.summary`` holds the figures of merit, ``run.log`` the cycles.
@@ -112,11 +137,19 @@ def simulate(
         faults=faults,
         external_wrench=None if external_wrench is None else _wrench(external_wrench),
     )
-    traj = make_trajectory(robot, trajectory, start)
+    ctrl = make_controller(controller, feedforward)
+    traj = make_trajectory(robot, trajectory, start, speed)
+    if duration is not None and speed != 1.0:
+        duration = duration / speed
+    if getattr(ctrl, "feedforward", None) == "model" and not isinstance(traj, ModelFeedforward):
+        horizon = duration if duration is not None else traj.duration
+        traj = ModelFeedforward(
+            traj, robot.dynamics(plant.mass), period, limits=feedforward_limits, horizon=horizon
+        )
     loop = ControlLoop(
         robot,
         machine,
-        make_controller(controller),
+        ctrl,
         traj,
         duration=duration,
         period=period,
@@ -129,6 +162,13 @@ def simulate(
     run = loop.run(progress)
     run.summary["seed"] = seed
     run.summary["start_pose"] = [start.x, start.y, start.phi]
+    run.summary["speed"] = speed
+    table = getattr(loop.trajectory, "table", None)
+    if table is not None:
+        run.summary["feedforward_status"] = table.status
+        run.summary["feedforward_exceeded_at_s"] = table.exceeded_at
+        run.summary["feedforward_exceeded_joint"] = table.exceeded_joint
+        run.summary["feedforward_max_ratio"] = table.max_ratio
     return run
 
 

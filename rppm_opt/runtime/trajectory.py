@@ -19,6 +19,11 @@ The 5-bar has no platform orientation, so its rotation segment is a pause.
 Waypoint profiles interpolate poses with the minimum-jerk quintic
 ``p(s) = p0 + (p1 - p0)(10 s^3 - 15 s^4 + 6 s^5)``, zero velocity and acceleration at every
 waypoint.
+
+Every trajectory gives its twist and acceleration (:meth:`Trajectory.velocity`,
+:meth:`Trajectory.acceleration`; exact for the profiles here), what the model's
+feed-forward needs, and :meth:`Trajectory.scaled` runs the same path faster:
+``p_k(t) = p(k t)``, so velocities scale by ``k`` and accelerations by ``k^2``.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ __all__ = [
     "Hold",
     "Segment",
     "ThesisTrajectory",
+    "TimeScaled",
     "Trajectory",
     "WaypointTrajectory",
     "start_pose",
@@ -83,6 +89,28 @@ class Trajectory(ABC):
         """
         return self
 
+    def velocity(self, t: float) -> np.ndarray:
+        """Desired twist (xdot, ydot, phidot) at ``t`` (central difference unless exact)."""
+        h = 1e-5
+        return (self.sample(t + h) - self.sample(t - h)) / (2 * h)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        """Desired acceleration at ``t`` (central difference unless exact)."""
+        h = 1e-4
+        return (self.sample(t + h) - 2 * self.sample(t) + self.sample(t - h)) / (h * h)
+
+    def feedforward(self, t: float):
+        """Precomputed feed-forward of this cycle, ``(tau_ff, wrench_ff)``, or None.
+
+        Plain trajectories have none; :class:`rppm_opt.runtime.feedforward.ModelFeedforward`
+        (and planned motions) supply it. A lookup, never a model evaluation.
+        """
+        return None
+
+    def scaled(self, speed: float) -> Trajectory:
+        """The same path run ``speed`` times faster (:class:`TimeScaled`)."""
+        return TimeScaled(self, speed)
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -112,6 +140,15 @@ class Segment:
         tau = (t - self.t0) % self.period
         s = self.peak * self.period / (2 * np.pi) * (1 - np.cos(2 * np.pi * tau / self.period))
         return s * np.asarray(self.direction)
+
+    def rate(self, t: float, order: int = 1) -> np.ndarray:
+        """First (``order=1``) or second time derivative of :meth:`displacement`."""
+        if t <= self.t0 or t >= self.t1:
+            return np.zeros(3)
+        w = 2 * np.pi / self.period
+        arg = w * ((t - self.t0) % self.period)
+        v = self.peak * (np.sin(arg) if order == 1 else w * np.cos(arg))
+        return v * np.asarray(self.direction)
 
     @classmethod
     def line(cls, t0, period, repeats, peak, angle_deg) -> Segment:
@@ -164,6 +201,12 @@ class ThesisTrajectory(Trajectory):
                 p += seg.displacement(t)
         return p
 
+    def velocity(self, t: float) -> np.ndarray:
+        return sum((seg.rate(t, 1) for seg in self.segments), np.zeros(3))
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return sum((seg.rate(t, 2) for seg in self.segments), np.zeros(3))
+
 
 class Hold(Trajectory):
     """Stay at one pose; with ``pose=None``, wherever the machine is at activation."""
@@ -179,6 +222,12 @@ class Hold(Trajectory):
 
     def starting_at(self, pose) -> Hold:
         return self if self.p is not None else Hold(pose, self.duration)
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.zeros(3)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return np.zeros(3)
 
 
 class WaypointTrajectory(Trajectory):
@@ -210,3 +259,51 @@ class WaypointTrajectory(Trajectory):
         s = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
         blend = s**3 * (10 - 15 * s + 6 * s * s)
         return self.points[k] + (self.points[k + 1] - self.points[k]) * blend
+
+    def _rate(self, t: float, order: int) -> np.ndarray:
+        if t <= self.times[0] or t >= self.times[-1]:
+            return np.zeros(3)
+        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        dt = self.times[k + 1] - self.times[k]
+        s = (t - self.times[k]) / dt
+        if order == 1:
+            d = 30 * s * s * (1 - s) ** 2 / dt
+        else:
+            d = 60 * s * (1 - s) * (1 - 2 * s) / dt**2
+        return (self.points[k + 1] - self.points[k]) * d
+
+    def velocity(self, t: float) -> np.ndarray:
+        return self._rate(t, 1)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return self._rate(t, 2)
+
+
+class TimeScaled(Trajectory):
+    """``inner`` run ``speed`` times faster along the same path: ``p(t) = inner(speed t)``.
+
+    Args:
+        inner: the trajectory to compress in time.
+        speed: time factor, > 0 (2: twice as fast, half the duration).
+    """
+
+    def __init__(self, inner: Trajectory, speed: float) -> None:
+        speed = float(speed)
+        if not (np.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be a positive number, got {speed}")
+        self.inner = inner
+        self.speed = speed
+        self.duration = inner.duration / speed
+
+    def sample(self, t: float) -> np.ndarray:
+        return self.inner.sample(self.speed * t)
+
+    def velocity(self, t: float) -> np.ndarray:
+        return self.speed * self.inner.velocity(self.speed * t)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return self.speed**2 * self.inner.acceleration(self.speed * t)
+
+    def starting_at(self, pose) -> TimeScaled:
+        inner = self.inner.starting_at(pose)
+        return self if inner is self.inner else TimeScaled(inner, self.speed)

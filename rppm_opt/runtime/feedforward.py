@@ -1,0 +1,248 @@
+"""Model-based feed-forward: the drive torques of the desired motion, computed before the run.
+
+For every control cycle ``t_k = k T`` of a desired trajectory ``x_d(t)`` (pose, twist and
+acceleration, exact for the toolkit's profiles) the model's inverse dynamics gives
+
+.. math::
+
+    w_k = M(x_k) \\ddot x_k + h(x_k, \\dot x_k) + w_f(x_k, \\dot x_k), \\qquad
+    A(x_k) \\tau_k = w_k,
+
+distributed over the actuators by the warm-started min-max solver where the layout is
+redundant (``A^{-1} w`` where it is not), plus the drives' friction at the desired joint
+rates, ``tau_f(J_a xdot_k)``. The motor law (:class:`~rppm_opt.runtime.motor.MotorLaw`)
+assumes a lossless gearhead, so the table holds ``tau_ff = (tau_k + tau_f) / eta``: the
+command at the output shaft that delivers ``tau_k + tau_f`` through a gearhead of
+efficiency ``eta``. The platform's own share ``w_p`` of the wrench (what the wrist cells
+feel from the motion) is tabulated too, for the hybrid controller's force loop.
+
+The table is built when the loop rebases the trajectory at activation
+(:meth:`ModelFeedforward.starting_at`), never inside a cycle; a cycle only looks up row
+``k``. A motion that needs more than the torque limits is reported, not clipped silently:
+:class:`FeedforwardTable` has ``status = "torque_limit_exceeded"``, the first time and the
+joint at which it happens, and the torques of the reachable fraction there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from rppm_opt.errors import NonFiniteInputError
+from rppm_opt.problems import DistributionSolver, torque_limits
+from rppm_opt.runtime.trajectory import Trajectory
+
+__all__ = ["FeedforwardTable", "ModelFeedforward", "feedforward_table"]
+
+#: Status of a table whose every cycle is within the torque limits.
+OK = "ok"
+#: Status of a table with at least one cycle beyond the torque limits.
+EXCEEDED = "torque_limit_exceeded"
+
+
+@dataclass(frozen=True)
+class FeedforwardTable:
+    """The feed-forward of a trajectory, one row per control cycle.
+
+    Attributes:
+        t: (K,) cycle times, s.
+        tau: (K, n) feed-forward commands at the output shaft, N m (``robot.actuated``).
+        tau_dynamic: (K, n) the distributed part (``A tau_dynamic = w``).
+        tau_friction: (K, n) the drives' friction at the desired rates.
+        wrench: (K, m) required wrench ``M xddot + h + w_f``.
+        platform_wrench: (K, m) the platform's own share of it.
+        status: ``"ok"`` or ``"torque_limit_exceeded"``.
+        exceeded_at: first time at which a drive needs more than its limit (None if never).
+        exceeded_joint: that drive's name (None if never).
+        max_ratio: largest ``|tau| / limit`` over the table.
+    """
+
+    t: np.ndarray
+    tau: np.ndarray
+    tau_dynamic: np.ndarray
+    tau_friction: np.ndarray
+    wrench: np.ndarray
+    platform_wrench: np.ndarray
+    status: str
+    exceeded_at: float | None
+    exceeded_joint: str | None
+    max_ratio: float
+
+    @property
+    def ok(self) -> bool:
+        return self.status == OK
+
+    def row(self, t: float) -> int:
+        """Index of the cycle at time ``t`` (held at the ends)."""
+        k = round(t / self.period) if self.period > 0 else 0
+        return min(max(k, 0), self.t.size - 1)
+
+    @property
+    def period(self) -> float:
+        return float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
+
+
+def _samples(trajectory: Trajectory, t: np.ndarray, m: int):
+    x = np.array([trajectory.sample(tk) for tk in t])[:, :m]
+    v = np.array([trajectory.velocity(tk) for tk in t])[:, :m]
+    a = np.array([trajectory.acceleration(tk) for tk in t])[:, :m]
+    for name, arr in (("pose", x), ("twist", v), ("acceleration", a)):
+        if not np.all(np.isfinite(arr)):
+            k = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+            raise NonFiniteInputError(f"the trajectory's {name} is not finite at t = {t[k]:.4f} s")
+    return x, v, a
+
+
+def feedforward_table(
+    dynamics,
+    trajectory: Trajectory,
+    period: float,
+    duration: float | None = None,
+    method: str = "minmax",
+    limits=4.2,
+    efficiency: bool = True,
+) -> FeedforwardTable:
+    """The feed-forward of ``trajectory`` at every control cycle (module docstring).
+
+    Args:
+        dynamics: the robot's :class:`~rppm_opt.models.dynamics.Dynamics`.
+        trajectory: the desired motion (already rebased on the start pose).
+        period: control period, s.
+        duration: how long to tabulate, s (the trajectory's duration by default).
+        method: ``"minmax"`` or ``"qp"`` where the layout is redundant.
+        limits: torque limits of the drives, N m (scalar, per joint or (lower, upper)).
+        efficiency: divide by the gear efficiency (the motor law assumes a lossless head).
+
+    Raises:
+        UnreachablePoseError, SingularPoseError: a desired pose the model cannot evaluate.
+        NonFiniteInputError: a non-finite sample of the trajectory.
+    """
+    robot = dynamics.robot
+    m, n = dynamics.dof, dynamics.n
+    duration = trajectory.duration if duration is None else duration
+    if not np.isfinite(duration):
+        raise ValueError("give a duration for a trajectory without an end")
+    t = np.arange(round(duration / period) + 1) * period
+    x, v, a = _samples(trajectory, t, m)
+    for k in np.unique(np.linspace(0, t.size - 1, min(t.size, 200)).astype(int)):
+        dynamics._pose(x[k])  # named error for an unreachable desired pose
+    f = dynamics.functions
+    K = t.size
+    wrench = np.array(f.required_wrench.map(K)(x.T, v.T, a.T)).T
+    w_plat = np.array(f.platform_wrench.map(K)(x.T, v.T, a.T)).T
+    A_all = np.array(f.wrench_matrix.map(K)(x.T))  # (m, n K)
+    rates = np.array(f.actuated_rates.map(K)(x.T, v.T)).T
+    tau_f = np.array(f.actuated_friction.map(K)(ca.DM(rates.T))).T
+    if not (np.all(np.isfinite(wrench)) and np.all(np.isfinite(A_all))):
+        k = (
+            int(np.flatnonzero(~np.isfinite(wrench).all(axis=1))[0])
+            if not np.all(np.isfinite(wrench))
+            else 0
+        )
+        robot.wrench_matrix(np.append(x[k], 0.0) if m == 2 else x[k])  # raises the named error
+        raise NonFiniteInputError(f"the model is not finite along the trajectory at t = {t[k]} s")
+    lim = torque_limits(limits, n)
+    tau_d = np.zeros((K, n))
+    scale = np.ones(K)
+    if n == m:
+        for k in range(K):
+            tau_d[k] = np.linalg.solve(A_all[:, k * n : (k + 1) * n], wrench[k])
+    else:
+        solver = DistributionSolver(n, lim, method, n_rows=m)
+        for k in range(K):
+            d = solver.solve(A_all[:, k * n : (k + 1) * n], wrench[k])
+            tau_d[k] = d.tau
+            scale[k] = d.scale
+    total = tau_d + tau_f
+    tol = 1e-9 * np.maximum(np.abs(lim.lo), np.abs(lim.hi))
+    over = (total > lim.hi + tol) | (total < lim.lo - tol) | (scale < 1 - 1e-9)[:, None]
+    max_ratio = max((lim.ratio(row) for row in total), default=0.0)
+    status, at, joint = OK, None, None
+    if over.any():
+        k, i = np.argwhere(over)[0]
+        status, at, joint = EXCEEDED, float(t[k]), robot.actuated[i]
+    if efficiency:
+        eff = dynamics.params.gear_efficiency[[_drive(q) for q in robot.actuated]]
+        tau = total / eff
+    else:
+        tau = total
+    return FeedforwardTable(
+        t, tau, tau_d, tau_f, wrench, w_plat, status, at, joint, float(max_ratio)
+    )
+
+
+def _drive(name: str) -> int:
+    from rppm_opt.models.dynamics import DRIVES
+
+    return DRIVES.index(name)
+
+
+class ModelFeedforward(Trajectory):
+    """A trajectory that carries the model's feed-forward (see the module docstring).
+
+    It moves like ``trajectory``; :meth:`starting_at` (the loop calls it once, at activation)
+    rebases the motion and computes the :class:`FeedforwardTable`; :meth:`feedforward`
+    then looks up the cycle's row.
+
+    Args:
+        trajectory: the desired motion.
+        dynamics: ``robot.dynamics(params)``.
+        period: control period, s.
+        method, limits, efficiency: see :func:`feedforward_table`.
+        horizon: how long to tabulate, s (the trajectory's duration by default; past it the
+            last row holds).
+    """
+
+    def __init__(
+        self, trajectory: Trajectory, dynamics, period: float = 1e-3, method: str = "minmax",
+        limits=4.2, efficiency: bool = True, horizon: float | None = None,
+    ) -> None:  # fmt: skip
+        self.inner = trajectory
+        self.dynamics = dynamics
+        self.period = float(period)
+        self.method = method
+        self.limits = limits
+        self.efficiency = efficiency
+        self.duration = trajectory.duration
+        self.horizon = horizon
+        self.table: FeedforwardTable | None = None
+        self._planar = dynamics.dof == 3
+
+    def sample(self, t: float) -> np.ndarray:
+        return self.inner.sample(t)
+
+    def velocity(self, t: float) -> np.ndarray:
+        return self.inner.velocity(t)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return self.inner.acceleration(t)
+
+    def starting_at(self, pose) -> ModelFeedforward:
+        out = ModelFeedforward(
+            self.inner.starting_at(pose), self.dynamics, self.period, self.method,
+            self.limits, self.efficiency, self.horizon,
+        )  # fmt: skip
+        out.build()
+        return out
+
+    def build(self, duration: float | None = None) -> FeedforwardTable:
+        """Compute the table now (``starting_at`` does it for the loop)."""
+        d = duration if duration is not None else self.horizon
+        if d is None:
+            d = self.duration
+        if not np.isfinite(d):
+            d = 60.0  # an endless motion (a hold): a minute of table, then the last row
+        self.table = feedforward_table(
+            self.dynamics, self.inner, self.period, d, self.method, self.limits,
+            self.efficiency,
+        )  # fmt: skip
+        return self.table
+
+    def feedforward(self, t: float):
+        tab = self.table
+        if tab is None:
+            return None
+        k = tab.row(t)
+        return tab.tau[k], tab.platform_wrench[k]

@@ -1,0 +1,174 @@
+"""Model feed-forward and trajectory speed scaling against the simulator and finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rppm_opt as ro
+from rppm_opt.errors import NonFiniteInputError
+from rppm_opt.runtime import (
+    FaultPolicy,
+    HybridController,
+    PIDController,
+    PIDGains,
+    PlantParams,
+    SensorParams,
+    simulate,
+)
+from rppm_opt.runtime.feedforward import ModelFeedforward, feedforward_table
+from rppm_opt.runtime.trajectory import (
+    ThesisTrajectory,
+    Trajectory,
+    WaypointTrajectory,
+    start_pose,
+)
+
+SIX = ("e1", "s2", "e2")
+
+
+def _six():
+    return ro.RPPM(mechanism="6bar", actuated=SIX)
+
+
+def _move(robot, t_move=1.0):
+    """A short minimum-jerk move from the start pose and back."""
+    s = start_pose(robot)
+    far = ro.Pose(s.x - 0.04, s.y - 0.03, s.phi + 0.15)
+    return WaypointTrajectory([s, far, s], [0.1, 0.1 + t_move / 2, 0.1 + t_move])
+
+
+def _joint_error(run, robot):
+    log = run.log
+    e = np.column_stack([log[f"qd_{j}"] - log[f"q_{j}"] for j in robot.actuated])
+    return float(np.abs(e).max())
+
+
+@pytest.mark.parametrize("speed", [1.0, 2.5])
+def test_trajectory_rates_match_finite_differences(speed):
+    """velocity() and acceleration() equal central differences of sample() (thesis, waypoints)."""
+    robot = _six()
+    trajs = [ThesisTrajectory(start_pose(robot)), _move(robot)]
+    for traj in (t.scaled(speed) if speed != 1.0 else t for t in trajs):
+        h = 1e-5
+        for t in np.linspace(0.05, traj.duration - 0.05, 97):
+            fd_v = (traj.sample(t + h) - traj.sample(t - h)) / (2 * h)
+            fd_a = (traj.sample(t + h) - 2 * traj.sample(t) + traj.sample(t - h)) / h**2
+            np.testing.assert_allclose(traj.velocity(t), fd_v, atol=1e-7)
+            np.testing.assert_allclose(traj.acceleration(t), fd_a, atol=2e-3)
+
+
+def test_speed_scaling_same_path_compressed_time():
+    """scaled(k): the same poses k times sooner, duration / k, velocity x k, acceleration x k^2."""
+    traj = ThesisTrajectory(start_pose(_six()))
+    fast = traj.scaled(3.0)
+    assert fast.duration == pytest.approx(59.0 / 3)
+    for t in np.linspace(0.1, 19.0, 37):
+        np.testing.assert_allclose(fast.sample(t), traj.sample(3 * t))
+        np.testing.assert_allclose(fast.velocity(t), 3 * traj.velocity(3 * t))
+        np.testing.assert_allclose(fast.acceleration(t), 9 * traj.acceleration(3 * t))
+    with pytest.raises(ValueError, match="speed"):
+        traj.scaled(0.0)
+
+
+def test_feedforward_alone_drives_the_frictionless_machine():
+    """With every feedback gain zero, the model's torques alone move the frictionless simulator
+    along the desired path (without them the machine does not move at all)."""
+    robot = _six()
+    plant = PlantParams.frictionless()
+    traj = _move(robot, 0.8)
+    ctrl = PIDController(PIDGains(0.0, 0.0, 0.0), feedforward="model")
+    run = simulate(robot, ctrl, traj, duration=1.0, plant=plant, sensors=SensorParams.ideal())
+    assert run.stop_reason == "completed"
+    travel = np.abs(np.diff(run.log[[f"qd_{j}" for j in SIX]].values, axis=0)).sum(axis=0).max()
+    # open loop for 0.9 s: the error stays a few per cent of the joints' travel (0.3 rad)
+    assert _joint_error(run, robot) < 0.03 * travel
+
+
+def test_feedforward_cuts_tracking_error_on_a_fast_move():
+    """PID with model feed-forward tracks a fast move with much less joint error than without."""
+    robot = _six()
+    traj = _move(robot, 0.6)
+    kw = dict(duration=0.9, sensors=SensorParams.ideal())
+    plain = simulate(robot, "pid", traj, **kw)
+    model = simulate(robot, "pid", traj, feedforward="model", **kw)
+    assert model.summary["feedforward_status"] == "ok"
+    assert _joint_error(model, robot) < 0.5 * _joint_error(plain, robot)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed", [1.0, 2.0, 3.0])
+def test_feedforward_thesis_trajectory_at_speed(speed):
+    """The thesis trajectory's first line and rotation at 1x-3x: feed-forward lowers the max
+    joint and orientation errors of the PID on the 6-bar."""
+    robot = _six()
+    kw = dict(duration=28.0, speed=speed, seed=0)
+    plain = simulate(robot, "pid", "thesis", **kw).summary
+    model = simulate(robot, "pid", "thesis", feedforward="model", **kw).summary
+    assert model["max_joint_error_rad"] < plain["max_joint_error_rad"]
+    assert model["max_orientation_error_rad"] < plain["max_orientation_error_rad"]
+
+
+def test_hybrid_with_model_feedforward():
+    """The thesis's hybrid law with model feed-forward (torque, and the platform's inertial
+    wrench as desired wrench) tracks a fast move far better than without."""
+    robot = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
+    traj = _move(robot, 0.6)
+    policy = FaultPolicy(stale_cycles=None)  # noise-free cells never change at rest
+    kw = dict(duration=0.9, sensors=SensorParams.ideal(), overrun_burst=None)
+    plain = simulate(robot, HybridController(policy=policy), traj, **kw)
+    model = simulate(robot, HybridController(policy=policy, feedforward="model"), traj, **kw)
+    assert model.stop_reason == "completed"
+    # measured: 0.023 rad without, 0.0016 rad with (the force loop no longer fights the
+    # platform's own inertial forces at the cells)
+    assert _joint_error(model, robot) < 0.25 * _joint_error(plain, robot)
+
+
+def test_torque_limit_exceeded_is_a_status_with_its_time():
+    """A motion beyond the torque limits gives status torque_limit_exceeded, the first time
+    and joint; the single-instant inverse dynamics agrees that the limit is passed there."""
+    robot = _six()
+    dyn = robot.dynamics()
+    traj = ThesisTrajectory(start_pose(robot)).scaled(20.0)
+    tab = feedforward_table(dyn, traj, 1e-3, limits=1.0)
+    assert tab.status == "torque_limit_exceeded" and not tab.ok
+    t = tab.exceeded_at
+    assert 8.0 / 20 <= t < 16.0 / 20  # during the first line segment
+    i = robot.actuated.index(tab.exceeded_joint)
+
+    def need(tk):
+        res = dyn.inverse_dynamics(traj.sample(tk), traj.velocity(tk), traj.acceleration(tk),
+                                   limits=1e3)  # fmt: skip
+        return abs(res.tau[i])
+
+    assert need(t) > 1.0 - 1e-6
+    assert all(need(tk) <= 1.0 for tk in np.arange(0.0, t - 1e-3, 1e-3) if tk > 0.39)
+    ok = feedforward_table(dyn, ThesisTrajectory(start_pose(robot)), 1e-2, duration=20.0)
+    assert ok.ok and ok.exceeded_at is None and ok.max_ratio < 0.2
+
+
+class _BadTrajectory(Trajectory):
+    duration = 1.0
+
+    def sample(self, t):
+        return np.array([0.3, 0.22, np.nan if t > 0.5 else 0.0])
+
+
+def test_nonfinite_trajectory_is_named():
+    """A trajectory that turns NaN raises NonFiniteInputError naming the time."""
+    with pytest.raises(NonFiniteInputError, match=r"t = 0\.5"):
+        feedforward_table(_six().dynamics(), _BadTrajectory(), 1e-3)
+
+
+def test_model_feedforward_needs_a_table():
+    """feedforward='model' without Desired.tau_ff stops the run with a named cause."""
+    robot = _six()
+    from rppm_opt.runtime.loop import ControlLoop
+    from rppm_opt.runtime.sim import SimulatedMachine
+
+    start = start_pose(robot)
+    machine = SimulatedMachine(robot, start, sensors=SensorParams.ideal())
+    ctrl = PIDController(feedforward="model")
+    run = ControlLoop(robot, machine, ctrl, _move(robot), duration=0.05, start_guess=start).run()
+    assert run.stop_reason == "exception" and "tau_ff" in run.summary["stop_detail"]
+    assert isinstance(ModelFeedforward(_move(robot), robot.dynamics()).feedforward(0.0), type(None))
