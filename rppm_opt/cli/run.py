@@ -1,0 +1,186 @@
+"""``rppm-opt run``: simulate a controller on a layout, print the summary beside the thesis.
+
+:func:`run_command` simulates with a progress bar, prints the summary (with the thesis's
+figures where the run is one of its experiments) and writes the log, summary and plots to
+``out``; the ``run`` command is a thin wrapper over it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+import rppm_opt as ro
+from rppm_opt.cli._common import (
+    MACHINE,
+    about,
+    app,
+    computing,
+    console,
+    float_option,
+    int_option,
+    output_path,
+    positive,
+    progress_bar,
+)
+from rppm_opt.errors import OptionValueError
+
+#: Longest run the command accepts, s: the run log keeps every 1 kHz cycle in memory.
+MAX_DURATION = 3600.0
+
+__all__ = ["print_summary", "run", "run_command"]
+
+_ROWS = (
+    ("max joint error (rad)", "max_joint_error_rad", "{:.4f}"),
+    ("max x error (m)", "max_x_error_m", "{:.5f}"),
+    ("max y error (m)", "max_y_error_m", "{:.5f}"),
+    ("max orientation error (rad)", "max_orientation_error_rad", "{:.4f}"),
+    ("max wrist force (N)", "max_wrist_force_n", "{:.3f}"),
+    ("max voltage (V)", "max_voltage_v", "{:.3f}"),
+    ("true max joint error (rad)", "true_max_joint_error_rad", "{:.4f}"),
+    ("true max position error (m)", "true_max_position_error_m", "{:.5f}"),
+    ("true max orientation error (rad)", "true_max_orientation_error_rad", "{:.4f}"),
+)
+
+
+def print_summary(summary: dict, console: Console, reference: dict | None = None) -> None:
+    """The run's figures of merit as a table, beside ``reference`` (the thesis's) if given."""
+    t = Table(
+        title=Text(
+            f"{summary['mechanism']} {','.join(summary['actuated'])}: "
+            f"{summary['controller']}, stop: {summary['stop_reason']}"
+        ),
+        title_justify="left",
+    )
+    t.add_column("quantity")
+    t.add_column("simulated", justify="right")
+    if reference is not None:
+        t.add_column("thesis", justify="right")
+    for label, key, fmt in _ROWS:
+        row = [label, fmt.format(summary[key])]
+        if reference is not None:
+            row.append(fmt.format(reference[key]) if key in reference else "-")
+        t.add_row(*row)
+    if "max_sensed_torque_nm" in summary:  # a force-controlled run
+        row = ["max sensed torque (N m)", f"{summary['max_sensed_torque_nm']:.3f}"]
+        if reference is not None:
+            ref = reference.get("max_sensed_torque_nm")
+            row.append("-" if ref is None else f"{ref:.3f}")
+        t.add_row(*row)
+        d = summary["dist_solve_us"]
+        t.add_row(
+            f"distribution ({summary['distribution_method']}) solve p50 / p99 (us)",
+            f"{d['p50']:.0f} / {d['p99']:.0f}",
+        )
+    c = summary["cycle_compute_us"]
+    t.add_row(
+        "cycle compute p50 / p99 / max (us)", f"{c['p50']:.0f} / {c['p99']:.0f} / {c['max']:.0f}"
+    )
+    t.add_row("cycles / overruns", f"{summary['cycles']} / {summary['overruns']}")
+    console.print(t)
+    if summary["stop_detail"]:
+        console.print(f"stop detail: {summary['stop_detail']}", markup=False)
+
+
+def run_command(
+    preset: str | None = "6bar",
+    mechanism: str = "6bar",
+    actuated: str = "e1,s2,e2",
+    controller: str = "pid",
+    trajectory: str = "thesis",
+    duration: float = 59.0,
+    seed: int = 0,
+    out: Path | None = Path("runs/latest"),
+    plots: bool = True,
+    console: Console = console,
+) -> dict:
+    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary.
+
+    Every setting is checked before the run starts; a bad one ends the command with a
+    message naming the option and quoting its value (exit code 2).
+    """
+    from rppm_opt.cli._common import joints_from_text
+    from rppm_opt.runtime import THESIS_PID, simulate
+    from rppm_opt.runtime.hybrid import THESIS_HYBRID
+    from rppm_opt.runtime.plots import plot_run
+    from rppm_opt.runtime.simulate import make_controller, make_trajectory
+    from rppm_opt.runtime.trajectory import start_pose
+
+    with computing():
+        positive("--duration", duration)
+        if duration > MAX_DURATION:
+            raise OptionValueError(
+                "--duration", duration, f"at most {MAX_DURATION:g} s (the log keeps every cycle)"
+            )
+        if seed < 0:
+            raise OptionValueError("--seed", seed, "must be >= 0")
+        if preset is not None:
+            with about("--preset", preset):
+                robot = ro.RPPM.preset(preset)
+        else:
+            with about("--actuated", actuated):
+                robot = ro.RPPM(mechanism=mechanism, actuated=joints_from_text(actuated))
+        with about("--controller", controller):
+            ctrl = make_controller(controller)
+        with about("--trajectory", trajectory):
+            traj = make_trajectory(robot, trajectory, start_pose(robot))
+        if out is not None:
+            out = output_path("--out", out, folder=True)
+        with progress_bar("simulating", "cycles") as progress:
+            result = simulate(
+                robot,
+                controller=ctrl,
+                trajectory=traj,
+                duration=duration,
+                seed=seed,
+                out_dir=out,
+                progress=progress,
+            )
+        paths = []
+        if out is not None:
+            paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
+    # the thesis's figures where the run is one of its experiments (reference.md section 7)
+    layout = set(robot.actuated) if robot.mechanism == "6bar" else None
+    reference = {
+        ("pid", frozenset({"e1", "s2", "e2"})): THESIS_PID,
+        ("hybrid", frozenset({"s1", "e1", "s2", "e2"})): THESIS_HYBRID,
+    }.get((controller, frozenset(layout or ())))
+    print_summary(result.summary, console, reference)
+    if paths:
+        console.print("wrote " + ", ".join(str(p) for p in paths), markup=False)
+    return result.summary
+
+
+@app.command(rich_help_panel=MACHINE)
+def run(
+    preset: Annotated[str, typer.Option(help="a named layout (see `presets`)")] = "6bar",
+    controller: Annotated[
+        str, typer.Option(help="pid or hybrid (thesis law, min-max distribution)")
+    ] = "pid",
+    trajectory: Annotated[str, typer.Option(help="thesis or hold")] = "thesis",
+    duration: Annotated[
+        float, float_option(f"run length (s), > 0, at most {MAX_DURATION:g}")
+    ] = 59.0,
+    seed: Annotated[int, int_option("seed of the simulated sensors (>= 0)")] = 0,
+    out: Annotated[Path, typer.Option(help="folder for log.parquet, summary.json, plots")] = Path(
+        "runs/latest"
+    ),
+    plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
+) -> None:
+    """Run a controller on the simulated machine; print the summary beside the thesis's."""
+    summary = run_command(
+        preset=preset,
+        controller=controller,
+        trajectory=trajectory,
+        duration=duration,
+        seed=seed,
+        out=out,
+        plots=plots,
+    )
+    if summary["stop_reason"] != "completed":
+        raise typer.Exit(code=1)
