@@ -98,6 +98,8 @@ def run_command(
     out: Path | None = Path("runs/latest"),
     plots: bool = True,
     console: Console = console,
+    feedforward: str = "none",
+    speed: float = 1.0,
 ) -> dict:
     """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary.
 
@@ -119,6 +121,10 @@ def run_command(
             )
         if seed < 0:
             raise OptionValueError("--seed", seed, "must be >= 0")
+        if feedforward not in ("none", "model"):
+            raise OptionValueError("--feedforward", feedforward, "choose none or model")
+        positive("--speed", speed)
+        ff = None if feedforward == "none" else feedforward
         if preset is not None:
             with about("--preset", preset):
                 robot = ro.RPPM.preset(preset)
@@ -126,7 +132,7 @@ def run_command(
             with about("--actuated", actuated):
                 robot = ro.RPPM(mechanism=mechanism, actuated=joints_from_text(actuated))
         with about("--controller", controller):
-            ctrl = make_controller(controller)
+            ctrl = make_controller(controller, ff)
         with about("--trajectory", trajectory):
             traj = make_trajectory(robot, trajectory, start_pose(robot))
         if out is not None:
@@ -140,6 +146,8 @@ def run_command(
                 seed=seed,
                 out_dir=out,
                 progress=progress,
+                feedforward=ff,
+                speed=speed,
             )
         paths = []
         if out is not None:
@@ -150,7 +158,22 @@ def run_command(
         ("pid", frozenset({"e1", "s2", "e2"})): THESIS_PID,
         ("hybrid", frozenset({"s1", "e1", "s2", "e2"})): THESIS_HYBRID,
     }.get((controller, frozenset(layout or ())))
+    if speed != 1.0 or ff is not None:
+        reference = None  # the thesis ran its own speed without a model
     print_summary(result.summary, console, reference)
+    if "feedforward_status" in result.summary:
+        s = result.summary
+        where = (
+            f" (first at t = {s['feedforward_exceeded_at_s']:.3f} s, "
+            f"{s['feedforward_exceeded_joint']})"
+            if s["feedforward_exceeded_at_s"] is not None
+            else ""
+        )
+        console.print(
+            f"model feed-forward: {s['feedforward_status']}{where}, peak torque ratio "
+            f"{s['feedforward_max_ratio']:.3f}",
+            markup=False,
+        )
     if paths:
         console.print("wrote " + ", ".join(str(p) for p in paths), markup=False)
     return result.summary
@@ -171,6 +194,13 @@ def run(
         "runs/latest"
     ),
     plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
+    feedforward: Annotated[
+        str, typer.Option(help="none (the thesis's laws) or model (inverse-dynamics torques)")
+    ] = "none",
+    speed: Annotated[
+        float,
+        float_option("trajectory speed factor, > 0 (same path; --duration in its own time)"),
+    ] = 1.0,
 ) -> None:
     """Run a controller on the simulated machine; print the summary beside the thesis's."""
     summary = run_command(
@@ -181,6 +211,8 @@ def run(
         seed=seed,
         out=out,
         plots=plots,
+        feedforward=feedforward,
+        speed=speed,
     )
     if summary["stop_reason"] != "completed":
         raise typer.Exit(code=1)
