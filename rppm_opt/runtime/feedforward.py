@@ -146,9 +146,9 @@ def feedforward_table(
     lim = torque_limits(limits, n)
     tau_d = np.zeros((K, n))
     scale = np.ones(K)
-    if n == m:
-        for k in range(K):
-            tau_d[k] = np.linalg.solve(A_all[:, k * n : (k + 1) * n], wrench[k])
+    if n == m:  # every A at once: (K, m, m) against (K, m, 1)
+        stack = A_all.reshape(m, K, n).transpose(1, 0, 2)
+        tau_d[:] = np.linalg.solve(stack, wrench[:, :, None])[:, :, 0]
     else:
         solver = DistributionSolver(n, lim, method, n_rows=m)
         for k in range(K):
@@ -158,7 +158,10 @@ def feedforward_table(
     total = tau_d + tau_f
     tol = 1e-9 * np.maximum(np.abs(lim.lo), np.abs(lim.hi))
     over = (total > lim.hi + tol) | (total < lim.lo - tol) | (scale < 1 - 1e-9)[:, None]
-    max_ratio = max((lim.ratio(row) for row in total), default=0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        side = np.where(total >= 0, lim.hi, -lim.lo)
+        ratios = np.where(total == 0, 0.0, np.abs(total) / side)
+    max_ratio = float(np.max(ratios)) if ratios.size else 0.0
     status, at, joint = OK, None, None
     if over.any():
         k, i = np.argwhere(over)[0]

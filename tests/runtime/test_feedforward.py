@@ -172,3 +172,22 @@ def test_model_feedforward_needs_a_table():
     run = ControlLoop(robot, machine, ctrl, _move(robot), duration=0.05, start_guess=start).run()
     assert run.stop_reason == "exception" and "tau_ff" in run.summary["stop_detail"]
     assert isinstance(ModelFeedforward(_move(robot), robot.dynamics()).feedforward(0.0), type(None))
+
+
+def test_table_rows_match_single_instant_inverse_dynamics():
+    """The batch table (mapped CasADi, stacked solves) equals inverse_dynamics per instant;
+    in a redundant layout its torques produce the required wrench."""
+    robot = _six()
+    dyn = robot.dynamics()
+    traj = ThesisTrajectory(start_pose(robot))
+    tab = feedforward_table(dyn, traj, 1e-2, duration=30.0, efficiency=False)
+    for k in (850, 1000, 1234, 2150, 2345):
+        t = tab.t[k]
+        res = dyn.inverse_dynamics(traj.sample(t), traj.velocity(t), traj.acceleration(t))
+        np.testing.assert_allclose(tab.tau[k], res.tau, atol=1e-12)
+    eight = ro.RPPM.thesis()
+    traj8 = ThesisTrajectory(start_pose(eight))
+    tab8 = feedforward_table(eight.dynamics(), traj8, 1e-2, duration=30.0)
+    for k in (850, 1234, 2345):
+        A = eight.wrench_matrix(traj8.pose(tab8.t[k]))
+        np.testing.assert_allclose(A @ tab8.tau_dynamic[k], tab8.wrench[k], atol=1e-9)
