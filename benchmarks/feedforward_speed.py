@@ -11,7 +11,9 @@ the max joint, x, y and orientation errors, the max voltage and the feed-forward
 torque ratio. These are tracking figures, not timings, but a loaded machine does not change
 them (the simulator is free-running).
 
-Run it directly: ``python benchmarks/feedforward_speed.py [pid|hybrid] [--json PATH]``.
+Run it directly:
+``python benchmarks/feedforward_speed.py [pid|hybrid] [--duration S] [--json PATH]``
+(``--duration`` in trajectory time, 59 s by default: the whole trajectory).
 """
 
 from __future__ import annotations
@@ -33,8 +35,17 @@ KEYS = (
 )
 
 
-def run(controllers=("pid", "hybrid"), speeds=(1.0, 2.0, 3.0), seed: int = 0) -> list[dict]:
-    """One row per (controller, speed, feed-forward)."""
+def run(
+    controllers=("pid", "hybrid"),
+    speeds=(1.0, 2.0, 3.0),
+    seed: int = 0,
+    duration: float = 59.0,
+    report=None,
+) -> list[dict]:
+    """One row per (controller, speed, feed-forward); ``duration`` in trajectory time.
+
+    ``report(row)`` is called as each row is ready.
+    """
     rows = []
     for name in controllers:
         robot = ro.RPPM(mechanism="6bar", actuated=LAYOUTS[name])
@@ -43,7 +54,7 @@ def run(controllers=("pid", "hybrid"), speeds=(1.0, 2.0, 3.0), seed: int = 0) ->
                 hybrid = name == "hybrid"
                 ctrl = HybridController(feedforward=ff or "desired") if hybrid else "pid"
                 kw = {} if hybrid else {"feedforward": ff}
-                r = simulate(robot, ctrl, "thesis", duration=59.0, seed=seed, speed=speed,
+                r = simulate(robot, ctrl, "thesis", duration=duration, seed=seed, speed=speed,
                              overrun_burst=None, **kw)  # fmt: skip
                 s = r.summary
                 row = {"controller": name, "speed": speed, "feedforward": ff or "none",
@@ -51,17 +62,22 @@ def run(controllers=("pid", "hybrid"), speeds=(1.0, 2.0, 3.0), seed: int = 0) ->
                 row.update({k: s.get(k) for k in KEYS})
                 row["feedforward_max_ratio"] = s.get("feedforward_max_ratio")
                 rows.append(row)
+                if report is not None:
+                    report(row)
     return rows
 
 
 def main(argv: list[str]) -> None:
     names = [a for a in argv if a in LAYOUTS] or list(LAYOUTS)
-    rows = run(tuple(names))
+    duration = float(argv[argv.index("--duration") + 1]) if "--duration" in argv else 59.0
     head = ("controller", "speed", "feedforward", "stop", *KEYS)
-    print(" | ".join(head))
-    for row in rows:
-        print(" | ".join(f"{row[k]:.4g}" if isinstance(row[k], float) else str(row[k])
-                         for k in head))  # fmt: skip
+    print(" | ".join(head), flush=True)
+
+    def report(row):
+        cells = (f"{row[k]:.4g}" if isinstance(row[k], float) else str(row[k]) for k in head)
+        print(" | ".join(cells), flush=True)
+
+    rows = run(tuple(names), duration=duration, report=report)
     if "--json" in argv:
         with open(argv[argv.index("--json") + 1], "w") as fh:
             json.dump(rows, fh, indent=1)
