@@ -114,3 +114,8 @@ class OptionValueError(RPPMError, ValueError):
         self.option = option
         self.value = value
         self.reason = reason
+
+
+class MassParamsError(RPPMError, ValueError):
+    """Physically impossible mass or friction parameters (negative mass, non-positive
+    inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""
