@@ -65,6 +65,8 @@ class Desired:
         q: desired actuated joint angles (IDS of ``pose``), rad.
         qdot: desired joint rates (finite difference of ``q``), rad/s.
         wrench: desired platform wrench (fx, fy, mz) for force control; None in free motion.
+        tau_ff: feed-forward joint torques (N m at the output shaft, ``robot.actuated``
+            order), added to the feedback torque before the motor law; None: zero.
     """
 
     t: float
@@ -72,6 +74,7 @@ class Desired:
     q: np.ndarray
     qdot: np.ndarray
     wrench: np.ndarray | None = None
+    tau_ff: np.ndarray | None = None
 
 
 @dataclass
@@ -162,4 +165,7 @@ class PIDController(Controller):
         return Command(tau, self.law.voltage(rate, tau))
 
     def compute(self, state: ControlState, desired: Desired) -> Command:
-        return self.command(state, desired, self.position_torque(state, desired))
+        tau = self.position_torque(state, desired)
+        if desired.tau_ff is not None:
+            tau = tau + desired.tau_ff
+        return self.command(state, desired, tau)

@@ -356,7 +356,12 @@ class HybridController(PIDController):
         """A channel (platform frame, as the cells read) unchanged for ``stale_cycles``."""
         if self.policy.stale_cycles is None:
             return False
-        f = self._platform_frame(state).ravel()
+        return self._cells_stale_at(self._platform_frame(state).ravel())
+
+    def _cells_stale_at(self, f: np.ndarray) -> bool:
+        """:meth:`_cells_stale` for the channels ``f`` (platform frame, flat)."""
+        if self.policy.stale_cycles is None:
+            return False
         moved = np.abs(f - self._cells_prev) > self.policy.stale_tol_n
         self._stale += 1
         self._stale[moved] = 0
@@ -444,8 +449,19 @@ class HybridController(PIDController):
         if self.force_space == "internal":
             force_term = force_term + self._tau_des
         tau = pd + force_term
+        if desired.tau_ff is not None:
+            tau = tau + desired.tau_ff
         x[self._cols["tau_des"]] = self._tau_des
         x[self._cols["tau_force"]] = force_term
+        self._record_faults(faults, state.t)
+        cmd = self.command(state, desired, tau)
+        x[6] = (time.perf_counter() - t0) * 1e6
+        cmd.extras = x
+        return cmd
+
+    def _record_faults(self, faults: set[str], t: float) -> None:
+        """Log this cycle's first fault; stop once one has lasted ``grace_cycles``."""
+        x = self._extras
         x[4] = 0.0
         for k, name in enumerate(FAULTS):
             if name in faults:
@@ -454,15 +470,11 @@ class HybridController(PIDController):
                 if self._fault_run[name] >= self.policy.grace_cycles:
                     raise SafetyTripError(
                         name,
-                        f"{self._fault_run[name]} consecutive cycles at t = {state.t:.4f} s: "
+                        f"{self._fault_run[name]} consecutive cycles at t = {t:.4f} s: "
                         f"{self._last_error}",
                     )
             else:
                 self._fault_run[name] = 0
-        cmd = self.command(state, desired, tau)
-        x[6] = (time.perf_counter() - t0) * 1e6
-        cmd.extras = x
-        return cmd
 
     # -- after the run -------------------------------------------------------------------
     def run_summary(self, log) -> dict:

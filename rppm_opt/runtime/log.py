@@ -4,11 +4,22 @@ One row per control cycle, one float64 column per logged quantity, allocated bef
 run starts (thesis: data kept in pre-allocated memory and written at shutdown). Written as
 Parquet (``log.parquet``, pandas-readable) plus ``summary.json``.
 
-Columns (``j`` an actuated joint, ``w`` a present branch's wrist):
-``t, compute_us, x, y, phi`` (FDS pose), ``x_d, y_d, phi_d`` (desired), ``x_true, y_true,
-phi_true`` (simulator ground truth, NaN on hardware), ``q_j, qd_j, qdot_j, qdotd_j, tau_j,
-v_j, q_true_j``, ``fx_w, fy_w`` (measured wrist force, global axes), ``cell_w_a, cell_w_b``
-(the two cells, platform frame), ``fx_true_w, fy_true_w``, then the controller's extras.
+The layout is named in one place, :meth:`RunLog.__init__`: every quantity is a *field*, a
+named slice of the row (:attr:`RunLog.fields`), and the loop writes by those names
+(``row[log.fields["pose"]] = ...``), never by position. Fields and their columns (``j`` an
+actuated joint, ``w`` a present branch's wrist):
+
+- ``t``; the cycle's times in microseconds: ``cycle_us`` (the whole cycle), ``read_us`` and
+  ``write_us`` (the machine's own read and write: the latch, the A/D and, on the
+  simulator, its sensor emulation), ``compute_us`` (everything else: the controller's
+  cost, FDS, IDS, safety checks and logging included);
+- ``pose`` = ``x, y, phi`` (FDS), ``pose_d`` = ``x_d, y_d, phi_d`` (desired),
+  ``pose_true`` = ``x_true, y_true, phi_true`` (simulator ground truth, NaN on hardware);
+- per joint ``q_j, qd_j, qdot_j, qdotd_j, tau_j, v_j, q_true_j`` (fields ``q``, ``qd``,
+  ``qdot``, ``qdotd``, ``tau``, ``v``, ``q_true``);
+- ``f`` = ``fx_w, fy_w`` (measured wrist force, global axes), ``cell`` = ``cell_w_a,
+  cell_w_b`` (the two cells, platform frame), ``f_true`` = ``fx_true_w, fy_true_w``;
+- ``extras``: the controller's own columns (``Controller.log_fields``).
 """
 
 from __future__ import annotations
@@ -33,34 +44,42 @@ class RunLog:
     def __init__(self, robot, capacity: int, extras: tuple[str, ...] = ()) -> None:
         self.joints = tuple(robot.actuated)
         self.wrists = tuple(f"w{j}" for j in robot.branches)
-        cols: list[str] = ["t", "compute_us", "x", "y", "phi", "x_d", "y_d", "phi_d"]
-        cols += ["x_true", "y_true", "phi_true"]
-        self.groups: dict[str, slice] = {}
+        cols: list[str] = []
+        self.fields: dict[str, slice] = {}
 
-        def group(key: str, names: list[str]) -> None:
-            self.groups[key] = slice(len(cols), len(cols) + len(names))
+        def field(key: str, names: list[str]) -> None:
+            self.fields[key] = slice(len(cols), len(cols) + len(names))
             cols.extend(names)
 
+        for key in ("t", "cycle_us", "compute_us", "read_us", "write_us"):
+            field(key, [key])
+        field("pose", ["x", "y", "phi"])
+        field("pose_d", ["x_d", "y_d", "phi_d"])
+        field("pose_true", ["x_true", "y_true", "phi_true"])
         for key in ("q", "qd", "qdot", "qdotd", "tau", "v", "q_true"):
-            group(key, [f"{key}_{j}" for j in self.joints])
-        group("f", [f"f{a}_{w}" for w in self.wrists for a in "xy"])
-        group("cell", [f"cell_{w}_{a}" for w in self.wrists for a in "ab"])
-        group("f_true", [f"f{a}_true_{w}" for w in self.wrists for a in "xy"])
-        group("extras", list(extras))
-        self.groups["pose"] = slice(2, 5)
-        self.groups["pose_d"] = slice(5, 8)
-        self.groups["pose_true"] = slice(8, 11)
+            field(key, [f"{key}_{j}" for j in self.joints])
+        field("f", [f"f{a}_{w}" for w in self.wrists for a in "xy"])
+        field("cell", [f"cell_{w}_{a}" for w in self.wrists for a in "ab"])
+        field("f_true", [f"f{a}_true_{w}" for w in self.wrists for a in "xy"])
+        field("extras", list(extras))
         self.columns = tuple(cols)
+        #: column index of every single-column field (``"t"``, ``"compute_us"``, ...)
+        self.index = {k: s.start for k, s in self.fields.items() if s.stop - s.start == 1}
         self.data = np.full((capacity, len(cols)), np.nan)
         self.rows = 0
+
+    @property
+    def groups(self) -> dict[str, slice]:
+        """The fields (the earlier name of :attr:`fields`)."""
+        return self.fields
 
     def column(self, name: str) -> np.ndarray:
         """The filled part of one column."""
         return self.data[: self.rows, self.columns.index(name)]
 
     def block(self, key: str) -> np.ndarray:
-        """The filled part of a column group (``"q"``, ``"v"``, ``"f"``, ``"pose"``, ...)."""
-        return self.data[: self.rows, self.groups[key]]
+        """The filled part of a field (``"q"``, ``"v"``, ``"f"``, ``"pose"``, ...)."""
+        return self.data[: self.rows, self.fields[key]]
 
     def frame(self):
         """The filled rows as a pandas DataFrame."""
@@ -96,16 +115,13 @@ def nanmax(a: np.ndarray, axis=None):
 
 
 def percentiles(a: np.ndarray) -> dict[str, float]:
-    """``{"p50", "p99", "max"}`` of the finite values of ``a`` (NaN when there are none)."""
+    """``{"p50", "p99", "p99.9", "max"}`` of the finite values of ``a`` (NaN when none)."""
     a = np.asarray(a, dtype=float)
     a = a[np.isfinite(a)]
     if a.size == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {
-        "p50": float(np.percentile(a, 50)),
-        "p99": float(np.percentile(a, 99)),
-        "max": float(a.max()),
-    }
+        return dict.fromkeys(("p50", "p99", "p99.9", "max"), float("nan"))
+    p50, p99, p999 = np.percentile(a, (50, 99, 99.9)).tolist()
+    return {"p50": p50, "p99": p99, "p99.9": p999, "max": float(a.max())}
 
 
 def summarize(log: RunLog, *, stop_reason: str, stop_detail: str, overruns: int, **extra) -> dict:
@@ -137,6 +153,9 @@ def summarize(log: RunLog, *, stop_reason: str, stop_detail: str, overruns: int,
         "max_voltage_v": nanmax(np.abs(log.block("v"))),
         "max_torque_nm": nanmax(np.abs(log.block("tau"))),
         "cycle_compute_us": percentiles(log.column("compute_us")),
+        "cycle_total_us": percentiles(log.column("cycle_us")),
+        "machine_read_us": percentiles(log.column("read_us")),
+        "machine_write_us": percentiles(log.column("write_us")),
         "overruns": int(overruns),
         "true_max_joint_error_rad": nanmax(np.abs(log.block("qd") - log.block("q_true"))),
         "true_max_position_error_m": nanmax(np.hypot(true_e[:, 0], true_e[:, 1])),

@@ -13,7 +13,11 @@ Each cycle (thesis Chapter 3, generalised to every mechanism and layout):
 4. ``controller.compute(state, desired)``: torques and voltages;
 5. ``machine.write(volts)`` (saturated at the amplifiers' range), then the log row.
 
-The cycle's compute time (steps 1-5) is measured with ``time.perf_counter`` every cycle.
+Steps 2-4 run by default as one fused CasADi function built before the first cycle
+(:mod:`rppm_opt.runtime.cycle`; ``fused=False`` runs them step by step in Python, the
+reference the fused cycle is tested against). Every cycle logs its times with
+``time.perf_counter``: the whole cycle, the machine's read and write, and the compute
+(everything else), which is the controller's own cost.
 Hardware (``machine.realtime``) is paced against the wall clock; a simulator is
 free-running: after each cycle ``machine.advance(period)`` integrates the plant for one
 period. Nothing is built inside the cycle: the robot's CasADi functions and the controller's
@@ -40,6 +44,7 @@ from rppm_opt.models.geometry import wrap_angle
 from rppm_opt.models.limits import JointLimits
 from rppm_opt.models.tracking import TrackingFDS
 from rppm_opt.runtime.control import Controller, ControlState, Desired
+from rppm_opt.runtime.cycle import FusedCycle, supports_fused
 from rppm_opt.runtime.log import RunLog, summarize
 from rppm_opt.runtime.motor import DCMotor
 from rppm_opt.runtime.safety import SafetyMonitor
@@ -107,6 +112,12 @@ class ControlLoop:
         start_guess: pose near which the first FDS solution is picked.
         out_dir: where to write the log and summary at the stop (None: keep in memory).
         timer: clock for the compute-time measurement.
+        fused: run the cycle's mathematics as one fused CasADi function
+            (:mod:`rppm_opt.runtime.cycle`); None (default): where the controller allows
+            it (the library's PID and hybrid controllers); False: the step-by-step cycle.
+        cycle_backend: how the fused function is evaluated: ``"casadi"`` (in-process),
+            ``"c"`` (generated C, compiled and cached; in-process without a C compiler)
+            or ``"auto"`` (C where possible).
     """
 
     def __init__(
@@ -125,6 +136,8 @@ class ControlLoop:
         start_guess=None,
         out_dir: Path | str | None = None,
         timer: Callable[[], float] = time.perf_counter,
+        fused: bool | None = None,
+        cycle_backend: str = "casadi",
     ) -> None:
         self.robot = robot
         self.machine = machine
@@ -149,6 +162,15 @@ class ControlLoop:
         self.fds = TrackingFDS(robot)
         self.joint_names = tuple(robot.joints)
         self.actuated_index = np.array([self.joint_names.index(j) for j in robot.actuated])
+        if fused and not supports_fused(controller):
+            raise ValueError(
+                f"the controller {type(controller).__name__} has its own compute(): it runs "
+                "in the step-by-step cycle (fused=False)"
+            )
+        self.fused = supports_fused(controller) if fused is None else bool(fused)
+        self.cycle_backend = cycle_backend
+        self.cycle: FusedCycle | None = None
+        self.clock: PacedClock | None = None
 
     # -- helpers -----------------------------------------------------------------------
     def _fds(self, q: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -164,6 +186,11 @@ class ControlLoop:
             raise SafetyTripError(
                 "unreachable_reference", f"desired pose {pose} has no inverse solution: {exc}"
             ) from exc
+
+    def _feedforward(self, t: float) -> np.ndarray | None:
+        """The trajectory's feed-forward joint torques at ``t`` (None: it has none)."""
+        tau_ff = getattr(self.trajectory, "tau_ff", None)
+        return None if tau_ff is None else tau_ff(t)
 
     def _wrist_forces_global(self, cell_forces: np.ndarray, phi: float) -> np.ndarray:
         if not self.planar:
@@ -183,7 +210,7 @@ class ControlLoop:
             m.configure()
             m.activate()
             self._prepare()
-            clock = PacedClock(period) if m.realtime else None
+            self.clock = clock = PacedClock(period) if m.realtime else None
             for k in range(self.cycles):
                 self._cycle(k)
                 if progress is not None and k % 250 == 0:
@@ -219,6 +246,8 @@ class ControlLoop:
             actuated=list(self.robot.actuated),
             amplifiers_enabled_at_end=m.amplifiers_enabled,
             stop_path_errors=list(getattr(m, "stop_errors", [])),
+            cycle="python" if self.cycle is None else f"fused-{self.cycle.backend}",
+            missed_ticks=None if self.clock is None else self.clock.missed,
         )
         try:  # the controller's own figures (the hybrid's distribution timings, ...)
             summary.update(self.controller.run_summary(log))
@@ -251,57 +280,86 @@ class ControlLoop:
         state = ControlState(0.0, r.q.copy(), self.qdot.copy(), pose, f, joints)
         self.controller.configure(self.robot, self.period, self.motor)
         self.controller.reset(state)
+        self.cycle = FusedCycle(self, self.cycle_backend) if self.fused else None
 
     def _cycle(self, k: int) -> None:
-        t_start = self.timer()
-        m, log, g = self.machine, self.log, self.log.groups
+        if self.cycle is not None:
+            self.cycle.step(k)
+        else:
+            self._reference_cycle(k)
+
+    def _reference_cycle(self, k: int) -> None:
+        """One cycle in Python, step by step (``fused=False``; the fused cycle's reference)."""
+        timer = self.timer
+        t_start = timer()
+        m, log, f_ = self.machine, self.log, self.log.fields
         row = log.data[k]
         log.rows = k + 1
         r = m.read()
+        t_read = timer()
         t = r.t - self.t0
-        row[0] = t
-        row[g["q"]] = r.q
-        row[g["cell"]] = r.cell_forces.ravel()
-        if r.truth is not None:
-            tp = r.truth["pose"]
-            row[8 : 8 + tp.size] = tp
-            if tp.size == 2:
-                row[10] = 0.0
-            row[g["q_true"]] = r.truth["q"]
-            row[g["f_true"]] = r.truth["wrist_forces"].ravel()
+        self._log_reading(row, t, r)
         self.safety.check_reading(r)
 
         p, joint_values = self._fds(r.q, self.last_pose)
         self.last_pose = p
         phi = p[2] if self.planar else 0.0
-        row[2:5] = (p[0], p[1], phi)
+        row[f_["pose"]] = (p[0], p[1], phi)
         pose = Pose(p[0], p[1], phi)
         joints = dict(zip(self.joint_names, joint_values.tolist(), strict=True))
         self.safety.check_joints(joints)
         self.qdot += self.alpha * ((r.q - self.q_prev) / self.period - self.qdot)
         self.q_prev[:] = r.q
         f = self._wrist_forces_global(r.cell_forces, phi)
-        row[g["f"]] = f.ravel()
-        row[g["qdot"]] = self.qdot
+        row[f_["f"]] = f.ravel()
+        row[f_["qdot"]] = self.qdot
 
         pose_d = self.trajectory.pose(t)
-        row[5:8] = (pose_d.x, pose_d.y, pose_d.phi if self.planar else 0.0)
+        row[f_["pose_d"]] = (pose_d.x, pose_d.y, pose_d.phi if self.planar else 0.0)
         qd = self._desired_joints(pose_d)
         qd = self.qd_prev + wrap_angle(qd - self.qd_prev)
         qdotd = (qd - self.qd_prev) / self.period if k > 0 else np.zeros_like(qd)
         self.qd_prev = qd
-        row[g["qd"]] = qd
-        row[g["qdotd"]] = qdotd
+        row[f_["qd"]] = qd
+        row[f_["qdotd"]] = qdotd
 
         state = ControlState(t, r.q, self.qdot, pose, f, joints)
-        cmd = self.controller.compute(state, Desired(t, pose_d, qd, qdotd))
+        desired = Desired(t, pose_d, qd, qdotd, tau_ff=self._feedforward(t))
+        cmd = self.controller.compute(state, desired)
         if not np.all(np.isfinite(cmd.volts)):
             raise SafetyTripError("nonfinite_command", f"controller voltages {cmd.volts}")
+        t_write = timer()
         sent = m.write(cmd.volts)
-        row[g["tau"]] = cmd.torques
-        row[g["v"]] = sent
+        t_written = timer()
+        row[f_["tau"]] = cmd.torques
+        row[f_["v"]] = sent
         if cmd.extras.size:
-            row[g["extras"]] = cmd.extras
-        compute = self.timer() - t_start
-        row[1] = compute * 1e6
-        self.safety.check_timing(compute, k)
+            row[f_["extras"]] = cmd.extras
+        self._log_times(row, k, t_start, t_read, t_write, t_written)
+
+    def _log_reading(self, row: np.ndarray, t: float, r) -> None:
+        """The reading's columns: time, sensed joints, the cells, the simulator's truth."""
+        f_ = self.log.fields
+        row[f_["t"]] = t
+        row[f_["q"]] = r.q
+        row[f_["cell"]] = r.cell_forces.ravel()
+        if r.truth is not None:
+            tp = r.truth["pose"]
+            pose_true = row[f_["pose_true"]]
+            pose_true[: tp.size] = tp
+            pose_true[tp.size :] = 0.0  # the 5-bar has no orientation
+            row[f_["q_true"]] = r.truth["q"]
+            row[f_["f_true"]] = r.truth["wrist_forces"].ravel()
+
+    def _log_times(
+        self, row: np.ndarray, k: int, start: float, read: float, write: float, written: float
+    ) -> None:
+        """The cycle's times (us): whole, machine read, machine write, and the rest (compute);
+        then the overrun check on the whole cycle."""
+        end = self.timer()
+        i = self.log.index
+        row[i["cycle_us"]] = (end - start) * 1e6
+        row[i["read_us"]] = (read - start) * 1e6
+        row[i["write_us"]] = (written - write) * 1e6
+        row[i["compute_us"]] = ((end - start) - (read - start) - (written - write)) * 1e6
+        self.safety.check_timing(end - start, k)

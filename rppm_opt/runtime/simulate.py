@@ -79,6 +79,8 @@ def simulate(
     overrun_burst: int | None = 20,
     out_dir: Path | str | None = None,
     progress=None,
+    fused: bool | None = None,
+    cycle_backend: str = "casadi",
 ) -> Run:
     """Run ``controller`` on the simulated ``robot`` along ``trajectory``.
 
@@ -97,6 +99,10 @@ def simulate(
         overrun_burst: consecutive overruns that trip the loop (None: never trip).
         out_dir: write ``log.parquet`` and ``summary.json`` there at the stop.
         progress: ``callback(cycle, cycles)`` called every 250 cycles.
+        fused, cycle_backend: how the loop runs its cycle
+            (:class:`~rppm_opt.runtime.loop.ControlLoop`): fused into one CasADi
+            function (default where the controller allows it) or step by step, the fused
+            function in-process (``"casadi"``) or as generated C (``"c"``).
 
     Returns:
         The run; ``run.summary`` holds the figures of merit, ``run.log`` the cycles.
@@ -125,6 +131,8 @@ def simulate(
         overrun_burst=overrun_burst,
         start_guess=start,
         out_dir=out_dir,
+        fused=fused,
+        cycle_backend=cycle_backend,
     )
     run = loop.run(progress)
     run.summary["seed"] = seed

@@ -90,7 +90,8 @@ def test_runs_are_deterministic_under_a_seed():
     a = simulate(robot, trajectory="hold", duration=0.3, seed=5).log
     b = simulate(robot, trajectory="hold", duration=0.3, seed=5).log
     c = simulate(robot, trajectory="hold", duration=0.3, seed=6).log
-    cols = [k for k in a.columns if k != "compute_us"]
+    timings = ("cycle_us", "compute_us", "read_us", "write_us")
+    cols = [k for k in a.columns if k not in timings]
     pd.testing.assert_frame_equal(a[cols], b[cols])
     assert not np.allclose(a["cell_w1_a"], c["cell_w1_a"])
 
