@@ -50,14 +50,16 @@ import casadi as ca
 import numpy as np
 
 from rppm_opt.errors import RPPMError, SafetyTripError
+from rppm_opt.problems._minmax import COPLANAR_COS, RANGE_RTOL
 from rppm_opt.problems.distribution import CHECK_RTOL, Status
-from rppm_opt.problems.solver import _FACET_RTOL, DistributionSolver
+from rppm_opt.problems.solver import DistributionSolver
 from rppm_opt.runtime.control import PIDController
 from rppm_opt.runtime.hybrid import STATUS_CODES, HybridController
 
 __all__ = ["CycleFunction", "FusedCycle", "build_cycle", "supports_fused"]
 
 _TWO_PI = 2.0 * math.pi
+_OPTIMAL = STATUS_CODES[Status.OPTIMAL]
 
 
 def _wrap(a):
@@ -107,6 +109,13 @@ class CycleFunction:
 
     def __call__(self) -> None:
         self._eval()
+
+
+class _Names:
+    """A dict's values as attributes (one attribute load instead of a hash lookup)."""
+
+    def __init__(self, d: dict) -> None:
+        self.__dict__.update(d)
 
 
 @dataclass
@@ -186,8 +195,7 @@ def build_cycle(loop) -> _Built:
     margins = ca.vertcat(
         *[ca.fabs(_wrap(joints[i] - c)) - h for i, c, h in zip(jidx, centres, halves, strict=True)]
     )
-    if margins.numel() == 0:
-        margins = ca.SX(1, 1)
+    margin_min = ca.mmin(margins) if margins.numel() else ca.SX(1.0)
 
     # joint rates, wrist forces on global axes, desired joints and rates
     qdot_new = qdot + loop.alpha * ((q - q_prev) / period - qdot)
@@ -206,9 +214,9 @@ def build_cycle(loop) -> _Built:
     }  # fmt: skip
     outs = {
         "pose": ca.vertcat(p[0], p[1], phi), "converged": converged, "reach_ok": reach_ok,
-        "iterations": iters, "joints": joints, "cos_t2": c2, "margins": margins,
+        "iterations": iters, "joints": joints, "cos_t2": c2, "margin_min": margin_min,
         "qdot_new": qdot_new, "f": ca.reshape(f.T, 2 * nb, 1), "qd": qd, "qdotd": qdotd,
-        "cos_t2_d": c2_d,
+        "reach_d_ok": 1 - reach_bad(c2_d),
     }  # fmt: skip
     rate = qdotd if ctrl.feedforward == "desired" else qdot_new
     law_fn = None
@@ -291,6 +299,8 @@ def _hybrid_symbols(loop, ins, outs, p, f, e, edot, rate, tau_ff, tmap, points, 
         A=ca.reshape(A, m * n, 1), relative_arms=rel, pinv=ca.reshape(pinv, n * m, 1),
         tau_sensed=tau_sensed, wrench_m=wrench_m, pinv_peak=ca.mmax(ca.fabs(pinv @ wrench)),
         hit=hit, facet_ratio=ca.if_else(w_zero, 0.0, s_facet), e=e, edot=edot, rate=rate,
+        A_ok=outs["reach_ok"] * (ca.mmin(ca.fabs(rel[list(robot._columns)])) >= robot.singular_tol),
+        pinv_ok=ca.mmin(ca.fabs(pinv) < ca.inf),
     )  # fmt: skip
     for name, value in zip(law.name_out(), law_out, strict=True):
         outs[name] = value
@@ -338,18 +348,21 @@ def _hybrid_law(ctrl: HybridController, n: int, m: int) -> ca.Function:
 
 
 def _facet_symbols(ctrl: HybridController, A, w, e_i, e_j):
-    """The warm facet check of :class:`~rppm_opt.problems.solver.DistributionSolver`.
+    """The warm facet check of the min-max solver (:func:`rppm_opt.problems._minmax.warm_answer`).
 
     The spanning joints come in as one-hot vectors ``e_i``, ``e_j`` (``e_j`` unused for a
     2-row matrix). Returns the torques, the ratio ``s`` and the flag ``ok`` that the facet
-    is still optimal (the same tests and tolerances as the solver's ``_warm_facet``, and
-    ``s <= 1``: a wrench beyond reach goes to the solver for its status and scaling).
+    is still optimal: the same tests and tolerances as the solver's warm answer (another
+    column in the facet plane, a facet that does not face ``w``, a spanning joint out of
+    its range: not ok), and ``s <= 1``, since a wrench beyond reach goes to the solver for
+    its status and scaling. Locked joints (``lo = hi``) carry no torque; zero columns none.
     """
     lim = ctrl.torque_limits
     lo, hi = lim.lo.tolist(), lim.hi.tolist()
     n, m = len(lo), A.shape[0]
     if ctrl.method != "minmax":
         return ca.SX.zeros(n), ca.SX(0), ca.SX(0)
+    moving = [k for k in range(n) if hi[k] > lo[k]]
     span = e_i + e_j if m == 3 else e_i
     a = A @ e_i
     if m == 3:
@@ -361,34 +374,45 @@ def _facet_symbols(ctrl: HybridController, A, w, e_i, e_j):
     flip = ca.if_else(nw < 0, -1.0, 1.0)
     nvec, nw = flip * nvec, flip * nw
     nn = ca.dot(nvec, nvec)
+    cop = COPLANAR_COS * COPLANAR_COS * nn
     h, degenerate = ca.SX(0), ca.SX(0)
-    proj = []
-    for k in range(n):
+    proj = {}
+    for k in moving:
         ck = A[:, k]
         pk = ca.dot(nvec, ck)
-        proj.append(pk)
-        off = 1 - span[k]
-        degenerate = _or(degenerate, off * (pk * pk <= 1e-20 * nn * ca.dot(ck, ck)))
-        h = h + off * ca.if_else(pk > 0, hi[k] * pk, lo[k] * pk)
+        cc = ca.dot(ck, ck)
+        live = (1 - span[k]) * (cc != 0)
+        proj[k] = (pk, live)
+        degenerate = _or(degenerate, live * (pk * pk <= cop * cc))
+        h = h + live * ca.if_else(pk > 0, hi[k] * pk, lo[k] * pk)
     s = nw / h
-    tau_off = ca.vertcat(*[s * ca.if_else(proj[k] > 0, hi[k], lo[k]) for k in range(n)])
-    tau_off = (1 - span) * tau_off
+    tau_off = ca.SX.zeros(n)
+    for k, (pk, live) in proj.items():
+        tau_off[k] = live * s * ca.if_else(pk > 0, hi[k], lo[k])
     r = w - A @ tau_off
+    tol = RANGE_RTOL * s * max(max(hi[k] for k in moving), -min(lo[k] for k in moving))
+    ok = (1 - degenerate) * (h > 0) * (s <= 1.0 + CHECK_RTOL)
     if m == 3:
         alpha = flip * ca.dot(ca.cross(r, b), nvec) / nn
         beta = flip * ca.dot(ca.cross(a, r), nvec) / nn
-        tau = tau_off + e_i * alpha + e_j * beta
         free = [(e_i, alpha), (e_j, beta)]
     else:
-        alpha = ca.dot(a, r) / ca.dot(a, a)
-        tau = tau_off + e_i * alpha
-        free = [(e_i, alpha)]
-    tol = _FACET_RTOL * s * max(max(hi), -min(lo))
-    ok = (1 - degenerate) * (h > 0) * (s <= 1.0 + CHECK_RTOL)
+        free = [(e_i, ca.dot(a, r) / ca.dot(a, a))]
+    tau = tau_off
     for e_k, t in free:
-        hi_k, lo_k = ca.dot(e_k, ca.DM(hi)), ca.dot(e_k, ca.DM(lo))
-        ok = ok * (t <= s * hi_k + tol) * (t >= s * lo_k - tol)
+        hi_k, lo_k = s * ca.dot(e_k, ca.DM(hi)), s * ca.dot(e_k, ca.DM(lo))
+        ok = ok * (t <= hi_k + tol) * (t >= lo_k - tol)
+        tau = tau + e_k * ca.fmin(ca.fmax(t, lo_k), hi_k)
     return tau, s, ok
+
+
+def _warm_span(solver) -> tuple[int, ...] | None:
+    """The spanning joints (``robot.actuated`` indices) of the solver's warm facet."""
+    facet = getattr(solver, "_facet", None)
+    if facet is None:
+        return None
+    moving = solver._moving
+    return tuple(moving[k] for k in facet)
 
 
 # --------------------------------------------------------------------------- running
@@ -425,8 +449,14 @@ class FusedCycle:
             raise ValueError(f"backend must be 'casadi', 'c' or 'auto', not {backend!r}")
         self.f = CycleFunction(cycle_fn)
         self.law = CycleFunction(law_fn) if law_fn is not None else None
+        # attribute access to the buffers and the log's fields: the cycle looks nothing up
+        self._in = _Names(self.f.inputs)
+        self._out = _Names(self.f.outputs)
+        self._cols = _Names(loop.log.fields)
+        self._integral = getattr(ctrl, "integral", None)
         i = self.f.inputs
         i["near"][:] = loop.last_pose
+        loop.last_pose = i["near"]  # the FDS seed lives in the buffer from now on
         i["q_prev"][:] = loop.q_prev
         i["qdot"][:] = loop.qdot
         i["qd_prev"][:] = loop.qd_prev
@@ -447,6 +477,10 @@ class FusedCycle:
             and ctrl.method == "minmax"
         )
         self._pair_seen = None
+        self._law_out = _Names(self.law.outputs)
+        self._x_sensed = ctrl._cols["tau_sensed"]
+        self._x_des = ctrl._cols["tau_des"]
+        self._x_force = ctrl._cols["tau_force"]
 
     # -- per cycle ---------------------------------------------------------------------
     def step(self, k: int) -> None:
@@ -454,7 +488,7 @@ class FusedCycle:
         loop = self.loop
         timer = loop.timer
         t_start = timer()
-        m, log, fl = loop.machine, loop.log, loop.log.fields
+        m, log = loop.machine, loop.log
         row = log.data[k]
         log.rows = k + 1
         r = m.read()
@@ -463,39 +497,39 @@ class FusedCycle:
         loop._log_reading(row, t, r)
         loop.safety.check_reading(r)
 
-        i, o = self.f.inputs, self.f.outputs
-        i["q"][:] = r.q
-        i["cells"][:] = r.cell_forces.ravel()
+        i, o = self._in, self._out
+        i.q[:] = r.q
+        i.cells[:] = r.cell_forces.ravel()
         pose_d = loop.trajectory.pose(t)
-        pd_in = i["pose_d"]
+        pd_in = i.pose_d
         pd_in[0], pd_in[1], pd_in[2] = pose_d.x, pose_d.y, pose_d.phi
-        i["first"][0] = 1.0 if k == 0 else 0.0
+        i.first[0] = 1.0 if k == 0 else 0.0
         tau_ff = loop._feedforward(t)
         if tau_ff is not None:
-            i["tau_ff"][:] = tau_ff
+            i.tau_ff[:] = tau_ff
         elif self._last_tau_ff is not None:
-            i["tau_ff"][:] = 0.0
+            i.tau_ff[:] = 0.0
         self._last_tau_ff = tau_ff
         if self.hybrid:
             t_ctrl = time.perf_counter()
             self._hybrid_inputs(t, r.cell_forces)
-        i["fixed"][0] = 0.0
+        i.fixed[0] = 0.0
         self.f()
-        if o["converged"][0] == 0.0:
+        if o.converged[0] == 0.0:
             self._fallback(r.q)
-        if o["cos_t2_d"].max() > 1.0 + 1e-12 or o["cos_t2_d"].min() < -1.0 - 1e-12:
+        if o.reach_d_ok[0] == 0.0:
             loop._desired_joints(pose_d)  # raises the named trip
-        if o["margins"].min() < 0.0:
-            joints = dict(zip(loop.joint_names, o["joints"].tolist(), strict=True))
+        if o.margin_min[0] < 0.0:
+            joints = dict(zip(loop.joint_names, o.joints.tolist(), strict=True))
             loop.safety.check_joints(joints)
 
         if self.hybrid:
             self._hybrid_finish(t, row, t_ctrl)
-            volts = self._volts
+            tau, volts = self._tau, self._volts
         else:
-            volts = o["volts"]
-            i["integral"][:] = o["integral_new"]
-            loop.controller.integral[:] = o["integral_new"]
+            tau, volts = o.tau, o.volts
+            i.integral[:] = o.integral_new
+            self._integral[:] = o.integral_new
         if not np.isfinite(volts).all():
             raise SafetyTripError("nonfinite_command", f"controller voltages {volts}")
         t_write = timer()
@@ -503,23 +537,23 @@ class FusedCycle:
         t_written = timer()
 
         # state for the next cycle, then the log
-        i["near"][:] = o["pose"]
-        loop.last_pose = i["near"]
-        i["q_prev"][:] = r.q
-        i["qdot"][:] = o["qdot_new"]
-        i["qd_prev"][:] = o["qd"]
-        row[fl["pose"]] = o["pose"]
-        row[fl["f"]] = o["f"]
-        row[fl["qdot"]] = o["qdot_new"]
-        row[fl["pose_d"]] = pd_in
+        i.near[:] = o.pose
+        i.q_prev[:] = r.q
+        i.qdot[:] = o.qdot_new
+        i.qd_prev[:] = o.qd
+        c = self._cols
+        row[c.pose] = o.pose
+        row[c.f] = o.f
+        row[c.qdot] = o.qdot_new
+        row[c.pose_d] = pd_in
         if not loop.planar:
-            row[fl["pose_d"].stop - 1] = 0.0
-        row[fl["qd"]] = o["qd"]
-        row[fl["qdotd"]] = o["qdotd"]
-        row[fl["tau"]] = self._tau if self.hybrid else o["tau"]
-        row[fl["v"]] = sent
+            row[c.pose_d.stop - 1] = 0.0
+        row[c.qd] = o.qd
+        row[c.qdotd] = o.qdotd
+        row[c.tau] = tau
+        row[c.v] = sent
         if self.hybrid:
-            row[fl["extras"]] = self.extras
+            row[c.extras] = self.extras
         loop._log_times(row, k, t_start, t_read, t_write, t_written)
 
     def _fallback(self, q: np.ndarray) -> None:
@@ -549,79 +583,83 @@ class FusedCycle:
     # -- the hybrid's Python part --------------------------------------------------------
     def _hybrid_inputs(self, t: float, cells: np.ndarray) -> None:
         ctrl: HybridController = self.loop.controller
-        i = self.f.inputs
+        i = self._in
         x = ctrl._extras
         x[:] = np.nan
         wrench = ctrl._profile.sample(t, ctrl._wrench)
         x[7 : 7 + ctrl.m] = wrench
-        i["wrench"][:] = wrench
+        i.wrench[:] = wrench
         stale = ctrl._cells_stale_at(cells.ravel())
         self._stale = stale
-        i["use_force"][0] = 0.0 if stale else 1.0
-        i["start"][0] = 0.0 if ctrl._started else 1.0
-        pair = ctrl.solver._pair if self._solver_facet else None
+        i.use_force[0] = 0.0 if stale else 1.0
+        i.start[0] = 0.0 if ctrl._started else 1.0
+        pair = _warm_span(ctrl.solver) if self._solver_facet else None
         if pair != self._pair_seen:
-            i["e_i"][:] = 0.0
-            i["e_j"][:] = 0.0
+            i.e_i[:] = 0.0
+            i.e_j[:] = 0.0
             if pair is not None:
-                i["e_i"][pair[0]] = 1.0
+                i.e_i[pair[0]] = 1.0
                 if len(pair) > 1:
-                    i["e_j"][pair[1]] = 1.0
-            i["has_pair"][0] = 1.0 if pair is not None else 0.0
+                    i.e_j[pair[1]] = 1.0
+            i.has_pair[0] = 1.0 if pair is not None else 0.0
             self._pair_seen = pair
 
     def _hybrid_finish(self, t: float, row: np.ndarray, t_ctrl: float) -> None:
         """Distribution (warm hit or the solver), faults, state and the extras."""
-        loop = self.loop
-        ctrl: HybridController = loop.controller
-        robot = loop.robot
-        i, o = self.f.inputs, self.f.outputs
+        ctrl: HybridController = self.loop.controller
+        i, o = self._in, self._out
         x = ctrl._extras
-        n, m = len(robot.actuated), ctrl.m
         faults = set()
-        try:
-            robot._check_reach(o["pose"], o["cos_t2"])
-            robot._check_singular(o["pose"], o["relative_arms"])
-        except RPPMError as exc:
-            A_ok, ctrl._last_error = False, f"no wrench matrix at {tuple(o['pose'])}: {exc}"
-        else:
-            A_ok = True
-        pinv = o["pinv"].reshape(n, m, order="F")
-        ctrl._pinv = pinv if A_ok and np.isfinite(pinv).all() else None
+        A_ok = o.A_ok[0] == 1.0
+        pinv_ok = A_ok and o.pinv_ok[0] == 1.0
         out = o
-        if A_ok and ctrl._pinv is not None and o["hit"][0] == 1.0:
+        if pinv_ok and o.hit[0] == 1.0:
+            ctrl._pinv = None  # set on the cycles that need it (the solver's fallback)
             x[0] = (time.perf_counter() - t_ctrl) * 1e6
-            x[1] = STATUS_CODES[Status.OPTIMAL]
-            x[2] = o["facet_ratio"][0]
+            x[1] = _OPTIMAL
+            x[2] = o.facet_ratio[0]
             x[3] = 1.0
-            if self._solver_facet and i["wrench"].any():
+            if self._solver_facet and i.wrench.any():
                 ctrl.solver.warm_hits += 1
         else:
-            A = o["A"].reshape(m, n, order="F") if A_ok else None
-            fault = ctrl._distribute(A, i["wrench"].copy(), x)
-            if fault is not None:
-                faults.add(fault)
-            out = self._law(ctrl, A_ok and ctrl._pinv is not None)
-        ctrl._tau_des[:] = out["tau_des"]
-        if ctrl._pinv is not None and ctrl.method != "pinv":
-            x[5] = o["pinv_peak"][0]
+            out = self._miss(ctrl, A_ok, pinv_ok, faults)
+        ctrl._tau_des[:] = out.tau_des
+        if pinv_ok and ctrl.method != "pinv":
+            x[5] = o.pinv_peak[0]
         if self._stale:
             faults.add("load_cell_dropout")
             ctrl._last_error = "a load-cell channel has stopped changing (dropout)"
         else:
-            x[ctrl._cols["tau_sensed"]] = o["tau_sensed"]
-            x[10 : 10 + m] = o["wrench_m"]
+            x[self._x_sensed] = o.tau_sensed
+            x[10 : 10 + ctrl.m] = o.wrench_m
         ctrl._started = True
-        i["force_integral"][:] = out["force_integral_new"]
-        ctrl.force_integral[:] = out["force_integral_new"]
-        x[ctrl._cols["tau_des"]] = out["tau_des"]
-        x[ctrl._cols["tau_force"]] = out["tau_force"]
+        i.force_integral[:] = out.force_integral_new
+        ctrl.force_integral[:] = out.force_integral_new
+        x[self._x_des] = out.tau_des
+        x[self._x_force] = out.tau_force
         ctrl._record_faults(faults, t)
-        self._tau, self._volts = out["tau"], out["volts"]
+        self._tau, self._volts = out.tau, out.volts
         x[6] = (time.perf_counter() - t_ctrl) * 1e6
         self.extras = x
 
-    def _law(self, ctrl: HybridController, internal_on: bool) -> dict[str, np.ndarray]:
+    def _miss(self, ctrl: HybridController, A_ok: bool, pinv_ok: bool, faults: set) -> _Names:
+        """The cycles the fused check does not answer: the solver, then the law alone."""
+        robot, o = self.loop.robot, self._out
+        n, m = len(robot.actuated), ctrl.m
+        if not A_ok:  # the reason, as the Python cycle gives it
+            try:
+                robot._check_reach(o.pose, o.cos_t2)
+                robot._check_singular(o.pose, o.relative_arms)
+            except RPPMError as exc:
+                ctrl._last_error = f"no wrench matrix at {tuple(o.pose)}: {exc}"
+        ctrl._pinv = o.pinv.reshape(n, m, order="F").copy() if pinv_ok else None
+        A = o.A.reshape(m, n, order="F").copy() if A_ok else None
+        fault = ctrl._distribute(A, self._in.wrench.copy(), ctrl._extras)
+        if fault is not None:
+            faults.add(fault)
+        return self._law(ctrl, pinv_ok)
+
+    def _law(self, ctrl: HybridController, internal_on: bool) -> _Names:
         """The law alone, for a cycle whose distribution the solver answered."""
         li, o = self.law.inputs, self.f.outputs
         li["tau_dist"][:] = ctrl._tau_des
@@ -632,7 +670,7 @@ class FusedCycle:
             li[name][:] = i[name]
         li["internal_on"][0] = 1.0 if internal_on else 0.0
         self.law()
-        return self.law.outputs
+        return self._law_out
 
 
 # --------------------------------------------------------------------------- cache

@@ -30,7 +30,8 @@ static double now_us(void) {
   return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
 }
 
-static casadi_int nnz(const casadi_int *sp) { return sp[2 + sp[1]]; }
+/* CasADi's sparsity patterns: {nrow, ncol, 1} when dense, else {nrow, ncol, colind..., row...} */
+static casadi_int nnz(const casadi_int *sp) { return sp[2] == 1 ? sp[0] * sp[1] : sp[2 + sp[1]]; }
 
 int main(int argc, char **argv) {
   long cycles = argc > 1 ? atol(argv[1]) : 100000;

@@ -1,0 +1,266 @@
+"""The fused cycle against the step-by-step Python cycle, the LP, and its generated C."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+import rppm_opt as ro
+from rppm_opt.runtime import codegen, simulate
+from rppm_opt.runtime.control import PIDController
+from rppm_opt.runtime.cycle import _facet_symbols, supports_fused
+from rppm_opt.runtime.hybrid import HybridController
+from rppm_opt.runtime.loop import ControlLoop
+from rppm_opt.runtime.sim import SimulatedMachine
+from rppm_opt.runtime.trajectory import WaypointTrajectory, start_pose
+from rppm_opt.runtime.wrench_profile import WrenchProfile
+
+LOAD = np.array([20.0, 0.0, 0.5])
+TIMINGS = ("cycle_us", "compute_us", "read_us", "write_us", "dist_solve_us", "hybrid_us")
+
+
+def _move(robot, dx=-0.03, dy=-0.02, dphi=0.08, t=0.8):
+    """Out and back from the start pose, moving from the first cycle."""
+    p0 = start_pose(robot)
+    p1 = (p0.x + dx, p0.y + dy, p0.phi + (dphi if robot.mechanism != "5bar" else 0.0))
+    return WaypointTrajectory([p0, p1, p0], [0.0, t, 2 * t])
+
+
+def _pair(robot, make, trajectory, duration, **kw):
+    """The same run (machine, seed) with the Python cycle and with the fused cycle."""
+    logs, sums = [], []
+    for fused in (False, True):
+        run = simulate(
+            robot, make(), trajectory, duration=duration, overrun_burst=None, fused=fused, **kw
+        )
+        assert run.summary["stop_reason"] == "completed", run.summary["stop_detail"]
+        logs.append(run.log)
+        sums.append(run.summary)
+    assert sums[0]["cycle"] == "python" and sums[1]["cycle"] == "fused-casadi"
+    return logs, sums
+
+
+def _assert_same(a, b, volts_tol=1e-9):
+    volts = [c for c in a.columns if c.startswith("v_")]
+    assert np.max(np.abs(a[volts].to_numpy() - b[volts].to_numpy())) <= volts_tol
+    cols = [c for c in a.columns if c not in TIMINGS and "true" not in c]
+    np.testing.assert_allclose(b[cols].to_numpy(), a[cols].to_numpy(), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("preset", ["6bar", "5bar"])
+def test_fused_pid_gives_the_python_cycles_commands(preset):
+    """PID: every logged value and every voltage of the fused cycle equals the Python cycle's."""
+    robot = ro.RPPM.preset(preset)
+    (a, b), _ = _pair(robot, PIDController, _move(robot, t=0.5), 1.0)
+    assert np.ptp(a["x"]) > 0.02  # the run moves
+    _assert_same(a, b)
+
+
+def test_fused_hybrid_with_a_load_gives_the_python_cycles_commands():
+    """Hybrid min-max under load (8-bar, all six): the fused facet check answers nearly
+    every cycle, and the commands equal the Python cycle's (the solver's warm path)."""
+    robot = ro.RPPM.thesis()
+
+    def make():
+        return HybridController(wrench=WrenchProfile.hold(LOAD), force_space="internal")
+
+    (a, b), (sa, sb) = _pair(robot, make, _move(robot, t=0.4), 0.8, external_wrench=LOAD)
+    assert sb["dist_warm_hits"] >= 0.95 * sb["cycles"]
+    assert sa["dist_warm_hits"] == sb["dist_warm_hits"]
+    _assert_same(a, b)
+
+
+@pytest.mark.parametrize(
+    ("preset", "kw"),
+    [
+        ("6bar-1dor", {}),  # the thesis hybrid: zero desired wrench, joint-space integral
+        ("5bar-2dor", {"wrench": WrenchProfile.hold(np.array([5.0, -3.0]))}),
+        ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "method": "qp"}),
+        ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "internal": np.full(6, 0.3)}),
+    ],
+)
+def test_fused_hybrid_variants_give_the_python_cycles_commands(preset, kw):
+    """The hybrid variants (2-row facets, the QP through the solver, internal torques)."""
+    robot = ro.RPPM.preset(preset)
+    (a, b), _ = _pair(robot, lambda: HybridController(**kw), _move(robot, t=0.25), 0.5)
+    _assert_same(a, b)
+
+
+def test_fused_tracking_falls_back_like_the_python_tracker():
+    """With the tracker allowed no step (max_iter = 1) every cycle takes the exact
+    fallback (fk_nearest); the fused cycle then matches the Python cycle too."""
+    robot = ro.RPPM.preset("6bar")
+    logs, fallbacks = [], []
+    for fused in (False, True):
+        machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+        loop = ControlLoop(
+            robot, machine, PIDController(), _move(robot), duration=0.3,
+            overrun_burst=None, start_guess=start_pose(robot), fused=fused,
+        )  # fmt: skip
+        loop.fds.max_iter = 1
+        run = loop.run()
+        assert run.summary["stop_reason"] == "completed"
+        logs.append(run.log)
+        fallbacks.append(loop.fds.fallbacks)
+    assert fallbacks[0] == fallbacks[1] == 301
+    _assert_same(*logs)
+
+
+def test_fused_feedforward_adds_tau_ff_before_the_motor_law():
+    """A trajectory's tau_ff reaches both cycles the same way; on the first cycle (same
+    readings with and without it) the torque differs by exactly tau_ff(0)."""
+    robot = ro.RPPM.preset("6bar")
+    ff = np.array([0.05, -0.02, 0.03])
+
+    class WithFF(WaypointTrajectory):
+        def tau_ff(self, t):
+            return ff * np.cos(5 * t)
+
+    p0 = start_pose(robot)
+    waypoints = ([p0, (p0.x - 0.02, p0.y, p0.phi)], [0.0, 0.5])
+    (a, b), _ = _pair(robot, PIDController, WithFF(*waypoints), 0.5)
+    _assert_same(a, b)
+    plain = simulate(robot, "pid", WaypointTrajectory(*waypoints), duration=0.5).log
+    tau = [c for c in a.columns if c.startswith("tau_")]
+    np.testing.assert_allclose(b[tau].iloc[0] - plain[tau].iloc[0], ff, atol=1e-12)
+
+
+def test_subclass_with_its_own_compute_runs_in_python():
+    """A controller overriding compute() is not fused (its override must run)."""
+
+    class Custom(PIDController):
+        def compute(self, state, desired):
+            return super().compute(state, desired)
+
+    assert supports_fused(PIDController()) and supports_fused(HybridController())
+    assert not supports_fused(Custom())
+    run = simulate(ro.RPPM.preset("6bar"), Custom(), "hold", duration=0.05)
+    assert run.summary["cycle"] == "python"
+    with pytest.raises(ValueError, match="own compute"):
+        robot = ro.RPPM.preset("6bar")
+        ControlLoop(robot, SimulatedMachine(robot, start_pose(robot)), Custom(), _move(robot),
+                    fused=True)  # fmt: skip
+
+
+def test_warm_facet_answer_is_the_lp_optimum():
+    """When the fused facet check accepts, its torques reach the wrench and their largest
+    ratio to the limits is the LP optimum (HiGHS), including locked and one-sided joints."""
+    rng = np.random.default_rng(3)
+    robot = ro.RPPM.thesis()
+    lo = np.array([-4.2, -3.0, -4.2, 0.0, -2.0, 0.0])
+    hi = np.array([4.2, 3.0, 0.0, 4.2, 2.0, 0.0])  # s3 one-sided, e3 locked, e1 one-sided
+    ctrl = HybridController(limits=(lo, hi))
+    ctrl.configure(robot, 1e-3, ro.runtime.DCMotor.regular())
+    A_s, w_s = ca.SX.sym("A", 3, 6), ca.SX.sym("w", 3)
+    e_i, e_j = ca.SX.sym("e_i", 6), ca.SX.sym("e_j", 6)
+    f = ca.Function("facet", [A_s, w_s, e_i, e_j], list(_facet_symbols(ctrl, A_s, w_s, e_i, e_j)))
+    accepted = 0
+    for _ in range(60):
+        pose = ro.Pose(0.25 + rng.uniform(-0.03, 0.03), 0.18 + rng.uniform(-0.03, 0.03), -0.26)
+        A = robot.wrench_matrix(pose)
+        w = rng.normal(size=3) * np.array([8.0, 8.0, 0.4])
+        solver = ctrl.solver
+        solver.reset()
+        solver.solve(A, w)  # the cold solve leaves the spanning joints
+        span = solver._facet and tuple(solver._moving[k] for k in solver._facet)
+        if not span:
+            continue
+        onehot = np.eye(6)
+        tau, s, ok = (np.asarray(v).ravel() for v in f(A, w, onehot[span[0]], onehot[span[1]]))
+        if not ok[0]:
+            continue
+        accepted += 1
+        # LP: min t  s.t.  A tau = w,  t lo <= tau <= t hi
+        c = np.r_[np.zeros(6), 1.0]
+        G = np.block([[np.eye(6), -hi[:, None]], [-np.eye(6), lo[:, None]]])
+        res = linprog(c, A_ub=G, b_ub=np.zeros(12), A_eq=np.c_[A, np.zeros(3)], b_eq=w,
+                      bounds=[(None, None)] * 6 + [(0, None)], method="highs")  # fmt: skip
+        assert res.status == 0
+        assert s[0] == pytest.approx(res.fun, rel=1e-8)
+        np.testing.assert_allclose(A @ tau, w, atol=1e-9)
+        assert np.all(tau <= s[0] * hi + 1e-9) and np.all(tau >= s[0] * lo - 1e-9)
+        assert tau[5] == 0.0
+    assert accepted >= 20
+
+
+def test_log_fields_partition_the_columns_and_times_add_up():
+    """Every column belongs to exactly one named field; read + write + compute = cycle."""
+    run = simulate(ro.RPPM.preset("6bar"), "pid", "hold", duration=0.05)
+    log = run.log_table
+    owner = np.zeros(len(log.columns), dtype=int)
+    for sl in log.fields.values():
+        owner[sl] += 1
+    assert np.all(owner == 1)
+    assert log.columns[log.fields["pose"]] == ("x", "y", "phi")
+    df = run.log
+    total = df["read_us"] + df["write_us"] + df["compute_us"]
+    np.testing.assert_allclose(total, df["cycle_us"], rtol=1e-9)
+    assert (df["read_us"] > 0).all() and (df["write_us"] > 0).all()
+    assert set(run.summary["machine_read_us"]) == {"p50", "p99", "p99.9", "max"}
+
+
+def _compiler_or_skip():
+    if codegen.compiler() is None:
+        pytest.skip("no C compiler")
+
+
+def test_generated_c_gives_identical_commands(tmp_path, monkeypatch):
+    """The cycle as compiled C (cached on disk) gives the in-process cycle's commands."""
+    _compiler_or_skip()
+    monkeypatch.setenv("RPPM_OPT_CACHE", str(tmp_path))
+    robot = ro.RPPM.preset("6bar")
+    runs = [
+        simulate(robot, "pid", _move(robot), duration=0.4, overrun_burst=None, cycle_backend=b)
+        for b in ("casadi", "c")
+    ]
+    assert [r.summary["cycle"] for r in runs] == ["fused-casadi", "fused-c"]
+    assert len(list(tmp_path.glob("*/*.so"))) == 1  # the library is cached
+    volts = [c for c in runs[0].log.columns if c.startswith("v_")]
+    np.testing.assert_allclose(runs[1].log[volts], runs[0].log[volts], rtol=0, atol=1e-12)
+
+
+def test_c_harness_runs_the_cycle_without_python(tmp_path):
+    """The stand-alone C harness prints the outputs of the in-process evaluation."""
+    _compiler_or_skip()
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    robot = ro.RPPM.preset("6bar")
+    captured = {}
+
+    class Spy(ControlLoop):
+        def _prepare(self):
+            super()._prepare()
+            captured["cycle"] = self.cycle
+
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    loop = Spy(robot, machine, PIDController(), _move(robot), duration=0.2, overrun_burst=None)
+    loop.run()
+    cyc = captured["cycle"]
+    inputs = {k: v.copy() for k, v in cyc.f.inputs.items()}
+    cyc.f()
+    expected = {k: v.copy() for k, v in cyc.f.outputs.items()}
+    codegen.write_harness(cyc.symbolic.cycle, inputs, tmp_path)
+    subprocess.run(["make", "-s", "cycle_harness"], cwd=tmp_path, check=True, timeout=300)
+    out = subprocess.run(
+        ["./cycle_harness", "2000"], cwd=tmp_path, check=True, capture_output=True, text=True
+    ).stdout.splitlines()
+    got = {ln.split()[0]: np.array(ln.split()[1:], dtype=float) for ln in out[1:-1]}
+    assert set(got) == set(expected)
+    for k, v in expected.items():
+        np.testing.assert_allclose(got[k], v, rtol=0, atol=1e-12)
+    assert out[-1].startswith("timing_us cycles 2000 p50")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["pid", "hybrid"])
+def test_fused_cycle_gives_the_same_commands_over_a_whole_thesis_run(controller):
+    """The thesis experiments (59 s, seed 0): fused and Python cycles agree within 1e-9 V."""
+    robot = ro.RPPM.preset("6bar" if controller == "pid" else "6bar-1dor")
+    make = PIDController if controller == "pid" else HybridController
+    (a, b), _ = _pair(robot, make, "thesis", 59.0)
+    _assert_same(a, b)
