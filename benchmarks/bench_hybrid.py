@@ -7,12 +7,15 @@
   0.5 N m), once per distribution method (``minmax``, ``qp``, ``pinv``);
 - the thesis's hybrid experiment layout (6-bar, s1 e1 s2 e2) with zero desired force,
 
-and reports per run: the per-cycle solve time of the warm-started solver (p50/p99, from the
-controller's log), the hybrid controller's own time, the whole cycle's compute time
-(read -> FDS -> IDS -> distribution -> controller -> write -> log; p50/p99, overruns of the
-1 ms period), the peak joint torque and the min-max / pseudo-inverse peak ratio, and the
-largest per-cycle change of the distribution's torques. The box is shared, so each figure
-is the least disturbed of ``repeat`` runs (by cycle p99).
+and reports per run (one run each, no best-of): the per-cycle solve time of the distribution
+(p50/p99 from the controller's log; in the fused cycle a warm facet hit is part of the cycle
+function and logs the controller's part of the cycle), the hybrid controller's own time,
+the cycle's compute time (everything but the machine's own read and write; p50, p99,
+p99.9, max), the whole cycle's p99 and the overruns of the 1 ms period, the peak joint
+torque and the min-max / pseudo-inverse peak ratio, and the largest per-cycle change of
+the distribution's torques. The min-max and the thesis hybrid also run with the Python
+cycle (``fused=False``, suffix ``_python``): the before/after ratio of the compute p99 is
+``*_python_to_fused_compute_p99``.
 
 Run it directly: ``python benchmarks/bench_hybrid.py [--quick]``.
 """
@@ -43,9 +46,12 @@ def _one(robot, ctrl, duration, **kw) -> dict:
         "stop_reason": s["stop_reason"],
         "dist_solve_p50_us": s["dist_solve_us"]["p50"],
         "dist_solve_p99_us": s["dist_solve_us"]["p99"],
-        "cycle_p50_us": s["cycle_compute_us"]["p50"],
-        "cycle_p99_us": s["cycle_compute_us"]["p99"],
-        "cycle_max_us": s["cycle_compute_us"]["max"],
+        "cycle_kind": s["cycle"],
+        "compute_p50_us": s["cycle_compute_us"]["p50"],
+        "compute_p99_us": s["cycle_compute_us"]["p99"],
+        "compute_p99.9_us": s["cycle_compute_us"]["p99.9"],
+        "compute_max_us": s["cycle_compute_us"]["max"],
+        "cycle_p99_us": s["cycle_total_us"]["p99"],
         "overruns": s["overruns"],
         "cycles": s["cycles"],
         "peak_joint_torque_nm": s["max_torque_nm"],
@@ -60,37 +66,36 @@ def _one(robot, ctrl, duration, **kw) -> dict:
     }
 
 
-def run(duration: float = 10.0, repeat: int = 2) -> dict:
-    """Figures of every configuration (see the module docstring), best of ``repeat``."""
+def run(duration: float = 10.0) -> dict:
+    """Figures of every configuration (see the module docstring), one run each."""
     eight = ro.RPPM.thesis()
     six = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
-    configs = {
-        f"8bar_load_{m}": (
-            eight,
-            lambda m=m: HybridController(
-                wrench=WrenchProfile.hold(LOAD), method=m, force_space="internal"
-            ),
-            {"external_wrench": LOAD},
+
+    def loaded(m):
+        return lambda: HybridController(
+            wrench=WrenchProfile.hold(LOAD), method=m, force_space="internal"
         )
-        for m in ("minmax", "qp", "pinv")
-    }
+
+    load = {"external_wrench": LOAD}
+    configs = {f"8bar_load_{m}": (eight, loaded(m), load) for m in ("minmax", "qp", "pinv")}
+    configs["8bar_load_minmax_python"] = (eight, loaded("minmax"), {**load, "fused": False})
     configs["6bar_thesis_hybrid"] = (six, HybridController, {})
+    configs["6bar_thesis_hybrid_python"] = (six, HybridController, {"fused": False})
     out: dict = {}
     for name, (robot, make, kw) in configs.items():
-        best = None
-        for _ in range(repeat):
-            r = _one(robot, make(), duration, **kw)
-            if best is None or r["cycle_p99_us"] < best["cycle_p99_us"]:
-                best = r
-        out[name] = best
+        out[name] = _one(robot, make(), duration, **kw)
     mm, pv = out["8bar_load_minmax"], out["8bar_load_pinv"]
     out["minmax_to_pinv_peak_joint_torque"] = (
         mm["peak_joint_torque_nm"] / pv["peak_joint_torque_nm"]
     )
     out["minmax_to_pinv_peak_tau_des"] = mm["peak_tau_des_nm"] / pv["peak_tau_des_nm"]
+    for name in ("8bar_load_minmax", "6bar_thesis_hybrid"):
+        out[f"{name}_python_to_fused_compute_p99"] = (
+            out[f"{name}_python"]["compute_p99_us"] / out[name]["compute_p99_us"]
+        )
     return out
 
 
 if __name__ == "__main__":
     quick = "--quick" in sys.argv
-    print(json.dumps(run(duration=3.0 if quick else 10.0, repeat=1 if quick else 2), indent=2))
+    print(json.dumps(run(duration=3.0 if quick else 10.0), indent=2))

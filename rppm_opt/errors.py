@@ -71,7 +71,9 @@ class SafetyTripError(HardwareError):
     """A safety check of the control loop tripped; ``reason`` names the cause.
 
     Reasons: ``estop``, ``watchdog``, ``amplifier_fault``, ``limit_switch``, ``joint_limit``,
-    ``overrun``, ``nonfinite_reading``, ``saturated_reading``, ``fds_failure``.
+    ``overrun``, ``nonfinite_reading``, ``saturated_reading``, ``implausible_reading`` (a
+    joint moved faster than its motor can), ``sensor_disagreement`` (redundant sensors that
+    no pose reconciles), ``following_error``, ``fds_failure``.
     """
 
     def __init__(self, reason: str, message: str) -> None:
@@ -86,3 +88,11 @@ class InvalidSettingError(RPPMError, ValueError):
 
 class NotNumericError(RPPMError, ValueError):
     """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""
+
+
+class LogDirectoryError(RPPMError, OSError):
+    """A run's log directory that cannot be created or written (checked before the run)."""
+
+
+class LogFormatError(RPPMError, ValueError):
+    """A run directory without a readable log (neither ``log.parquet`` nor a stream)."""

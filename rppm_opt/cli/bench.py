@@ -12,7 +12,9 @@ import typer
 import rppm_opt as ro
 from rppm_opt.cli._common import TOOLS, AsJson, app, console, err_console, fail, table
 
-BENCHMARKS = ("problems", "runtime", "hybrid", "sweep")
+BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "paced")
+#: run without ``--only``; ``paced`` takes a minute of wall clock, so it runs when asked
+DEFAULT_BENCHMARKS = ("problems", "runtime", "hybrid", "sweep")
 
 
 def load_benchmark(name: str):
@@ -34,12 +36,16 @@ def load_benchmark(name: str):
 @app.command(rich_help_panel=TOOLS)
 def bench(
     only: Annotated[
-        list[str] | None, typer.Option(help=f"run only these: {', '.join(BENCHMARKS)}")
+        list[str] | None,
+        typer.Option(
+            help=f"run only these: {', '.join(BENCHMARKS)} (default: all but paced, the "
+            "60 s wall-clock run at 1 kHz)"
+        ),
     ] = None,
     as_json: AsJson = False,
 ) -> None:
     """Measure the performance figures side by side in one run on this machine."""
-    chosen = only or list(BENCHMARKS)
+    chosen = only or list(DEFAULT_BENCHMARKS)
     unknown = sorted(set(chosen) - set(BENCHMARKS))
     if unknown:
         raise fail(f"--only: unknown benchmark(s) {unknown}; choose from {BENCHMARKS}")

@@ -216,7 +216,7 @@ def build_cycle(loop) -> _Built:
         "pose": ca.vertcat(p[0], p[1], phi), "converged": converged, "reach_ok": reach_ok,
         "iterations": iters, "joints": joints, "cos_t2": c2, "margin_min": margin_min,
         "qdot_new": qdot_new, "f": ca.reshape(f.T, 2 * nb, 1), "qd": qd, "qdotd": qdotd,
-        "reach_d_ok": 1 - reach_bad(c2_d),
+        "reach_d_ok": 1 - reach_bad(c2_d), "residual": _wrap(joints[act] - q), "following": e,
     }  # fmt: skip
     rate = qdotd if ctrl.feedforward == "desired" else qdot_new
     law_fn = None
@@ -490,11 +490,11 @@ class FusedCycle:
         t_start = timer()
         m, log = loop.machine, loop.log
         row = log.data[k]
-        log.rows = k + 1
         r = m.read()
         t_read = timer()
         t = r.t - loop.t0
         loop._log_reading(row, t, r)
+        log.rows = k + 1
         loop.safety.check_reading(r)
 
         i, o = self._in, self._out
@@ -517,11 +517,23 @@ class FusedCycle:
         self.f()
         if o.converged[0] == 0.0:
             self._fallback(r.q)
+        c = self._cols  # logged before the checks: a trip leaves this cycle's values
+        row[c.pose] = o.pose
+        row[c.f] = o.f
+        row[c.qdot] = o.qdot_new
+        row[c.pose_d] = pd_in
+        if not loop.planar:
+            row[c.pose_d.stop - 1] = 0.0
+        row[c.qd] = o.qd
+        row[c.qdotd] = o.qdotd
         if o.reach_d_ok[0] == 0.0:
             loop._desired_joints(pose_d)  # raises the named trip
         if o.margin_min[0] < 0.0:
             joints = dict(zip(loop.joint_names, o.joints.tolist(), strict=True))
             loop.safety.check_joints(joints)
+        if loop.redundant_sensing:
+            loop.safety.check_consistency(o.residual, t)
+        loop.safety.check_following(o.following, t)
 
         if self.hybrid:
             self._hybrid_finish(t, row, t_ctrl)
@@ -542,14 +554,6 @@ class FusedCycle:
         i.qdot[:] = o.qdot_new
         i.qd_prev[:] = o.qd
         c = self._cols
-        row[c.pose] = o.pose
-        row[c.f] = o.f
-        row[c.qdot] = o.qdot_new
-        row[c.pose_d] = pd_in
-        if not loop.planar:
-            row[c.pose_d.stop - 1] = 0.0
-        row[c.qd] = o.qd
-        row[c.qdotd] = o.qdotd
         row[c.tau] = tau
         row[c.v] = sent
         if self.hybrid:
