@@ -224,10 +224,11 @@ def build_cycle(loop) -> _Built:
         law_fn = _hybrid_symbols(loop, ins, outs, p, f, e, edot, rate, tau_ff, tmap, points, wm)
     else:
         _pid_symbols(ctrl, ins, outs, e, edot, rate, tau_ff)
+    # one evaluation of each shared subexpression (the final pose's IDS, wrench matrix, ...)
+    values = ca.cse([ca.densify(v) for v in outs.values()])
     cycle = ca.Function(
-        f"rppm_cycle_{ctrl.name}", list(ins.values()), [ca.densify(v) for v in outs.values()],
-        list(ins), list(outs),
-    )  # fmt: skip
+        f"rppm_cycle_{ctrl.name}", list(ins.values()), values, list(ins), list(outs)
+    )
     return _Built(cycle, law_fn)
 
 

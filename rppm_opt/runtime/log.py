@@ -289,7 +289,11 @@ def summarize(log: RunLog, *, stop_reason: str, stop_detail: str, overruns: int,
 
     Joint and pose errors are what the loop itself sees (desired vs sensed / FDS); the
     ``true_*`` entries compare the desired values with the simulator's ground truth.
-    Wrist force = magnitude of the two cells' reading at a wrist.
+    Wrist force = magnitude of the two cells' reading at a wrist. Cycle times (us, p50 /
+    p99 / p99.9 / max): ``cycle_compute_us`` is the controller's cost, everything but the
+    machine's own read and write; ``cycle_total_us`` the whole cycle; ``machine_read_us``
+    and ``machine_write_us`` the machine's read (on the simulator, its sensor emulation) and
+    write.
     """
     e = log.block("qd") - log.block("q")
     pose_e = log.block("pose_d") - log.block("pose")
