@@ -54,7 +54,7 @@ from rppm_opt.problems._minmax import COPLANAR_COS, RANGE_RTOL
 from rppm_opt.problems.distribution import CHECK_RTOL, Status
 from rppm_opt.problems.solver import DistributionSolver
 from rppm_opt.runtime.control import PIDController
-from rppm_opt.runtime.hybrid import STATUS_CODES, HybridController
+from rppm_opt.runtime.hybrid import STATUS_CODES, X_WRENCH_D, X_WRENCH_M, HybridController, X
 
 __all__ = ["CycleFunction", "FusedCycle", "build_cycle", "supports_fused"]
 
@@ -592,7 +592,7 @@ class FusedCycle:
         x = ctrl._extras
         x[:] = np.nan
         wrench = ctrl._profile.sample(t, ctrl._wrench)
-        x[7 : 7 + ctrl.m] = wrench
+        x[X_WRENCH_D][: ctrl.m] = wrench
         i.wrench[:] = wrench
         stale = ctrl._cells_stale_at(cells.ravel())
         self._stale = stale
@@ -620,23 +620,23 @@ class FusedCycle:
         out = o
         if pinv_ok and o.hit[0] == 1.0:
             ctrl._pinv = None  # set on the cycles that need it (the solver's fallback)
-            x[0] = (time.perf_counter() - t_ctrl) * 1e6
-            x[1] = _OPTIMAL
-            x[2] = o.facet_ratio[0]
-            x[3] = 1.0
+            x[X["dist_solve_us"]] = (time.perf_counter() - t_ctrl) * 1e6
+            x[X["dist_status"]] = _OPTIMAL
+            x[X["dist_ratio"]] = o.facet_ratio[0]
+            x[X["dist_scale"]] = 1.0
             if self._solver_facet and i.wrench.any():
                 ctrl.solver.warm_hits += 1
         else:
             out = self._miss(ctrl, A_ok, pinv_ok, faults)
         ctrl._tau_des[:] = out.tau_des
         if pinv_ok and ctrl.method != "pinv":
-            x[5] = o.pinv_peak[0]
+            x[X["pinv_peak_nm"]] = o.pinv_peak[0]
         if self._stale:
             faults.add("load_cell_dropout")
             ctrl._last_error = "a load-cell channel has stopped changing (dropout)"
         else:
             x[self._x_sensed] = o.tau_sensed
-            x[10 : 10 + ctrl.m] = o.wrench_m
+            x[X_WRENCH_M][: ctrl.m] = o.wrench_m
         ctrl._started = True
         i.force_integral[:] = out.force_integral_new
         ctrl.force_integral[:] = out.force_integral_new
@@ -644,7 +644,7 @@ class FusedCycle:
         x[self._x_force] = out.tau_force
         ctrl._record_faults(faults, t)
         self._tau, self._volts = out.tau, out.volts
-        x[6] = (time.perf_counter() - t_ctrl) * 1e6
+        x[X["hybrid_us"]] = (time.perf_counter() - t_ctrl) * 1e6
         self.extras = x
 
     def _miss(self, ctrl: HybridController, A_ok: bool, pinv_ok: bool, faults: set) -> _Names:

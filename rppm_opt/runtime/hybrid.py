@@ -120,6 +120,11 @@ _SCALARS = (
 )
 _PER_JOINT = ("tau_des", "tau_sensed", "tau_force")
 
+#: Index of each scalar extra, and the wrench groups (the extras are written by name).
+X = {name: k for k, name in enumerate(_SCALARS)}
+X_WRENCH_D = slice(X["wrench_d_fx"], X["wrench_d_mz"] + 1)
+X_WRENCH_M = slice(X["wrench_m_fx"], X["wrench_m_mz"] + 1)
+
 
 @dataclass(frozen=True)
 class HybridGains:
@@ -375,14 +380,14 @@ class HybridController(PIDController):
         try:
             d = self.solver.solve(A, wrench)
         except Exception as exc:  # any solver failure takes the fallback, never the cycle
-            x[1] = STATUS_CODES[Status.SOLVER_FAILURE]
+            x[X["dist_status"]] = STATUS_CODES[Status.SOLVER_FAILURE]
             self._last_error = f"{type(exc).__name__}: {exc}"
             d = None
         if d is not None:
-            x[0] = d.solve_time * 1e6
-            x[1] = STATUS_CODES[d.status]
-            x[2] = d.max_ratio
-            x[3] = d.scale
+            x[X["dist_solve_us"]] = d.solve_time * 1e6
+            x[X["dist_status"]] = STATUS_CODES[d.status]
+            x[X["dist_ratio"]] = d.max_ratio
+            x[X["dist_scale"]] = d.scale
             if d.status is Status.OPTIMAL:
                 self._tau_des[:] = d.tau
                 return None
@@ -405,7 +410,7 @@ class HybridController(PIDController):
         wrench = desired.wrench
         if wrench is None:
             wrench = self._profile.sample(state.t, self._wrench)
-        x[7 : 7 + self.m] = wrench
+        x[X_WRENCH_D][: self.m] = wrench
         try:
             A = robot.wrench_matrix(pose)
         except RPPMError as exc:
@@ -422,7 +427,9 @@ class HybridController(PIDController):
             t_int = self.internal
             self._tau_des += t_int - self._pinv @ (A @ t_int)
         if self._pinv is not None and self.method != "pinv":
-            x[5] = np.max(np.abs(self._pinv @ wrench))  # the pseudo-inverse's, for reference
+            x[X["pinv_peak_nm"]] = np.max(
+                np.abs(self._pinv @ wrench)
+            )  # the pseudo-inverse's, for reference
 
         if self._cells_stale(state):
             faults.add("load_cell_dropout")
@@ -438,10 +445,10 @@ class HybridController(PIDController):
             np.clip(self.force_integral, -self._flim, self._flim, out=self.force_integral)
             if self.planar:
                 w = robot.wrists(pose) - (pose.x, pose.y)
-                x[10:12] = f.sum(axis=0)
-                x[12] = float(np.sum(w[:, 0] * f[:, 1] - w[:, 1] * f[:, 0]))
+                x[X_WRENCH_M][:2] = f.sum(axis=0)
+                x[X["wrench_m_mz"]] = float(np.sum(w[:, 0] * f[:, 1] - w[:, 1] * f[:, 0]))
             else:
-                x[10:12] = f.sum(axis=0)
+                x[X_WRENCH_M][:2] = f.sum(axis=0)
         pd = self.position_torque(state, desired)
         if not self._started:
             self._bumpless_start(pd, A)
@@ -455,18 +462,18 @@ class HybridController(PIDController):
         x[self._cols["tau_force"]] = force_term
         self._record_faults(faults, state.t)
         cmd = self.command(state, desired, tau)
-        x[6] = (time.perf_counter() - t0) * 1e6
+        x[X["hybrid_us"]] = (time.perf_counter() - t0) * 1e6
         cmd.extras = x
         return cmd
 
     def _record_faults(self, faults: set[str], t: float) -> None:
         """Log this cycle's first fault; stop once one has lasted ``grace_cycles``."""
         x = self._extras
-        x[4] = 0.0
+        x[X["fault"]] = 0.0
         for k, name in enumerate(FAULTS):
             if name in faults:
                 self._fault_run[name] += 1
-                x[4] = x[4] or k + 1
+                x[X["fault"]] = x[X["fault"]] or k + 1
                 if self._fault_run[name] >= self.policy.grace_cycles:
                     raise SafetyTripError(
                         name,
