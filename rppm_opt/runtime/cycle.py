@@ -23,7 +23,9 @@ What the fused function computes, for readings ``q`` and the previous pose ``p_0
   rates, the wrist forces on global axes;
 - the desired joints (IDS of the desired pose, kept continuous with the previous ones) and
   their finite-difference rates;
-- the controller law with the feed-forward torque ``tau_ff`` (zero when absent): PID
+- the controller law, with the model's feed-forward torque ``tau_ff`` and the low-passed
+  desired rate under ``feedforward="model"`` (the trajectory's table supplies tau_ff per
+  cycle, an input of the function): PID
   (:class:`~rppm_opt.runtime.control.PIDController`), or the hybrid law
   (:class:`~rppm_opt.runtime.hybrid.HybridController`): the wrench matrix, its
   pseudo-inverse, the sensed joint torques from the cells (the torque map), the warm facet
@@ -206,24 +208,32 @@ def build_cycle(loop) -> _Built:
     qd_raw, c2_d = joints_at(pose_d)
     qd = qd_prev + _wrap(qd_raw[act] - qd_prev)
     qdotd = ca.if_else(first, ca.SX.zeros(n), (qd - qd_prev) / period)
-    e, edot = qd - q, qdotd - qdot_new
+    model = ctrl.feedforward == "model"
+    rate_d = sym("rate_d", n)  # model feed-forward: the desired rate, low-passed as measured
+    rate_d_new = rate_d + ctrl._alpha * (qdotd - rate_d) if model else qdotd
+    e, edot = qd - q, rate_d_new - qdot_new
+    tau_ff_used = tau_ff if model else ca.SX.zeros(n)  # it enters only under "model"
 
     ins = {
         "q": q, "near": near, "fixed": fixed, "q_prev": q_prev, "qdot": qdot,
         "pose_d": pose_d, "qd_prev": qd_prev, "first": first, "cells": cells, "tau_ff": tau_ff,
+        "rate_d": rate_d,
     }  # fmt: skip
     outs = {
         "pose": ca.vertcat(p[0], p[1], phi), "converged": converged, "reach_ok": reach_ok,
         "iterations": iters, "joints": joints, "cos_t2": c2, "margin_min": margin_min,
         "qdot_new": qdot_new, "f": ca.reshape(f.T, 2 * nb, 1), "qd": qd, "qdotd": qdotd,
         "reach_d_ok": 1 - reach_bad(c2_d), "residual": _wrap(joints[act] - q), "following": e,
+        "rate_d_new": rate_d_new,
     }  # fmt: skip
-    rate = qdotd if ctrl.feedforward == "desired" else qdot_new
+    rate = qdot_new if ctrl.feedforward == "measured" else qdotd
     law_fn = None
     if isinstance(ctrl, HybridController):
-        law_fn = _hybrid_symbols(loop, ins, outs, p, f, e, edot, rate, tau_ff, tmap, points, wm)
+        law_fn = _hybrid_symbols(
+            loop, ins, outs, p, f, e, edot, rate, tau_ff_used, tmap, points, wm
+        )
     else:
-        _pid_symbols(ctrl, ins, outs, e, edot, rate, tau_ff)
+        _pid_symbols(ctrl, ins, outs, e, edot, rate, tau_ff_used)
     # one evaluation of each shared subexpression (the final pose's IDS, wrench matrix, ...)
     values = ca.cse([ca.densify(v) for v in outs.values()])
     cycle = ca.Function(
@@ -335,7 +345,9 @@ def _hybrid_law(ctrl: HybridController, n: int, m: int) -> ca.Function:
     force_term = g.kf * fi_new
     if ctrl.force_space == "internal":
         force_term = force_term + tau_des
-    tau = pd + force_term + tau_ff
+    tau = pd + force_term
+    if ctrl.feedforward == "model":  # added last, as PIDController.command does
+        tau = tau + tau_ff
     volts = law.volts_per_rad_s * rate + law.volts_per_nm * tau
     return ca.Function(
         f"rppm_law_{ctrl.name}",
@@ -461,7 +473,8 @@ class FusedCycle:
         i["q_prev"][:] = loop.q_prev
         i["qdot"][:] = loop.qdot
         i["qd_prev"][:] = loop.qd_prev
-        self._last_tau_ff = None
+        self.model = ctrl.feedforward == "model"
+        i["rate_d"][:] = getattr(ctrl, "_rate_d", 0.0)
         self.fallbacks = 0
         if self.hybrid:
             self._prepare_hybrid(ctrl)
@@ -505,15 +518,17 @@ class FusedCycle:
         pd_in = i.pose_d
         pd_in[0], pd_in[1], pd_in[2] = pose_d.x, pose_d.y, pose_d.phi
         i.first[0] = 1.0 if k == 0 else 0.0
-        tau_ff = loop._feedforward(t)
-        if tau_ff is not None:
-            i.tau_ff[:] = tau_ff
-        elif self._last_tau_ff is not None:
-            i.tau_ff[:] = 0.0
-        self._last_tau_ff = tau_ff
+        ff = loop.trajectory.feedforward(t) if self.model else None
+        if self.model:
+            if ff is None:
+                raise ValueError(
+                    "feedforward='model' needs Desired.tau_ff from the trajectory: use "
+                    "simulate(..., feedforward='model') or a ModelFeedforward trajectory"
+                )
+            i.tau_ff[:] = ff[0]
         if self.hybrid:
             t_ctrl = time.perf_counter()
-            self._hybrid_inputs(t, r.cell_forces)
+            self._hybrid_inputs(t, r.cell_forces, None if ff is None else ff[1])
         i.fixed[0] = 0.0
         self.f()
         if o.converged[0] == 0.0:
@@ -554,6 +569,9 @@ class FusedCycle:
         i.q_prev[:] = r.q
         i.qdot[:] = o.qdot_new
         i.qd_prev[:] = o.qd
+        if self.model:
+            i.rate_d[:] = o.rate_d_new
+            loop.controller._rate_d[:] = o.rate_d_new
         c = self._cols
         row[c.tau] = tau
         row[c.v] = sent
@@ -586,12 +604,14 @@ class FusedCycle:
                 raise SafetyTripError("fds_failure", str(exc)) from exc
 
     # -- the hybrid's Python part --------------------------------------------------------
-    def _hybrid_inputs(self, t: float, cells: np.ndarray) -> None:
+    def _hybrid_inputs(self, t: float, cells: np.ndarray, wrench_ff) -> None:
         ctrl: HybridController = self.loop.controller
         i = self._in
         x = ctrl._extras
         x[:] = np.nan
         wrench = ctrl._profile.sample(t, ctrl._wrench)
+        if wrench_ff is not None:
+            wrench = wrench + wrench_ff  # the platform's own inertia, felt by the cells
         x[X_WRENCH_D][: ctrl.m] = wrench
         i.wrench[:] = wrench
         stale = ctrl._cells_stale_at(cells.ravel())
@@ -689,6 +709,7 @@ def _cache_key(loop) -> tuple:
         repr(robot), robot.singular_tol, g.bases.tobytes(), g.links.tobytes(),
         g.wrist_offsets.tobytes(), loop.period, loop.alpha, ctrl.name, ctrl.feedforward,
         repr(ctrl.law), repr(lim.blocked), fds.max_iter, fds.step_tol, fds.jump, fds.scale,
+        float(ctrl._alpha),
     )  # fmt: skip
     if isinstance(ctrl, HybridController):
         return (

@@ -276,11 +276,6 @@ class ControlLoop:
                 "unreachable_reference", f"desired pose {pose} has no inverse solution: {exc}"
             ) from exc
 
-    def _feedforward(self, t: float) -> np.ndarray | None:
-        """The trajectory's feed-forward joint torques at ``t`` (None: it has none)."""
-        tau_ff = getattr(self.trajectory, "tau_ff", None)
-        return None if tau_ff is None else tau_ff(t)
-
     def _wrist_forces_global(self, cell_forces: np.ndarray, phi: float) -> np.ndarray:
         if not self.planar:
             return cell_forces
@@ -452,7 +447,10 @@ class ControlLoop:
         self.safety.check_following(qd - r.q, t)
 
         state = ControlState(t, r.q, self.qdot, pose, f, joints)
-        desired = Desired(t, pose_d, qd, qdotd, tau_ff=self._feedforward(t))
+        desired = Desired(t, pose_d, qd, qdotd)
+        ff = self.trajectory.feedforward(t)  # a table lookup (computed at activation)
+        if ff is not None:
+            desired.tau_ff, desired.wrench_ff = ff
         cmd = self.controller.compute(state, desired)
         if not np.all(np.isfinite(cmd.volts)):
             raise SafetyTripError("nonfinite_command", f"controller voltages {cmd.volts}")

@@ -111,23 +111,47 @@ def test_fused_tracking_falls_back_like_the_python_tracker():
     _assert_same(*logs)
 
 
+def _loop_run(robot, ctrl, traj, duration, fused):
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    loop = ControlLoop(
+        robot, machine, ctrl, traj, duration=duration, overrun_burst=None,
+        start_guess=start_pose(robot), fused=fused,
+    )  # fmt: skip
+    run = loop.run()
+    assert run.summary["stop_reason"] == "completed", run.summary["stop_detail"]
+    return run
+
+
 def test_fused_feedforward_adds_tau_ff_before_the_motor_law():
-    """A trajectory's tau_ff reaches both cycles the same way; on the first cycle (same
-    readings with and without it) the torque differs by exactly tau_ff(0)."""
+    """Model feed-forward: a trajectory's tau_ff reaches both cycles the same way; on the
+    first cycle (same readings with and without it) the torque differs by exactly tau_ff."""
     robot = ro.RPPM.preset("6bar")
     ff = np.array([0.05, -0.02, 0.03])
 
     class WithFF(WaypointTrajectory):
-        def tau_ff(self, t):
-            return ff * np.cos(5 * t)
+        def feedforward(self, t):
+            return ff * np.cos(5 * t), None
 
     p0 = start_pose(robot)
     waypoints = ([p0, (p0.x - 0.02, p0.y, p0.phi)], [0.0, 0.5])
-    (a, b), _ = _pair(robot, PIDController, WithFF(*waypoints), 0.5)
+    a, b = (
+        _loop_run(robot, PIDController(feedforward="model"), WithFF(*waypoints), 0.5, f).log
+        for f in (False, True)
+    )
     _assert_same(a, b)
-    plain = simulate(robot, "pid", WaypointTrajectory(*waypoints), duration=0.5).log
+    plain = _loop_run(robot, PIDController(), WaypointTrajectory(*waypoints), 0.5, True).log
     tau = [c for c in a.columns if c.startswith("tau_")]
     np.testing.assert_allclose(b[tau].iloc[0] - plain[tau].iloc[0], ff, atol=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["pid", "hybrid"])
+def test_fused_model_feedforward_gives_the_python_cycles_commands(controller):
+    """The model's feed-forward (tau_ff and, for the hybrid, the inertial wrench) at 2x
+    speed: the fused cycle gives the Python cycle's commands."""
+    robot = ro.RPPM.preset("6bar" if controller == "pid" else "6bar-1dor")
+    make = PIDController if controller == "pid" else HybridController
+    (a, b), _ = _pair(robot, lambda: make(feedforward="model"), _move(robot, t=0.5), 1.0, speed=2.0)
+    _assert_same(a, b)
 
 
 def test_subclass_with_its_own_compute_runs_in_python():
