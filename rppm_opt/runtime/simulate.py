@@ -106,6 +106,8 @@ def simulate(
     feedforward: str | None = None,
     speed: float = 1.0,
     feedforward_limits=4.2,
+    fused: bool | None = None,
+    cycle_backend: str = "casadi",
 ) -> Run:
     """Run ``controller`` on the simulated ``robot`` along ``trajectory``.
 
@@ -130,6 +132,10 @@ def simulate(
         speed: run the trajectory this many times faster along the same path; ``duration``
             is then in the trajectory's own time (the run lasts ``duration / speed``).
         feedforward_limits: torque limits the feed-forward is checked against, N m.
+        fused, cycle_backend: how the loop runs its cycle
+            (:class:`~rppm_opt.runtime.loop.ControlLoop`): fused into one CasADi
+            function (default where the controller allows it) or step by step, the fused
+            function in-process (``"casadi"``) or as generated C (``"c"``).
 
     Returns:
         The run; ``run.summary`` holds the figures of merit, ``run.log`` the cycles.
@@ -166,6 +172,8 @@ def simulate(
         overrun_burst=overrun_burst,
         start_guess=start,
         out_dir=out_dir,
+        fused=fused,
+        cycle_backend=cycle_backend,
     )
     run = loop.run(progress)
     run.summary["seed"] = seed
