@@ -78,3 +78,11 @@ class SafetyTripError(HardwareError):
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class BusConfigError(HardwareError, ValueError):
+    """A field-bus configuration (TOML) that is malformed: it names the key and quotes the value."""
+
+
+class BusBudgetError(BusConfigError):
+    """A bus layout whose cyclic frames do not fit the control period at the bitrate."""

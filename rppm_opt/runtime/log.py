@@ -118,7 +118,7 @@ def summarize(log: RunLog, *, stop_reason: str, stop_detail: str, overruns: int,
     e = log.block("qd") - log.block("q")
     pose_e = log.block("pose_d") - log.block("pose")
     true_e = log.block("pose_d") - log.block("pose_true")
-    f = log.block("f").reshape(log.rows, -1, 2)
+    f = log.block("f").reshape(log.rows, len(log.wrists), 2)
     summary = {
         "stop_reason": stop_reason,
         "stop_detail": stop_detail,
