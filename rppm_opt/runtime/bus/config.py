@@ -271,7 +271,7 @@ def parse_config(data: dict, source: str | None = None) -> BusConfig:
     )
     if settings.heartbeat_ms > 65535:
         raise BusConfigError(f"bus.heartbeat_ms = {settings.heartbeat_ms!r} exceeds 65535")
-    unknown = sorted(set(b) - set(BusSettings.__dataclass_fields__))
+    unknown = {k: v for k, v in b.items() if k not in BusSettings.__dataclass_fields__}
     if unknown:
         raise BusConfigError(f"unknown key(s) {unknown} in [bus]")
 
@@ -292,7 +292,7 @@ def parse_config(data: dict, source: str | None = None) -> BusConfig:
         sign = _get(a, "sign", int, w, 1)
         if sign not in (1, -1):
             raise BusConfigError(f"{w}.sign = {sign!r} must be +1 or -1")
-        unknown = sorted(set(a) - set(AxisConfig.__dataclass_fields__))
+        unknown = {k: v for k, v in a.items() if k not in AxisConfig.__dataclass_fields__}
         if unknown:
             raise BusConfigError(f"unknown key(s) {unknown} in {w}")
         axes.append(
@@ -320,7 +320,9 @@ def parse_config(data: dict, source: str | None = None) -> BusConfig:
     subs = _get(c, "subindices", list, "cells", [1, 2, 3, 4])
     for s in subs:
         if not isinstance(s, int) or not 1 <= s <= 8:
-            raise BusConfigError(f"cells.subindices entry {s!r}: 0x6401 has sub-indices 1..8")
+            raise BusConfigError(
+                f"cells.subindices = {subs!r}: entry {s!r} is not a 0x6401 sub-index (1..8)"
+            )
     if len(set(subs)) != len(subs):
         raise BusConfigError(f"cells.subindices = {subs!r} repeats a channel")
     cells = CellConfig(_node_id(_get(c, "node_id", int, "cells", 40), "cells.node_id"), tuple(subs))

@@ -24,6 +24,7 @@ timers of canopen are not used); :meth:`CanOpenTransport.close` stops it.
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,6 +46,16 @@ IO_EDS = EDS_DIR / "cia401_io.eds"
 
 SYNC_COB = 0x080
 _PDO_COBS = range(0x180, 0x580)
+
+
+class _FdPdoLength(logging.Filter):
+    """canopen warns about PDOs over 8 bytes; a CAN FD PDO carries up to 64 (CiA 1301)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("Max size of PDO exceeded")
+
+
+logging.getLogger("canopen.pdo.base").addFilter(_FdPdoLength())
 
 
 class _Network(canopen.Network):

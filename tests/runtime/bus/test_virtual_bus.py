@@ -1,0 +1,329 @@
+"""The loop over CANopen on python-can's virtual bus, against the simulated nodes.
+
+A listener on the bus decodes the traffic with canopen's own classes (BaseNode402 for the
+drives, PDO maps, NMT heartbeats) independently of the host's transport.
+"""
+
+import itertools
+import threading
+
+import can
+import canopen
+import numpy as np
+import pytest
+from canopen.profiles.p402 import BaseNode402
+
+import rppm_opt as ro
+from rppm_opt.errors import HardwareError
+from rppm_opt.runtime import DCMotor, Faults, Hold, WaypointTrajectory, simulate, start_pose
+from rppm_opt.runtime.bus import LAB_CONFIG, BusConfig, BusFaults, make_bus_machine, run_on_bus
+from rppm_opt.runtime.bus.transport import DRIVE_EDS
+
+_channel = itertools.count()
+FIGURES = (
+    "max_joint_error_rad",
+    "max_x_error_m",
+    "max_y_error_m",
+    "max_orientation_error_rad",
+    "max_wrist_force_n",
+    "max_voltage_v",
+)
+
+
+class Trace:
+    """Every frame of a run, decoded by canopen: drive states, controlwords, SYNCs, beats."""
+
+    def __init__(self, config: BusConfig) -> None:
+        self.config = config
+        self.bus = can.Bus(interface="virtual", channel=config.bus.channel)
+        self.net = canopen.Network()
+        self.sync = 0
+        self.events: list[tuple] = []
+        self.drives: dict[int, BaseNode402] = {}
+        for a in config.axes:
+            node = BaseNode402(a.node_id, str(DRIVE_EDS))
+            self.net.add_node(node)
+            tp, rp = node.tpdo[1], node.rpdo[1]
+            tp.clear()
+            for index in (0x6041, 0x6064, 0x6077, 0x606C):  # the documented FD mapping
+                tp.add_variable(index)
+            rp.clear()
+            rp.add_variable(0x6040)
+            rp.add_variable(0x6071)
+            for pdo, cob in ((tp, 0x180), (rp, 0x200)):
+                pdo.cob_id, pdo.enabled, pdo.trans_type = cob + a.node_id, True, 1
+            node.setup_pdos(upload=False)
+            rp.subscribe()
+            tp.add_callback(lambda p, n=node: self._status(n, p))
+            rp.add_callback(lambda p, n=node: self._command(n, p))
+            node.nmt.add_heartbeat_callback(lambda s, i=a.node_id: self._log("hb", i, s))
+            self.drives[a.node_id] = node
+        for nid in (config.cells.node_id, config.io.node_id):
+            nmt = canopen.nmt.NmtMaster(nid)
+            nmt.network = self.net
+            self.net.subscribe(0x700 + nid, nmt.on_heartbeat)
+            nmt.add_heartbeat_callback(lambda s, i=nid: self._log("hb", i, s))
+        self.net.subscribe(0x080, lambda *a: self._sync())
+
+    def _log(self, kind, node_id, *values):
+        self.events.append((self.sync, kind, node_id, *values))
+
+    def _sync(self):
+        self.sync += 1
+        self._log("sync", 0)
+
+    def _status(self, node, pdo):
+        self._log("state", node.id, node.state, pdo[0x6077].raw, pdo[0x606C].raw)
+
+    def _command(self, node, pdo):
+        self._log("cw", node.id, pdo[0x6040].raw, pdo[0x6071].raw)
+
+    def collect(self):
+        """Decode every frame received so far (in bus order), then leave the bus."""
+        while (msg := self.bus.recv(0.0)) is not None:
+            if not msg.is_error_frame:
+                self.net.notify(msg.arbitration_id, msg.data, msg.timestamp)
+        self.bus.shutdown()
+        return self
+
+    def of(self, kind, node_id=None):
+        return [e for e in self.events if e[1] == kind and (node_id is None or e[2] == node_id)]
+
+
+def _config(robot, **bus) -> BusConfig:
+    return BusConfig.virtual(robot, channel=f"test-bus-{next(_channel)}", **bus)
+
+
+def _traced_run(robot, **kw):
+    config = _config(robot, **kw.pop("bus", {}))
+    trace = Trace(config)
+    run = run_on_bus(robot, config=config, **kw)
+    return run, trace.collect()
+
+
+def _out_and_back(robot):
+    s = start_pose(robot)
+    far = ro.Pose(s.x - 0.02, s.y - 0.015, s.phi + 0.05)
+    return WaypointTrajectory([s, far, s], [0.1, 0.6, 1.1])
+
+
+@pytest.fixture(scope="module")
+def pid_move():
+    """The thesis 6-bar moving out and back (1.1 s) over the bus, traced, and directly."""
+    robot = ro.RPPM.preset("6bar")
+    threads = threading.active_count()
+    run, trace = _traced_run(robot, trajectory=_out_and_back(robot), duration=1.1, seed=3)
+    direct = simulate(robot, trajectory=_out_and_back(robot), duration=1.1, seed=3)
+    return robot, run, trace, direct, threads
+
+
+def test_run_completes_and_leaves_no_thread_behind(pid_move):
+    """The bus run completes, every drive ends disabled and no notifier thread survives."""
+    _, run, _, _, threads = pid_move
+    assert run.summary["stop_reason"] == "completed"
+    assert run.summary["stop_path_errors"] == []
+    assert not run.summary["amplifiers_enabled_at_end"]
+    assert threading.active_count() <= threads
+    assert {d.state for d in run.machine.bench.drives} == {"SWITCH ON DISABLED"}
+
+
+def test_state_machine_transitions_at_activation_and_stop(pid_move):
+    """canopen's CiA 402 decoding sees SOD -> RTSO -> SO -> OE on 06/07/0F, then 06/00 back."""
+    trace = pid_move[2]
+    for nid in trace.drives:
+        states = [e[3] for e in trace.of("state", nid)]
+        changes = [s for k, s in enumerate(states) if k == 0 or s != states[k - 1]]
+        assert changes == [
+            "SWITCH ON DISABLED",
+            "READY TO SWITCH ON",
+            "SWITCHED ON",
+            "OPERATION ENABLED",
+            "READY TO SWITCH ON",
+            "SWITCH ON DISABLED",
+        ]
+        words = [e[3] for e in trace.of("cw", nid)]
+        distinct = [w for k, w in enumerate(words) if k == 0 or w != words[k - 1]]
+        assert distinct == [0x00, 0x06, 0x07, 0x0F, 0x06, 0x00]
+
+
+def test_every_cycle_carries_sync_tpdo_and_rpdo(pid_move):
+    """One SYNC per cycle; between two SYNCs of the run each drive sends one TPDO and gets one
+    RPDO; the log's time steps by the SYNC period."""
+    _, run, trace, _, _ = pid_move
+    cycles = run.summary["cycles"]
+    t = run.log.t.to_numpy()
+    assert np.allclose(np.diff(t), trace.config.bus.period)
+    syncs = [e[0] for e in trace.of("sync")]
+    assert syncs == list(range(1, trace.sync + 1))
+    enabled_at = min(e[0] for e in trace.of("state") if e[3] == "OPERATION ENABLED")
+    # SYNC e + 1: the loop's first read (no command); e + 2 ... e + 1 + cycles: one read and
+    # one command per cycle (the last followed by the shutdown); two SYNCs at the stop
+    last = enabled_at + 1 + cycles
+    for nid in trace.drives:
+        per_sync = np.bincount([e[0] for e in trace.of("state", nid)], minlength=trace.sync + 1)
+        assert set(per_sync[1:]) == {1}
+        cw = np.bincount([e[0] for e in trace.of("cw", nid)], minlength=trace.sync + 1)
+        assert cw[enabled_at + 1] == 0
+        assert set(cw[enabled_at + 2 : last]) == {1}
+        assert cw[last] == 2
+    assert trace.sync == last + 2
+
+
+def test_target_torque_is_the_motor_law_voltage_through_the_armature(pid_move):
+    """Decoded target torque = K_T (V - N K_emf qdot) / R / rated, per mille, with V the
+    logged voltage and qdot the velocity actual decoded from the same cycle's TPDO."""
+    robot, run, trace, _, _ = pid_move
+    motor = DCMotor.regular()
+    cpr = 274_432
+    log = run.log
+    for nid, j in zip(trace.drives, robot.actuated, strict=True):
+        states = trace.of("state", nid)
+        cws = {}
+        for e in trace.of("cw", nid):
+            cws.setdefault(e[0], e[4])  # the cycle's command, not the shutdown after it
+        first = min(e[0] for e in states if e[3] == "OPERATION ENABLED") + 2  # cycle 0
+        v = log[f"v_{j}"].to_numpy()
+        vel = {e[0]: e[5] for e in states}
+        qdot = np.array([vel[first + i] for i in range(len(v))]) * 2 * np.pi / cpr
+        tau_m = motor.k_t * (v - 134 * motor.k_emf * qdot) / motor.resistance
+        expected = np.rint(1000 * tau_m / 0.115)
+        sent = np.array([cws[first + i] for i in range(len(v))])
+        assert np.array_equal(sent, expected), j
+        assert np.abs(sent).max() > 20  # the move commands real torque (> 0.25 N m)
+
+
+def test_drives_apply_the_target_one_sync_later(pid_move):
+    """Torque actual in the TPDO after SYNC k+1 is the target sent after SYNC k (the bus's
+    one-period latency)."""
+    _, _, trace, _, _ = pid_move
+    for nid in trace.drives:
+        sent = {e[0]: e[4] for e in trace.of("cw", nid) if e[3] == 0x0F}
+        actual = {e[0]: e[4] for e in trace.of("state", nid) if e[3] == "OPERATION ENABLED"}
+        pairs = [(sent[k], actual[k + 1]) for k in sent if k + 1 in actual]
+        assert len(pairs) > 1000
+        assert all(a == s for s, a in pairs)
+
+
+def test_heartbeats_at_the_producer_time_in_operational_state(pid_move):
+    """Every node beats once per heartbeat_ms of bus time, NMT state 5 (operational) in the run."""
+    _, run, trace, _, _ = pid_move
+    every = trace.config.bus.heartbeat_ms  # in SYNC periods of 1 ms
+    ids = [*trace.drives, trace.config.cells.node_id, trace.config.io.node_id]
+    for nid in ids:
+        beats = [e for e in trace.of("hb", nid) if e[3] != 0]  # not the boot-up message
+        gaps = np.diff([e[0] for e in beats])
+        assert set(gaps) == {every}
+        assert {e[3] for e in beats if e[0] > every} == {5}
+    assert len(beats) >= run.summary["cycles"] // every
+
+
+def test_bus_figures_match_the_direct_machine(pid_move):
+    """The move's figures over the bus equal the direct simulated machine's within 10 %
+    (joint and pose errors, voltage) and 25 % (peak wrist force): see docs/guide/canopen.md."""
+    _, run, _, direct, _ = pid_move
+    for key in FIGURES:
+        rel = 0.25 if key == "max_wrist_force_n" else 0.10
+        assert run.summary[key] == pytest.approx(direct.summary[key], rel=rel), key
+
+
+# -- faults ----------------------------------------------------------------------------------
+
+
+def _fault_run(tmp_path, *, faults=None, bus_faults=None, **bus):
+    robot = ro.RPPM.preset("6bar")
+    threads = threading.active_count()
+    run, trace = _traced_run(
+        robot,
+        trajectory=Hold(None),
+        duration=0.3,
+        faults=faults,
+        bus_faults=bus_faults,
+        out_dir=tmp_path,
+        bus=bus,
+    )
+    assert (tmp_path / "log.parquet").exists() and (tmp_path / "summary.json").exists()
+    assert threading.active_count() <= threads
+    assert not run.summary["amplifiers_enabled_at_end"]
+    assert not run.machine.bench.sim.safety_io.amplifiers_enabled()  # enable output off
+    for nid in trace.drives:  # every drive: quick stop then disable voltage, seen on the bus
+        words = [e[3] for e in trace.of("cw", nid)]
+        assert words[-2:] == [0x02, 0x00], (nid, words[-4:])
+    assert {d.state for d in run.machine.bench.drives} <= {"SWITCH ON DISABLED", "FAULT"}
+    return run, trace
+
+
+def test_drive_fault_emcy_stops_by_name(tmp_path):
+    """A drive's EMCY 0x2310 (over-current) is decoded and stops the run as drive_fault."""
+    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(drive_fault_at=0.1, drive_fault_node=2))
+    assert run.stop_reason == "drive_fault"
+    assert "drive 2 (s2)" in run.summary["stop_detail"]
+    assert "0x2310" in run.summary["stop_detail"] and "Current" in run.summary["stop_detail"]
+    assert run.log.t.dropna().iloc[-1] == pytest.approx(0.1, abs=2e-3)
+
+
+def test_heartbeat_lost_within_three_periods(tmp_path):
+    """A drive whose heartbeat stops (1 ms producer) is named within 3 heartbeat periods."""
+    run, _ = _fault_run(
+        tmp_path,
+        bus_faults=BusFaults(heartbeat_stop_at=0.1, heartbeat_node=3),
+        heartbeat_ms=1,
+    )
+    assert run.stop_reason == "heartbeat_lost"
+    assert "drive 3 (e2)" in run.summary["stop_detail"]
+    assert 0.1 < run.log.t.dropna().iloc[-1] <= 0.1 + 3e-3 + 1e-9
+
+
+def test_estop_from_the_io_node(tmp_path):
+    """The E-stop input of the digital I/O node stops the run as estop."""
+    run, _ = _fault_run(tmp_path, faults=Faults(estop_at=0.1))
+    assert run.stop_reason == "estop"
+
+
+def test_silent_load_cell_node(tmp_path):
+    """An analog-input node that stops sending its TPDOs is named at the first SYNC it misses."""
+    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(silent_at=0.1, silent_node=40))
+    assert run.stop_reason == "cell_node_silent"
+    assert "load-cell node 40" in run.summary["stop_detail"]
+
+
+def test_drive_that_refuses_to_enable(tmp_path):
+    """A drive stuck in SWITCHED ON at activation is named (enable_refused); no cycle runs."""
+    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(refuse_enable_node=2))
+    assert run.stop_reason == "enable_refused"
+    assert "drive 2 (s2) in SWITCHED ON" in run.summary["stop_detail"]
+    assert run.summary["cycles"] == 0
+
+
+def test_bus_error_frame(tmp_path):
+    """An error frame on the bus stops the run as bus_error."""
+    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(error_frame_at=0.1))
+    assert run.stop_reason == "bus_error"
+    assert "error frame" in run.summary["stop_detail"]
+
+
+def test_a_real_bus_that_is_not_there_is_a_named_error():
+    """machine='canopen' with lab.toml on a host without can0: HardwareError naming it."""
+    m = make_bus_machine(ro.RPPM.preset("6bar"), "canopen", LAB_CONFIG)
+    with pytest.raises(HardwareError, match=r"socketcan.*can0"):
+        m.configure()
+    m.stop()
+    assert m.stop_errors == []
+
+
+# -- the thesis experiments (slow) -------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("controller", "actuated"), [("pid", ("e1", "s2", "e2")), ("hybrid", ("s1", "e1", "s2", "e2"))]
+)
+def test_thesis_runs_over_the_bus_match_the_direct_machine(controller, actuated):
+    """The 59 s thesis PID and hybrid runs over the bus give the direct machine's figures
+    (10 % on errors and voltage, 25 % on the peak wrist force)."""
+    robot = ro.RPPM(mechanism="6bar", actuated=actuated)
+    bus = run_on_bus(robot, controller=controller, seed=0)
+    direct = simulate(robot, controller=controller, seed=0)
+    assert bus.stop_reason == direct.stop_reason == "completed"
+    for key in FIGURES:
+        rel = 0.25 if key == "max_wrist_force_n" else 0.10
+        assert bus.summary[key] == pytest.approx(direct.summary[key], rel=rel), key
