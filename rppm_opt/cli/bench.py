@@ -12,7 +12,7 @@ import typer
 import rppm_opt as ro
 from rppm_opt.cli._common import TOOLS, AsJson, app, console, err_console, fail, table
 
-BENCHMARKS = ("problems", "runtime", "hybrid", "sweep")
+BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen")
 
 
 def load_benchmark(name: str):

@@ -83,8 +83,15 @@ def run_command(
     out: Path | None = Path("runs/latest"),
     plots: bool = True,
     console: Console = console,
+    machine: str = "sim",
+    config: Path | None = None,
 ) -> dict:
-    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary."""
+    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary.
+
+    ``machine``: ``"sim"`` (the simulated machine), ``"canopen-virtual"`` (the loop over
+    CANopen against simulated nodes on python-can's virtual bus) or ``"canopen"`` (a real
+    bus described by the TOML file ``config``).
+    """
     from rppm_opt.runtime import THESIS_PID, simulate
     from rppm_opt.runtime.hybrid import THESIS_HYBRID
     from rppm_opt.runtime.plots import plot_run
@@ -93,16 +100,35 @@ def run_command(
         robot = ro.RPPM.preset(preset)
     else:
         robot = ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")))
-    with progress_bar("simulating", "cycles") as progress:
-        result = simulate(
-            robot,
-            controller=controller,
-            trajectory=trajectory,
-            duration=duration,
-            seed=seed,
-            out_dir=out,
-            progress=progress,
-        )
+    if machine not in ("sim", "canopen-virtual", "canopen"):
+        raise ValueError(f"--machine {machine!r}: choose 'sim', 'canopen-virtual' or 'canopen'")
+    label = "simulating" if machine == "sim" else f"running on {machine}"
+    with progress_bar(label, "cycles") as progress:
+        if machine == "sim":
+            result = simulate(
+                robot,
+                controller=controller,
+                trajectory=trajectory,
+                duration=duration,
+                seed=seed,
+                out_dir=out,
+                progress=progress,
+            )
+        else:
+            from rppm_opt.runtime.bus import run_on_bus
+
+            result = run_on_bus(
+                robot,
+                controller=controller,
+                trajectory=trajectory,
+                duration=duration,
+                seed=seed,
+                machine=machine,
+                config=config,
+                out_dir=out,
+                progress=progress,
+            )
+            console.print(f"bus: {result.summary['bus']}", markup=False)
     # the thesis's figures where the run is one of its experiments (reference.md section 7)
     layout = set(robot.actuated) if robot.mechanism == "6bar" else None
     reference = {
@@ -129,6 +155,13 @@ def run(
         "runs/latest"
     ),
     plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
+    machine: Annotated[
+        str,
+        typer.Option(help="sim, canopen-virtual (simulated CANopen nodes) or canopen (real bus)"),
+    ] = "sim",
+    config: Annotated[
+        Path | None, typer.Option(help="bus configuration (TOML) for --machine canopen")
+    ] = None,
 ) -> None:
     """Run a controller on the simulated machine; print the summary beside the thesis's."""
     try:  # bad settings are readable errors; a run that stops still writes its log
@@ -140,6 +173,8 @@ def run(
             seed=seed,
             out=out,
             plots=plots,
+            machine=machine,
+            config=config,
         )
     except (ro.RPPMError, ValueError) as exc:
         raise fail(exc) from None

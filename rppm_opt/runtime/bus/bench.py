@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import struct
+import time
 from dataclasses import dataclass, replace
 
 import can
@@ -253,6 +254,7 @@ class VirtualBench:
         self._error_sent = False
         self.crash: Exception | None = None
         self.now = 0.0  # plant time at the SYNC being handled
+        self.pump_s: list[float] = []
 
     @staticmethod
     def current_driven(plant_params):
@@ -366,11 +368,17 @@ class VirtualBench:
             net.notifier = None
 
     def pump(self) -> None:
-        """Handle every frame waiting for the nodes, in bus order (RPDOs, then the SYNC)."""
+        """Handle every frame waiting for the nodes, in bus order (RPDOs, then the SYNC).
+
+        The time it takes is appended to :attr:`pump_s` (the nodes' share of a cycle on the
+        virtual bus, where they run in the host's thread).
+        """
+        t0 = time.perf_counter()
         net = self.network
         while (msg := net.bus.recv(0.0)) is not None:
             for listener in net.listeners:
                 listener.on_message_received(msg)
+        self.pump_s.append(time.perf_counter() - t0)
 
     def step(self, period: float) -> None:
         """Let one period pass on the plant at the torques applied at the last SYNC."""

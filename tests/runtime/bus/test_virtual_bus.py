@@ -15,11 +15,25 @@ from canopen.profiles.p402 import BaseNode402
 
 import rppm_opt as ro
 from rppm_opt.errors import HardwareError
-from rppm_opt.runtime import DCMotor, Faults, Hold, WaypointTrajectory, simulate, start_pose
+from rppm_opt.runtime import (
+    DCMotor,
+    Faults,
+    Hold,
+    LoadCellCalibration,
+    SensorParams,
+    WaypointTrajectory,
+    simulate,
+    start_pose,
+)
 from rppm_opt.runtime.bus import LAB_CONFIG, BusConfig, BusFaults, make_bus_machine, run_on_bus
 from rppm_opt.runtime.bus.transport import DRIVE_EDS
 
 _channel = itertools.count()
+# The bus samples the cells at every SYNC, activation included, so its noise draws are not
+# the direct run's: a peak wrist force may differ by two channels' noise bound (5 sigma plus
+# one A/D count each, combined as the magnitude of the wrist's two cells).
+_CHANNEL_NOISE_N = 5 * SensorParams().cell_noise_n + LoadCellCalibration().newtons_per_count
+WRIST_FORCE_TOL_N = float(np.hypot(_CHANNEL_NOISE_N, _CHANNEL_NOISE_N))
 FIGURES = (
     "max_joint_error_rad",
     "max_x_error_m",
@@ -217,13 +231,18 @@ def test_heartbeats_at_the_producer_time_in_operational_state(pid_move):
     assert len(beats) >= run.summary["cycles"] // every
 
 
-def test_bus_figures_match_the_direct_machine(pid_move):
-    """The move's figures over the bus equal the direct simulated machine's within 10 %
-    (joint and pose errors, voltage) and 25 % (peak wrist force): see docs/guide/canopen.md."""
-    _, run, _, direct, _ = pid_move
+def _assert_same_figures(bus, direct):
+    """10 % on errors and voltage; the peak wrist force within the cells' noise bound."""
     for key in FIGURES:
-        rel = 0.25 if key == "max_wrist_force_n" else 0.10
-        assert run.summary[key] == pytest.approx(direct.summary[key], rel=rel), key
+        tol = dict(abs=WRIST_FORCE_TOL_N) if key == "max_wrist_force_n" else dict(rel=0.10)
+        assert bus.summary[key] == pytest.approx(direct.summary[key], **tol), key
+
+
+def test_bus_figures_match_the_direct_machine(pid_move):
+    """The move's figures over the bus equal the direct simulated machine's (the bus's one
+    period of latency and 1 per mille torque steps; tolerances in docs/guide/canopen.md)."""
+    _, run, _, direct, _ = pid_move
+    _assert_same_figures(run, direct)
 
 
 # -- faults ----------------------------------------------------------------------------------
@@ -318,12 +337,9 @@ def test_a_real_bus_that_is_not_there_is_a_named_error():
     ("controller", "actuated"), [("pid", ("e1", "s2", "e2")), ("hybrid", ("s1", "e1", "s2", "e2"))]
 )
 def test_thesis_runs_over_the_bus_match_the_direct_machine(controller, actuated):
-    """The 59 s thesis PID and hybrid runs over the bus give the direct machine's figures
-    (10 % on errors and voltage, 25 % on the peak wrist force)."""
+    """The 59 s thesis PID and hybrid runs over the bus give the direct machine's figures."""
     robot = ro.RPPM(mechanism="6bar", actuated=actuated)
     bus = run_on_bus(robot, controller=controller, seed=0)
     direct = simulate(robot, controller=controller, seed=0)
     assert bus.stop_reason == direct.stop_reason == "completed"
-    for key in FIGURES:
-        rel = 0.25 if key == "max_wrist_force_n" else 0.10
-        assert bus.summary[key] == pytest.approx(direct.summary[key], rel=rel), key
+    _assert_same_figures(bus, direct)
