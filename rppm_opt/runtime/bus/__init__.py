@@ -173,4 +173,6 @@ def run_on_bus(
     run.summary["seed"] = seed
     run.summary["machine"] = machine
     run.summary["bus"] = m.budget.describe() if m.budget is not None else None
+    if out_dir is not None:  # the written summary carries the bus too
+        run.paths = run.log_table.write(out_dir, run.summary)
     return run

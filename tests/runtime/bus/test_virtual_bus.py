@@ -254,7 +254,7 @@ def _fault_run(tmp_path, *, faults=None, bus_faults=None, **bus):
     run, trace = _traced_run(
         robot,
         trajectory=Hold(None),
-        duration=0.3,
+        duration=0.15,
         faults=faults,
         bus_faults=bus_faults,
         out_dir=tmp_path,
@@ -273,34 +273,34 @@ def _fault_run(tmp_path, *, faults=None, bus_faults=None, **bus):
 
 def test_drive_fault_emcy_stops_by_name(tmp_path):
     """A drive's EMCY 0x2310 (over-current) is decoded and stops the run as drive_fault."""
-    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(drive_fault_at=0.1, drive_fault_node=2))
+    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(drive_fault_at=0.05, drive_fault_node=2))
     assert run.stop_reason == "drive_fault"
     assert "drive 2 (s2)" in run.summary["stop_detail"]
     assert "0x2310" in run.summary["stop_detail"] and "Current" in run.summary["stop_detail"]
-    assert run.log.t.dropna().iloc[-1] == pytest.approx(0.1, abs=2e-3)
+    assert run.log.t.dropna().iloc[-1] == pytest.approx(0.05, abs=2e-3)
 
 
 def test_heartbeat_lost_within_three_periods(tmp_path):
     """A drive whose heartbeat stops (1 ms producer) is named within 3 heartbeat periods."""
     run, _ = _fault_run(
         tmp_path,
-        bus_faults=BusFaults(heartbeat_stop_at=0.1, heartbeat_node=3),
+        bus_faults=BusFaults(heartbeat_stop_at=0.05, heartbeat_node=3),
         heartbeat_ms=1,
     )
     assert run.stop_reason == "heartbeat_lost"
     assert "drive 3 (e2)" in run.summary["stop_detail"]
-    assert 0.1 < run.log.t.dropna().iloc[-1] <= 0.1 + 3e-3 + 1e-9
+    assert 0.05 < run.log.t.dropna().iloc[-1] <= 0.05 + 3e-3 + 1e-9
 
 
 def test_estop_from_the_io_node(tmp_path):
     """The E-stop input of the digital I/O node stops the run as estop."""
-    run, _ = _fault_run(tmp_path, faults=Faults(estop_at=0.1))
+    run, _ = _fault_run(tmp_path, faults=Faults(estop_at=0.05))
     assert run.stop_reason == "estop"
 
 
 def test_silent_load_cell_node(tmp_path):
     """An analog-input node that stops sending its TPDOs is named at the first SYNC it misses."""
-    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(silent_at=0.1, silent_node=40))
+    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(silent_at=0.05, silent_node=40))
     assert run.stop_reason == "cell_node_silent"
     assert "load-cell node 40" in run.summary["stop_detail"]
 
@@ -315,7 +315,7 @@ def test_drive_that_refuses_to_enable(tmp_path):
 
 def test_bus_error_frame(tmp_path):
     """An error frame on the bus stops the run as bus_error."""
-    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(error_frame_at=0.1))
+    run, _ = _fault_run(tmp_path, bus_faults=BusFaults(error_frame_at=0.05))
     assert run.stop_reason == "bus_error"
     assert "error frame" in run.summary["stop_detail"]
 
