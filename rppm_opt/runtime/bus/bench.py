@@ -72,6 +72,8 @@ class BusFaults:
         silent_at: node ``silent_node`` stops answering (no PDO, no heartbeat).
         silent_node: its node id.
         refuse_enable_node: a drive that never leaves SWITCHED ON for OPERATION ENABLED.
+        boot_fault_node: a drive that boots in FAULT with a stored (cleared) error: it
+            sends its EMCY at start-up and recovers on a fault reset.
         error_frame_at: an error frame appears on the bus.
     """
 
@@ -83,6 +85,7 @@ class BusFaults:
     silent_at: float | None = None
     silent_node: int = 40
     refuse_enable_node: int | None = None
+    boot_fault_node: int | None = None
     error_frame_at: float | None = None
 
 
@@ -114,6 +117,8 @@ class _Node:
     def boot(self) -> None:
         self.node.nmt.state = "INITIALISING"  # boot-up message
         self.node.nmt.state = "PRE-OPERATIONAL"
+        if self.bench.faults.boot_fault_node == self.node.id and isinstance(self, _Drive):
+            self.fault(0x5530)  # device hardware: data storage (a stored error at power-up)
 
     def reload_pdos(self) -> None:
         """Re-read the PDO maps the host wrote by SDO (at NMT start)."""

@@ -187,7 +187,7 @@ class CanOpenMachine(Machine):
                 break
             tr.send_outputs()
             tr.exchange()
-            tr.check()
+            tr.check(emcy=False)  # a drive in FAULT is reset first; its EMCY clears then
         else:
             stuck = [
                 f"{d.name} in {d.state} (statusword 0x{d.statusword:04X})"
@@ -199,6 +199,7 @@ class CanOpenMachine(Machine):
                 f"{'; '.join(stuck)} after {self.enable_cycles} SYNCs of shutdown / switch on / "
                 "enable operation",
             )
+        tr.check()  # an EMCY still active now is a fault the reset did not clear
         self._enabled = True
         self._latch()
         self.state = Lifecycle.ACTIVE

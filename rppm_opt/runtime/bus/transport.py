@@ -370,14 +370,21 @@ class CanOpenTransport:
         except (can.CanError, OSError, RuntimeError) as exc:
             raise SafetyTripError("bus_error", f"send failed: {exc!r}") from exc
 
-    def check(self) -> None:
-        """Named trip on a bus error, an EMCY, or a lost heartbeat."""
+    def check(self, emcy: bool = True) -> None:
+        """Named trip on a bus error, an active EMCY (``emcy``), or a lost heartbeat.
+
+        An EMCY stays active until the node sends the error-reset EMCY (code 0x0000), as
+        after a fault reset; canopen's consumer keeps that list.
+        """
         if self.bus_errors:
             raise SafetyTripError("bus_error", self.bus_errors[0])
-        for e in self.events:
-            if e.kind == "emcy":
-                label = next(i.label for i in self.images if i.node.id == e.node_id)
-                raise SafetyTripError("drive_fault", f"{label}: {e.detail}")
+        for img in self.images if emcy else ():
+            if img.node.emcy.active:
+                e = img.node.emcy.active[0]
+                raise SafetyTripError(
+                    "drive_fault",
+                    f"{img.label}: EMCY {e} (error register 0x{e.register:02X})",
+                )
         b = self.config.bus
         limit = b.heartbeat_misses * b.heartbeat_ms * 1e-3
         now = self.clock()

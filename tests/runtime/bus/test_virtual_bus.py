@@ -343,3 +343,20 @@ def test_thesis_runs_over_the_bus_match_the_direct_machine(controller, actuated)
     direct = simulate(robot, controller=controller, seed=0)
     assert bus.stop_reason == direct.stop_reason == "completed"
     _assert_same_figures(bus, direct)
+
+
+def test_a_drive_booting_in_fault_is_reset_at_activation():
+    """A drive that boots in FAULT (EMCY 0x5530) gets the fault-reset edge 0x80, clears its
+    EMCY (code 0x0000) and enables; the run completes."""
+    robot = ro.RPPM.preset("6bar")
+    run, trace = _traced_run(
+        robot, trajectory=Hold(None), duration=0.02, bus_faults=BusFaults(boot_fault_node=2)
+    )
+    assert run.stop_reason == "completed"
+    node = trace.drives[2]
+    assert [e.code for e in node.emcy.log] == [0x5530, 0x0000]
+    states = [e[3] for e in trace.of("state", 2)]
+    assert states[0] == "FAULT" and "OPERATION ENABLED" in states
+    words = [e[3] for e in trace.of("cw", 2)]
+    assert words[: words.index(0x80) + 1][-1] == 0x80
+    assert words.index(0x80) < words.index(0x06)
