@@ -6,9 +6,8 @@ actual 0x6064, torque actual 0x6077, velocity actual 0x606C) and acyclic paramet
 (SDO on CANopen, the CoE mailbox on EtherCAT). Nothing here knows about CAN frames, so an
 EtherCAT transport can sit under it.
 
-The state machine (CiA 402 / IEC 61800-7-201, the codes of :class:`canopen.profiles.p402.
-State402`): the statusword's bits 0-3, 5, 6 name the state; the controlword commands the
-transitions
+The state machine (CiA 402 / IEC 61800-7-201, with the codes of canopen's ``State402``):
+the statusword's bits 0-3, 5, 6 name the state; the controlword commands the transitions::
 
     SWITCH ON DISABLED --shutdown 0x06--> READY TO SWITCH ON --switch on 0x07-->
     SWITCHED ON --enable operation 0x0F--> OPERATION ENABLED
