@@ -3,11 +3,12 @@
 ``run()`` runs the thesis layout (6-bar, e1 s2 e2) with PID, out and back over 4 cm in 3 s,
 over python-can's virtual bus against the simulated CiA 402 drives and I/O nodes
 (:mod:`rppm_opt.runtime.bus`), and on the direct simulated machine. It returns the cycle
-compute p50/p99 of both; on the virtual bus the simulated nodes answer the SYNC inside the
-host's read, so their share (``nodes``) is measured and taken off to give the host's own
-cycle (``host``: SYNC, TPDO decoding, FDS, IDS, PID, volts -> torque, RPDOs). The bus budget
-of the layout (worst-case bits against the 1 ms period) comes with it. The box is shared, so
-the p99 is the least disturbed of ``repeat`` runs.
+time p50/p99 of both (read -> compute -> write, the machine's I/O included). On the virtual
+bus the simulated nodes answer the SYNC inside the host's read, so their share (``nodes``)
+is measured and taken off to give the host's own cycle (``host``: SYNC, TPDO decoding, FDS,
+IDS, PID, volts -> torque, RPDOs). The bus budget of the layout (worst-case bits against
+the 1 ms period) comes with it. The box is shared, so the p99 is the least disturbed of
+``repeat`` runs.
 
 Run it directly: ``python benchmarks/bench_canopen.py``.
 """
@@ -39,7 +40,10 @@ def run(duration: float = 3.0, repeat: int = 2, preset: str = "6bar") -> dict:
         bus = run_on_bus(robot, trajectory=_trajectory(robot), duration=duration)
         wall = time.perf_counter() - t0
         cycles = bus.summary["cycles"]
-        compute = bus.log.compute_us.to_numpy()
+        log = bus.log
+        compute = log.compute_us.to_numpy()
+        if "read_us" in log:  # a loop that times the machine's read and write apart
+            compute = compute + log.read_us.to_numpy() + log.write_us.to_numpy()
         pumps = np.array(bus.machine.bench.pump_s) * 1e6
         nodes = pumps[len(pumps) - cycles - 2 : len(pumps) - 2]  # the run's SYNCs
         host = compute - nodes
