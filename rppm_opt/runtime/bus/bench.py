@@ -41,7 +41,13 @@ from canopen.nmt import NMT_STATES
 
 from rppm_opt.runtime.bus.cia402 import FAULT_RESET, MODE_CST, MODE_PT
 from rppm_opt.runtime.bus.config import BusConfig
-from rppm_opt.runtime.bus.transport import DRIVE_EDS, IO_EDS, _Network
+from rppm_opt.runtime.bus.transport import (
+    DRIVE_EDS,
+    IO_EDS,
+    _Network,
+    decode_mapped,
+    encode_mapped,
+)
 from rppm_opt.runtime.sim import SimulatedMachine
 
 __all__ = ["BusFaults", "VirtualBench"]
@@ -137,14 +143,14 @@ class _Node:
         """Set every mapped object from ``values[(index, sub)]`` and transmit."""
         for pdo in self.tpdos:
             for var in pdo:
-                var.raw = values[(var.index, var.subindex)]
+                encode_mapped(var, values[(var.index, var.subindex)])
             pdo.transmit()
 
     def rpdo_value(self, index: int, sub: int = 0, default: int = 0) -> int:
         for pdo in self.rpdos:
             for var in pdo:
                 if var.index == index and var.subindex == sub:
-                    return var.raw
+                    return decode_mapped(var)
         return default
 
 

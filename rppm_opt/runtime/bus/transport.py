@@ -58,6 +58,23 @@ class _FdPdoLength(logging.Filter):
 logging.getLogger("canopen.pdo.base").addFilter(_FdPdoLength())
 
 
+def encode_mapped(var, value: int) -> None:
+    """Write ``value`` into its PDO's data with the object dictionary's encoding.
+
+    canopen's ``PdoVariable.raw`` does the same but formats a debug message on every call;
+    this is the hot path of a cycle, and every object mapped here is byte-aligned.
+    """
+    data = var.od.encode_raw(value)
+    start = var.offset >> 3
+    var.pdo_parent.data[start : start + len(data)] = data
+
+
+def decode_mapped(var) -> int:
+    """The value of a byte-aligned mapped object in its PDO's last data (OD decoding)."""
+    start = var.offset >> 3
+    return var.od.decode_raw(var.pdo_parent.data[start : start + (var.length >> 3)])
+
+
 class _Network(canopen.Network):
     """canopen's network, sending the PDOs as CAN FD frames (bit-rate switch) when asked."""
 
@@ -137,6 +154,8 @@ class NodeImage:
                 entries, ttype = (spec, 1) if maps is node.tpdo else spec
                 for index, sub in entries:
                     var = pdo.add_variable(index, sub)
+                    if var.offset % 8 or var.length % 8:
+                        raise HardwareError(f"{self.label}: 0x{index:04X} is not byte-aligned")
                     key = (index, sub) if index == 0x6401 else index
                     (self._in if maps is node.tpdo else self._out)[key] = var
                 pdo.cob_id = cob + 0x100 * (n - 1) + node.id
@@ -147,10 +166,10 @@ class NodeImage:
 
     # -- ProcessImage ---------------------------------------------------------------------
     def set_output(self, index, value: int) -> None:
-        self._out[index].raw = value
+        encode_mapped(self._out[index], value)
 
     def input(self, index) -> int:
-        return self._in[index].raw
+        return decode_mapped(self._in[index])
 
     def sdo_read(self, index: int, subindex: int = 0) -> int:
         try:

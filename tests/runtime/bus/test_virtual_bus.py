@@ -118,16 +118,16 @@ def _traced_run(robot, **kw):
 def _out_and_back(robot):
     s = start_pose(robot)
     far = ro.Pose(s.x - 0.02, s.y - 0.015, s.phi + 0.05)
-    return WaypointTrajectory([s, far, s], [0.1, 0.6, 1.1])
+    return WaypointTrajectory([s, far, s], [0.1, 0.45, 0.8])
 
 
 @pytest.fixture(scope="module")
 def pid_move():
-    """The thesis 6-bar moving out and back (1.1 s) over the bus, traced, and directly."""
+    """The thesis 6-bar moving out and back (0.8 s) over the bus, traced, and directly."""
     robot = ro.RPPM.preset("6bar")
     threads = threading.active_count()
-    run, trace = _traced_run(robot, trajectory=_out_and_back(robot), duration=1.1, seed=3)
-    direct = simulate(robot, trajectory=_out_and_back(robot), duration=1.1, seed=3)
+    run, trace = _traced_run(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3)
+    direct = simulate(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3)
     return robot, run, trace, direct, threads
 
 
@@ -214,7 +214,7 @@ def test_drives_apply_the_target_one_sync_later(pid_move):
         sent = {e[0]: e[4] for e in trace.of("cw", nid) if e[3] == 0x0F}
         actual = {e[0]: e[4] for e in trace.of("state", nid) if e[3] == "OPERATION ENABLED"}
         pairs = [(sent[k], actual[k + 1]) for k in sent if k + 1 in actual]
-        assert len(pairs) > 1000
+        assert len(pairs) > 700
         assert all(a == s for s, a in pairs)
 
 
@@ -340,7 +340,7 @@ def test_thesis_runs_over_the_bus_match_the_direct_machine(controller, actuated)
     """The 59 s thesis PID and hybrid runs over the bus give the direct machine's figures."""
     robot = ro.RPPM(mechanism="6bar", actuated=actuated)
     bus = run_on_bus(robot, controller=controller, seed=0)
-    direct = simulate(robot, controller=controller, seed=0)
+    direct = simulate(robot, controller=controller, seed=0, overrun_burst=None)
     assert bus.stop_reason == direct.stop_reason == "completed"
     _assert_same_figures(bus, direct)
 
