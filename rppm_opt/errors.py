@@ -119,3 +119,11 @@ class OptionValueError(RPPMError, ValueError):
 class MassParamsError(RPPMError, ValueError):
     """Physically impossible mass or friction parameters (negative mass, non-positive
     inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""
+
+
+class BusConfigError(HardwareError, ValueError):
+    """A field-bus configuration (TOML) that is malformed: it names the key and quotes the value."""
+
+
+class BusBudgetError(BusConfigError):
+    """A bus layout whose cyclic frames do not fit the control period at the bitrate."""

@@ -22,9 +22,9 @@ from rppm_opt.cli._common import (
 )
 from rppm_opt.errors import OptionValueError
 
-BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "paced")
+BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen", "paced")
 #: run without ``--only``; ``paced`` takes a minute of wall clock, so it runs when asked
-DEFAULT_BENCHMARKS = ("problems", "runtime", "hybrid", "sweep")
+DEFAULT_BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen")
 
 
 def load_benchmark(name: str):

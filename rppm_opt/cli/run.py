@@ -100,11 +100,16 @@ def run_command(
     console: Console = console,
     feedforward: str = "none",
     speed: float = 1.0,
+    machine: str = "sim",
+    config: Path | None = None,
 ) -> dict:
-    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary.
+    """Run, print the summary, write log/summary/plots to ``out``; returns the summary.
 
-    Every setting is checked before the run starts; a bad one ends the command with a
-    message naming the option and quoting its value (exit code 2).
+    ``machine``: ``"sim"`` (the simulated machine), ``"canopen-virtual"`` (the loop over
+    CANopen against simulated nodes on python-can's virtual bus) or ``"canopen"`` (a real
+    bus described by the TOML file ``config``). Every setting is checked before the run
+    starts; a bad one ends the command with a message naming the option and quoting its
+    value (exit code 2).
     """
     from rppm_opt.cli._common import joints_from_text
     from rppm_opt.runtime import THESIS_PID, simulate
@@ -123,7 +128,13 @@ def run_command(
             raise OptionValueError("--seed", seed, "must be >= 0")
         if feedforward not in ("none", "model"):
             raise OptionValueError("--feedforward", feedforward, "choose none or model")
+        if machine not in ("sim", "canopen-virtual", "canopen"):
+            raise OptionValueError("--machine", machine, "choose sim, canopen-virtual or canopen")
         positive("--speed", speed)
+        if machine != "sim" and (feedforward != "none" or speed != 1.0):
+            raise OptionValueError(
+                "--machine", machine, "--feedforward and --speed run on the simulated machine"
+            )
         ff = None if feedforward == "none" else feedforward
         if preset is not None:
             with about("--preset", preset):
@@ -137,18 +148,36 @@ def run_command(
             traj = make_trajectory(robot, trajectory, start_pose(robot))
         if out is not None:
             out = output_path("--out", out, folder=True)
-        with progress_bar("simulating", "cycles") as progress:
-            result = simulate(
-                robot,
-                controller=ctrl,
-                trajectory=traj,
-                duration=duration,
-                seed=seed,
-                out_dir=out,
-                progress=progress,
-                feedforward=ff,
-                speed=speed,
-            )
+        label = "simulating" if machine == "sim" else f"running on {machine}"
+        with progress_bar(label, "cycles") as progress:
+            if machine == "sim":
+                result = simulate(
+                    robot,
+                    controller=ctrl,
+                    trajectory=traj,
+                    duration=duration,
+                    seed=seed,
+                    out_dir=out,
+                    progress=progress,
+                    feedforward=ff,
+                    speed=speed,
+                )
+            else:
+                from rppm_opt.runtime.bus import run_on_bus
+
+                result = run_on_bus(
+                    robot,
+                    controller=ctrl,
+                    trajectory=traj,
+                    duration=duration,
+                    seed=seed,
+                    machine=machine,
+                    config=config,
+                    out_dir=out,
+                    progress=progress,
+                )
+        if machine != "sim":
+            console.print(f"bus: {result.summary['bus']}", markup=False)
         paths = []
         if out is not None:
             paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
@@ -201,8 +230,15 @@ def run(
         float,
         float_option("trajectory speed factor, > 0 (same path; --duration in its own time)"),
     ] = 1.0,
+    machine: Annotated[
+        str,
+        typer.Option(help="sim, canopen-virtual (simulated CANopen nodes) or canopen (real bus)"),
+    ] = "sim",
+    config: Annotated[
+        Path | None, typer.Option(help="bus configuration (TOML) for --machine canopen")
+    ] = None,
 ) -> None:
-    """Run a controller on the simulated machine; print the summary beside the thesis's."""
+    """Run a controller on the machine (simulated by default); the summary beside the thesis's."""
     summary = run_command(
         preset=preset,
         controller=controller,
@@ -213,6 +249,8 @@ def run(
         plots=plots,
         feedforward=feedforward,
         speed=speed,
+        machine=machine,
+        config=config,
     )
     if summary["stop_reason"] != "completed":
         raise typer.Exit(code=1)
