@@ -78,3 +78,9 @@ class SafetyTripError(HardwareError):
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class PlanningError(RPPMError, ValueError):
+    """A motion problem that cannot be posed: a boundary pose outside the joint travel,
+    limits below the drives' friction, a plan used before it is optimal."""
+
