@@ -84,3 +84,7 @@ class PlanningError(RPPMError, ValueError):
     """A motion problem that cannot be posed: a boundary pose outside the joint travel,
     limits below the drives' friction, a plan used before it is optimal."""
 
+
+class MassParamsError(RPPMError, ValueError):
+    """Physically impossible mass or friction parameters (negative mass, non-positive
+    inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""
