@@ -138,7 +138,7 @@ class PointToPoint:
         self,
         model: MotionModel,
         limits: Any,
-        intervals: int = 30,
+        intervals: int = 20,
         objective: str = "time",
         weight: float = 1.0,
         voltage: VoltageRange | None = None,
@@ -214,7 +214,10 @@ class PointToPoint:
             # a tiny torque regulariser makes the redundant distribution unique
             reg = 1e-6 * h * ca.sumsqr(TAU)
             opti.minimize((T + reg) if objective == "time" else T + weight * energy)
+        # a limited-memory Hessian: the model's second derivatives cost more than the
+        # extra iterations (measured on the RPPM: ~2x faster per solve)
         opts = dict(IPOPT_OPTIONS)
+        opts["ipopt.hessian_approximation"] = "limited-memory"
         opts.update(options or {})
         opti.solver("ipopt", opts)
         names = ["x0", "v0", "x1", "v1", "w", "lo", "hi", "vmax", "T"]
@@ -254,6 +257,7 @@ class PointToPoint:
         duration: float | None = None,
         initial: MoveResult | str | None = None,
         limit_scale: float = 1.0,
+        voltage_scale: float = 1.0,
     ) -> MoveResult:
         """Solve for one start and goal.
 
@@ -265,7 +269,8 @@ class PointToPoint:
             duration: the fixed ``T`` of ``"energy"``; the initial guess's ``T`` otherwise.
             initial: ``None`` (the last solution when there is one, else a straight
                 line), ``"line"`` (a straight line) or a :class:`MoveResult`.
-            limit_scale: scale of the torque limits and voltage range (1: as given).
+            limit_scale: scale of the torque limits about their centre (1: as given).
+            voltage_scale: scale of the voltage range.
         """
         k = self.k
         x0, x1 = _vec(start, k, "start"), _vec(goal, k, "goal")
@@ -287,7 +292,7 @@ class PointToPoint:
             X, V, U, TAU, T0 = self.initial_guess(x0, x1, T0)
         if duration is not None:
             T0 = duration
-        vmax = self.voltage.limit * limit_scale if self.voltage is not None else 1.0
+        vmax = self.voltage.limit * voltage_scale if self.voltage is not None else 1.0
         c = self.limits.centre
         lo = c + (self.limits.lo - c) * limit_scale
         hi = c + (self.limits.hi - c) * limit_scale

@@ -355,6 +355,21 @@ def _diagnose(dyn: PathDynamics, lim: TorqueLimits, b0: float, bN: float) -> tup
             f"the wrench matrix loses rank at s = {dyn.s[i]:.4g} (grid point {i}): "
             "the path passes a singularity"
         )
+    Z = zonotope_batch(dyn.A, lim)
+    nw = np.einsum("nkm,nm->nk", Z.normals, dyn.g)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        static = np.where(Z.valid & (Z.offsets > 0), nw / Z.offsets, -np.inf).max(axis=1)
+    if (
+        (np.any(static > 1 + 1e-9)
+        and not curve.feasible.all())
+        or static[0] > 1 + 1e-9
+        or (static[-1] > 1 + 1e-9)
+    ):
+        i = int(np.flatnonzero(static > 1 + 1e-9)[0])
+        return float(dyn.s[i]), (
+            f"the torque limits cannot hold the load {np.round(dyn.g[i], 4).tolist()} at rest "
+            f"at s = {dyn.s[i]:.4g} (grid point {i}; min-max torque ratio {static[i]:.3g})"
+        )
     if not curve.feasible.all():
         i = int(np.flatnonzero(~curve.feasible)[0])
         return float(dyn.s[i]), (
@@ -639,6 +654,7 @@ def solve_topp_nlp(
     N = dyn.size - 1
     n, k = dyn.n, dyn.A.shape[1]
     opti, v, a, tau, P, _duration = _topp_nlp(N, k, n, voltage is not None)
+    opti = opti.copy()  # a solved Opti does not take new bounds reliably; copies are cheap
     ds = np.diff(dyn.s)
     opti.set_value(P["ds"], ds)
     opti.set_value(P["v0"], v0)

@@ -1,0 +1,1088 @@
+"""Motion plans for a robot: time-optimal path following and point-to-point moves.
+
+The robot-aware layer above :mod:`rppm_opt.models` and the robot-agnostic optimal control
+problems of :mod:`rppm_opt.problems.topp` and :mod:`rppm_opt.problems.ocp`:
+
+- :class:`Path`: a geometric path of poses ``x(s)``, ``s`` in ``[0, 1]``, with exact first
+  and second derivatives: a line, an arc, a C2 spline through waypoints, or the path of the
+  thesis's test trajectory without its pauses (:meth:`Path.thesis`).
+- :func:`plan_path`: the fastest motion along a path under the torque limits (an SOCP,
+  globally optimal) and, with ``voltage``, the amplifiers' range (IPOPT from the SOCP).
+- :func:`plan_move`: a free-time point-to-point move (direct collocation, IPOPT), with the
+  joint travel and a distance from the singularities as path constraints; the problem is
+  built once per :class:`MovePlanner` and re-solved warm.
+- :func:`check_plan`: an independent check of a plan between its grid points: on a fine
+  re-sampling of the motion, the min-max distribution of the required wrench within the
+  torque limits, the voltages within range, the boundary poses met.
+
+A :class:`Plan` becomes a runtime trajectory (:meth:`Plan.trajectory`) that carries the
+feed-forward torques, so ``simulate(robot, trajectory=plan)`` runs it on the simulated
+machine.
+
+Friction: the drives' Coulomb friction is taken off the torque limits (and its voltage off
+the voltage range), so the feed-forward can compensate it; viscous friction and the
+bearings' friction are left to the margin a user plans with (plan at 90 % of the limits
+for a run).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from rppm_opt.errors import (
+    NonFiniteInputError,
+    PlanningError,
+    RPPMError,
+    SingularPoseError,
+    UnreachablePoseError,
+)
+from rppm_opt.models import Pose
+from rppm_opt.models.limits import JointLimits
+from rppm_opt.problems.capability import wrench_zonotope, zonotope_batch
+from rppm_opt.problems.distribution import distribute
+from rppm_opt.problems.limits import TorqueLimits, torque_limits
+from rppm_opt.problems.ocp import MotionModel, MoveResult, PointToPoint
+from rppm_opt.problems.topp import (
+    PathDynamics,
+    SolverStats,
+    TOPPResult,
+    VoltageRange,
+    limit_curve,
+    solve_topp,
+    solve_topp_nlp,
+)
+from rppm_opt.runtime.motor import DCMotor, MotorLaw
+from rppm_opt.runtime.trajectory import ThesisTrajectory, Trajectory, start_pose
+
+__all__ = [
+    "MovePlanner",
+    "Path",
+    "Plan",
+    "PlanCheck",
+    "PlanTrajectory",
+    "check_plan",
+    "plan_move",
+    "plan_path",
+    "toppra_parametrisation",
+    "voltage_range",
+]
+
+#: The thesis's torque limit, N m (Chapter 5).
+TAU_MAX = 4.2
+#: A plan passes :func:`check_plan` when its ratios stay below 1 + this.
+CHECK_TOL = 1e-6
+
+
+# ----------------------------------------------------------------------------- paths
+class Path:
+    """A geometric path of poses ``x(s)``, ``s`` in ``[0, 1]``, with exact derivatives.
+
+    Args:
+        evaluate: ``s (N,) -> (x, dx/ds, d2x/ds2)``, each ``(N, 3)``.
+        name: label.
+    """
+
+    def __init__(self, evaluate, name: str = "path", breakpoints=()) -> None:
+        self._evaluate = evaluate
+        self.name = name
+        self.breakpoints = tuple(float(b) for b in breakpoints if 0.0 < b < 1.0)
+
+    def grid(self, intervals: int) -> np.ndarray:
+        """About ``intervals`` uniform intervals, with a grid point on every breakpoint.
+
+        A breakpoint is where the second derivative jumps (a junction of two segments);
+        the dynamics are imposed on both sides of it only if it is a grid point.
+        """
+        s = np.linspace(0.0, 1.0, int(intervals) + 1)
+        if not self.breakpoints:
+            return s
+        b = np.asarray(self.breakpoints)
+        near = np.min(np.abs(s[:, None] - b[None, :]), axis=1) < 0.5 / intervals
+        near[[0, -1]] = False
+        return np.unique(np.concatenate([s[~near], b]))
+
+    def __call__(self, s, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses and their first and second derivatives at ``s``, each ``(N, 3)``.
+
+        At a breakpoint ``side="left"`` gives the limits from below (the segment that
+        ends there), ``"right"`` those from above.
+        """
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        if not np.all(np.isfinite(s)) or np.any(s < -1e-12) or np.any(s > 1 + 1e-12):
+            raise ValueError(f"the path parameter must lie in [0, 1], got {s.min()}..{s.max()}")
+        if self.breakpoints:
+            x, dx, ddx = self._evaluate(np.clip(s, 0.0, 1.0), side)
+        else:
+            x, dx, ddx = self._evaluate(np.clip(s, 0.0, 1.0))
+        return np.asarray(x, float), np.asarray(dx, float), np.asarray(ddx, float)
+
+    def poses(self, s) -> np.ndarray:
+        """``(N, 3)`` poses at ``s``."""
+        return self(s)[0]
+
+    def __repr__(self) -> str:
+        return f"Path({self.name!r})"
+
+    @classmethod
+    def line(cls, start, end) -> Path:
+        """The straight line from ``start`` to ``end`` (orientation linear too)."""
+        a, b = _pose3(start, "start"), _pose3(end, "end")
+        d = b - a
+
+        def ev(s):
+            one = np.ones_like(s)[:, None]
+            return a + s[:, None] * d, one * d, 0 * one * d
+
+        return cls(ev, "line")
+
+    @classmethod
+    def arc(cls, centre, radius: float, angles: tuple[float, float], phi=(0.0, 0.0)) -> Path:
+        """A circular arc of the platform centre, orientation linear from ``phi[0]``.
+
+        Args:
+            centre: ``(x, y)`` of the circle.
+            radius: m.
+            angles: start and end angle of the centre on the circle, rad.
+            phi: platform orientation at the start and the end, rad.
+        """
+        c = np.asarray(centre, float).ravel()[:2]
+        r = float(radius)
+        if not r > 0:
+            raise ValueError(f"the arc radius must be positive, got {radius}")
+        t0, t1 = map(float, angles)
+        p0, p1 = map(float, phi)
+        dt, dp = t1 - t0, p1 - p0
+
+        def ev(s):
+            th = t0 + dt * s
+            cs, sn = np.cos(th), np.sin(th)
+            x = np.stack([c[0] + r * cs, c[1] + r * sn, p0 + dp * s], axis=1)
+            dx = np.stack([-r * sn * dt, r * cs * dt, np.full_like(s, dp)], axis=1)
+            ddx = np.stack([-r * cs * dt**2, -r * sn * dt**2, np.zeros_like(s)], axis=1)
+            return x, dx, ddx
+
+        return cls(ev, "arc")
+
+    @classmethod
+    def waypoints(cls, poses: Sequence, length: float = 0.1) -> Path:
+        """A C2 cubic spline through poses, parametrised by chord length.
+
+        Args:
+            poses: two or more poses.
+            length: metres per radian of orientation in the chord length.
+        """
+        pts = np.array([_pose3(p, f"waypoint {k}") for k, p in enumerate(poses)])
+        if len(pts) < 2:
+            raise ValueError("a path needs at least two waypoints")
+        steps = np.hypot(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1),
+                         length * np.diff(pts[:, 2]))  # fmt: skip
+        if np.any(steps <= 0):
+            k = int(np.flatnonzero(steps <= 0)[0])
+            raise ValueError(f"waypoints {k} and {k + 1} coincide: {pts[k].tolist()}")
+        knots = np.concatenate([[0.0], np.cumsum(steps)]) / steps.sum()
+        if len(pts) == 2:
+            return cls.line(pts[0], pts[1])
+        spline = CubicSpline(knots, pts, axis=0, bc_type="natural")
+        d1, d2 = spline.derivative(1), spline.derivative(2)
+        return cls(lambda s: (spline(s), d1(s), d2(s)), "waypoints")
+
+    @classmethod
+    def thesis(cls, robot, start=None) -> Path:
+        """The thesis test trajectory's path without its pauses (``runtime.trajectory``).
+
+        ``s`` is the moving time of :class:`~rppm_opt.runtime.trajectory.ThesisTrajectory`
+        (35 s: 8 + 8 + 16 + 3) divided by its total; its own timing is one feasible
+        parametrisation of this path. The 5-bar has no rotation segment.
+        """
+        traj = ThesisTrajectory.for_robot(robot, start)
+        segs = traj.segments
+        spans = np.array([seg.period * seg.repeats for seg in segs])
+        total = float(spans.sum())
+        edges = np.concatenate([[0.0], np.cumsum(spans)])
+        x0 = traj.start
+
+        def ev(s, side="right"):
+            tm = s * total
+            k = np.clip(np.searchsorted(edges, tm, side=side) - 1, 0, len(segs) - 1)
+            x = np.tile(x0, (s.size, 1))
+            dx = np.zeros((s.size, 3))
+            ddx = np.zeros((s.size, 3))
+            for j, seg in enumerate(segs):
+                m = k == j
+                if not m.any():
+                    continue
+                tau = tm[m] - edges[j]
+                # within a segment the motion repeats every period (the end of a period is
+                # its own end, not the start of the next)
+                tau = np.where(tau >= seg.period * seg.repeats, seg.period, np.mod(tau, seg.period))
+                w = 2 * np.pi / seg.period
+                d = np.asarray(seg.direction)
+                x[m] += (seg.peak / w * (1 - np.cos(w * tau)))[:, None] * d
+                dx[m] = (total * seg.peak * np.sin(w * tau))[:, None] * d
+                ddx[m] = (total**2 * seg.peak * w * np.cos(w * tau))[:, None] * d
+            return x, dx, ddx
+
+        path = cls(ev, "thesis", breakpoints=edges[1:-1] / total)
+        path.thesis_moving_time = total
+        return path
+
+
+def _pose3(p, name: str) -> np.ndarray:
+    arr = np.array([p.x, p.y, p.phi]) if hasattr(p, "x") else np.asarray(p, float).ravel()
+    if arr.size == 2:
+        arr = np.append(arr, 0.0)
+    if arr.size != 3:
+        raise ValueError(f"{name} must be a pose (x, y, phi), got {arr.tolist()}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteInputError(f"{name} is not finite: {arr.tolist()}")
+    return arr.astype(float)
+
+
+# ----------------------------------------------------------------------------- plans
+@dataclass(frozen=True, eq=False)
+class PlanCheck:
+    """:func:`check_plan`'s findings on a fine re-sampling of a plan.
+
+    Attributes:
+        samples: number of instants checked.
+        max_torque_ratio: largest min-max torque ratio of the required wrench (<= 1 within
+            the limits).
+        worst_time: when it occurs, s.
+        voltage_ok: every sample's wrench reachable with torques whose voltages are in range
+            (True without a voltage range).
+        max_voltage_ratio: largest voltage range the samples need (the smallest ``V`` with
+            the wrench reachable by torques within the limits and ``|V_j| <= V``), over the
+            range planned with (<= 1 within range; 0 without a range).
+        boundary_error: largest pose / twist error at the start and goal.
+    """
+
+    samples: int
+    max_torque_ratio: float
+    worst_time: float
+    voltage_ok: bool
+    max_voltage_ratio: float
+    boundary_error: float
+
+    @property
+    def ok(self) -> bool:
+        return (
+            self.max_torque_ratio <= 1 + CHECK_TOL
+            and self.voltage_ok
+            and self.boundary_error <= 1e-6
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A planned motion of a robot.
+
+    Attributes:
+        status: ``"optimal"``, ``"infeasible"``, ``"iteration_limit"`` or ``"solver_error"``.
+        message: what went wrong and where (empty when optimal).
+        kind: ``"path"`` or ``"move"``.
+        duration: s (``inf`` unless optimal).
+        t: ``(N + 1,)`` time grid.
+        poses, twists, accels: ``(N + 1, k)`` motion at the grid (``k`` = DOF).
+        torques: ``(N + 1, n)`` joint torques (``robot.actuated`` order), N m, without the
+            drives' friction.
+        voltages: ``(N + 1, n)`` motor law voltages of ``torques`` (with the Coulomb
+            friction they compensate), V.
+        limits: the torque limits the plan keeps (the requested ones less the drives'
+            Coulomb friction); the solver saw them scaled by ``margin``.
+        voltage: the voltage range the plan keeps (``None``: none), likewise.
+        saturated: ``(N + 1,)`` per grid point, the joints at their limit in the min-max
+            distribution of the required wrench (empty where the ratio is below 0.999).
+        torque_ratio: ``(N + 1,)`` min-max torque ratio of the required wrench.
+        s, sdot, a: path parameter, speed and interval accelerations (paths only).
+        limit_sdot: the limit curve (largest ``sdot`` the torque limits allow; paths only).
+        infeasible_at: where (``s`` for paths, ``t`` for moves) it is infeasible.
+        stats: solver statistics (the last solve).
+        solve_time: wall time of every solve and check, s.
+        check: :func:`check_plan`'s findings (optimal plans).
+        margin: factor the limits were scaled by so that the plan passes the check.
+        energy: copper loss, J (moves).
+    """
+
+    status: str
+    message: str
+    kind: str
+    duration: float
+    t: np.ndarray
+    poses: np.ndarray
+    twists: np.ndarray
+    accels: np.ndarray
+    torques: np.ndarray
+    voltages: np.ndarray | None
+    limits: TorqueLimits
+    voltage: VoltageRange | None
+    saturated: tuple[tuple[str, ...], ...]
+    torque_ratio: np.ndarray
+    robot: Any = field(repr=False, default=None)
+    load: np.ndarray | None = None
+    s: np.ndarray | None = None
+    sdot: np.ndarray | None = None
+    a: np.ndarray | None = None
+    limit_sdot: np.ndarray | None = None
+    infeasible_at: float | None = None
+    stats: SolverStats | None = None
+    solve_time: float = 0.0
+    check: PlanCheck | None = None
+    margin: float = 1.0
+    energy: float = float("nan")
+    path: Path | None = field(repr=False, default=None)
+    params: Any = field(repr=False, default=None)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "optimal"
+
+    def saturation_summary(self) -> list[tuple[str, float, float]]:
+        """Runs of grid points where each joint saturates: ``(joint, t_from, t_to)``."""
+        out = []
+        names = sorted({q for sat in self.saturated for q in sat})
+        for q in names:
+            on = np.array([q in sat for sat in self.saturated])
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+            for a, b in zip(edges[::2], edges[1::2], strict=True):
+                out.append((q, float(self.t[a]), float(self.t[b - 1])))
+        return sorted(out, key=lambda r: r[1])
+
+    # ------------------------------------------------------------------ sampling
+    def state(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact pose, twist and acceleration of the planned motion at times ``t``.
+
+        Paths: ``s`` is piecewise quadratic in time (constant ``sddot`` per interval);
+        moves: the pose is the C2 cubic spline of the collocation.
+        """
+        t = np.clip(np.atleast_1d(np.asarray(t, float)), 0.0, self.duration)
+        i = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
+        tau = t - self.t[i]
+        if self.kind == "path":
+            sd0 = self.sdot[i]
+            a = self.a[i]
+            s = np.clip(self.s[i] + sd0 * tau + 0.5 * a * tau**2, 0.0, 1.0)
+            sd = np.maximum(sd0 + a * tau, 0.0)
+            x, dx, ddx = self.path(s)
+            k = self.poses.shape[1]
+            x, dx, ddx = x[:, :k], dx[:, :k], ddx[:, :k]
+            return x, dx * sd[:, None], dx * a[:, None] + ddx * (sd**2)[:, None]
+        h = (self.t[i + 1] - self.t[i])[:, None]
+        tt = tau[:, None]
+        x0, v0, u0, u1 = self.poses[i], self.twists[i], self.accels[i], self.accels[i + 1]
+        jerk = (u1 - u0) / h
+        x = x0 + v0 * tt + u0 * tt**2 / 2 + jerk * tt**3 / 6
+        v = v0 + u0 * tt + jerk * tt**2 / 2
+        u = u0 + jerk * tt
+        return x, v, u
+
+    def trajectory(self, feedforward: bool = True, rate: float = 1000.0) -> PlanTrajectory:
+        """This plan as a runtime trajectory with feed-forward torques at ``rate`` Hz."""
+        if not self.ok:
+            raise PlanningError(f"a {self.status} plan has no trajectory: {self.message}")
+        return PlanTrajectory(self, feedforward=feedforward, rate=rate)
+
+
+class PlanTrajectory(Trajectory):
+    """A :class:`Plan` as the loop's desired motion, with its feed-forward torques.
+
+    The feed-forward is the model's inverse dynamics of the planned motion, min-max
+    distributed within the plan's limits, plus the drives' friction at the planned joint
+    rates, tabulated at ``rate`` Hz before the run (no model call in a cycle);
+    :meth:`tau_ff` interpolates the table.
+    """
+
+    def __init__(self, plan: Plan, feedforward: bool = True, rate: float = 1000.0) -> None:
+        self.plan = plan
+        self.duration = float(plan.duration)
+        self.times = np.linspace(0.0, self.duration, max(int(self.duration * rate) + 1, 2))
+        x, v, u = plan.state(self.times)
+        self._x = _full_pose(x)
+        self.ff_table = None
+        if feedforward:
+            self.ff_table = _feedforward(plan, x, v, u)
+
+    def sample(self, t: float) -> np.ndarray:
+        if t <= 0.0:
+            return self._x[0].copy()
+        if t >= self.duration:
+            return self._x[-1].copy()
+        x, _, _ = self.plan.state(t)
+        return _full_pose(x)[0]
+
+    def tau_ff(self, t: float) -> np.ndarray | None:
+        """Feed-forward torques at ``t`` (output shaft, ``robot.actuated`` order), N m."""
+        if self.ff_table is None:
+            return None
+        if t >= self.duration or t <= 0.0:
+            return np.zeros(self.ff_table.shape[1])
+        k = t / self.duration * (self.times.size - 1)
+        i = min(int(k), self.times.size - 2)
+        f = k - i
+        return (1 - f) * self.ff_table[i] + f * self.ff_table[i + 1]
+
+
+def stacked(out, N: int) -> np.ndarray:
+    """``(N, r, c)`` matrices from a mapped CasADi function's ``(r, c N)`` output."""
+    arr = np.asarray(out)
+    r, cn = arr.shape
+    return arr.reshape(r, cn // N, N, order="F").transpose(2, 0, 1)
+
+
+def _full_pose(x: np.ndarray) -> np.ndarray:
+    if x.shape[1] == 3:
+        return x
+    return np.hstack([x, np.zeros((x.shape[0], 3 - x.shape[1]))])
+
+
+def _feedforward(plan: Plan, x, v, u) -> np.ndarray:
+    robot, dyn = plan.robot, _dynamics(plan.robot, plan.params)
+    N = x.shape[0]
+    f = dyn.functions
+    W = np.asarray(f.rigid_wrench.map(N)(x.T, v.T, u.T)).T
+    if plan.load is not None:
+        W = W + plan.load
+    A = stacked(f.wrench_matrix.map(N)(x.T), N)
+    rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
+    fric = np.asarray(f.actuated_friction.map(N)(rates.T)).T
+    out = np.zeros((N, len(robot.actuated)))
+    full = torque_limits(TAU_MAX * 10, len(robot.actuated))
+    for k in range(N):
+        d = distribute(A[k], W[k], plan.limits)
+        if not d.ok:  # past the limits by discretisation only: still the min-max torques
+            d = distribute(A[k], W[k], full)
+        out[k] = d.tau
+    return out + fric
+
+
+# ----------------------------------------------------------------------------- helpers
+def _dynamics(robot, params=None):
+    if hasattr(robot, "dynamics"):
+        return robot.dynamics(params)
+    from rppm_opt.models.dynamics import Dynamics
+
+    return Dynamics(robot, params)
+
+
+def voltage_range(robot, voltage, motor: DCMotor | None = None) -> VoltageRange | None:
+    """The amplifiers' range: ``None``, a limit in volts (motor law of ``motor``, the
+    regular 3557 by default) or a :class:`VoltageRange`."""
+    if voltage is None or voltage is False:
+        return None
+    if isinstance(voltage, VoltageRange):
+        return voltage
+    law = MotorLaw.of(motor or DCMotor.regular())
+    limit = 12.0 if voltage is True else float(voltage)
+    if not limit > 0:
+        raise ValueError(f"the voltage range must be positive, got {voltage}")
+    return VoltageRange.uniform(law.volts_per_rad_s, law.volts_per_nm, limit, len(robot.actuated))
+
+
+def _plan_limits(robot, limits, dyn, friction: bool) -> tuple[TorqueLimits, np.ndarray]:
+    lim = torque_limits(limits, len(robot.actuated))
+    if not friction:
+        return lim, np.zeros(lim.n)
+    from rppm_opt.models.dynamics import DRIVES
+
+    fc = np.array([dyn.params.gear_coulomb[DRIVES.index(q)] for q in robot.actuated])
+    lo, hi = lim.lo + fc, lim.hi - fc
+    if np.any(lo > 0) or np.any(hi < 0):
+        i = int(np.flatnonzero((lo > 0) | (hi < 0))[0])
+        raise PlanningError(
+            f"the torque limits of {robot.actuated[i]} ({lim.lo[i]}, {lim.hi[i]}) N m do not "
+            f"exceed its drive's Coulomb friction {fc[i]} N m"
+        )
+    return TorqueLimits(lo, hi), fc
+
+
+def _scale(lim: TorqueLimits, f: float) -> TorqueLimits:
+    c = lim.centre
+    return TorqueLimits(c + (lim.lo - c) * f, c + (lim.hi - c) * f)
+
+
+def _check_pose(robot, pose, what: str, min_sine: float, travel: JointLimits | None) -> None:
+    """Reach, singularity and joint travel of a boundary pose, as named errors."""
+    p = _pose3(pose, what)
+    try:
+        robot.wrench_matrix(p)
+        cond = robot.conditioning(p)
+    except (UnreachablePoseError, SingularPoseError) as exc:
+        raise type(exc)(f"{what}: {exc}") from None
+    if cond.branch_sine < min_sine:
+        raise SingularPoseError(
+            f"{what} {tuple(np.round(p, 4).tolist())} is within the singularity margin: "
+            f"smallest branch |sin t2| = {cond.branch_sine:.3g} < {min_sine:g}"
+        )
+    if travel is not None:
+        bad = travel.first_violation(robot.ik(p))
+        if bad:
+            raise PlanningError(
+                f"{what} {tuple(np.round(p, 4).tolist())} is outside the joint travel: {bad}"
+            )
+
+
+def min_max_ratio(A: np.ndarray, W: np.ndarray, lim: TorqueLimits):
+    """Min-max torque ratio of each wrench ``W[k]`` on ``A[k]`` and the facet attaining it.
+
+    The gauge of the exact wrench zonotope (closed form, batched): equal to the optimum of
+    the min-max LP ``min max_i ratio_i(tau)`` s.t. ``A tau = w``. ``inf`` at a degenerate
+    (rank-deficient) matrix.
+    """
+    Z = zonotope_batch(A, lim)
+    nw = np.einsum("nkm,nm->nk", Z.normals, W)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(Z.valid & (Z.offsets > 0), nw / Z.offsets, -np.inf)
+    facet = np.argmax(r, axis=1)
+    ratio = np.maximum(r[np.arange(len(W)), facet], 0.0)
+    return np.where(Z.ok, ratio, np.inf), facet, Z
+
+
+def required_voltage(Z, W, lim: TorqueLimits, voltage: VoltageRange, rates, ratio=None,
+                     iterations=40):  # fmt: skip
+    """Smallest voltage range at which each wrench ``W[k]`` is reachable (bisection).
+
+    The torques allowed at range ``V`` form the box of :func:`torque_box`; the wrench is
+    reachable when it satisfies every facet of that box's zonotope (the facet normals of
+    ``Z``, offsets recomputed for the box). Where the torque limits alone fall short (min-max
+    ratio ``ratio[k] > 1``) they are widened by that ratio, so that the voltage's own share
+    is measured.
+    """
+    N = len(W)
+    widen = np.ones(N) if ratio is None else np.maximum(np.nan_to_num(ratio, posinf=1.0), 1.0)
+    c = lim.centre
+    lim_lo = c + (lim.lo - c) * widen[:, None]
+    lim_hi = c + (lim.hi - c) * widen[:, None]
+    proj = Z.normals @ Z.matrices
+    nw = np.einsum("nkm,nm->nk", Z.normals, W)
+    tol = 1e-9 * np.maximum(np.abs(Z.offsets), 1e-9)
+
+    def inside(vmax):
+        lo, hi = _box(vmax)
+        empty = np.any(lo > hi, axis=1)
+        h = np.sum(np.maximum(hi[:, None, :] * proj, lo[:, None, :] * proj), axis=-1)
+        ok = np.all(~Z.valid | (nw <= h + tol), axis=1)
+        return ok & ~empty
+
+    def _box(vmax):
+        v = vmax[:, None]
+        emf = voltage.volts_per_rad_s * rates
+        lo = np.maximum(lim_lo, (-v - emf) / voltage.volts_per_nm)
+        hi = np.minimum(lim_hi, (v - emf) / voltage.volts_per_nm)
+        return lo, hi
+
+    hi_v = np.full(N, 1e4)
+    lo_v = np.zeros(N)
+    reach = inside(hi_v)
+    for _ in range(iterations):
+        mid = 0.5 * (lo_v + hi_v)
+        ok = inside(mid)
+        hi_v = np.where(ok, mid, hi_v)
+        lo_v = np.where(ok, lo_v, mid)
+    return np.where(reach, hi_v, np.inf)
+
+
+def _saturation(robot, A: np.ndarray, W: np.ndarray, lim: TorqueLimits):
+    """Min-max torque ratio and the joints at their limit, per grid point."""
+    ratios, facet, Z = min_max_ratio(A, W, lim)
+    N = len(W)
+    normal = Z.normals[np.arange(N), facet]
+    proj = np.einsum("nm,nmj->nj", normal, Z.matrices)
+    tol = 1e-10 * np.linalg.norm(Z.matrices, axis=1)
+    at = (np.abs(proj) > tol) & (ratios >= 0.999)[:, None] & np.isfinite(ratios)[:, None]
+    sat = tuple(tuple(robot.actuated[j] for j in np.flatnonzero(row)) for row in at)
+    return ratios, sat
+
+
+# ----------------------------------------------------------------------------- paths
+def path_dynamics(robot, path: Path, grid, load=None, params=None) -> PathDynamics:
+    """The path's dynamics on ``grid`` (see :class:`~rppm_opt.problems.topp.PathDynamics`).
+
+    Raises:
+        UnreachablePoseError, SingularPoseError: the path leaves the workspace or passes a
+            singularity; the message says at which ``s``.
+    """
+    s = np.asarray(grid, float)
+    dyn = _dynamics(robot, params)
+    k = robot.dof
+    x, dx, ddx = path(s)
+    A = np.empty((s.size, k, len(robot.actuated)))
+    for i, p in enumerate(x):
+        try:
+            A[i] = robot.wrench_matrix(p)
+        except (UnreachablePoseError, SingularPoseError) as exc:
+            raise type(exc)(f"the path at s = {s[i]:.4g}: {exc}") from None
+    f = dyn.functions
+    N1 = s.size
+    m, c = f.path_terms.map(N1)(x[:, :k].T, dx[:, :k].T, ddx[:, :k].T)
+    J = stacked(f.actuated_jacobian.map(N1)(x[:, :k].T), N1)
+    rate = np.einsum("njk,nk->nj", J, dx[:, :k])
+    g = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k], (N1, 1))
+    m_left = c_left = None
+    if path.breakpoints:
+        xl, dxl, ddxl = path(s, side="left")
+        ml, cl = f.path_terms.map(N1)(xl[:, :k].T, dxl[:, :k].T, ddxl[:, :k].T)
+        m_left, c_left = np.asarray(ml).T, np.asarray(cl).T
+    return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left)
+
+
+def plan_path(
+    robot,
+    path: Path | Sequence,
+    objective: str = "time",
+    limits: Any = TAU_MAX,
+    voltage: Any = None,
+    *,
+    grid: int = 200,
+    sdot_start: float = 0.0,
+    sdot_end: float = 0.0,
+    load=None,
+    params=None,
+    motor: DCMotor | None = None,
+    friction: bool = True,
+    min_branch_sine: float = 0.05,
+    check: bool = True,
+    margin_iterations: int = 4,
+) -> Plan:
+    """The fastest motion along ``path`` within the torque limits (and voltage range).
+
+    Args:
+        robot: the :class:`rppm_opt.RPPM`.
+        path: a :class:`Path` or a list of poses (a spline through them).
+        objective: ``"time"`` (the only objective along a fixed path).
+        limits: torque limits, N m (the thesis's 4.2 by default).
+        voltage: ``None`` (torque limits only), a range in volts (``12``), ``True`` (12 V)
+            or a :class:`~rppm_opt.problems.topp.VoltageRange`; the motor law of ``motor``.
+        grid: number of grid intervals ``N`` (about: the path's breakpoints are added).
+        sdot_start, sdot_end: boundary path speeds (1/s).
+        load: constant wrench the platform exerts on a payload, ``(fx, fy, mz)``.
+        params: :class:`~rppm_opt.models.dynamics.MassParams` (the thesis's by default).
+        motor: the DC motor of the voltage range (the regular 3557 by default).
+        friction: take the drives' Coulomb friction off the limits.
+        min_branch_sine: every branch's ``|sin t2|`` must stay above this along the path.
+        check: re-check the plan between grid points (:func:`check_plan`) and, where the
+            discretisation oversteps a limit, re-solve with the limits scaled down.
+        margin_iterations: most re-solves of that loop.
+
+    Returns:
+        A :class:`Plan` (``status`` says whether it is optimal, and where it is not).
+
+    Raises:
+        UnreachablePoseError, SingularPoseError: the path leaves the workspace, passes a
+            singularity or comes closer to one than ``min_branch_sine`` (the message names
+            ``s``).
+    """
+    import time
+
+    if objective != "time":
+        raise ValueError(f"a path has only the 'time' objective, got {objective!r}")
+    if not isinstance(path, Path):
+        path = Path.waypoints(path)
+    t0 = time.perf_counter()
+    s = path.grid(int(grid))
+    dyn_model = _dynamics(robot, params)
+    x = path.poses(np.linspace(0, 1, 4 * int(grid) + 1))
+    for si, p in zip(np.linspace(0, 1, 4 * int(grid) + 1), x, strict=True):
+        _check_path_pose(robot, p, si, min_branch_sine)
+    pd = path_dynamics(robot, path, s, load, params)
+    lim, fc = _plan_limits(robot, limits, dyn_model, friction)
+    vr = voltage_range(robot, voltage, motor)
+    if vr is not None and friction:
+        vr = VoltageRange(
+            vr.volts_per_rad_s, vr.volts_per_nm, vr.limit - float(np.max(vr.volts_per_nm * fc))
+        )
+    scale, vscale = 1.0, 1.0
+    plan = None
+    for _ in range(margin_iterations + 1):
+        lim_k = _scale(lim, scale)
+        vr_k = vr.scaled(vscale) if vr is not None else None
+        res = solve_topp(pd, lim_k, sdot_start, sdot_end)
+        if vr_k is not None and res.ok:
+            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res)
+        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc)
+        if not plan.ok or not check:
+            break
+        chk = check_plan(plan)
+        plan = replace(plan, check=chk, margin=min(scale, vscale))
+        if chk.ok:
+            break
+        scale, vscale = _rescale(chk, scale, vscale)
+    return replace(plan, solve_time=time.perf_counter() - t0)
+
+
+def _rescale(chk: PlanCheck, scale: float, vscale: float) -> tuple[float, float]:
+    """Scale the torque limits and the voltage range by what the check found overstepped."""
+    if chk.max_torque_ratio > 1 + CHECK_TOL:
+        scale /= chk.max_torque_ratio * (1 + 1e-4)
+    if chk.max_voltage_ratio > 1 + CHECK_TOL:
+        vscale /= chk.max_voltage_ratio * (1 + 1e-4)
+    return scale, vscale
+
+
+def _check_path_pose(robot, p, s, min_sine):
+    try:
+        cond = robot.conditioning(p)
+    except UnreachablePoseError as exc:
+        raise UnreachablePoseError(f"the path at s = {s:.4g}: {exc}") from None
+    if cond.branch_sine < min_sine:
+        raise SingularPoseError(
+            f"the path at s = {s:.4g} (pose {tuple(np.round(p, 4).tolist())}) comes within "
+            f"the singularity margin: smallest branch |sin t2| = {cond.branch_sine:.3g} "
+            f"< {min_sine:g}"
+        )
+
+
+def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, params, fc) -> Plan:
+    k = robot.dof
+    curve = limit_curve(pd, lim)
+    if not res.ok:
+        N1 = pd.size
+        return Plan(
+            res.status.value, res.message, "path", np.inf, res.t, np.full((N1, k), np.nan),
+            np.full((N1, k), np.nan), np.full((N1, k), np.nan), res.tau, None, lim, vr,
+            ((),) * N1, np.full(N1, np.nan), robot, load, pd.s, None, None, curve.sdot_max,
+            res.infeasible_at, res.stats, path=path, params=params,
+        )  # fmt: skip
+    x, dx, ddx = path(pd.s)
+    x, dx, ddx = x[:, :k], dx[:, :k], ddx[:, :k]
+    sd = res.sdot
+    a_pt = np.append(res.a, res.a[-1])
+    W = pd.wrench(a_pt, res.b)
+    ratios, sat = _saturation(robot, pd.A, W, lim)
+    if vr is None:
+        tau = np.array([distribute(pd.A[i], W[i], lim).tau for i in range(pd.size)])
+        volts = None
+    else:
+        tau = res.tau
+    rates = pd.rate * sd[:, None]
+    law_v = vr or voltage_range(robot, True)
+    volts = law_v.voltage(rates, tau + fc * np.sign(rates))
+    return Plan(
+        "optimal", "", "path", res.duration, res.t, x, dx * sd[:, None],
+        dx * a_pt[:, None] + ddx * res.b[:, None], tau, volts, lim, vr, sat, ratios, robot,
+        None if load is None else np.asarray(load, float)[:k], pd.s, sd, res.a,
+        curve.sdot_max, None, res.stats, path=path, params=params,
+    )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- checks
+def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None) -> PlanCheck:
+    """Check a plan independently on a fine re-sampling of its motion.
+
+    At ``samples_per_interval`` instants in every grid interval (and the grid points), the
+    required wrench of the sampled motion (the model's inverse dynamics) is distributed by
+    the min-max LP (:func:`~rppm_opt.problems.distribute`); its torque ratio must stay
+    within 1. With a voltage range, the wrench must lie in the zonotope of the torque box
+    that the voltages allow at the sampled joint rates. The start and goal (the plan's own
+    first and last pose by default) must be met at rest or at the planned speeds.
+    """
+    if not plan.ok:
+        raise PlanningError(f"only an optimal plan can be checked; this one is {plan.status}")
+    robot = plan.robot
+    dyn = _dynamics(robot, plan.params)
+    f = dyn.functions
+    sub = np.linspace(0.0, 1.0, samples_per_interval + 1)[:-1]
+    t = (plan.t[:-1, None] + np.diff(plan.t)[:, None] * sub[None, :]).ravel()
+    t = np.append(t, plan.duration)
+    x, v, u = plan.state(t)
+    N = t.size
+    W = np.asarray(f.rigid_wrench.map(N)(x.T, v.T, u.T)).T
+    if plan.load is not None:
+        W = W + plan.load
+    A = stacked(f.wrench_matrix.map(N)(x.T), N)
+    ratios, _, Z = min_max_ratio(A, W, plan.limits)
+    worst = int(np.argmax(ratios))
+    v_ratio = 0.0
+    if plan.voltage is not None:
+        rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
+        need = required_voltage(Z, W, plan.limits, plan.voltage, rates, ratios)
+        v_ratio = float(np.max(need) / plan.voltage.limit)
+    v_ok = v_ratio <= 1 + CHECK_TOL
+    k = robot.dof
+    x0 = plan.poses[0] if start is None else _pose3(start, "start")[:k]
+    x1 = plan.poses[-1] if goal is None else _pose3(goal, "goal")[:k]
+    xs, vs, _ = plan.state([0.0, plan.duration])
+    berr = max(
+        float(np.abs(xs[0] - x0).max()),
+        float(np.abs(xs[1] - x1).max()),
+        float(np.abs(vs[0] - plan.twists[0]).max()),
+        float(np.abs(vs[1] - plan.twists[-1]).max()),
+    )
+    return PlanCheck(N, float(ratios[worst]), float(t[worst]), v_ok, v_ratio, berr)
+
+
+# ----------------------------------------------------------------------------- moves
+class MovePlanner:
+    """Point-to-point moves of one robot, the OCP built once and re-solved warm.
+
+    Args:
+        robot: the :class:`rppm_opt.RPPM`.
+        objective: ``"time"``, ``"energy"`` (with ``duration`` in :meth:`plan`) or
+            ``"weighted"``.
+        limits, voltage, motor, params, friction: as in :func:`plan_path`.
+        intervals: collocation intervals.
+        weight: energy weight of ``"weighted"``, s/J.
+        min_branch_sine: lower bound on every branch's ``|sin t2|`` along the move.
+        travel: joint travel (:meth:`JointLimits.for_robot` by default; ``None``: free).
+    """
+
+    def __init__(
+        self,
+        robot,
+        objective: str = "time",
+        limits: Any = TAU_MAX,
+        voltage: Any = None,
+        *,
+        intervals: int = 20,
+        weight: float = 1.0,
+        motor: DCMotor | None = None,
+        params=None,
+        friction: bool = True,
+        min_branch_sine: float = 0.1,
+        travel: JointLimits | str | None = "default",
+    ) -> None:
+        self.robot = robot
+        self.params = params
+        dyn = _dynamics(robot, params)
+        self.limits, self.fc = _plan_limits(robot, limits, dyn, friction)
+        vr = voltage_range(robot, voltage, motor)
+        if vr is not None and friction:
+            vr = VoltageRange(vr.volts_per_rad_s, vr.volts_per_nm,
+                              vr.limit - float(np.max(vr.volts_per_nm * self.fc)))  # fmt: skip
+        self.voltage = vr
+        self.travel = JointLimits.for_robot(robot) if travel == "default" else travel
+        self.min_branch_sine = float(min_branch_sine)
+        law = MotorLaw.of(motor or DCMotor.regular())
+        motor_ = motor or DCMotor.regular()
+        copper = law.volts_per_nm**2 / motor_.resistance  # R / (N K_T)^2, W/(N m)^2
+        f = dyn.functions
+        model = MotionModel(
+            f.mass_matrix, f.velocity_terms, f.wrench_matrix, f.actuated_rates,
+            *self._path_constraints(),
+        )  # fmt: skip
+        self.problem = PointToPoint(
+            model, self.limits, intervals=intervals, objective=objective, weight=weight,
+            voltage=vr, copper_loss=copper,
+        )  # fmt: skip
+
+    def _path_constraints(self):
+        robot = self.robot
+        k = robot.dof
+        x = ca.SX.sym("pose", k)
+        pose3 = ca.vertcat(x, 0.0) if k == 2 else x
+        q, cos2 = robot.functions.ik.function(pose3)
+        cons, names = [], []
+        for b, j in enumerate(robot.branches):
+            cons.append(1.0 - self.min_branch_sine**2 - cos2[b] ** 2)
+            names.append(f"branch {j} |sin t2| >= {self.min_branch_sine:g}")
+            if self.travel is None:
+                continue
+            for kk, kind in enumerate("sew"):
+                name = f"{kind}{j}"
+                iv = self.travel.interval(name)
+                if iv is None or name not in robot.joints:
+                    continue
+                cons.append(np.cos(0.5 * iv.width) - ca.cos(q[3 * b + kk] - iv.centre))
+                names.append(f"travel of {name}")
+        return ca.Function("path_constraints", [x], [ca.vertcat(*cons)]), tuple(names)
+
+    def plan(
+        self,
+        start,
+        goal,
+        *,
+        v_start=None,
+        v_goal=None,
+        load=None,
+        duration: float | None = None,
+        initial=None,
+        check: bool = True,
+        margin_iterations: int = 3,
+    ) -> Plan:
+        """The optimal move from ``start`` to ``goal`` (poses), warm from the last one."""
+        import time
+
+        t0 = time.perf_counter()
+        robot = self.robot
+        k = robot.dof
+        _check_pose(robot, start, "start", self.min_branch_sine, self.travel)
+        _check_pose(robot, goal, "goal", self.min_branch_sine, self.travel)
+        x0, x1 = _pose3(start, "start")[:k], _pose3(goal, "goal")[:k]
+        w = None if load is None else np.asarray(load, float).ravel()[:k]
+        # the limits must hold the load at rest at both ends, or no move exists
+        for what, p in (("start", x0), ("goal", x1)):
+            if w is not None:
+                Z = wrench_zonotope(
+                    robot.wrench_matrix(p if k == 3 else np.append(p, 0)), self.limits
+                )
+                if not Z.contains(w):
+                    return self._failed(
+                        "infeasible", f"the torque limits cannot hold the load {w.tolist()} at "
+                        f"the {what} pose {tuple(np.round(p, 4).tolist())} (min-max ratio "
+                        f"{Z.gauge(w)[0]:.3g})", 0.0 if what == "start" else None, t0,
+                    )  # fmt: skip
+        scale, vscale = 1.0, 1.0
+        plan = None
+        guess = initial
+        for _ in range(margin_iterations + 1):
+            res = self.problem.solve(
+                x0, x1, v_start, v_goal, w, duration, guess, limit_scale=scale,
+                voltage_scale=vscale,
+            )  # fmt: skip
+            plan = self._move_plan(res, w)
+            if not plan.ok or not check:
+                break
+            chk = check_plan(plan, start=start, goal=goal)
+            plan = replace(plan, check=chk, margin=min(scale, vscale))
+            if chk.ok:
+                break
+            scale, vscale = _rescale(chk, scale, vscale)
+            guess = res
+        return replace(plan, solve_time=time.perf_counter() - t0)
+
+    def _failed(self, status, message, where, t0) -> Plan:
+        import time
+
+        k, n = self.robot.dof, len(self.robot.actuated)
+        nan = np.full((1, k), np.nan)
+        return Plan(status, message, "move", np.inf, np.zeros(1), nan, nan, nan,
+                    np.full((1, n), np.nan), None, self.limits, self.voltage, ((),),
+                    np.full(1, np.nan), self.robot, infeasible_at=where,
+                    solve_time=time.perf_counter() - t0, params=self.params)  # fmt: skip
+
+    def _move_plan(self, res: MoveResult, w) -> Plan:
+        lim, vr = self.limits, self.voltage
+        robot = self.robot
+        if not res.ok:
+            return Plan(res.status.value, res.message, "move", np.inf, res.t, res.x, res.v,
+                        res.u, res.tau, res.voltages, lim, vr, ((),) * res.t.size,
+                        np.full(res.t.size, np.nan), robot, w, infeasible_at=res.infeasible_at,
+                        stats=res.stats, params=self.params)  # fmt: skip
+        dyn = _dynamics(robot, self.params)
+        N1 = res.t.size
+        A = stacked(dyn.functions.wrench_matrix.map(N1)(res.x.T), N1)
+        W = np.einsum("nij,nj->ni", A, res.tau)
+        ratios, sat = _saturation(robot, A, W, lim)
+        rates = np.asarray(dyn.functions.actuated_rates.map(N1)(res.x.T, res.v.T)).T
+        law_v = vr or voltage_range(robot, True)
+        volts = law_v.voltage(rates, res.tau + self.fc * np.sign(rates))
+        return Plan("optimal", "", "move", res.duration, res.t, res.x, res.v, res.u, res.tau,
+                    volts, lim, vr, sat, ratios, robot, w, stats=res.stats, energy=res.energy,
+                    params=self.params)  # fmt: skip
+
+
+_PLANNERS: dict = {}
+
+
+def plan_move(robot, start, goal, objective: str = "time", limits: Any = TAU_MAX,
+              voltage: Any = None, **options) -> Plan:  # fmt: skip
+    """The optimal point-to-point move from ``start`` to ``goal``.
+
+    A :class:`MovePlanner` is built on the first call for a robot and these settings and
+    kept, so later calls re-solve the same problem warm. Options of
+    :class:`MovePlanner` (``intervals``, ``weight``, ``min_branch_sine``, ``travel``,
+    ``params``, ``motor``, ``friction``) and of :meth:`MovePlanner.plan` (``v_start``,
+    ``v_goal``, ``load``, ``duration``, ``check``) are passed on.
+
+    Raises:
+        UnreachablePoseError, SingularPoseError, PlanningError: a start or goal outside the
+            workspace, at a singularity or outside the joint travel.
+    """
+    plan_keys = {"v_start", "v_goal", "load", "duration", "initial", "check", "margin_iterations"}
+    plan_opts = {k: options.pop(k) for k in list(options) if k in plan_keys}
+    key = (id(robot), objective, repr(limits), repr(voltage), repr(sorted(options.items())))
+    planner = _PLANNERS.get(key)
+    if planner is None or planner.robot is not robot:
+        planner = MovePlanner(robot, objective, limits, voltage, **options)
+        _PLANNERS[key] = planner
+    return planner.plan(start, goal, **plan_opts)
+
+
+def default_moves(robot) -> list[tuple[Pose, Pose]]:
+    """A small set of point-to-point moves around the mechanism's start pose (for studies)."""
+    x0 = start_pose(robot)
+    d = 0.05
+    moves = [
+        (Pose(x0.x - d, x0.y, x0.phi), Pose(x0.x + d, x0.y, x0.phi)),
+        (Pose(x0.x, x0.y - d, x0.phi), Pose(x0.x, x0.y + d, x0.phi)),
+        (Pose(x0.x - d, x0.y - d, x0.phi), Pose(x0.x + d, x0.y + d, x0.phi)),
+    ]
+    if robot.mechanism != "5bar":
+        moves.append((Pose(x0.x, x0.y, x0.phi - 0.25), Pose(x0.x, x0.y, x0.phi + 0.25)))
+    return moves
+
+
+# ----------------------------------------------------------------------------- peer
+def toppra_parametrisation(robot, path: Path, grid, limits: Any = TAU_MAX, *, load=None,
+                           params=None, friction: bool = True,
+                           sdot_start: float = 0.0, sdot_end: float = 0.0):  # fmt: skip
+    """The same time-optimal problem solved by toppra (the peer reference; a dev dependency).
+
+    toppra (Pham and Pham, "A new approach to time-optimal path parameterization based on
+    reachability analysis", IEEE T-RO 34(3), 2018) gets the task-space inverse dynamics
+    ``M(x) xdd + h(x, xd)`` as a ``SecondOrderConstraint`` with the wrench zonotope's facets
+    as ``F(x) w <= g(x)`` (:func:`~rppm_opt.problems.wrench_zonotope`), the path as a
+    geometric path of poses, the same grid and toppra's interpolation discretisation. Its
+    path has one value per ``s``, so at a breakpoint both intervals see the right-hand
+    values.
+
+    Returns:
+        ``(duration, sdot)`` on ``grid`` (``duration`` is ``inf`` when toppra fails).
+    """
+    import toppra
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    dyn = _dynamics(robot, params)
+    lim, _ = _plan_limits(robot, limits, dyn, friction)
+    k = robot.dof
+    n = len(robot.actuated)
+    rows = n * (n - 1) if k == 3 else 2 * n
+    f = dyn.functions.rigid_wrench
+    w_load = np.zeros(k) if load is None else np.asarray(load, float).ravel()[:k]
+
+    class _Geometric(toppra.interpolator.AbstractGeometricPath):
+        def __call__(self, ss, order=0):
+            scalar = np.ndim(ss) == 0
+            out = path(np.atleast_1d(ss))[order][:, :k]
+            return out[0] if scalar else out
+
+        @property
+        def dof(self):
+            return k
+
+        @property
+        def path_interval(self):
+            return np.array([0.0, 1.0])
+
+    def inv_dyn(q, qd, qdd):
+        return np.asarray(f(q, qd, qdd)).ravel() + w_load
+
+    def facets(q):
+        F = np.zeros((rows, k))
+        g = np.ones(rows)
+        try:
+            Z = wrench_zonotope(robot.wrench_matrix(q if k == 3 else np.append(q, 0.0)), lim)
+        except RPPMError:  # toppra probes the shapes at a dummy pose
+            return F, g
+        F[: len(Z.normals)] = Z.normals
+        g[: len(Z.normals)] = Z.offsets
+        return F, g
+
+    cons = constraint.SecondOrderConstraint(
+        inv_dyn, lambda q: facets(q)[0], lambda q: facets(q)[1], dof=k,
+        discretization_scheme=constraint.DiscretizationType.Interpolation,
+    )  # fmt: skip
+    inst = algo.TOPPRA([cons], _Geometric(), gridpoints=np.asarray(grid, float),
+                       parametrizer="ParametrizeConstAccel")  # fmt: skip
+    _sdd, sd, _, _ = inst.compute_parameterization(sdot_start, sdot_end, return_data=True)
+    if sd is None:
+        return np.inf, None
+    s = np.asarray(grid, float)
+    root = np.asarray(sd, float)
+    dt = 2.0 * np.diff(s) / np.maximum(root[:-1] + root[1:], 1e-300)
+    return float(np.sum(dt)), root

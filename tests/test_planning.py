@@ -1,0 +1,133 @@
+"""Motion plans of the RPPM: checked against toppra, an LP, the motor law and the geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rppm_opt as ro
+from rppm_opt.errors import SingularPoseError, UnreachablePoseError
+from rppm_opt.planning import (
+    MovePlanner,
+    Path,
+    check_plan,
+    path_dynamics,
+    plan_path,
+    toppra_parametrisation,
+)
+from rppm_opt.problems import distribute
+from rppm_opt.problems.topp import PathDynamics, VoltageRange, solve_topp, solve_topp_nlp
+from rppm_opt.runtime.motor import DCMotor, MotorLaw
+
+
+@pytest.fixture(scope="module")
+def six():
+    return ro.RPPM.preset("6bar")
+
+
+@pytest.fixture(scope="module")
+def thesis_plan(six):
+    return plan_path(six, Path.thesis(six), grid=200)
+
+
+def test_topp_matches_toppra_on_the_thesis_path(six):
+    """Clarabel's SOCP and toppra (zonotope facets as F w <= g) agree within 1 % on one grid."""
+    path = Path.thesis(six)
+    s = path.grid(200)
+    pd = path_dynamics(six, path, s)
+    lim = plan_path.__globals__["_plan_limits"](six, 4.2, six.dynamics(), True)[0]
+    # toppra's path is single-valued: give the SOCP the same (right-hand) values
+    same = PathDynamics(pd.s, pd.m, pd.c, pd.g, pd.A, pd.rate)
+    ours = solve_topp(same, lim)
+    theirs, sd = toppra_parametrisation(six, path, s)
+    assert ours.ok and np.isfinite(theirs)
+    assert ours.duration == pytest.approx(theirs, rel=0.01)
+    assert np.max(np.abs(ours.sdot - sd)) < 0.05 * np.max(sd)
+
+
+def test_ipopt_agrees_with_socp_on_the_robot(six):
+    """Where no voltage limit binds (a 1 kV range), IPOPT returns the convex optimum."""
+    path = Path.line((0.27, 0.2, 0.0), (0.33, 0.24, 0.1))
+    pd = path_dynamics(six, path, path.grid(40))
+    convex = solve_topp(pd, 4.0)
+    law = MotorLaw.of(DCMotor.regular())
+    nlp = solve_topp_nlp(
+        pd, 4.0, VoltageRange.uniform(law.volts_per_rad_s, law.volts_per_nm, 1e3, 3)
+    )
+    assert nlp.ok
+    assert nlp.duration == pytest.approx(convex.duration, rel=1e-4)
+
+
+def test_thesis_plan_feasible_between_grid_points(six, thesis_plan):
+    """On a fine re-sampling the min-max LP (HiGHS) of the required wrench stays in limits."""
+    plan = thesis_plan
+    assert plan.ok and plan.check.ok
+    dyn = six.dynamics()
+    t = np.linspace(0.0, plan.duration, 157)
+    x, v, u = plan.state(t)
+    for k in range(0, t.size, 4):
+        w = dyn.required_wrench(x[k], v[k], u[k], friction=False)
+        d = distribute(six.wrench_matrix(x[k]), w, plan.limits, backend="highs")
+        assert d.max_ratio <= 1 + 1e-6
+    assert np.allclose(plan.poses[0], Path.thesis(six).poses([0.0])[0])
+    assert np.allclose(plan.poses[-1], Path.thesis(six).poses([1.0])[0])
+    assert plan.sdot[0] == 0.0 and plan.sdot[-1] == 0.0
+
+
+def test_voltage_limited_plan_in_range(six, thesis_plan):
+    """With a 6 V range the plan is slower and the motor law keeps every voltage in range."""
+    plan = plan_path(six, Path.thesis(six), grid=200, voltage=6.0)
+    assert plan.ok and plan.check.ok
+    assert plan.duration > thesis_plan.duration
+    law = MotorLaw.of(DCMotor.regular())
+    dyn = six.dynamics()
+    rates = np.array(
+        [dyn.actuated_rates(x, v) for x, v in zip(plan.poses, plan.twists, strict=True)]
+    )
+    fc = 0.05 * np.sign(rates)
+    volts = law.voltage(rates, plan.torques + fc)
+    assert np.abs(volts).max() <= 6.0 * (1 + 1e-6)
+
+
+def test_path_out_of_reach_names_s(six):
+    """A line leaving the workspace raises UnreachablePoseError naming where along it."""
+    with pytest.raises(UnreachablePoseError, match=r"s = "):
+        plan_path(six, Path.line((0.3, 0.22, 0.0), (0.9, 0.22, 0.0)), grid=20)
+
+
+def test_path_through_singularity_names_s(six):
+    """A line that stretches a branch (|sin t2| -> 0) raises SingularPoseError with s."""
+    with pytest.raises((SingularPoseError, UnreachablePoseError), match=r"s = "):
+        plan_path(six, Path.line((0.3, 0.22, 0.0), (0.3, 0.42, 0.0)), grid=20)
+
+
+def test_load_beyond_limits_is_a_status(six):
+    """A payload the limits cannot hold is an infeasible status that says where, not a crash."""
+    plan = plan_path(six, Path.line((0.28, 0.22, 0.0), (0.31, 0.22, 0.0)), grid=20,
+                     load=(200.0, 0.0, 0.0))  # fmt: skip
+    assert plan.status == "infeasible"
+    assert plan.infeasible_at == 0.0
+    assert "cannot hold" in plan.message
+
+
+def test_goal_outside_workspace(six):
+    """A goal out of reach raises UnreachablePoseError naming the goal, before any solve."""
+    planner = MovePlanner.__new__(MovePlanner)
+    planner.robot, planner.min_branch_sine, planner.travel = six, 0.1, None
+    with pytest.raises(UnreachablePoseError, match="goal"):
+        MovePlanner.plan(planner, (0.3, 0.22, 0.0), (1.0, 0.2, 0.0))
+
+
+@pytest.mark.slow
+def test_move_feasible_and_warm(six):
+    """A move meets start and goal, passes the fine check; a warm re-solve reproduces it."""
+    planner = MovePlanner(six)
+    a, b = ro.Pose(0.28, 0.22, 0.0), ro.Pose(0.32, 0.24, 0.1)
+    plan = planner.plan(a, b)
+    assert plan.ok and plan.check.ok
+    chk = check_plan(plan, start=a, goal=b)
+    assert chk.boundary_error < 1e-6
+    cold = planner.plan(a, b, check=False, initial="line")
+    planner.plan(a, ro.Pose(0.31, 0.25, 0.05), check=False)
+    warm = planner.plan(a, b, check=False)
+    assert warm.duration == pytest.approx(cold.duration, rel=1e-3)
