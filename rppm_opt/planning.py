@@ -15,9 +15,9 @@ problems of :mod:`rppm_opt.problems.topp` and :mod:`rppm_opt.problems.ocp`:
   re-sampling of the motion, the min-max distribution of the required wrench within the
   torque limits, the voltages within range, the boundary poses met.
 
-A :class:`Plan` becomes a runtime trajectory (:meth:`Plan.trajectory`) that carries the
-feed-forward torques, so ``simulate(robot, trajectory=plan)`` runs it on the simulated
-machine.
+A :class:`Plan` is a runtime trajectory with exact twists and accelerations, so
+``simulate(robot, trajectory=plan, feedforward="model")`` runs it on the simulated machine
+with the model's feed-forward torques.
 
 Friction: the drives' Coulomb friction is taken off the torque limits (and its voltage off
 the voltage range), so the feed-forward can compensate it; viscous friction and the
@@ -42,7 +42,7 @@ from rppm_opt.errors import (
     SingularPoseError,
     UnreachablePoseError,
 )
-from rppm_opt.models import Pose
+from rppm_opt.models import RPPM, Pose
 from rppm_opt.models.limits import JointLimits
 from rppm_opt.problems.capability import wrench_zonotope, zonotope_batch
 from rppm_opt.problems.distribution import distribute
@@ -65,11 +65,14 @@ __all__ = [
     "Path",
     "Plan",
     "PlanCheck",
-    "PlanTrajectory",
     "check_plan",
+    "compare_layouts",
+    "path_dynamics",
+    "phase_plane_figure",
     "plan_move",
     "plan_path",
     "toppra_parametrisation",
+    "torque_figure",
     "voltage_range",
 ]
 
@@ -279,8 +282,11 @@ class PlanCheck:
 
 
 @dataclass(frozen=True, eq=False)
-class Plan:
-    """A planned motion of a robot.
+class Plan(Trajectory):
+    """A planned motion of a robot, and a runtime trajectory that follows it.
+
+    ``simulate(robot, trajectory=plan, feedforward="model")`` runs it on the simulated
+    machine with the model's feed-forward torques.
 
     Attributes:
         status: ``"optimal"``, ``"infeasible"``, ``"iteration_limit"`` or ``"solver_error"``.
@@ -381,50 +387,32 @@ class Plan:
         u = u0 + jerk * tt
         return x, v, u
 
-    def trajectory(self, feedforward: bool = True, rate: float = 1000.0) -> PlanTrajectory:
-        """This plan as a runtime trajectory with feed-forward torques at ``rate`` Hz."""
-        if not self.ok:
-            raise PlanningError(f"a {self.status} plan has no trajectory: {self.message}")
-        return PlanTrajectory(self, feedforward=feedforward, rate=rate)
-
-
-class PlanTrajectory(Trajectory):
-    """A :class:`Plan` as the loop's desired motion, with its feed-forward torques.
-
-    The feed-forward is the model's inverse dynamics of the planned motion, min-max
-    distributed within the plan's limits, plus the drives' friction at the planned joint
-    rates, tabulated at ``rate`` Hz before the run (no model call in a cycle);
-    :meth:`tau_ff` interpolates the table.
-    """
-
-    def __init__(self, plan: Plan, feedforward: bool = True, rate: float = 1000.0) -> None:
-        self.plan = plan
-        self.duration = float(plan.duration)
-        self.times = np.linspace(0.0, self.duration, max(int(self.duration * rate) + 1, 2))
-        x, v, u = plan.state(self.times)
-        self._x = _full_pose(x)
-        self.ff_table = None
-        if feedforward:
-            self.ff_table = _feedforward(plan, x, v, u)
-
+    # ------------------------------------------------------------------ trajectory
+    # A plan is a runtime trajectory: the loop samples it, and the model's feed-forward
+    # (``simulate(..., feedforward="model")``) tabulates its exact twist and acceleration.
     def sample(self, t: float) -> np.ndarray:
-        if t <= 0.0:
-            return self._x[0].copy()
-        if t >= self.duration:
-            return self._x[-1].copy()
-        x, _, _ = self.plan.state(t)
-        return _full_pose(x)[0]
+        """Desired ``(x, y, phi)`` at ``t`` (held at the ends)."""
+        self._require_ok()
+        return _full_pose(self.state(t)[0])[0]
 
-    def tau_ff(self, t: float) -> np.ndarray | None:
-        """Feed-forward torques at ``t`` (output shaft, ``robot.actuated`` order), N m."""
-        if self.ff_table is None:
-            return None
-        if t >= self.duration or t <= 0.0:
-            return np.zeros(self.ff_table.shape[1])
-        k = t / self.duration * (self.times.size - 1)
-        i = min(int(k), self.times.size - 2)
-        f = k - i
-        return (1 - f) * self.ff_table[i] + f * self.ff_table[i + 1]
+    def velocity(self, t: float) -> np.ndarray:
+        """Desired twist at ``t`` (exact; the boundary twists outside the motion)."""
+        self._require_ok()
+        return _full_pose(self.state(t)[1])[0]
+
+    def acceleration(self, t: float) -> np.ndarray:
+        """Desired acceleration at ``t`` (exact)."""
+        self._require_ok()
+        return _full_pose(self.state(t)[2])[0]
+
+    def trajectory(self) -> Plan:
+        """The plan as a runtime trajectory (itself; raises unless it is optimal)."""
+        self._require_ok()
+        return self
+
+    def _require_ok(self) -> None:
+        if not self.ok:
+            raise PlanningError(f"a {self.status} plan has no motion: {self.message}")
 
 
 def stacked(out, N: int) -> np.ndarray:
@@ -438,26 +426,6 @@ def _full_pose(x: np.ndarray) -> np.ndarray:
     if x.shape[1] == 3:
         return x
     return np.hstack([x, np.zeros((x.shape[0], 3 - x.shape[1]))])
-
-
-def _feedforward(plan: Plan, x, v, u) -> np.ndarray:
-    robot, dyn = plan.robot, _dynamics(plan.robot, plan.params)
-    N = x.shape[0]
-    f = dyn.functions
-    W = np.asarray(f.rigid_wrench.map(N)(x.T, v.T, u.T)).T
-    if plan.load is not None:
-        W = W + plan.load
-    A = stacked(f.wrench_matrix.map(N)(x.T), N)
-    rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
-    fric = np.asarray(f.actuated_friction.map(N)(rates.T)).T
-    out = np.zeros((N, len(robot.actuated)))
-    full = torque_limits(TAU_MAX * 10, len(robot.actuated))
-    for k in range(N):
-        d = distribute(A[k], W[k], plan.limits)
-        if not d.ok:  # past the limits by discretisation only: still the min-max torques
-            d = distribute(A[k], W[k], full)
-        out[k] = d.tau
-    return out + fric
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -774,9 +742,10 @@ def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None)
     """Check a plan independently on a fine re-sampling of its motion.
 
     At ``samples_per_interval`` instants in every grid interval (and the grid points), the
-    required wrench of the sampled motion (the model's inverse dynamics) is distributed by
-    the min-max LP (:func:`~rppm_opt.problems.distribute`); its torque ratio must stay
-    within 1. With a voltage range, the wrench must lie in the zonotope of the torque box
+    required wrench of the sampled motion (the model's inverse dynamics) must have a min-max
+    torque ratio within 1 (computed as the gauge of the exact wrench zonotope, which equals
+    the optimum of the min-max LP of :func:`~rppm_opt.problems.distribute`). With a voltage
+    range, the wrench must lie in the zonotope of the torque box
     that the voltages allow at the sampled joint rates. The start and goal (the plan's own
     first and last pose by default) must be met at rest or at the planned speeds.
     """
@@ -1086,3 +1055,117 @@ def toppra_parametrisation(robot, path: Path, grid, limits: Any = TAU_MAX, *, lo
     root = np.asarray(sd, float)
     dt = 2.0 * np.diff(s) / np.maximum(root[:-1] + root[1:], 1e-300)
     return float(np.sum(dt)), root
+
+
+# ----------------------------------------------------------------------------- figures
+def phase_plane_figure(plan: Plan):
+    """``sdot`` against ``s`` with the limit curve of the torque limits (a path plan)."""
+    import matplotlib.pyplot as plt
+
+    if plan.kind != "path":
+        raise PlanningError("the phase plane belongs to a path plan (plan_path)")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(plan.s, plan.limit_sdot, color="0.6", lw=1, label="limit curve (torque limits)")
+    if plan.ok:
+        ax.plot(plan.s, plan.sdot, color="C0", lw=1.5, label=f"plan, {plan.duration:.3f} s")
+    top = np.nanmax(plan.sdot) if plan.ok else np.nanmax(plan.limit_sdot)
+    ax.set_ylim(0, 1.3 * top if np.isfinite(top) and top > 0 else 1.0)
+    ax.set_xlabel("path parameter s")
+    ax.set_ylabel("path speed ds/dt (1/s)")
+    ax.set_title(f"{getattr(plan.path, 'name', 'path')}: time-optimal phase plane")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def torque_figure(plan: Plan):
+    """Joint torques (and voltages, with a range) against time, with their limits."""
+    import matplotlib.pyplot as plt
+
+    robot = plan.robot
+    rows = 2 if plan.voltages is not None else 1
+    fig, axes = plt.subplots(rows, 1, figsize=(7, 2.8 * rows), sharex=True, squeeze=False)
+    ax = axes[0, 0]
+    for j, q in enumerate(robot.actuated):
+        ax.plot(plan.t, plan.torques[:, j], lw=1, label=q)
+    ax.axhline(float(plan.limits.hi.max()), color="k", lw=0.8, ls="--")
+    ax.axhline(float(plan.limits.lo.min()), color="k", lw=0.8, ls="--")
+    ax.set_ylabel("torque (N m)")
+    ax.legend(ncol=len(robot.actuated), fontsize=7, loc="upper right")
+    ax.set_title(f"{plan.kind} plan: {plan.duration:.3f} s, limits dashed")
+    if plan.voltages is not None:
+        ax = axes[1, 0]
+        for j, q in enumerate(robot.actuated):
+            ax.plot(plan.t, plan.voltages[:, j], lw=1, label=q)
+        if plan.voltage is not None:
+            ax.axhline(plan.voltage.limit, color="k", lw=0.8, ls="--")
+            ax.axhline(-plan.voltage.limit, color="k", lw=0.8, ls="--")
+        ax.set_ylabel("motor law voltage (V)")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    return fig
+
+
+# ----------------------------------------------------------------------------- studies
+def compare_layouts(
+    presets: Sequence[str],
+    *,
+    grid: int = 200,
+    moves: bool = True,
+    limits: Any = TAU_MAX,
+    voltage: Any = None,
+    intervals: int = 16,
+):
+    """What redundancy buys: the minimum times of each layout, and which joints saturate.
+
+    For every preset: the time-optimal traversal of the thesis path (without its pauses)
+    and, with ``moves``, the minimum-time point-to-point moves of :func:`default_moves`.
+
+    Returns:
+        A :class:`pandas.DataFrame`, one row per preset: ``preset``, ``mechanism``,
+        ``actuators``, ``dor``, ``path_s`` (thesis path time), ``path_saturating`` (joints
+        at their limit, by share of the time they are), ``moves_s`` (total of the moves),
+        ``move_saturating``, ``status``.
+    """
+    import pandas as pd
+
+    rows = []
+    for name in presets:
+        robot = RPPM.preset(name)
+        plan = plan_path(robot, Path.thesis(robot), grid=grid, limits=limits, voltage=voltage)
+        row = {
+            "preset": name,
+            "mechanism": robot.mechanism,
+            "actuators": " ".join(robot.actuated),
+            "dor": robot.dor,
+            "path_s": plan.duration,
+            "path_saturating": _share(plan),
+            "status": plan.status,
+        }
+        if moves:
+            planner = MovePlanner(robot, limits=limits, voltage=voltage, intervals=intervals)
+            total, sat = 0.0, []
+            for a, b in default_moves(robot):
+                mp = planner.plan(a, b)
+                total += mp.duration
+                sat.append(_share(mp))
+                if not mp.ok:
+                    row["status"] = f"move {mp.status}"
+            row["moves_s"] = total
+            row["move_saturating"] = "; ".join(sat)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _share(plan: Plan) -> str:
+    """The joints at their limit, with the share of grid points where each is."""
+    if not plan.ok:
+        return ""
+    counts: dict[str, int] = {}
+    for sat in plan.saturated:
+        for q in sat:
+            counts[q] = counts.get(q, 0) + 1
+    n = max(len(plan.saturated), 1)
+    return ", ".join(
+        f"{q} {100 * c / n:.0f}%" for q, c in sorted(counts.items(), key=lambda kv: -kv[1])
+    )

@@ -1,0 +1,85 @@
+"""Benchmarks of the motion planners: the TOPP SOCP against toppra, IPOPT moves cold and warm.
+
+``run()`` measures everything in one process and returns one flat dict (``rppm-opt bench
+--only planning --json`` prints it):
+
+- ``topp_ms``: Clarabel's solve of the time-optimal SOCP on the thesis path (6-bar, e1 s2 e2,
+  thesis masses, 4.2 N m less the drives' Coulomb friction) at ``grid`` intervals;
+  ``topp_build_ms`` the assembly of its matrices;
+- ``topp_toppra_ms``: toppra (reachability analysis, seidel LPs) on the same problem and
+  grid: the task-space dynamics as a ``SecondOrderConstraint`` with the zonotope facets;
+- ``topp_duration_s``, ``toppra_duration_s`` and their relative difference;
+- ``move_build_ms``: building the point-to-point OCP (Opti, ``to_function``);
+- ``move_ipopt_ms``: a cold IPOPT solve of a 6-bar move (straight-line guess);
+- ``move_warm_ms``: a warm re-solve for a nearby goal, from the last solution.
+
+Run it directly: ``python benchmarks/bench_planning.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+import rppm_opt as ro
+from rppm_opt.planning import (
+    MovePlanner,
+    Path,
+    _dynamics,
+    _plan_limits,
+    path_dynamics,
+    toppra_parametrisation,
+)
+from rppm_opt.problems.topp import PathDynamics, solve_topp
+
+
+def _best_of(fn, repeat: int) -> tuple[float, object]:
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def run(preset: str = "6bar", grid: int = 200, repeat: int = 3) -> dict:
+    """Measure the planners side by side (see the module docstring)."""
+    robot = ro.RPPM.preset(preset)
+    path = Path.thesis(robot)
+    s = path.grid(grid)
+    pd = path_dynamics(robot, path, s)
+    # toppra's path is single-valued at the segment junctions: the same data for both
+    pd = PathDynamics(pd.s, pd.m, pd.c, pd.g, pd.A, pd.rate)
+    lim = _plan_limits(robot, 4.2, _dynamics(robot), True)[0]
+    _, res = _best_of(lambda: solve_topp(pd, lim), 1)
+    t_topp = min(solve_topp(pd, lim).stats.solve_time for _ in range(repeat))
+    t_build = res.stats.build_time
+    t_toppra, (dur_toppra, _) = _best_of(lambda: toppra_parametrisation(robot, path, s), 1)
+    out = {
+        "topp_ms": 1e3 * t_topp,
+        "topp_build_ms": 1e3 * t_build,
+        "topp_toppra_ms": 1e3 * t_toppra,
+        "topp_duration_s": res.duration,
+        "toppra_duration_s": dur_toppra,
+        "topp_vs_toppra_rel_diff": abs(res.duration / dur_toppra - 1.0),
+        "topp_grid_points": int(s.size),
+    }
+    t0 = time.perf_counter()
+    planner = MovePlanner(robot)
+    out["move_build_ms"] = 1e3 * (time.perf_counter() - t0)
+    a, b, c = ro.Pose(0.28, 0.22, 0.0), ro.Pose(0.32, 0.24, 0.1), ro.Pose(0.32, 0.25, 0.08)
+    cold = planner.plan(a, b, check=False, initial="line")
+    warm = planner.plan(a, c, check=False)
+    out["move_ipopt_ms"] = 1e3 * cold.stats.solve_time
+    out["move_ipopt_iterations"] = cold.stats.iterations
+    out["move_warm_ms"] = 1e3 * warm.stats.solve_time
+    out["move_warm_iterations"] = warm.stats.iterations
+    out["move_duration_s"] = cold.duration
+    out["targets_met"] = bool(out["topp_vs_toppra_rel_diff"] <= 0.01 and cold.ok and warm.ok)
+    return out
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(), indent=2))
