@@ -303,7 +303,8 @@ class Plan(Trajectory):
             Coulomb friction); the solver saw them scaled by ``margin``.
         voltage: the voltage range the plan keeps (``None``: none), likewise.
         saturated: ``(N + 1,)`` per grid point, the joints at their limit in the min-max
-            distribution of the required wrench (empty where the ratio is below 0.999).
+            distribution of the required wrench (at the limits the solver saw; empty where
+            the ratio is below 0.999 of them).
         torque_ratio: ``(N + 1,)`` min-max torque ratio of the required wrench.
         s, sdot, a: path parameter, speed and interval accelerations (paths only).
         limit_sdot: the limit curve (largest ``sdot`` the torque limits allow; paths only).
@@ -671,7 +672,7 @@ def plan_path(
         res = solve_topp(pd, lim_k, sdot_start, sdot_end)
         if vr_k is not None and res.ok:
             res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res)
-        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc)
+        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k)
         if not plan.ok or not check:
             break
         chk = check_plan(plan)
@@ -704,7 +705,8 @@ def _check_path_pose(robot, p, s, min_sine):
         )
 
 
-def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, params, fc) -> Plan:
+def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, params, fc,
+               solved) -> Plan:  # fmt: skip
     k = robot.dof
     curve = limit_curve(pd, lim)
     if not res.ok:
@@ -720,7 +722,8 @@ def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, pa
     sd = res.sdot
     a_pt = np.append(res.a, res.a[-1])
     W = pd.wrench(a_pt, res.b)
-    ratios, sat = _saturation(robot, pd.A, W, lim)
+    ratios, _ = _saturation(robot, pd.A, W, lim)
+    _, sat = _saturation(robot, pd.A, W, solved)  # at the limits the solver saw
     if vr is None:
         tau = np.array([distribute(pd.A[i], W[i], lim).tau for i in range(pd.size)])
         volts = None
@@ -902,7 +905,7 @@ class MovePlanner:
                 x0, x1, v_start, v_goal, w, duration, guess, limit_scale=scale,
                 voltage_scale=vscale,
             )  # fmt: skip
-            plan = self._move_plan(res, w)
+            plan = self._move_plan(res, w, _scale(self.limits, scale))
             if not plan.ok or not check:
                 break
             chk = check_plan(plan, start=start, goal=goal)
@@ -923,7 +926,7 @@ class MovePlanner:
                     np.full(1, np.nan), self.robot, infeasible_at=where,
                     solve_time=time.perf_counter() - t0, params=self.params)  # fmt: skip
 
-    def _move_plan(self, res: MoveResult, w) -> Plan:
+    def _move_plan(self, res: MoveResult, w, solved: TorqueLimits) -> Plan:
         lim, vr = self.limits, self.voltage
         robot = self.robot
         if not res.ok:
@@ -935,7 +938,8 @@ class MovePlanner:
         N1 = res.t.size
         A = stacked(dyn.functions.wrench_matrix.map(N1)(res.x.T), N1)
         W = np.einsum("nij,nj->ni", A, res.tau)
-        ratios, sat = _saturation(robot, A, W, lim)
+        ratios, _ = _saturation(robot, A, W, lim)
+        _, sat = _saturation(robot, A, W, solved)
         rates = np.asarray(dyn.functions.actuated_rates.map(N1)(res.x.T, res.v.T)).T
         law_v = vr or voltage_range(robot, True)
         volts = law_v.voltage(rates, res.tau + self.fc * np.sign(rates))

@@ -22,7 +22,7 @@ from rppm_opt.cli._common import (
 )
 from rppm_opt.errors import OptionValueError
 
-BENCHMARKS = ("problems", "runtime", "hybrid", "sweep")
+BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "planning")
 
 
 def load_benchmark(name: str):

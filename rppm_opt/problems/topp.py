@@ -360,8 +360,7 @@ def _diagnose(dyn: PathDynamics, lim: TorqueLimits, b0: float, bN: float) -> tup
     with np.errstate(divide="ignore", invalid="ignore"):
         static = np.where(Z.valid & (Z.offsets > 0), nw / Z.offsets, -np.inf).max(axis=1)
     if (
-        (np.any(static > 1 + 1e-9)
-        and not curve.feasible.all())
+        (np.any(static > 1 + 1e-9) and not curve.feasible.all())
         or static[0] > 1 + 1e-9
         or (static[-1] > 1 + 1e-9)
     ):
@@ -514,16 +513,24 @@ def solve_topp(
     q[idd] = 2.0 * ds
     cones = [clarabel.ZeroConeT(n_zero), clarabel.NonnegativeConeT(n_nonneg)]
     cones += [clarabel.SecondOrderConeT(3)] * (2 * N + 1)
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.max_iter = 200
-    solver = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, Amat, bvec, cones, settings)
     build = time.perf_counter() - t_build
-    sol = solver.solve()
+    S = clarabel.SolverStatus
+    # Clarabel's defaults first; where they stall (InsufficientProgress, seen on about one
+    # problem in twenty of the thesis path), a stronger static regularisation, then no
+    # equilibration
+    for variant in ({}, {"static_regularization_constant": 1e-7}, {"equilibrate_enable": False}):
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.max_iter = 200
+        for key, value in variant.items():
+            setattr(settings, key, value)
+        solver = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, Amat, bvec, cones, settings)
+        sol = solver.solve()
+        if sol.status not in (S.InsufficientProgress, S.NumericalError):
+            break
     stats = SolverStats(
         "clarabel", int(sol.iterations), float(sol.solve_time), build, str(sol.status)
     )
-    S = clarabel.SolverStatus
     if sol.status in (S.PrimalInfeasible, S.AlmostPrimalInfeasible):
         where, why = _diagnose(dyn, lim, b0, bN)
         return _empty(dyn, MotionStatus.INFEASIBLE, why, where, stats)
