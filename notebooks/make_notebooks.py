@@ -567,10 +567,123 @@ print("checks passed")"""
     ),
 ]
 
+REDUNDANCY = [
+    new_markdown_cell(
+        "# What redundancy buys: minimum motion times of every layout\n\n"
+        "The same machine, the same torque limits (4.2 N m per actuator, less each drive's "
+        "Coulomb friction) and the same masses (`MassParams.thesis()`); only the actuation "
+        "layout changes. For each 8-bar and 6-bar preset: the time-optimal traversal of the "
+        "thesis test trajectory's path without its pauses (a convex SOCP, Clarabel, globally "
+        "optimal on its grid), the same with the amplifiers' 12 V range (IPOPT from the "
+        "convex solution), and a set of minimum-time point-to-point moves (direct "
+        "collocation, IPOPT). Every plan is re-checked between its grid points "
+        "(`check_plan`). The reason for each time is in which joints saturate."
+    ),
+    new_code_cell(SETUP),
+    new_code_cell(
+        """\
+from rppm_opt.models import PRESETS
+from rppm_opt.planning import Path, compare_layouts, phase_plane_figure, plan_path
+
+names = [n for n in PRESETS if n.startswith(("8bar", "6bar"))]
+torque = compare_layouts(names, grid=200, moves=False)
+volts = compare_layouts(names, grid=200, moves=False, voltage=12.0)
+paths = torque[["preset", "mechanism", "actuators", "dor"]].copy()
+paths["thesis path, torque limits (s)"] = torque["path_s"].round(3)
+paths["saturating"] = torque["path_saturating"]
+paths["with 12 V (s)"] = volts["path_s"].round(3)
+paths["saturating at 12 V"] = volts["path_saturating"]
+paths"""
+    ),
+    new_markdown_cell(
+        "## The headline figures\n\n"
+        "The thesis path (35 s of motion in the thesis's own timing) at the fastest the "
+        "layout allows: the non-redundant 6-bar against its 1-DOR version, and the four "
+        "non-redundant 8-bar layouts against all six joints actuated."
+    ),
+    new_code_cell(
+        """\
+t = dict(zip(torque.preset, torque.path_s))
+tv = dict(zip(volts.preset, volts.path_s))
+head = pd.DataFrame(
+    [
+        {"layout": n, "torque limits (s)": round(t[n], 3), "with 12 V (s)": round(tv[n], 3),
+         "vs redundant": round(t[n] / t[ref], 3)}
+        for n, ref in [("6bar", "6bar-1dor"), ("6bar-1dor", "6bar-1dor"), ("8bar-a", "8bar-3dor"),
+                       ("8bar-b", "8bar-3dor"), ("8bar-c", "8bar-3dor"), ("8bar-d", "8bar-3dor"),
+                       ("8bar-3dor", "8bar-3dor")]
+    ]
+)
+head"""
+    ),
+    new_code_cell(
+        """\
+fig, ax = plt.subplots(figsize=(9, 3.5))
+colors = {0: "C3", 1: "C1", 2: "C2", 3: "C0"}
+ax.bar(torque.preset, torque.path_s, color=[colors[d] for d in torque.dor], label="torque limits")
+ax.plot(volts.preset, volts.path_s, "k_", ms=18, mew=2, label="with the 12 V range")
+ax.set_ylabel("thesis path, minimum time (s)")
+ax.tick_params(axis="x", rotation=45)
+ax.set_title("bars coloured by degree of redundancy: red 0, orange 1, green 2, blue 3")
+ax.legend()
+fig.tight_layout()"""
+    ),
+    new_markdown_cell(
+        "## The phase plane of the 6-bar with and without the fourth actuator\n\n"
+        "The path speed against the path parameter, under the limit curve of the torque "
+        "limits (the speed at which some joint saturates with zero path acceleration)."
+    ),
+    new_code_cell(
+        """\
+plans = {}
+for n in ("6bar", "6bar-1dor"):
+    robot = ro.RPPM.preset(n)
+    plans[n] = plan_path(robot, Path.thesis(robot), grid=200)
+    phase_plane_figure(plans[n]).axes[0].set_title(f"{n}: {plans[n].duration:.3f} s")"""
+    ),
+    new_markdown_cell(
+        "## Point-to-point moves\n\n"
+        "Four minimum-time moves around each mechanism's start pose (5 cm along x, along y, "
+        "diagonally, and a 0.5 rad turn), at rest at both ends, joint travel and a distance "
+        "from the singularities (every branch's |sin t2| >= 0.1) as constraints; the table "
+        "gives their total time and the joints at their limit in each move."
+    ),
+    new_code_cell(
+        """\
+moves = compare_layouts(names, grid=60, moves=True, intervals=16)
+moves[["preset", "dor", "moves_s", "move_saturating", "status"]].round(3)"""
+    ),
+    new_markdown_cell(
+        "## Checks\n\n"
+        "Every plan passed the independent fine re-sampling check (`plan_path` and `plan_move` "
+        "only return plans that do); the convex TOPP agrees with toppra on the 6-bar's thesis "
+        "path; adding the fourth actuator to the 6-bar does not slow the thesis path."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.planning import toppra_parametrisation, path_dynamics
+from rppm_opt.problems.topp import PathDynamics, solve_topp
+
+assert (torque.status == "optimal").all() and (volts.status == "optimal").all()
+assert all(p.check.ok for p in plans.values())
+robot = ro.RPPM.preset("6bar")
+path = Path.thesis(robot)
+pd_ = path_dynamics(robot, path, path.grid(200))
+ours = solve_topp(PathDynamics(pd_.s, pd_.m, pd_.c, pd_.g, pd_.A, pd_.rate), plans["6bar"].limits)
+theirs, _ = toppra_parametrisation(robot, path, path.grid(200))
+assert abs(ours.duration / theirs - 1) < 0.01, (ours.duration, theirs)
+assert (volts.path_s >= torque.path_s * (1 - 1e-6)).all()  # a voltage range never speeds up
+assert t["6bar-1dor"] <= t["6bar"]
+print("checks passed")"""
+    ),
+]
+
+
 NOTEBOOKS = {
     "01_thesis_chapter5.ipynb": CHAPTER5,
     "02_workspace_studies.ipynb": WORKSPACE,
     "03_control_run.ipynb": CONTROL,
+    "05_what_redundancy_buys.ipynb": REDUNDANCY,
 }
 
 
