@@ -85,11 +85,6 @@ class PlanningError(RPPMError, ValueError):
     limits below the drives' friction, a plan used before it is optimal."""
 
 
-class MassParamsError(RPPMError, ValueError):
-    """Physically impossible mass or friction parameters (negative mass, non-positive
-    inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""
-
-
 class OptionValueError(RPPMError, ValueError):
     """A command-line option given a value it cannot take; names the option, quotes the value.
 
@@ -101,3 +96,8 @@ class OptionValueError(RPPMError, ValueError):
         self.option = option
         self.value = value
         self.reason = reason
+
+
+class MassParamsError(RPPMError, ValueError):
+    """Physically impossible mass or friction parameters (negative mass, non-positive
+    inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""
