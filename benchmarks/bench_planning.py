@@ -68,6 +68,7 @@ def run(preset: str = "6bar", grid: int = 200, repeat: int = 3) -> dict:
     }
     t0 = time.perf_counter()
     planner = MovePlanner(robot)
+    _ = planner.problem  # the OCP is built on first use
     out["move_build_ms"] = 1e3 * (time.perf_counter() - t0)
     a, b, c = ro.Pose(0.28, 0.22, 0.0), ro.Pose(0.32, 0.24, 0.1), ro.Pose(0.32, 0.25, 0.08)
     cold = planner.plan(a, b, check=False, initial="line")

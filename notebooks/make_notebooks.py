@@ -599,7 +599,11 @@ paths"""
         "## The headline figures\n\n"
         "The thesis path (35 s of motion in the thesis's own timing) at the fastest the "
         "layout allows: the non-redundant 6-bar against its 1-DOR version, and the four "
-        "non-redundant 8-bar layouts against all six joints actuated."
+        "non-redundant 8-bar layouts against all six joints actuated. Redundancy is not "
+        "free: every added drive brings its rotor's inertia reflected through the 134:1 "
+        "gearhead (N^2 J_m = 0.0215 kg m^2 at the joint, `MassParams.thesis()`), so an "
+        "extra actuator both enlarges the wrench zonotope and makes the machine heavier to "
+        "accelerate; the saturating joints in the table above say which effect wins."
     ),
     new_code_cell(
         """\

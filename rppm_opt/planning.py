@@ -832,14 +832,22 @@ class MovePlanner:
         motor_ = motor or DCMotor.regular()
         copper = law.volts_per_nm**2 / motor_.resistance  # R / (N K_T)^2, W/(N m)^2
         f = dyn.functions
-        model = MotionModel(
+        self._model = MotionModel(
             f.mass_matrix, f.velocity_terms, f.wrench_matrix, f.actuated_rates,
             *self._path_constraints(),
         )  # fmt: skip
-        self.problem = PointToPoint(
-            model, self.limits, intervals=intervals, objective=objective, weight=weight,
-            voltage=vr, copper_loss=copper,
+        self._settings = dict(
+            intervals=intervals, objective=objective, weight=weight, voltage=vr,
+            copper_loss=copper,
         )  # fmt: skip
+        self._problem: PointToPoint | None = None
+
+    @property
+    def problem(self) -> PointToPoint:
+        """The OCP, built on first use (after the first start and goal have been checked)."""
+        if self._problem is None:
+            self._problem = PointToPoint(self._model, self.limits, **self._settings)
+        return self._problem
 
     def _path_constraints(self):
         robot = self.robot

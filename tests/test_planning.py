@@ -112,10 +112,8 @@ def test_load_beyond_limits_is_a_status(six):
 
 def test_goal_outside_workspace(six):
     """A goal out of reach raises UnreachablePoseError naming the goal, before any solve."""
-    planner = MovePlanner.__new__(MovePlanner)
-    planner.robot, planner.min_branch_sine, planner.travel = six, 0.1, None
     with pytest.raises(UnreachablePoseError, match="goal"):
-        MovePlanner.plan(planner, (0.3, 0.22, 0.0), (1.0, 0.2, 0.0))
+        MovePlanner(six).plan((0.3, 0.22, 0.0), (1.0, 0.2, 0.0))
 
 
 @pytest.mark.slow
@@ -154,3 +152,20 @@ def test_plan_runs_on_the_simulated_machine(six):
         f"{s['max_torque_nm']:.2f} N m (plan {np.abs(plan.torques).max():.2f}); peak voltage "
         f"{s['max_voltage_v']:.2f} V (plan {np.abs(plan.voltages).max():.2f})"
     )
+
+
+@pytest.mark.slow
+def test_notebook_05_runs_and_its_checks_pass():
+    """Notebook 05 runs top to bottom; its closing cell checks the plans against toppra."""
+    from pathlib import Path as FsPath
+
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    folder = FsPath(__file__).resolve().parent.parent / "notebooks"
+    nb = nbformat.read(folder / "05_what_redundancy_buys.ipynb", as_version=4)
+    nbclient.NotebookClient(
+        nb, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(folder)}}
+    ).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert any("checks passed" in o.get("text", "") for o in outputs)
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3
