@@ -163,3 +163,39 @@ def test_point_to_point_infeasible_names_the_constraint():
     res = ocp.solve([0, 0], [LENGTH, 0])
     assert res.status is MotionStatus.INFEASIBLE
     assert "x <= 0.2" in res.message or "goal" in res.message
+
+
+def _free_point_mass():
+    x, v = ca.SX.sym("x", 2), ca.SX.sym("v", 2)
+    return MotionModel(
+        ca.Function("M", [x], [MASS * ca.SX.eye(2)]),
+        ca.Function("h", [x, v], [ca.SX.zeros(2)]),
+        ca.Function("A", [x], [ca.SX(ca.DM(A3))]),
+    )
+
+
+def test_point_to_point_nonzero_start_twist_closed_form():
+    """Starting at v0 towards the goal, the minimum time is the bang-bang kinematics'."""
+    v0 = 0.2
+    acc = 2.0 / MASS
+    vp = np.sqrt((2 * acc * LENGTH + v0**2) / 2)
+    ocp = PointToPoint(_free_point_mass(), 1.0, intervals=40)
+    res = ocp.solve([0, 0], [LENGTH, 0], v_start=[v0, 0], initial="line")
+    assert res.ok
+    assert res.duration == pytest.approx((vp - v0) / acc + vp / acc, rel=3e-3)
+    assert res.v[0] == pytest.approx([v0, 0.0])
+
+
+def test_energy_objective_against_the_calculus_of_variations():
+    """Rest to rest in fixed T: the least-effort force is linear in t, effort 6 m^2 L^2 / T^3."""
+    T = 1.5
+    ocp = PointToPoint(_free_point_mass(), 10.0, intervals=40, objective="energy")
+    res = ocp.solve([0, 0], [LENGTH, 0], duration=T, initial="line")
+    assert res.ok and res.duration == pytest.approx(T)
+    # the two x actuators share the force equally; the trapezoid sum errs by ~2 / N^2
+    assert res.energy == pytest.approx(6 * MASS**2 * LENGTH**2 / T**3, rel=2e-3)
+    assert np.allclose(res.tau[:, 0], res.tau[:, 2], atol=1e-6)
+    # the acceleration is the continuous optimum's line, to the trapezoid's end weights (2 %)
+    a = res.u[:, 0]
+    peak = 6 * LENGTH / T**2
+    assert a == pytest.approx(peak * (1 - 2 * res.t / T), abs=0.02 * peak)
