@@ -27,6 +27,7 @@ for a run).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -431,11 +432,8 @@ def _full_pose(x: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- helpers
 def _dynamics(robot, params=None):
-    if hasattr(robot, "dynamics"):
-        return robot.dynamics(params)
-    from rppm_opt.models.dynamics import Dynamics
-
-    return Dynamics(robot, params)
+    """The robot's dynamics with ``params`` (built once per parameter set by the robot)."""
+    return robot.dynamics(params)
 
 
 def voltage_range(robot, voltage, motor: DCMotor | None = None) -> VoltageRange | None:
@@ -645,8 +643,6 @@ def plan_path(
             singularity or comes closer to one than ``min_branch_sine`` (the message names
             ``s``).
     """
-    import time
-
     if objective != "time":
         raise ValueError(f"a path has only the 'time' objective, got {objective!r}")
     if not isinstance(path, Path):
@@ -726,7 +722,6 @@ def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, pa
     _, sat = _saturation(robot, pd.A, W, solved)  # at the limits the solver saw
     if vr is None:
         tau = np.array([distribute(pd.A[i], W[i], lim).tau for i in range(pd.size)])
-        volts = None
     else:
         tau = res.tau
     rates = pd.rate * sd[:, None]
@@ -748,9 +743,9 @@ def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None)
     required wrench of the sampled motion (the model's inverse dynamics) must have a min-max
     torque ratio within 1 (computed as the gauge of the exact wrench zonotope, which equals
     the optimum of the min-max LP of :func:`~rppm_opt.problems.distribute`). With a voltage
-    range, the wrench must lie in the zonotope of the torque box
-    that the voltages allow at the sampled joint rates. The start and goal (the plan's own
-    first and last pose by default) must be met at rest or at the planned speeds.
+    range, the smallest range at which the wrench is reachable by torques within the limits
+    (bisection on the voltage-cut torque box) must not exceed the plan's. The start and goal
+    (the plan's own first and last pose by default) must be met at the planned speeds.
     """
     if not plan.ok:
         raise PlanningError(f"only an optimal plan can be checked; this one is {plan.status}")
@@ -884,8 +879,6 @@ class MovePlanner:
         margin_iterations: int = 3,
     ) -> Plan:
         """The optimal move from ``start`` to ``goal`` (poses), warm from the last one."""
-        import time
-
         t0 = time.perf_counter()
         robot = self.robot
         k = robot.dof
@@ -925,8 +918,6 @@ class MovePlanner:
         return replace(plan, solve_time=time.perf_counter() - t0)
 
     def _failed(self, status, message, where, t0) -> Plan:
-        import time
-
         k, n = self.robot.dof, len(self.robot.actuated)
         nan = np.full((1, k), np.nan)
         return Plan(status, message, "move", np.inf, np.zeros(1), nan, nan, nan,

@@ -3,7 +3,7 @@
 States are the pose ``x`` and the twist ``v`` (``k`` components each), controls the ``n``
 actuator torques. On ``N`` intervals of length ``h = T / N`` (``T`` a decision variable) the
 acceleration ``u`` is linear on each interval, so the motion is a C2 cubic spline and the
-transcription integrates it exactly:
+transcription integrates it exactly::
 
     v_{i+1} = v_i + h (u_i + u_{i+1}) / 2,
     x_{i+1} = x_i + h v_i + h^2 (2 u_i + u_{i+1}) / 6.

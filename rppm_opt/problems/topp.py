@@ -1,12 +1,12 @@
 """Time-optimal path following (TOPP) with the actuator torques as variables.
 
 Along a geometric path ``x(s)``, ``s`` in ``[0, 1]``, the required platform wrench is affine
-in the path acceleration ``a = sddot`` and in ``b = sdot^2``:
+in the path acceleration ``a = sddot`` and in ``b = sdot^2``::
 
     w(s) = m(s) a + c(s) b + g(s),     A(s) tau = w,     lo <= tau <= hi,
 
 with ``m = M x'``, ``c = M x'' + h(x, x')`` (``h`` quadratic in the twist) and ``g`` what does
-not depend on the motion (a payload wrench). Minimising the traversal time
+not depend on the motion (a payload wrench). Minimising the traversal time::
 
     T = int_0^1 ds / sqrt(b(s))
 
@@ -15,7 +15,7 @@ Diehl, "Time-optimal path tracking for robots: a convex optimization approach", 
 54(10), 2009). On a grid ``s_0 < ... < s_N`` with ``a`` constant on each interval and ``b``
 linear (``b_{i+1} = b_i + 2 (s_{i+1} - s_i) a_i``), each interval takes
 ``2 (s_{i+1} - s_i) / (sqrt(b_i) + sqrt(b_{i+1}))``; with ``e_i <= sqrt(b_i)`` and
-``d_i >= 1 / (e_i + e_{i+1})`` written as second-order cones,
+``d_i >= 1 / (e_i + e_{i+1})`` written as second-order cones::
 
     minimise  sum_i 2 (s_{i+1} - s_i) d_i
     s.t.      e_i^2 <= b_i,   d_i (e_i + e_{i+1}) >= 1,   b_{i+1} - b_i = 2 (s_{i+1} - s_i) a_i,
@@ -28,7 +28,7 @@ The dynamics are imposed at both ends of each interval with that interval's acce
 from both sides.
 
 The amplifiers add a voltage range. With the motor law through the gearhead,
-``V = N K_emf qdot + R tau / (N K_T)`` and ``qdot = q'(s) sdot``, so
+``V = N K_emf qdot + R tau / (N K_T)`` and ``qdot = q'(s) sdot``, so::
 
     |k_v q'_j(s) sdot + k_t tau_j| <= V_max,
 
