@@ -647,10 +647,12 @@ for n in ("6bar", "6bar-1dor"):
     ),
     new_markdown_cell(
         "## Point-to-point moves\n\n"
-        "Four minimum-time moves around each mechanism's start pose (5 cm along x, along y, "
-        "diagonally, and a 0.5 rad turn), at rest at both ends, joint travel and a distance "
-        "from the singularities (every branch's |sin t2| >= 0.1) as constraints; the table "
-        "gives their total time and the joints at their limit in each move."
+        "Minimum-time moves around each mechanism's start pose (`default_moves`: 4 cm either "
+        "side along x, along y and diagonally, a 0.2 rad turn either side; those whose ends "
+        "are within reach, away from singularities and inside the joint travel), at rest at "
+        "both ends, with the joint travel and a distance from the singularities (every "
+        "branch's |sin t2| >= 0.1) as constraints; the table gives their total time and the "
+        "joints at their limit in each move (same moves for every layout of a mechanism)."
     ),
     new_code_cell(
         """\

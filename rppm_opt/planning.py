@@ -974,18 +974,34 @@ def plan_move(robot, start, goal, objective: str = "time", limits: Any = TAU_MAX
     return planner.plan(start, goal, **plan_opts)
 
 
-def default_moves(robot) -> list[tuple[Pose, Pose]]:
-    """A small set of point-to-point moves around the mechanism's start pose (for studies)."""
+def default_moves(robot, step: float = 0.04, turn: float = 0.2) -> list[tuple[Pose, Pose]]:
+    """Point-to-point moves around the mechanism's start pose (for studies).
+
+    Candidates: ``step`` either side of the start pose along x, along y and diagonally, and
+    a turn of ``turn`` either side (not for the 5-bar); a candidate whose start or goal is
+    out of reach, near a singularity (branch ``|sin t2| < 0.1``) or outside the joint travel
+    is left out. The set depends on the mechanism, its modes and geometry only, so every
+    layout of a mechanism gets the same moves.
+    """
     x0 = start_pose(robot)
-    d = 0.05
-    moves = [
+    d = step
+    cands = [
         (Pose(x0.x - d, x0.y, x0.phi), Pose(x0.x + d, x0.y, x0.phi)),
         (Pose(x0.x, x0.y - d, x0.phi), Pose(x0.x, x0.y + d, x0.phi)),
         (Pose(x0.x - d, x0.y - d, x0.phi), Pose(x0.x + d, x0.y + d, x0.phi)),
     ]
     if robot.mechanism != "5bar":
-        moves.append((Pose(x0.x, x0.y, x0.phi - 0.25), Pose(x0.x, x0.y, x0.phi + 0.25)))
-    return moves
+        cands.append((Pose(x0.x, x0.y, x0.phi - turn), Pose(x0.x, x0.y, x0.phi + turn)))
+    travel = JointLimits.for_robot(robot)
+    out = []
+    for a, b in cands:
+        try:
+            _check_pose(robot, a, "start", 0.1, travel)
+            _check_pose(robot, b, "goal", 0.1, travel)
+        except RPPMError:
+            continue
+        out.append((a, b))
+    return out
 
 
 # ----------------------------------------------------------------------------- peer
@@ -1149,7 +1165,11 @@ def compare_layouts(
             planner = MovePlanner(robot, limits=limits, voltage=voltage, intervals=intervals)
             total, sat = 0.0, []
             for a, b in default_moves(robot):
-                mp = planner.plan(a, b)
+                try:
+                    mp = planner.plan(a, b)
+                except RPPMError as exc:
+                    row["status"] = f"move not posed: {exc}"
+                    continue
                 total += mp.duration
                 sat.append(_share(mp))
                 if not mp.ok:
