@@ -52,13 +52,15 @@ def test_socp_nonzero_start_speed_closed_form():
     assert res.sdot[0] == pytest.approx(v0 / LENGTH)
 
 
-def test_ipopt_agrees_with_socp_without_voltage():
-    """The non-convex formulation finds the convex optimum when no voltage limit binds."""
+def test_ipopt_agrees_with_socp_without_voltage(capfd):
+    """The non-convex formulation finds the convex optimum when no voltage limit binds;
+    neither solver writes to stdout."""
     dyn = line_dynamics(60)
     convex = solve_topp(dyn, 1.0)
     nlp = solve_topp_nlp(dyn, 1.0, VoltageRange.uniform(0.1, 0.1, 1e3, 3))
     assert nlp.ok
     assert nlp.duration == pytest.approx(convex.duration, rel=1e-5)
+    assert capfd.readouterr().out == ""
 
 
 def _phase_plane_integration(vmax, kv, kt, tau_max, n=20001):
