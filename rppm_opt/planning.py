@@ -633,7 +633,8 @@ def plan_path(
         min_branch_sine: every branch's ``|sin t2|`` must stay above this along the path.
         check: re-check the plan between grid points (:func:`check_plan`) and, where the
             discretisation oversteps a limit, re-solve with the limits scaled down.
-        margin_iterations: most re-solves of that loop.
+        margin_iterations: most re-solves of that loop; a plan that still fails the check
+            after them has status ``"iteration_limit"``.
 
     Returns:
         A :class:`Plan` (``status`` says whether it is optimal, and where it is not).
@@ -676,7 +677,25 @@ def plan_path(
         if chk.ok:
             break
         scale, vscale = _rescale(chk, scale, vscale)
-    return replace(plan, solve_time=time.perf_counter() - t0)
+    return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
+
+
+def _unchecked(plan: Plan) -> Plan:
+    """A plan whose fine check still fails after the margin re-solves is not optimal."""
+    if not plan.ok or plan.check is None or plan.check.ok:
+        return plan
+    c = plan.check
+    return replace(
+        plan,
+        status="iteration_limit",
+        message=(
+            f"after the margin re-solves the fine check still oversteps the limits (torque "
+            f"ratio {c.max_torque_ratio:.4g}, voltage ratio {c.max_voltage_ratio:.4g} at "
+            f"t = {c.worst_time:.3g} s); use a finer grid"
+        ),
+        duration=np.inf,
+        infeasible_at=c.worst_time,
+    )
 
 
 def _rescale(chk: PlanCheck, scale: float, vscale: float) -> tuple[float, float]:
@@ -915,7 +934,7 @@ class MovePlanner:
                 break
             scale, vscale = _rescale(chk, scale, vscale)
             guess = res
-        return replace(plan, solve_time=time.perf_counter() - t0)
+        return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
 
     def _failed(self, status, message, where, t0) -> Plan:
         k, n = self.robot.dof, len(self.robot.actuated)
