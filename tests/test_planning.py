@@ -169,3 +169,11 @@ def test_notebook_05_runs_and_its_checks_pass():
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert any("checks passed" in o.get("text", "") for o in outputs)
     assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3
+
+
+def test_move_load_beyond_limits_is_a_status(six):
+    """A move whose payload the limits cannot hold at the start is infeasible there, unsolved."""
+    plan = MovePlanner(six).plan((0.28, 0.22, 0.0), (0.31, 0.22, 0.0), load=(0.0, 300.0, 0.0))
+    assert plan.status == "infeasible"
+    assert plan.infeasible_at == 0.0
+    assert "cannot hold the load" in plan.message
