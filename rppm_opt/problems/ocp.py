@@ -220,6 +220,12 @@ class PointToPoint:
         opts["ipopt.hessian_approximation"] = "limited-memory"
         opts.update(options or {})
         opti.solver("ipopt", opts)
+        # placeholder values: with the parameters' default zeros CasADi would count the
+        # torque and voltage bounds as equalities when it builds the solver (and warn)
+        opti.set_value(p["lo"], -np.ones(n))
+        opti.set_value(p["hi"], np.ones(n))
+        opti.set_value(p["vmax"], 1.0)
+        opti.set_value(p["T"], 1.0)
         names = ["x0", "v0", "x1", "v1", "w", "lo", "hi", "vmax", "T"]
         self._function = opti.to_function(
             "point_to_point",
