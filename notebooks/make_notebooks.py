@@ -652,12 +652,14 @@ for n in ("6bar", "6bar-1dor"):
         "are within reach, away from singularities and inside the joint travel), at rest at "
         "both ends, with the joint travel and a distance from the singularities (every "
         "branch's |sin t2| >= 0.1) as constraints; the table gives their total time and the "
-        "joints at their limit in each move (same moves for every layout of a mechanism)."
+        "joints at their limit in each move. Every layout of a mechanism gets the same moves, "
+        "except where a move's end is a parallel singularity of the layout (the all-elbow "
+        "8-bar at phi = 0 loses its turn)."
     ),
     new_code_cell(
         """\
 moves = compare_layouts(names, grid=60, moves=True, intervals=16)
-moves[["preset", "dor", "moves_s", "move_saturating", "status"]].round(3)"""
+moves[["preset", "dor", "moves", "moves_s", "move_saturating", "status"]].round(3)"""
     ),
     new_markdown_cell(
         "## Checks\n\n"

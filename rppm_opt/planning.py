@@ -79,6 +79,8 @@ __all__ = [
 
 #: The thesis's torque limit, N m (Chapter 5).
 TAU_MAX = 4.2
+#: Smallest inverse condition of the wrench matrix at a move's start and goal.
+PARALLEL_MARGIN = 1e-3
 #: A plan passes :func:`check_plan` when its ratios stay below 1 + this.
 CHECK_TOL = 1e-6
 
@@ -485,6 +487,12 @@ def _check_pose(robot, pose, what: str, min_sine: float, travel: JointLimits | N
             f"{what} {tuple(np.round(p, 4).tolist())} is within the singularity margin: "
             f"smallest branch |sin t2| = {cond.branch_sine:.3g} < {min_sine:g}"
         )
+    if cond.inverse_condition < PARALLEL_MARGIN:
+        raise SingularPoseError(
+            f"{what} {tuple(np.round(p, 4).tolist())} is at a parallel singularity of this "
+            f"layout: the wrench matrix's inverse condition is {cond.inverse_condition:.3g} "
+            f"< {PARALLEL_MARGIN:g}"
+        )
     if travel is not None:
         bad = travel.first_violation(robot.ik(p))
         if bad:
@@ -676,8 +684,15 @@ def plan_path(
         plan = replace(plan, check=chk, margin=min(scale, vscale))
         if chk.ok:
             break
-        scale, vscale = _rescale(chk, scale, vscale)
+        try:
+            scale, vscale = _rescale(chk, scale, vscale)
+        except _Singular:
+            break
     return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
+
+
+class _Singular(Exception):
+    """The fine check met a singular pose: scaling the limits cannot help."""
 
 
 def _unchecked(plan: Plan) -> Plan:
@@ -685,6 +700,18 @@ def _unchecked(plan: Plan) -> Plan:
     if not plan.ok or plan.check is None or plan.check.ok:
         return plan
     c = plan.check
+    if not np.isfinite(c.max_torque_ratio):
+        return replace(
+            plan,
+            status="infeasible",
+            message=(
+                f"between grid points, at t = {c.worst_time:.4g} s, the motion passes a pose "
+                "where the layout's wrench matrix is rank deficient (a parallel singularity): "
+                "no torques produce the required wrench there"
+            ),
+            duration=np.inf,
+            infeasible_at=c.worst_time,
+        )
     return replace(
         plan,
         status="iteration_limit",
@@ -699,7 +726,13 @@ def _unchecked(plan: Plan) -> Plan:
 
 
 def _rescale(chk: PlanCheck, scale: float, vscale: float) -> tuple[float, float]:
-    """Scale the torque limits and the voltage range by what the check found overstepped."""
+    """Scale the torque limits and the voltage range by what the check found overstepped.
+
+    Raises:
+        _Singular: the check found a rank-deficient wrench matrix (no scale helps).
+    """
+    if not (np.isfinite(chk.max_torque_ratio) and np.isfinite(chk.max_voltage_ratio)):
+        raise _Singular
     if chk.max_torque_ratio > 1 + CHECK_TOL:
         scale /= chk.max_torque_ratio * (1 + 1e-4)
     if chk.max_voltage_ratio > 1 + CHECK_TOL:
@@ -932,7 +965,10 @@ class MovePlanner:
             plan = replace(plan, check=chk, margin=min(scale, vscale))
             if chk.ok:
                 break
-            scale, vscale = _rescale(chk, scale, vscale)
+            try:
+                scale, vscale = _rescale(chk, scale, vscale)
+            except _Singular:
+                break
             guess = res
         return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
 
@@ -999,8 +1035,8 @@ def default_moves(robot, step: float = 0.04, turn: float = 0.2) -> list[tuple[Po
     Candidates: ``step`` either side of the start pose along x, along y and diagonally, and
     a turn of ``turn`` either side (not for the 5-bar); a candidate whose start or goal is
     out of reach, near a singularity (branch ``|sin t2| < 0.1``) or outside the joint travel
-    is left out. The set depends on the mechanism, its modes and geometry only, so every
-    layout of a mechanism gets the same moves.
+    is left out, and so is one whose end is a parallel singularity of the layout (the
+    all-elbow 8-bar at phi = 0).
     """
     x0 = start_pose(robot)
     d = step
@@ -1162,7 +1198,8 @@ def compare_layouts(
     Returns:
         A :class:`pandas.DataFrame`, one row per preset: ``preset``, ``mechanism``,
         ``actuators``, ``dor``, ``path_s`` (thesis path time), ``path_saturating`` (joints
-        at their limit, by share of the time they are), ``moves_s`` (total of the moves),
+        at their limit, by share of the time they are), ``moves`` (how many),
+        ``moves_s`` (total of the moves),
         ``move_saturating``, ``status``.
     """
     import pandas as pd
@@ -1193,6 +1230,7 @@ def compare_layouts(
                 sat.append(_share(mp))
                 if not mp.ok:
                     row["status"] = f"move {mp.status}"
+            row["moves"] = len(sat)
             row["moves_s"] = total
             row["move_saturating"] = "; ".join(sat)
         rows.append(row)

@@ -251,7 +251,10 @@ class PointToPoint:
         ddblend = 60 * s * (1 - s) * (1 - 2 * s) / duration**2
         d = np.asarray(goal, float) - np.asarray(start, float)
         X = np.asarray(start, float)[:, None] + d[:, None] * blend
-        return X, d[:, None] * dblend, d[:, None] * ddblend, np.zeros((self.n, N + 1)), duration
+        # small non-zero torques: from an all-zero guess of a move that leaves some pose
+        # components unchanged IPOPT has stopped with Not_Enough_Degrees_Of_Freedom
+        tau = np.tile((1e-2 * self.limits.half_range)[:, None], (1, N + 1))
+        return X, d[:, None] * dblend, d[:, None] * ddblend, tau, duration
 
     def solve(
         self,
