@@ -103,6 +103,11 @@ class NotNumericError(InvalidInputError):
     """An input that is not a (rectangular) array of numbers: a string, a ragged list, None."""
 
 
+class PlanningError(RPPMError, ValueError):
+    """A motion problem that cannot be posed: a boundary pose outside the joint travel,
+    limits below the drives' friction, a plan used before it is optimal."""
+
+
 class OptionValueError(RPPMError, ValueError):
     """A command-line option given a value it cannot take; names the option, quotes the value.
 

@@ -22,9 +22,9 @@ from rppm_opt.cli._common import (
 )
 from rppm_opt.errors import OptionValueError
 
-BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen", "paced")
+BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen", "planning", "paced")
 #: run without ``--only``; ``paced`` takes a minute of wall clock, so it runs when asked
-DEFAULT_BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen")
+DEFAULT_BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen", "planning")
 
 
 def load_benchmark(name: str):
