@@ -178,7 +178,8 @@ def test_eight_bar_holds_a_load_while_tracking():
     assert s["dist_solve_us"]["p99"] > 0 and s["dist_warm_hits"] > 0.99 * s["cycles"]
 
     log = run.log[run.log.t > 0.5]
-    robot, params, sensors = ro.RPPM.thesis(), PlantParams(), SensorParams()
+    robot, mass, sensors = ro.RPPM.thesis(), PlantParams().mass, SensorParams()
+    assert np.allclose(mass.platform_com, 0.0)  # centre of mass at the platform centre
     ws = [f"w{j}" for j in robot.branches]
     f_true = np.stack([log[[f"fx_true_{w}", f"fy_true_{w}"]].to_numpy() for w in ws], 1)
     pose_true = log[["x_true", "y_true", "phi_true"]].to_numpy()
@@ -195,8 +196,8 @@ def test_eight_bar_holds_a_load_while_tracking():
     acc = np.diff(pose_true, 2, axis=0) / 1e-6
     residual = np.column_stack(
         [
-            f_true.sum(1)[1:-1] + LOAD[:2] - params.platform_mass * acc[:, :2],
-            moment(arms_true, f_true)[1:-1] + LOAD[2] - params.platform_inertia * acc[:, 2],
+            f_true.sum(1)[1:-1] + LOAD[:2] - mass.platform_mass * acc[:, :2],
+            moment(arms_true, f_true)[1:-1] + LOAD[2] - mass.platform_inertia * acc[:, 2],
         ]
     )
     n = len(residual) // 10 * 10
