@@ -241,8 +241,14 @@ class DistributionSolver:
         cols = A.T.tolist()
         if not self._all_moving:
             cols = [cols[k] for k in self._moving]
-        amax = max(max(flat), -min(flat))
-        wmax = max(max(wl), -min(wl))
+        amax = max(flat)
+        low = min(flat)
+        if -low > amax:
+            amax = -low
+        wmax = max(wl)
+        low = min(wl)
+        if -low > wmax:
+            wmax = -low
         tau_exp = 0
         if amax == 0.0:
             return distribute(A, w, self.limits, "minmax", strict=self.strict)  # SINGULAR
@@ -278,10 +284,11 @@ class DistributionSolver:
         tau = np.zeros(self.n)
         t1 = ans.tau
         span = ans.span
-        at_limit = tuple(self._moving[k] for k in range(len(t1)) if t1[k] != 0.0 and k not in span)
+        mov = self._moving
+        at_limit = tuple(mov[k] for k, t in enumerate(t1) if t != 0.0 and k not in span)
         if ratio <= 1.0 + CHECK_RTOL:
             status, scale = Status.OPTIMAL, 1.0
-            vals = [_minmax.ldexp(x, tau_exp) for x in t1]
+            vals = t1 if tau_exp == 0 else [_minmax.ldexp(x, tau_exp) for x in t1]
         else:
             status = Status.INFEASIBLE
             scale = _minmax.ldexp(1.0 / s1, -ratio_exp)
