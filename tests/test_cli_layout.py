@@ -36,21 +36,25 @@ def test_no_library_module_imports_presentation_packages():
 
 
 def test_no_library_module_prints():
-    """No module outside rppm_opt/cli/ calls print() or writes to sys.stdout (AST scan)."""
+    """No module outside rppm_opt/cli/ calls print() or writes to sys.stdout/stderr (AST
+    scan; silencing a C library's banner, as the solver back-ends do, is not printing)."""
     offenders = []
     for path, tree in _library_modules():
         for node in ast.walk(tree):
-            if isinstance(node, ast.Call):
-                f = node.func
-                if isinstance(f, ast.Name) and f.id == "print":
-                    offenders.append(f"{path.relative_to(PACKAGE)}:{node.lineno} print")
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            if isinstance(f, ast.Name) and f.id == "print":
+                offenders.append(f"{path.relative_to(PACKAGE)}:{node.lineno} print")
             if (
-                isinstance(node, ast.Attribute)
-                and node.attr in ("stdout", "stderr")
-                and isinstance(node.value, ast.Name)
-                and node.value.id == "sys"
+                isinstance(f, ast.Attribute)
+                and f.attr in ("write", "writelines")
+                and isinstance(f.value, ast.Attribute)
+                and f.value.attr in ("stdout", "stderr")
+                and isinstance(f.value.value, ast.Name)
+                and f.value.value.id == "sys"
             ):
-                offenders.append(f"{path.relative_to(PACKAGE)}:{node.lineno} sys.{node.attr}")
+                offenders.append(f"{path.relative_to(PACKAGE)}:{node.lineno} sys.{f.value.attr}")
     assert offenders == []
 
 
