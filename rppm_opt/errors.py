@@ -78,3 +78,8 @@ class SafetyTripError(HardwareError):
         super().__init__(f"{reason}: {message}")
         self.reason = reason
         self.detail = message
+
+
+class PlantParameterError(RPPMError, ValueError):
+    """A simulated machine's parameter that is physically impossible (negative friction,
+    non-positive time constant, ...); the message names the field and quotes the value."""

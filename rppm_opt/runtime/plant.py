@@ -13,15 +13,44 @@ Wrist forces (what the load cells see) are the constraint forces of the wrist co
 taken from ``efc_force``: the force that branch j exerts on the platform at its wrist,
 global axes.
 
-Actuated joints carry the motor: reflected rotor inertia N^2 J_m as the joint's armature,
-gear friction as dry friction (``frictionloss``) plus viscous damping, and the motor's
-torque applied as a generalised force from the DC-motor model of
-:class:`rppm_opt.runtime.motor.DCMotor` (current integrated exactly over each physics step).
-Passive joints are free apart from bearing friction.
+Actuated joints carry the motor and its gearhead. With gear backlash (``backlash_rad > 0``,
+the default machine) the motor side is a body of its own: a hinge ``m_<joint>`` on the same
+axis as the output joint, in the same parent body (the base for a shoulder, link 1 for an
+elbow, which carries the elbow motor), whose angle is the rotor angle referred to the output
+(rotor angle / N). It carries the reflected rotor inertia N^2 J_m as its armature, the
+gearhead's dry friction (``frictionloss``) and viscous damping, and the motor torque
+``eta N K_T I`` from :class:`rppm_opt.runtime.motor.DCMotor` (current integrated exactly over
+each physics step). The motor side drives the output through a dead zone of width
+``backlash_rad``: a fixed tendon ``q_m - q`` with range ``[-b/2, b/2]`` is limited, so MuJoCo's
+limit constraint acts only once the play is taken up and does nothing inside it. The
+encoder sits on the motor side (:attr:`Plant.motor_angles`), as on the lab machine.
+
+Why a tendon limit and not a spring-damper applied as a generalised force each step: the
+limit is solved by MuJoCo's constraint solver together with the loop closures, implicitly,
+so it is stable at the physics step for any stiffness (an explicit spring of a realistic
+gear stiffness on the 0.02 kg m^2 reflected rotor needs ``k dt^2 / J`` well below 1 and
+rings at every reversal), it needs no Python in the physics step, and its force is
+exactly zero inside the dead zone. Its stiffness is set by ``gear_timeconst`` (MuJoCo
+``solref``); with ``solimp`` 0.95-0.99 a 1 N m load compresses it by a few microradians.
+
+With ``backlash_rad = 0`` the gear is rigid: no motor body, the reflected rotor inertia is
+the output joint's armature and the gear friction acts on the output joint (the ideal
+machine, :meth:`PlantParams.ideal`).
+
+Passive joints (shoulders, elbows) have bearing friction; the passive wrists have no joint
+(the connects leave their rotation free), so their friction acts on a fixed tendon measuring
+the wrist's relative angle ``phi - (theta_s + theta_e)`` (6- and 8-bar).
+
+``coupled=False`` builds the machine of the thesis's actuators-only experiment: each
+actuated joint's motor and gearhead drive a bare output hub (``hub_inertia``), with no links
+and no platform; the sensed joints still give a pose through the loop's FDS, the plant has
+no true pose (NaN) and its cells read zero.
 
 Parameters (:class:`PlantParams`) are plausible for the lab machine: 25 x 6 mm aluminium
 bars 0.2 m long (0.08 kg), the elbow motor with gearhead and encoder (0.40 kg) at the distal
-end of link 1, a 0.35 kg platform with its six load cells.
+end of link 1, a 0.35 kg platform with its six load cells. Friction and backlash are
+calibrated against the thesis's PID experiments (:mod:`rppm_opt.runtime.calibrate`); each
+field's docstring names its source.
 """
 
 from __future__ import annotations
@@ -31,17 +60,31 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from rppm_opt.errors import PlantParameterError
 from rppm_opt.runtime.motor import DCMotor
 
 __all__ = ["Plant", "PlantParams"]
+
+#: Calibrated values (rppm_opt.runtime.calibrate, docs/guide/simulated-machine.md).
+CALIBRATED = {
+    "actuated_friction": 0.8,
+    "actuated_damping": 0.3,
+    "backlash_rad": 0.01,
+    "wrist_friction": 0.02,
+}
 
 
 @dataclass(frozen=True)
 class PlantParams:
     """Physical parameters of the simulated machine (SI units).
 
+    ``PlantParams()`` is the calibrated machine (the default everywhere);
+    :meth:`PlantParams.ideal` is the nearly frictionless, rigid-gear machine the toolkit used
+    before calibration (kept for tests against exact values).
+
     Attributes:
-        motor: the DC motor on every actuated joint.
+        motor: the DC motor on every actuated joint (Micro-Mo 3557 regular, thesis Appendix
+            A; gear efficiency 0.8, between the motor's ~0.77 and the datasheet class).
         link_mass: mass of each link (aluminium bar), kg.
         link_width: bar width (for the link's inertia about its centre), m.
         elbow_motor_mass: motor + gearhead + encoder at the elbow, carried by link 1, kg.
@@ -49,10 +92,29 @@ class PlantParams:
         platform_mass: platform with load cells and slides, kg.
         platform_inertia: about its centre, kg m^2.
         end_point_mass: the 5-bar's end point (locked forearm and platform lumped), kg.
-        actuated_friction: dry friction at an actuated joint (motor + gearhead), N m.
-        actuated_damping: viscous friction at an actuated joint, N m s/rad.
-        passive_friction: dry friction of a passive bearing, N m.
-        passive_damping: viscous friction of a passive bearing, N m s/rad.
+        actuated_friction: dry friction of motor + gearhead referred to the output, N m.
+            Calibrated against the thesis's actuators-only PID run (section 3.5.3: max
+            joint error ~0.02 rad at ~34 s); the datasheet's motor friction alone is
+            0.27-0.54 N m at the output, the gearhead (60-70 % efficient) adds its own.
+        actuated_damping: viscous friction of motor + gearhead at the output, N m s/rad.
+            Calibrated with ``actuated_friction`` against the same run's max voltage
+            (~4.4 V at ~8 s) and the PID run on the 6-bar.
+        passive_friction: dry friction of a passive bearing (shoulder, elbow, and the
+            output bearing of an actuated joint), N m. Order of a small ball bearing
+            under the link's out-of-plane load (reference.md section 8), not calibrated.
+        passive_damping: viscous friction of a passive bearing, N m s/rad (same source).
+        wrist_friction: dry friction of each passive wrist (crossed-roller slides and the
+            load-cell cable), N m. Calibrated against the PID run on the 6-bar (max wrist
+            force ~4 N at ~41 s).
+        backlash_rad: full width of the gearhead's dead zone at the output, rad (0: rigid
+            gear). The datasheet bounds it by 1 deg (1.75e-2 rad); the effective value is
+            calibrated against the 6-bar PID run (its platform errors).
+        gear_timeconst: time constant of the gear contact once the play is taken up
+            (MuJoCo ``solref`` of the backlash limit), s: a stiff gear, 2 ms.
+        hub_inertia: output hub of a bare actuator (``coupled=False``), kg m^2: the
+            gearhead's output shaft and coupling, order 1e-4.
+        amplifier_limit_v: the amplifiers' output range, +-V (the motors' 12 V rating,
+            reference.md section 6).
         timestep: physics step, s.
         constraint_timeconst: stiffness of the loop-closure constraints (MuJoCo solref), s.
     """
@@ -64,12 +126,55 @@ class PlantParams:
     platform_mass: float = 0.35
     platform_inertia: float = 1.5e-3
     end_point_mass: float = 0.10
-    actuated_friction: float = 0.05
-    actuated_damping: float = 0.02
+    actuated_friction: float = CALIBRATED["actuated_friction"]
+    actuated_damping: float = CALIBRATED["actuated_damping"]
     passive_friction: float = 0.005
     passive_damping: float = 0.002
+    wrist_friction: float = CALIBRATED["wrist_friction"]
+    backlash_rad: float = CALIBRATED["backlash_rad"]
+    gear_timeconst: float = 2e-3
+    hub_inertia: float = 1e-4
+    amplifier_limit_v: float = 12.0
     timestep: float = 2.5e-4
     constraint_timeconst: float = 2e-3
+
+    def __post_init__(self) -> None:
+        for name in (
+            "actuated_friction",
+            "actuated_damping",
+            "passive_friction",
+            "passive_damping",
+            "wrist_friction",
+            "backlash_rad",
+        ):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise PlantParameterError(f"PlantParams.{name} must be >= 0, got {value!r}")
+        for name in ("gear_timeconst", "hub_inertia", "amplifier_limit_v", "timestep"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise PlantParameterError(f"PlantParams.{name} must be > 0, got {value!r}")
+
+    @classmethod
+    def ideal(cls, **kw) -> PlantParams:
+        """The ideal machine: rigid gears, light friction, frictionless wrists.
+
+        The simulator as it was before calibration (0.05 N m and 0.02 N m s/rad of gear
+        friction, no backlash); ``kw`` overrides fields.
+        """
+        base = {
+            "actuated_friction": 0.05,
+            "actuated_damping": 0.02,
+            "wrist_friction": 0.0,
+            "backlash_rad": 0.0,
+        }
+        base.update(kw)
+        return cls(**base)
+
+    @property
+    def motor_side(self) -> bool:
+        """True when the motor side is a body of its own (gear backlash present)."""
+        return self.backlash_rad > 0.0
 
 
 def _link_inertia(mass: float, length: float, width: float) -> float:
@@ -81,22 +186,88 @@ def _diag(i_z: float) -> str:
     return f"{i_z / 10:.9g} {i_z:.9g} {i_z:.9g}"
 
 
-def build_xml(robot, params: PlantParams) -> str:
-    """MJCF text of the closed chain of ``robot`` (any mechanism and layout)."""
+def _rotor(name: str, params: PlantParams, pos: str) -> str:
+    """Motor-side body of actuated joint ``name`` (with backlash): rotor hinge ``m_<name>``."""
+    p = params
+    return (
+        f'<body name="rotor_{name}" pos="{pos}">'
+        f'<joint name="m_{name}" type="hinge" axis="0 0 1" '
+        f'armature="{p.motor.reflected_inertia:.9g}" frictionloss="{p.actuated_friction:.9g}" '
+        f'damping="{p.actuated_damping:.9g}"/>'
+        f'<inertial pos="0 0 0" mass="1e-3" diaginertia="1e-8 1e-8 1e-8"/></body>'
+    )
+
+
+def _tendons(robot, params: PlantParams, coupled: bool) -> str:
+    """Backlash dead zones (limited tendons q_m - q) and wrist friction (tendons)."""
+    p = params
+    out = []
+    if p.motor_side:
+        h = 0.5 * p.backlash_rad
+        for name in robot.actuated:
+            out.append(
+                f'    <fixed name="play_{name}" limited="true" range="{-h:.9g} {h:.9g}" '
+                f'solreflimit="{p.gear_timeconst:.9g} 1" solimplimit="0.95 0.99 0.001">'
+                f'<joint joint="m_{name}" coef="1"/><joint joint="{name}" coef="-1"/></fixed>'
+            )
+    if coupled and robot.mechanism != "5bar" and p.wrist_friction > 0.0:
+        for j in robot.branches:
+            out.append(
+                f'    <fixed name="wrist_{j}" frictionloss="{p.wrist_friction:.9g}">'
+                f'<joint joint="pphi" coef="1"/><joint joint="s{j}" coef="-1"/>'
+                f'<joint joint="e{j}" coef="-1"/></fixed>'
+            )
+    return "\n".join(out)
+
+
+def build_xml(robot, params: PlantParams, coupled: bool = True) -> str:
+    """MJCF text of the closed chain of ``robot`` (any mechanism and layout).
+
+    ``coupled=False``: the actuators alone, each driving a bare hub (no links, no platform).
+    """
     g = robot.geometry
     five_bar = robot.mechanism == "5bar"
     actuated = set(robot.actuated)
     p = params
 
     def joint(name: str) -> str:
-        if name in actuated:
+        if name in actuated and not p.motor_side:
             arm, fr, damp = p.motor.reflected_inertia, p.actuated_friction, p.actuated_damping
-        else:
+        else:  # a passive joint, or the output bearing of a gearhead with play
             arm, fr, damp = 0.0, p.passive_friction, p.passive_damping
         return (
             f'<joint name="{name}" type="hinge" axis="0 0 1" armature="{arm:.9g}" '
             f'frictionloss="{fr:.9g}" damping="{damp:.9g}"/>'
         )
+
+    def rotor(name: str, pos: str) -> str:
+        return _rotor(name, p, pos) if name in actuated and p.motor_side else ""
+
+    tendons = _tendons(robot, p, coupled)
+    tendon_xml = f"\n  <tendon>\n{tendons}\n  </tendon>" if tendons else ""
+    option = (
+        f'<option timestep="{p.timestep:.9g}" gravity="0 0 0" integrator="implicitfast" '
+        f'cone="elliptic"/>'
+    )
+    if not coupled:
+        hubs = []
+        for k, name in enumerate(robot.actuated):
+            ih = p.hub_inertia
+            pos = f"{0.1 * k:.3g} 0 0"
+            hubs.append(
+                f"""
+    <body name="hub_{name}" pos="{pos}">
+      {joint(name)}
+      <inertial pos="0 0 0" mass="0.05" diaginertia="{ih / 2:.9g} {ih / 2:.9g} {ih:.9g}"/>
+    </body>
+    {rotor(name, pos)}"""
+            )
+        return f"""<mujoco model="rppm_{robot.mechanism}_actuators">
+  {option}
+  <worldbody>{"".join(hubs)}
+  </worldbody>{tendon_xml}
+</mujoco>
+"""
 
     bodies = []
     for j in robot.branches:
@@ -114,10 +285,12 @@ def build_xml(robot, params: PlantParams) -> str:
         i2 = _link_inertia(m2, a2, p.link_width)
         bodies.append(
             f"""
+    {rotor(f"s{j}", f"{bx:.12g} {by:.12g} 0")}
     <body name="link1_{j}" pos="{bx:.12g} {by:.12g} 0">
       {joint(f"s{j}")}
       <inertial pos="{com1:.12g} 0 0" mass="{m1:.9g}" diaginertia="{_diag(i1)}"/>
       <geom type="capsule" fromto="0 0 0 {a1:.12g} 0 0" size="0.008" contype="0" conaffinity="0"/>
+      {rotor(f"e{j}", f"{a1:.12g} 0 0")}
       <body name="link2_{j}" pos="{a1:.12g} 0 0">
         {joint(f"e{j}")}
         <inertial pos="{0.5 * a2:.12g} 0 0" mass="{m2:.9g}" diaginertia="{_diag(i2)}"/>
@@ -155,12 +328,12 @@ def build_xml(robot, params: PlantParams) -> str:
         for j in robot.branches
     )
     return f"""<mujoco model="rppm_{robot.mechanism}">
-  <option timestep="{p.timestep:.9g}" gravity="0 0 0" integrator="implicitfast" cone="elliptic"/>
+  {option}
   <worldbody>{"".join(bodies)}{plat}
   </worldbody>
   <equality>
 {eqs}
-  </equality>
+  </equality>{tendon_xml}
 </mujoco>
 """
 
@@ -172,56 +345,80 @@ class Plant:
         robot: the :class:`rppm_opt.RPPM` to simulate (mechanism, layout, geometry, modes).
         params: physical parameters.
         start: initial platform pose; every joint is set from ``robot.ik(start)``.
+        coupled: False for the actuators alone (no links, no platform; see the module).
+        cell_lag_s: time constant of the load-cell conditioners' first-order lag, s (0: none);
+            :attr:`sensed_wrist_forces` is the lagged force, integrated exactly per step.
     """
 
-    def __init__(self, robot, params: PlantParams, start) -> None:
+    def __init__(
+        self, robot, params: PlantParams, start, coupled: bool = True, cell_lag_s: float = 0.0
+    ) -> None:
         self.robot = robot
         self.params = params
-        self.xml = build_xml(robot, params)
+        self.coupled = coupled
+        if not (np.isfinite(cell_lag_s) and cell_lag_s >= 0.0):
+            raise PlantParameterError(f"cell_lag_s must be >= 0, got {cell_lag_s!r}")
+        self.cell_lag_s = float(cell_lag_s)
+        self.xml = build_xml(robot, params, coupled)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self.joint_names = tuple(robot.joints)
-        names = [q for q in self.joint_names if not q.startswith("w")]
+        names = [q for q in robot.joints if not q.startswith("w")]
+        if not coupled:
+            names = list(robot.actuated)
+        self.joint_names = tuple(names)
         self._qadr = {q: int(m.jnt_qposadr[m.joint(q).id]) for q in names}
         self._dadr = {q: int(m.jnt_dofadr[m.joint(q).id]) for q in names}
         self._act_q = np.array([self._qadr[q] for q in robot.actuated])
         self._act_v = np.array([self._dadr[q] for q in robot.actuated])
+        motor = [f"m_{q}" if params.motor_side else q for q in robot.actuated]
+        self._mot_q = np.array([m.jnt_qposadr[m.joint(q).id] for q in motor])
+        self._mot_v = np.array([m.jnt_dofadr[m.joint(q).id] for q in motor])
         platform = ("px", "py") if robot.mechanism == "5bar" else ("px", "py", "pphi")
-        self._plat_q = np.array([m.jnt_qposadr[m.joint(q).id] for q in platform])
-        self._plat_v = np.array([m.jnt_dofadr[m.joint(q).id] for q in platform])
-        self._eq_ids = np.array([m.equality(f"close_{j}").id for j in robot.branches])
+        self._npose = len(platform)
+        if coupled:
+            self._plat_q = np.array([m.jnt_qposadr[m.joint(q).id] for q in platform])
+            self._plat_v = np.array([m.jnt_dofadr[m.joint(q).id] for q in platform])
+            self._eq_ids = np.array([m.equality(f"close_{j}").id for j in robot.branches])
+        else:
+            self._plat_q = self._plat_v = np.zeros(0, dtype=int)
+            self._eq_ids = np.zeros(0, dtype=int)
         self.current = np.zeros(len(robot.actuated))
         self.volts = np.zeros(len(robot.actuated))
         self.amplifiers_on = False
         self.external_wrench = np.zeros(len(platform))
         self._wrist_forces = np.zeros((len(robot.branches), 2))
+        self._sensed_forces = np.zeros((len(robot.branches), 2))
         self.reset(start)
 
     # -- state -------------------------------------------------------------------------
     def reset(self, start) -> None:
-        """Put the machine at rest at pose ``start`` with zero current."""
+        """Put the machine at rest at pose ``start`` with zero current (play centred)."""
         mujoco.mj_resetData(self.model, self.data)
         q = self.robot.ik(start)
         for name, adr in self._qadr.items():
             self.data.qpos[adr] = q[name]
-        pose = np.array([start.x, start.y, start.phi])[: len(self._plat_q)]
-        self.data.qpos[self._plat_q] = pose
+        self.data.qpos[self._mot_q] = self.data.qpos[self._act_q]
+        if self.coupled:
+            pose = np.array([start.x, start.y, start.phi])[: len(self._plat_q)]
+            self.data.qpos[self._plat_q] = pose
         self.current[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._rows = self._efc_rows()
         self._update_wrist_forces()
+        self._sensed_forces[:] = self._wrist_forces
 
     @property
     def time(self) -> float:
         return float(self.data.time)
 
     def joint_angles(self, names) -> np.ndarray:
-        """True joint angles (rad) of ``names`` (shoulders and elbows)."""
+        """True joint angles (rad) of ``names`` (shoulders and elbows, output side)."""
         return np.array([self.data.qpos[self._qadr[q]] for q in names])
 
     @property
     def actuated_angles(self) -> np.ndarray:
+        """True output-side angles of the actuated joints, rad."""
         return self.data.qpos[self._act_q].copy()
 
     @property
@@ -229,14 +426,32 @@ class Plant:
         return self.data.qvel[self._act_v].copy()
 
     @property
+    def motor_angles(self) -> np.ndarray:
+        """Motor-side angles referred to the output (rotor angle / N), rad: what the
+        encoders see. Equal to :attr:`actuated_angles` with a rigid gear."""
+        return self.data.qpos[self._mot_q].copy()
+
+    @property
+    def motor_rates(self) -> np.ndarray:
+        """Motor-side rates referred to the output, rad/s (the back-EMF's speed / N)."""
+        return self.data.qvel[self._mot_v].copy()
+
+    @property
     def pose(self) -> np.ndarray:
-        """True platform pose (x, y, phi); (x, y) in the 5-bar."""
+        """True platform pose (x, y, phi); (x, y) in the 5-bar; NaN for bare actuators."""
+        if not self.coupled:
+            return np.full(self._npose, np.nan)
         return self.data.qpos[self._plat_q].copy()
 
     @property
     def wrist_forces(self) -> np.ndarray:
         """(nb, 2) force each branch exerts on the platform at its wrist, global axes."""
         return self._wrist_forces.copy()
+
+    @property
+    def sensed_wrist_forces(self) -> np.ndarray:
+        """:attr:`wrist_forces` through the conditioners' first-order lag (``cell_lag_s``)."""
+        return self._sensed_forces.copy()
 
     @property
     def motor_torques(self) -> np.ndarray:
@@ -254,7 +469,8 @@ class Plant:
 
     def _update_wrist_forces(self) -> None:
         # efc_force acts +on body1 (the branch tip) and -on body2 (the platform).
-        np.negative(self.data.efc_force[self._rows], out=self._wrist_forces)
+        if self.coupled:
+            np.negative(self.data.efc_force[self._rows], out=self._wrist_forces)
 
     # -- time --------------------------------------------------------------------------
     def advance(self, duration: float) -> None:
@@ -262,14 +478,21 @@ class Plant:
         m, d, motor = self.model, self.data, self.params.motor
         steps = max(1, round(duration / m.opt.timestep))
         dt = m.opt.timestep
+        lag = np.exp(-dt / self.cell_lag_s) if self.cell_lag_s > 0.0 else 0.0
+        lim = self.params.amplifier_limit_v
+        volts = np.clip(self.volts, -lim, lim)
         for _ in range(steps):
-            qdot = d.qvel[self._act_v]
+            qdot = d.qvel[self._mot_v]
             if self.amplifiers_on:
-                self.current[:] = motor.step_current(self.current, self.volts, qdot, dt)
+                self.current[:] = motor.step_current(self.current, volts, qdot, dt)
             else:
                 self.current[:] = 0.0  # amplifier off: open circuit, no current
             d.qfrc_applied[:] = 0.0
-            d.qfrc_applied[self._act_v] = motor.output_torque(self.current)
-            d.qfrc_applied[self._plat_v] += self.external_wrench
+            d.qfrc_applied[self._mot_v] = motor.output_torque(self.current)
+            if self.coupled:
+                d.qfrc_applied[self._plat_v] += self.external_wrench
             mujoco.mj_step(m, d)
-        self._update_wrist_forces()
+            self._update_wrist_forces()
+            # exact first-order lag over the step for a force held constant across it
+            self._sensed_forces *= lag
+            self._sensed_forces += (1.0 - lag) * self._wrist_forces

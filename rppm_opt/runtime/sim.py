@@ -4,14 +4,17 @@ The simulated parts implement the same abstract interfaces as the lab's boards
 (:mod:`rppm_opt.runtime.hardware`), so the loop cannot tell them apart, and the sensors
 err the way the real ones do (:class:`SensorParams`):
 
-- encoders: quantised to 274,432 counts per output revolution; the homing offset is off by a
-  seeded uniform error within +-1.25e-2 rad (the IR sensor's mounting error); optional gear
-  backlash as a play operator of width ``backlash_rad`` between the output and the
-  motor-side encoder (off by default: the plant has no separate motor inertia, so the play
-  is a measurement effect only, and at 0.5 deg it makes 5-8 N wrist-force spikes at every
-  reversal of the 6-bar trajectory);
-- load cells: per-channel gain error, offset and Gaussian noise, the conditioner's +-8 V
-  saturation and the 16-bit A/D's quantisation;
+- encoders: on the motor shaft, before the gearhead, as on the lab machine: they read the
+  plant's motor-side angle (:attr:`rppm_opt.runtime.plant.Plant.motor_angles`), so the gear
+  backlash (mechanics of the plant) is between the joint and what the loop senses;
+  quantised to 274,432 counts per output revolution; the homing offset is off by a seeded
+  uniform error within +-1.25e-2 rad (the IR sensor's mounting error);
+- load cells: the conditioners' bandwidth as a first-order lag of time constant
+  ``cell_lag_s`` (integrated in the plant's physics step), per-channel gain error, offset
+  and Gaussian noise, the conditioner's +-8 V saturation and the 16-bit A/D's quantisation;
+- one cycle of latency between read and write (``latency_cycles``): the lab's boards latch
+  the encoders and apply the voltages together (reference.md section 6), so the voltages
+  computed from latch k drive the motors from latch k + 1 on;
 - an optional external wrench on the platform, constant or a function of time;
 - injected faults at set times (:class:`Faults`): E-stop, amplifier fault, watchdog, limit
   switch, a corrupt (NaN) joint reading, a saturated or dropped-out load-cell channel.
@@ -28,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rppm_opt.errors import PlantParameterError
 from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.calibration import EncoderCalibration, LoadCellCalibration
 from rppm_opt.runtime.hardware import (
@@ -44,30 +48,62 @@ from rppm_opt.runtime.plant import Plant, PlantParams
 __all__ = ["Faults", "SensorParams", "SimulatedMachine"]
 
 
+#: Calibrated sensor values (rppm_opt.runtime.calibrate, docs/guide/simulated-machine.md).
+CALIBRATED_SENSORS = {"cell_lag_s": 2e-3}
+
+
 @dataclass(frozen=True)
 class SensorParams:
-    """Error model of the simulated sensors.
+    """Error model of the simulated sensors; ``SensorParams()`` is the calibrated machine.
 
     Attributes:
-        homing_error_rad: bound of the uniform homing-offset error per joint.
-        backlash_rad: gearhead play seen by the encoders (<= 1 deg on the 134:1 heads).
-        cell_noise_n: standard deviation of each load-cell channel's noise, N.
-        cell_offset_n: bound of the uniform zero offset per channel, N.
-        cell_gain_error: bound of the uniform relative gain error per channel.
+        homing_error_rad: bound of the uniform homing-offset error per joint (the IR
+            sensor's mounting error, thesis Chapter 2: +-1.25e-2 rad).
+        cell_noise_n: standard deviation of each load-cell channel's noise, N (an order
+            below the cell's +-2.24 N error budget, reference.md section 6).
+        cell_offset_n: bound of the uniform zero offset per channel, N (same source).
+        cell_gain_error: bound of the uniform relative gain error per channel (same source).
         power_up_counts: bound of the arbitrary encoder count at power-up.
+        cell_lag_s: time constant of the conditioners' first-order lag, s. Calibrated
+            against the thesis's hybrid stability observation (K_F = 0.875 stable, unstable
+            above about 1), not against any of the hybrid run's figures.
+        latency_cycles: control cycles between the read a command is computed from and the
+            write that applies it: 1 on the lab's boards (encoders latched and voltages
+            written together each cycle, reference.md section 6), 0 ideal.
     """
 
     homing_error_rad: float = 1.25e-2
-    backlash_rad: float = 0.0
     cell_noise_n: float = 0.05
     cell_offset_n: float = 0.2
     cell_gain_error: float = 0.01
     power_up_counts: int = 100_000
+    cell_lag_s: float = CALIBRATED_SENSORS["cell_lag_s"]
+    latency_cycles: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("homing_error_rad", "cell_noise_n", "cell_offset_n", "cell_gain_error"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise PlantParameterError(f"SensorParams.{name} must be >= 0, got {value!r}")
+        if not (np.isfinite(self.cell_lag_s) and self.cell_lag_s >= 0.0):
+            raise PlantParameterError(
+                f"SensorParams.cell_lag_s must be >= 0, got {self.cell_lag_s!r}"
+            )
+        if self.latency_cycles not in (0, 1):
+            raise PlantParameterError(
+                f"SensorParams.latency_cycles must be 0 or 1, got {self.latency_cycles!r}"
+            )
+
+    @classmethod
+    def uncalibrated(cls) -> SensorParams:
+        """The sensor model of the ideal machine: homing error, cell offset, gain error and
+        noise, but no conditioner lag and no read-write latency."""
+        return cls(cell_lag_s=0.0, latency_cycles=0)
 
     @classmethod
     def ideal(cls) -> SensorParams:
-        """No errors beyond quantisation."""
-        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0)
+        """No errors beyond quantisation: no lag, no latency, no homing error, no noise."""
+        return cls(0.0, 0.0, 0.0, 0.0, 0, 0.0, 0)
 
     def cell_error_bound(self, force_n: float, sigmas: float = 5.0) -> float:
         """Bound on one channel's error at true force ``force_n`` (quantisation included)."""
@@ -150,11 +186,14 @@ class _SimBoard(MotorBoard):
         counts = self.sim.encoder_counts()
         for a, k in enumerate(self.joints):
             self._counts[a] = counts[k]
+            if self.sim.sensors.latency_cycles:  # the last command takes effect now
+                self.sim.plant.volts[k] = self.sim.pending_volts[k]
         return self._counts
 
     def command(self, volts: np.ndarray) -> None:
+        target = self.sim.pending_volts if self.sim.sensors.latency_cycles else self.sim.plant.volts
         for a, k in enumerate(self.joints):
-            self.sim.plant.volts[k] = volts[a]
+            target[k] = volts[a]
 
     def home_sensors(self) -> np.ndarray:
         home = self.sim.home_sensor_states()
@@ -179,8 +218,10 @@ class SimulatedMachine(Machine):
         robot: the :class:`rppm_opt.RPPM` to simulate.
         start: pose the machine is homed at (rest).
         seed: seed of every random draw (sensor errors, noise).
-        plant: physical parameters.
-        sensors: sensor error model.
+        plant: physical parameters (default: the calibrated machine).
+        sensors: sensor error model (default: the calibrated one).
+        coupled: False for the actuators alone, not coupled to the RPPM (the thesis's
+            first PID experiment).
         faults: injected faults.
         external_wrench: (fx, fy, mz) on the platform centre ((fx, fy) in the 5-bar),
             constant or a function of time.
@@ -199,11 +240,13 @@ class SimulatedMachine(Machine):
         external_wrench: np.ndarray | Callable[[float], np.ndarray] | None = None,
         home_angles: np.ndarray | None = None,
         home_width: float = 0.01,
+        coupled: bool = True,
     ) -> None:
         self.robot = robot
         self.rng = np.random.default_rng(seed)
-        self.plant = Plant(robot, plant or PlantParams(), start)
         self.sensors = sensors or SensorParams()
+        lag = self.sensors.cell_lag_s
+        self.plant = Plant(robot, plant or PlantParams(), start, coupled=coupled, cell_lag_s=lag)
         self.faults = faults or Faults()
         self.external_wrench = external_wrench
         self.physical_limits = JointLimits.for_robot(robot)
@@ -217,7 +260,7 @@ class SimulatedMachine(Machine):
         self.cell_gain = 1.0 + self.rng.uniform(-s.cell_gain_error, s.cell_gain_error, size=nc)
         self.cell_offset = self.rng.uniform(-s.cell_offset_n, s.cell_offset_n, size=nc)
         self._cells = LoadCellCalibration()
-        self._motor_side = self.plant.actuated_angles
+        self.pending_volts = np.zeros(n)
         q0 = self.plant.actuated_angles
         self.home_angles = q0.copy() if home_angles is None else np.asarray(home_angles, float)
         self.home_width = home_width
@@ -241,11 +284,9 @@ class SimulatedMachine(Machine):
     # -- sensors -----------------------------------------------------------------------
     def encoder_counts(self) -> np.ndarray:
         """Raw counts of the actuated joints' encoders (float: NaN marks a corrupt read)."""
-        q = self.plant.actuated_angles
-        half = 0.5 * self.sensors.backlash_rad
-        np.clip(self._motor_side, q - half, q + half, out=self._motor_side)
+        q = self.plant.motor_angles
         cpr = self.calibrations.encoders.counts_per_rev
-        self._counts_buf[:] = np.rint(self._motor_side * cpr / (2.0 * np.pi)) + self._raw_offset
+        self._counts_buf[:] = np.rint(q * cpr / (2.0 * np.pi)) + self._raw_offset
         if _due(self.faults.nan_joint_at, self.plant.time):
             self._counts_buf[self.faults.nan_joint] = np.nan
         return self._counts_buf
@@ -256,8 +297,8 @@ class SimulatedMachine(Machine):
 
     def cell_counts(self) -> np.ndarray:
         """A/D counts of every load-cell channel (wrist k: 2k = platform x, 2k+1 = y)."""
-        forces = self.plant.wrist_forces
-        if self.robot.mechanism != "5bar":
+        forces = self.plant.sensed_wrist_forces
+        if self.robot.mechanism != "5bar" and self.plant.coupled:
             phi = self.plant.pose[2]
             c, s = np.cos(phi), np.sin(phi)
             forces = forces @ np.array([[c, -s], [s, c]])  # rows: R(phi)^T f
@@ -298,8 +339,8 @@ class SimulatedMachine(Machine):
             self._safety.limit_latched = True
         self.update_amplifiers()
         self.plant.advance(period)
-        q = self.plant.joint_angles([q for q in self.robot.joints if not q.startswith("w")])
-        names = [q for q in self.robot.joints if not q.startswith("w")]
+        names = self.plant.joint_names
+        q = self.plant.joint_angles(names)
         if self.physical_limits.first_violation(dict(zip(names, q, strict=True)), 0.05):
             self._safety.limit_latched = True
         self.update_amplifiers()

@@ -8,6 +8,7 @@ import pytest
 import rppm_opt as ro
 from rppm_opt.errors import SafetyTripError
 from rppm_opt.runtime.homing import home, power_up_machine
+from rppm_opt.runtime.plant import PlantParams
 from rppm_opt.runtime.sim import Faults, SensorParams
 from rppm_opt.runtime.trajectory import start_pose
 
@@ -18,6 +19,8 @@ DETECTION = 1e-3  # edge detection at 0.2 rad/s and 1 ms, encoder counts, servo 
 def _powered_up(actuated, mechanism="6bar", seed=3, **kw):
     robot = ro.RPPM(mechanism=mechanism, actuated=actuated)
     s = start_pose(robot)
+    kw.setdefault("plant", PlantParams.ideal())  # rigid gears: the reading is the joint's
+    kw.setdefault("sensors", SensorParams.uncalibrated())
     machine, nominal = power_up_machine(
         robot, ro.Pose(s.x + 0.01, s.y - 0.008, s.phi + 0.03), seed=seed, **kw
     )

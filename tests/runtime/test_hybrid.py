@@ -24,6 +24,11 @@ from rppm_opt.runtime.sim import Faults, SensorParams
 from rppm_opt.runtime.trajectory import start_pose
 from rppm_opt.runtime.wrench_profile import ConstantWrench, RampWrench, StepWrench, WrenchProfile
 
+# The ideal machine (rigid gears, light friction, no cell lag or latency): these tests check
+# the hybrid law against exact statics and its pre-calibration figures; the calibrated
+# machine's hybrid run is in tests/runtime/test_calibrate.py.
+IDEAL = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
+
 SIX_BAR_1DOR = ("s1", "e1", "s2", "e2")
 LOAD = np.array([20.0, 0.0, 0.5])  # external load on the platform: 20 N along x, 0.5 N m
 
@@ -75,7 +80,7 @@ def test_sensed_torques_equal_the_motor_torques_at_rest():
     """At rest under constant torques and a balancing load, the cells give back the torques."""
     robot = ro.RPPM.thesis()
     start = start_pose(robot)
-    plant = PlantParams(actuated_friction=0.0, passive_friction=0.0)
+    plant = PlantParams.ideal(actuated_friction=0.0, passive_friction=0.0)
     motor = plant.motor
     tau_cmd = np.array([0.6, -0.4, 0.3, 0.5, -0.2, 0.35])  # has an internal-force part
     volts = MotorLaw.of(motor).voltage(np.zeros(6), tau_cmd)
@@ -120,7 +125,7 @@ def test_internal_force_stays_in_the_null_space():
 
 def _pid_and_hybrid(duration: float, **hybrid) -> tuple[dict, dict]:
     robot = six_bar()
-    kw = {"duration": duration, "seed": 0, "overrun_burst": None}  # the box is shared
+    kw = {"duration": duration, "seed": 0, "overrun_burst": None, **IDEAL}  # the box is shared
     pid = simulate(robot, "pid", "thesis", **kw).summary
     hyb = simulate(robot, HybridController(**hybrid), "thesis", **kw)
     return pid, hyb.summary
@@ -157,7 +162,7 @@ def _held(method: str, duration: float, **kw):
     ctrl = HybridController(wrench=WrenchProfile.hold(LOAD), method=method, **kw)
     return simulate(
         robot, ctrl, "thesis", duration=duration, external_wrench=LOAD, seed=1,
-        overrun_burst=None,
+        overrun_burst=None, **IDEAL,
     )  # fmt: skip
 
 

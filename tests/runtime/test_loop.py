@@ -11,10 +11,16 @@ from rppm_opt.runtime import (
     THESIS_PID,
     DCMotor,
     MotorLaw,
+    PlantParams,
+    SensorParams,
     WaypointTrajectory,
     simulate,
     start_pose,
 )
+
+# The ideal machine (rigid gears, light friction, no cell lag or latency): the tests below
+# check the loop against exact relations and the pre-calibration figures.
+IDEAL = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
 
 LAYOUTS = ["8bar-3dor", "8bar-a", "6bar-1dor", "6bar", "5bar-2dor", "5bar"]
 
@@ -28,7 +34,7 @@ def _out_and_back(robot):
 @pytest.fixture(scope="module")
 def thesis_start():
     """The thesis layout (6-bar, e1 s2 e2) over the pause and the first 225 deg line out."""
-    return simulate(ro.RPPM.preset("6bar"), duration=10.5, seed=1)
+    return simulate(ro.RPPM.preset("6bar"), duration=10.5, seed=1, **IDEAL)
 
 
 def test_thesis_layout_tracks_within_the_thesis_joint_error(thesis_start):
@@ -97,8 +103,9 @@ def test_runs_are_deterministic_under_a_seed():
 
 @pytest.mark.slow
 def test_thesis_pid_experiment_full_run():
-    """The thesis PID run (6-bar e1 s2 e2, 59 s): joint error no worse than the thesis's."""
-    run = simulate(ro.RPPM.preset("6bar"), duration=59.0, seed=0)
+    """The thesis PID run on the ideal machine (6-bar e1 s2 e2, 59 s): joint error no worse
+    than the thesis's (the calibrated machine's comparison: tests/runtime/test_calibrate.py)."""
+    run = simulate(ro.RPPM.preset("6bar"), duration=59.0, seed=0, **IDEAL)
     s = run.summary
     assert s["stop_reason"] == "completed"
     assert s["cycles"] == 59001

@@ -12,9 +12,10 @@ WRENCH = {"8bar-a": (6.0, -4.0, 0.3), "6bar": (-5.0, 3.0, -0.2), "5bar": (4.0, 5
 def _static_run(name, sensors, seed=0):
     robot = ro.RPPM.preset(name)
     wrench = np.array(WRENCH[name])
-    run = simulate(
-        robot, trajectory="hold", duration=1.0, seed=seed, sensors=sensors, external_wrench=wrench
-    )
+    run = simulate(  # the ideal machine: no wrist friction carries part of the moment
+        robot, trajectory="hold", duration=1.0, seed=seed, sensors=sensors,
+        external_wrench=wrench, plant=PlantParams.ideal(),
+    )  # fmt: skip
     assert run.stop_reason == "completed"
     return robot, wrench, run
 
@@ -23,7 +24,7 @@ def _static_run(name, sensors, seed=0):
 def test_static_load_read_back_by_the_wrist_cells(name):
     """At rest, the cells' forces balance the external wrench (sum and moment) within the
     sensor error model (offset, gain error, noise, A/D quantisation)."""
-    sensors = SensorParams()
+    sensors = SensorParams.uncalibrated()
     robot, wrench, run = _static_run(name, sensors)
     last = run.log.iloc[-1]
     wrists = [f"w{j}" for j in robot.branches]
@@ -57,7 +58,7 @@ def test_wrist_forces_give_the_motor_torques_through_the_model_statics():
     f = np.array([[last[f"fx_w{j}"], last[f"fy_w{j}"]] for j in robot.branches])
     tau = robot.joint_torques(ro.Pose(last.x, last.y, last.phi), f)
     motor = dict(zip(robot.actuated, run.machine.plant.motor_torques, strict=True))
-    p = PlantParams()
+    p = PlantParams.ideal()
     for name, value in tau.items():
         if name in motor:  # dry friction of the gearhead holds up to actuated_friction
             assert value == pytest.approx(motor[name], abs=p.actuated_friction + 0.01)

@@ -1,0 +1,480 @@
+"""The simulated machine against the lab's: the thesis's experiments, calibration, K_F sweep.
+
+The thesis ran three experiments on the 6-bar of branches 1 and 2 along its test trajectory
+(reference.md sections 7 and 8), each reported as a handful of maxima with the joint or
+wrist and the time at which they occur:
+
+- ``"actuators"``: the PID on the three actuators alone, not coupled to the RPPM (e1, s2, e2);
+- ``"pid"``: the same PID on the RPPM;
+- ``"hybrid"``: the hybrid position/force law on the 1-DOR 6-bar (s1, e1, s2, e2), K_F = 0.875,
+  zero desired wrist force.
+
+:func:`run_experiment` runs one on a simulated machine, :func:`measured_figures` reads the
+same maxima and their times off the run's log, and :func:`compare` puts them beside the
+thesis's. The figures are what the loop itself senses (joint errors from the motor-side
+encoders, platform errors from the FDS of the sensed joints, wrist forces from the cells in
+the platform frame), as in the thesis.
+
+Calibration (:func:`calibrate`): the parameters the thesis does not state (the gearheads'
+Coulomb and viscous friction referred to the output, the effective backlash, the wrists'
+friction) are found by a small coarse grid that minimises the sum over the calibration
+figures of ``log(simulated / thesis)^2`` (a ratio error, so a 4 V and a 4 mm figure weigh
+alike). Only the actuators-only and 6-bar PID runs enter it; the hybrid run is kept out and
+validates (within a factor 2). Every run's figures are cached on disk, keyed by the
+experiment and every parameter, so a repeated search costs nothing. The conditioners' lag is
+not visible in a PID run; it is set from the hybrid loop's stability boundary (:func:`kf_sweep`).
+
+K_F sweep (:func:`kf_sweep`): the hybrid run over the first line segment of the trajectory
+(8-12 s, where the joints carry their largest accelerations) for each force gain; the
+loop is called unstable when the force term oscillates cycle to cycle by more than
+``threshold_nm`` (a limit cycle at the loop's Nyquist frequency, the signature of a
+delayed integrator whose gain is too high), or when the run trips.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from rppm_opt.runtime.control import PIDController
+from rppm_opt.runtime.hybrid import HybridController, HybridGains
+from rppm_opt.runtime.loop import ControlLoop, Run
+from rppm_opt.runtime.plant import PlantParams
+from rppm_opt.runtime.sim import SensorParams, SimulatedMachine
+from rppm_opt.runtime.trajectory import ThesisTrajectory, start_pose
+
+__all__ = [
+    "EXPERIMENTS",
+    "CalibrationResult",
+    "ComparisonRow",
+    "Experiment",
+    "KFSweep",
+    "Measured",
+    "ThesisFigure",
+    "calibrate",
+    "compare",
+    "kf_sweep",
+    "measured_figures",
+    "plot_kf_sweep",
+    "run_experiment",
+]
+
+
+@dataclass(frozen=True)
+class ThesisFigure:
+    """One maximum the thesis reports: its value, where and when (reference.md section 8)."""
+
+    quantity: str
+    value: float
+    at_s: float
+    where: str
+    unit: str
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One of the thesis's experiments: layout, controller, machine variant, its figures."""
+
+    name: str
+    actuated: tuple[str, ...]
+    controller: str
+    coupled: bool
+    figures: tuple[ThesisFigure, ...]
+    role: str  # "calibration" or "validation"
+    factor: float  # the agreement asked for: within [1/factor, factor] of the thesis
+
+
+def _f(q, v, t, w, u):
+    return ThesisFigure(q, v, t, w, u)
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    "actuators": Experiment(
+        "actuators",
+        ("e1", "s2", "e2"),
+        "pid",
+        False,
+        (
+            _f("joint_error", 0.02, 34.0, "e2", "rad"),
+            _f("voltage", 4.4, 8.0, "e1", "V"),
+        ),
+        "calibration",
+        1.5,
+    ),
+    "pid": Experiment(
+        "pid",
+        ("e1", "s2", "e2"),
+        "pid",
+        True,
+        (
+            _f("joint_error", 0.025, 34.0, "e2", "rad"),
+            _f("voltage", 4.0, 8.0, "e1", "V"),
+            _f("x_error", 0.0045, 34.0, "", "m"),
+            _f("y_error", 0.006, 58.0, "", "m"),
+            _f("orientation_error", 0.045, 57.0, "", "rad"),
+            _f("wrist_force", 4.0, 41.0, "w2 x", "N"),
+        ),
+        "calibration",
+        1.5,
+    ),
+    "hybrid": Experiment(
+        "hybrid",
+        ("s1", "e1", "s2", "e2"),
+        "hybrid",
+        True,
+        (
+            _f("joint_error", 0.035, 46.0, "e2", "rad"),
+            _f("voltage", 2.7, 59.0, "e1", "V"),
+            _f("x_error", 0.004, 50.0, "", "m"),
+            _f("y_error", 0.007, 58.0, "", "m"),
+            _f("orientation_error", 0.04, 45.0, "", "rad"),
+            _f("wrist_force", 3.0, 58.0, "w1 x", "N"),
+            _f("sensed_torque", 0.52, 13.0, "e2", "N m"),
+        ),
+        "validation",
+        2.0,
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Measured:
+    """A maximum read off a run: value, time (s into the trajectory) and joint/wrist."""
+
+    value: float
+    at_s: float
+    where: str
+
+
+def _argmax_abs(t: np.ndarray, block: np.ndarray, names) -> Measured:
+    a = np.abs(np.nan_to_num(np.atleast_2d(block.T).T, nan=0.0))
+    k = int(np.argmax(a))
+    row, col = np.unravel_index(k, a.shape)
+    return Measured(float(a[row, col]), float(t[row]), str(names[col]) if names else "")
+
+
+def measured_figures(run: Run) -> dict[str, Measured]:
+    """The thesis's figures of a run: each maximum with its time and joint or wrist.
+
+    ``joint_error``: ``|q_d - q|`` (sensed q); ``voltage``: ``|V|`` sent; ``x_error``,
+    ``y_error``, ``orientation_error``: desired minus FDS pose; ``wrist_force``: the largest
+    cell reading (one axis of a wrist, platform frame); ``sensed_torque`` (hybrid): the
+    largest sensed joint torque.
+    """
+    log = run.log_table
+    t = log.column("t")
+    joints = log.joints
+    out = {
+        "joint_error": _argmax_abs(t, log.block("qd") - log.block("q"), joints),
+        "voltage": _argmax_abs(t, log.block("v"), joints),
+    }
+    pose_e = log.block("pose_d") - log.block("pose")
+    for k, name in enumerate(("x_error", "y_error", "orientation_error")):
+        out[name] = _argmax_abs(t, pose_e[:, k], None)
+    frame = run.log
+    wrists = [c[len("cell_") :] for c in frame.columns if c.startswith("cell_")]
+    labels = [w.replace("_a", " x").replace("_b", " y") for w in wrists]
+    out["wrist_force"] = _argmax_abs(t, log.block("cell"), labels)
+    sensed = [c for c in frame.columns if c.startswith("tau_sensed_")]
+    if sensed:
+        block = frame[sensed].to_numpy()
+        present = [k for k in range(block.shape[1]) if np.isfinite(block[:, k]).any()]
+        names = [sensed[k][len("tau_sensed_") :] for k in present]
+        out["sensed_torque"] = _argmax_abs(t, block[:, present], names)
+    return out
+
+
+def run_experiment(
+    name: str,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    duration: float = 59.0,
+    seed: int = 0,
+    kf: float = 0.875,
+) -> Run:
+    """Run the thesis experiment ``name`` (``"actuators"``, ``"pid"``, ``"hybrid"``).
+
+    Args:
+        name: a key of :data:`EXPERIMENTS`.
+        plant, sensors: the simulated machine (default: the calibrated one).
+        duration: run length, s (the thesis trajectory lasts 59 s).
+        seed: seed of the sensors' random draws (homing error, noise).
+        kf: the hybrid's force gain.
+    """
+    from rppm_opt.models import RPPM
+
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}: choose one of {sorted(EXPERIMENTS)}")
+    exp = EXPERIMENTS[name]
+    robot = RPPM(mechanism="6bar", actuated=exp.actuated)
+    plant = plant or PlantParams()
+    start = start_pose(robot)
+    machine = SimulatedMachine(
+        robot, start, seed=seed, plant=plant, sensors=sensors, coupled=exp.coupled
+    )
+    ctrl = PIDController() if exp.controller == "pid" else HybridController(HybridGains(kf=kf))
+    loop = ControlLoop(
+        robot,
+        machine,
+        ctrl,
+        ThesisTrajectory(start),
+        duration=duration,
+        motor=plant.motor,
+        overrun_burst=None,
+        start_guess=start,
+    )
+    return loop.run()
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    """One figure of one experiment: the thesis's and the simulator's, with times."""
+
+    experiment: str
+    quantity: str
+    unit: str
+    thesis: float
+    thesis_at_s: float
+    thesis_where: str
+    sim: float
+    sim_at_s: float
+    sim_where: str
+    factor: float
+
+    @property
+    def ratio(self) -> float:
+        """Simulated / thesis."""
+        return self.sim / self.thesis
+
+    @property
+    def within(self) -> bool:
+        """True when the ratio lies within [1/factor, factor]."""
+        return 1.0 / self.factor <= self.ratio <= self.factor
+
+
+def compare(name: str, figures: dict[str, Measured]) -> list[ComparisonRow]:
+    """The thesis's figures of experiment ``name`` beside ``figures`` (from a run)."""
+    exp = EXPERIMENTS[name]
+    rows = []
+    for f in exp.figures:
+        m = figures[f.quantity]
+        rows.append(
+            ComparisonRow(
+                name,
+                f.quantity,
+                f.unit,
+                f.value,
+                f.at_s,
+                f.where,
+                m.value,
+                m.at_s,
+                m.where,
+                exp.factor,
+            )
+        )
+    return rows
+
+
+def _key(name: str, plant: PlantParams, sensors: SensorParams, duration, seed, kf) -> str:
+    text = json.dumps(
+        [name, repr(plant), repr(sensors), float(duration), int(seed), float(kf)], sort_keys=True
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def cached_figures(
+    name: str,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    duration: float = 59.0,
+    seed: int = 0,
+    kf: float = 0.875,
+    cache_dir: Path | str | None = None,
+) -> dict[str, Measured]:
+    """:func:`measured_figures` of :func:`run_experiment`, cached as JSON in ``cache_dir``."""
+    plant = plant or PlantParams()
+    sensors = sensors or SensorParams()
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"{name}-{_key(name, plant, sensors, duration, seed, kf)}.json"
+        if path.exists():
+            data = json.loads(path.read_text())
+            return {k: Measured(**v) for k, v in data["figures"].items()}
+    run = run_experiment(name, plant, sensors, duration, seed, kf)
+    figs = measured_figures(run)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        data = {
+            "experiment": name,
+            "plant": repr(plant),
+            "sensors": repr(sensors),
+            "duration": duration,
+            "seed": seed,
+            "kf": kf,
+            "stop_reason": run.stop_reason,
+            "figures": {k: asdict(v) for k, v in figs.items()},
+        }
+        path.write_text(json.dumps(data, indent=1))
+    return figs
+
+
+def ratio_cost(rows: list[ComparisonRow]) -> float:
+    """Sum of ``log(sim / thesis)^2`` over the rows (a ratio error)."""
+    return float(sum(np.log(max(r.ratio, 1e-9)) ** 2 for r in rows))
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`calibrate` found: the best parameters, and every candidate tried."""
+
+    best: dict
+    cost: float
+    rows: list[ComparisonRow]
+    candidates: list[tuple[dict, float]] = field(default_factory=list)
+
+
+#: The calibration's grid: coarse values of each parameter, searched in two stages.
+DEFAULT_GRID = {
+    "actuated_friction": (0.4, 0.8, 1.2),
+    "actuated_damping": (0.1, 0.3),
+    "backlash_rad": (0.005, 0.01, 0.0175),
+    "wrist_friction": (0.0, 0.02, 0.05),
+}
+
+
+def calibrate(
+    grid: dict | None = None,
+    base: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    cache_dir: Path | str | None = None,
+    seed: int = 0,
+    progress=None,
+) -> CalibrationResult:
+    """Find the unstated machine parameters from the thesis's PID experiments.
+
+    Two stages over a small grid (:data:`DEFAULT_GRID`):
+
+    1. gear friction (``actuated_friction``, ``actuated_damping``) from the actuators-only
+       run (its joint error and voltage; backlash and wrist friction do not matter there
+       beyond the dead zone's effect on the encoder, so they stay at ``base``), over its
+       first 40 s (both figures occur before);
+    2. with the best friction, ``backlash_rad`` and ``wrist_friction`` from the 6-bar PID
+       run (all six figures, full 59 s), scoring both runs' figures together.
+
+    Args:
+        grid: values per parameter (keys as :data:`DEFAULT_GRID`).
+        base: the parameters not searched (default ``PlantParams()``).
+        sensors: the sensors (default ``SensorParams()``).
+        cache_dir: where every run's figures are cached (None: no cache).
+        seed: the runs' seed.
+        progress: ``callback(stage, params, cost)`` after each candidate.
+
+    Returns:
+        The best parameters, their cost and rows, and every candidate with its cost.
+    """
+    grid = {**DEFAULT_GRID, **(grid or {})}
+    base = base or PlantParams()
+    sensors = sensors or SensorParams()
+    result = CalibrationResult({}, np.inf, [])
+    best1, cost1, rows1 = None, np.inf, []
+    for fr in grid["actuated_friction"]:
+        for damp in grid["actuated_damping"]:
+            p = replace(base, actuated_friction=fr, actuated_damping=damp)
+            figs = cached_figures("actuators", p, sensors, 40.0, seed, cache_dir=cache_dir)
+            rows = compare("actuators", figs)
+            cost = ratio_cost(rows)
+            cand = {"actuated_friction": fr, "actuated_damping": damp}
+            result.candidates.append((cand, cost))
+            if progress is not None:
+                progress(1, cand, cost)
+            if cost < cost1:
+                best1, cost1, rows1 = cand, cost, rows
+    for bl in grid["backlash_rad"]:
+        for wf in grid["wrist_friction"]:
+            cand = {**best1, "backlash_rad": bl, "wrist_friction": wf}
+            p = replace(base, **cand)
+            figs = cached_figures("pid", p, sensors, 59.0, seed, cache_dir=cache_dir)
+            rows = rows1 + compare("pid", figs)
+            cost = ratio_cost(rows)
+            result.candidates.append((cand, cost))
+            if progress is not None:
+                progress(2, cand, cost)
+            if cost < result.cost:
+                result.best, result.cost, result.rows = cand, cost, rows
+    return result
+
+
+@dataclass
+class KFSweep:
+    """The hybrid loop's behaviour against its force gain.
+
+    Attributes:
+        kf: the gains tried.
+        oscillation_nm: per gain, the largest cycle-to-cycle change of the force term, N m.
+        stop_reasons: per gain, how the run ended.
+        threshold_nm: the oscillation above which the loop counts as unstable.
+        boundary: the smallest unstable gain (NaN when none was).
+    """
+
+    kf: np.ndarray
+    oscillation_nm: np.ndarray
+    stop_reasons: list[str]
+    threshold_nm: float
+
+    @property
+    def unstable(self) -> np.ndarray:
+        trips = np.array([r != "completed" for r in self.stop_reasons])
+        return (self.oscillation_nm > self.threshold_nm) | trips
+
+    @property
+    def boundary(self) -> float:
+        bad = np.flatnonzero(self.unstable)
+        return float(self.kf[bad[0]]) if bad.size else float("nan")
+
+
+def kf_sweep(
+    kf_values=(0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 3.0),
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    duration: float = 12.0,
+    settle_s: float = 8.0,
+    threshold_nm: float = 1.0,
+    seed: int = 0,
+) -> KFSweep:
+    """The hybrid experiment at each force gain over its first ``duration`` s.
+
+    The oscillation is measured after ``settle_s`` (the pause before the first line).
+    """
+    kfs = np.asarray(kf_values, dtype=float)
+    osc, reasons = np.zeros(kfs.size), []
+    for k, kf in enumerate(kfs):
+        run = run_experiment("hybrid", plant, sensors, duration, seed, kf=float(kf))
+        frame = run.log
+        cols = [c for c in frame.columns if c.startswith("tau_force_")]
+        tf = frame.loc[frame.t >= settle_s, cols].dropna(axis=1, how="all").fillna(0.0)
+        tf = tf.to_numpy()
+        osc[k] = float(np.abs(np.diff(tf, axis=0)).max()) if len(tf) > 1 else np.inf
+        reasons.append(run.stop_reason)
+    return KFSweep(kfs, osc, reasons, threshold_nm)
+
+
+def plot_kf_sweep(sweep: KFSweep, ax=None):
+    """The force term's cycle-to-cycle oscillation against K_F, the threshold and boundary."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogy(sweep.kf, sweep.oscillation_nm, "o-", label="simulated machine")
+    ax.axhline(sweep.threshold_nm, color="0.5", ls="--", label="instability threshold")
+    ax.axvline(0.875, color="tab:green", ls=":", label="thesis K_F = 0.875 (stable)")
+    ax.axvline(1.0, color="tab:red", ls=":", label="thesis: unstable above ~1")
+    if np.isfinite(sweep.boundary):
+        ax.axvline(sweep.boundary, color="k", lw=0.8, label=f"boundary {sweep.boundary:g}")
+    ax.set_xlabel("force gain K_F (per cycle)")
+    ax.set_ylabel("max |Delta tau_F| per cycle, N m")
+    ax.legend(fontsize=7)
+    return ax.figure
