@@ -83,3 +83,8 @@ class SafetyTripError(HardwareError):
 class PlantParameterError(RPPMError, ValueError):
     """A simulated machine's parameter that is physically impossible (negative friction,
     non-positive time constant, ...); the message names the field and quotes the value."""
+
+
+class MassParamsError(RPPMError, ValueError):
+    """Physically impossible mass or friction parameters (negative mass, non-positive
+    inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""

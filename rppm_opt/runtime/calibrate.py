@@ -17,7 +17,7 @@ the platform frame), as in the thesis.
 
 Calibration (:func:`calibrate`): the parameters the thesis does not state (the gearheads'
 Coulomb and viscous friction referred to the output, the effective backlash, the wrists'
-friction) are found by a small coarse grid that minimises the sum over the calibration
+friction) are found by a small list of candidates that minimises the sum over the calibration
 figures of ``log(simulated / thesis)^2`` (a ratio error, so a 4 V and a 4 mm figure weigh
 alike). Only the actuators-only and 6-bar PID runs enter it; the hybrid run is kept out and
 validates (within a factor 2). Every run's figures are cached on disk, keyed by the
@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +43,7 @@ import numpy as np
 from rppm_opt.runtime.control import PIDController
 from rppm_opt.runtime.hybrid import HybridController, HybridGains
 from rppm_opt.runtime.loop import ControlLoop, Run
-from rppm_opt.runtime.plant import PlantParams
+from rppm_opt.runtime.plant import CALIBRATED, PlantParams, calibrated_mass
 from rppm_opt.runtime.sim import SensorParams, SimulatedMachine
 from rppm_opt.runtime.trajectory import ThesisTrajectory, start_pose
 
@@ -55,9 +55,11 @@ __all__ = [
     "KFSweep",
     "Measured",
     "ThesisFigure",
+    "cached_figures",
     "calibrate",
     "compare",
     "kf_sweep",
+    "machine_params",
     "measured_figures",
     "plot_kf_sweep",
     "run_experiment",
@@ -337,18 +339,25 @@ class CalibrationResult:
     candidates: list[tuple[dict, float]] = field(default_factory=list)
 
 
-#: The calibration's grid: coarse values of each parameter, searched in two stages.
+#: The calibration's candidates, two stages: (gear_coulomb N m, gear_viscous N m s/rad) on
+#: the actuators alone, then (backlash_rad, wrist_coulomb N m) on the 6-bar with the best
+#: stage-1 friction. Small on purpose: one 59 s run costs 15-20 s on a quiet core.
 DEFAULT_GRID = {
-    "actuated_friction": (0.4, 0.8, 1.2),
-    "actuated_damping": (0.1, 0.3),
-    "backlash_rad": (0.005, 0.01, 0.0175),
-    "wrist_friction": (0.0, 0.02, 0.05),
+    "friction": ((0.8, 0.3), (1.5, 0.3), (1.5, 0.5)),
+    "machine": ((0.01, 0.1), (0.005, 0.15)),
 }
+
+
+def machine_params(
+    gear_coulomb: float, gear_viscous: float, backlash_rad: float, wrist_coulomb: float
+) -> PlantParams:
+    """The simulated machine with the four calibrated parameters set."""
+    mass = calibrated_mass(gear_coulomb, gear_viscous, wrist_coulomb)
+    return PlantParams(mass=mass, backlash_rad=backlash_rad)
 
 
 def calibrate(
     grid: dict | None = None,
-    base: PlantParams | None = None,
     sensors: SensorParams | None = None,
     cache_dir: Path | str | None = None,
     seed: int = 0,
@@ -356,18 +365,16 @@ def calibrate(
 ) -> CalibrationResult:
     """Find the unstated machine parameters from the thesis's PID experiments.
 
-    Two stages over a small grid (:data:`DEFAULT_GRID`):
+    Two stages over a small list of candidates (:data:`DEFAULT_GRID`):
 
-    1. gear friction (``actuated_friction``, ``actuated_damping``) from the actuators-only
-       run (its joint error and voltage; backlash and wrist friction do not matter there
-       beyond the dead zone's effect on the encoder, so they stay at ``base``), over its
-       first 40 s (both figures occur before);
-    2. with the best friction, ``backlash_rad`` and ``wrist_friction`` from the 6-bar PID
+    1. the drives' friction (``gear_coulomb``, ``gear_viscous``) from the actuators-only
+       run (its joint error and voltage), over its first 40 s (both figures occur before);
+       backlash and wrist friction at their calibrated values (the wrists are absent there);
+    2. with the best friction, ``backlash_rad`` and ``wrist_coulomb`` from the 6-bar PID
        run (all six figures, full 59 s), scoring both runs' figures together.
 
     Args:
-        grid: values per parameter (keys as :data:`DEFAULT_GRID`).
-        base: the parameters not searched (default ``PlantParams()``).
+        grid: ``{"friction": [(coulomb, viscous), ...], "machine": [(backlash, wrist), ...]}``.
         sensors: the sensors (default ``SensorParams()``).
         cache_dir: where every run's figures are cached (None: no cache).
         seed: the runs' seed.
@@ -377,34 +384,33 @@ def calibrate(
         The best parameters, their cost and rows, and every candidate with its cost.
     """
     grid = {**DEFAULT_GRID, **(grid or {})}
-    base = base or PlantParams()
     sensors = sensors or SensorParams()
     result = CalibrationResult({}, np.inf, [])
     best1, cost1, rows1 = None, np.inf, []
-    for fr in grid["actuated_friction"]:
-        for damp in grid["actuated_damping"]:
-            p = replace(base, actuated_friction=fr, actuated_damping=damp)
-            figs = cached_figures("actuators", p, sensors, 40.0, seed, cache_dir=cache_dir)
-            rows = compare("actuators", figs)
-            cost = ratio_cost(rows)
-            cand = {"actuated_friction": fr, "actuated_damping": damp}
-            result.candidates.append((cand, cost))
-            if progress is not None:
-                progress(1, cand, cost)
-            if cost < cost1:
-                best1, cost1, rows1 = cand, cost, rows
-    for bl in grid["backlash_rad"]:
-        for wf in grid["wrist_friction"]:
-            cand = {**best1, "backlash_rad": bl, "wrist_friction": wf}
-            p = replace(base, **cand)
-            figs = cached_figures("pid", p, sensors, 59.0, seed, cache_dir=cache_dir)
-            rows = rows1 + compare("pid", figs)
-            cost = ratio_cost(rows)
-            result.candidates.append((cand, cost))
-            if progress is not None:
-                progress(2, cand, cost)
-            if cost < result.cost:
-                result.best, result.cost, result.rows = cand, cost, rows
+    bl0, wf0 = CALIBRATED["backlash_rad"], CALIBRATED["wrist_coulomb"]
+    for fr, damp in grid["friction"]:
+        p = machine_params(fr, damp, bl0, wf0)
+        figs = cached_figures("actuators", p, sensors, 40.0, seed, cache_dir=cache_dir)
+        rows = compare("actuators", figs)
+        cost = ratio_cost(rows)
+        cand = {"gear_coulomb": fr, "gear_viscous": damp}
+        result.candidates.append((cand, cost))
+        if progress is not None:
+            progress(1, cand, cost)
+        if cost < cost1:
+            best1, cost1, rows1 = cand, cost, rows
+    for bl, wf in grid["machine"]:
+        cand = {**best1, "backlash_rad": bl, "wrist_coulomb": wf}
+        figs = cached_figures(
+            "pid", machine_params(**cand), sensors, 59.0, seed, cache_dir=cache_dir
+        )
+        rows = rows1 + compare("pid", figs)
+        cost = ratio_cost(rows)
+        result.candidates.append((cand, cost))
+        if progress is not None:
+            progress(2, cand, cost)
+        if cost < result.cost:
+            result.best, result.cost, result.rows = cand, cost, rows
     return result
 
 

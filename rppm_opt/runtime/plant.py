@@ -46,11 +46,15 @@ actuated joint's motor and gearhead drive a bare output hub (``hub_inertia``), w
 and no platform; the sensed joints still give a pose through the loop's FDS, the plant has
 no true pose (NaN) and its cells read zero.
 
-Parameters (:class:`PlantParams`) are plausible for the lab machine: 25 x 6 mm aluminium
-bars 0.2 m long (0.08 kg), the elbow motor with gearhead and encoder (0.40 kg) at the distal
-end of link 1, a 0.35 kg platform with its six load cells. Friction and backlash are
-calibrated against the thesis's PID experiments (:mod:`rppm_opt.runtime.calibrate`); each
-field's docstring names its source.
+Masses and inertias come from :class:`rppm_opt.models.dynamics.MassParams`
+(``PlantParams.mass``), the same parameters the model's dynamics uses
+(``robot.dynamics(params.mass)``), so the model and the simulator can be held against each
+other: link 1 carries the elbow drive's mass and housing inertia where the elbow is actuated
+(one composite body). Friction comes from the same ``MassParams`` (``gear_coulomb``,
+``gear_viscous`` per drive, ``bearing_coulomb``, ``bearing_viscous`` per revolute, wrists
+included). The default machine's friction and backlash are calibrated against the thesis's
+PID experiments (:data:`CALIBRATED`, :func:`calibrated_mass`,
+:mod:`rppm_opt.runtime.calibrate`).
 """
 
 from __future__ import annotations
@@ -60,18 +64,43 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from rppm_opt.errors import PlantParameterError
+from rppm_opt.errors import MassParamsError, PlantParameterError
+from rppm_opt.models.dynamics import BEARINGS, DRIVES, MassParams, composite
 from rppm_opt.runtime.motor import DCMotor
 
-__all__ = ["Plant", "PlantParams"]
+__all__ = ["CALIBRATED", "Plant", "PlantParams", "calibrated_mass"]
 
-#: Calibrated values (rppm_opt.runtime.calibrate, docs/guide/simulated-machine.md).
+#: The calibrated machine's friction and backlash (rppm_opt.runtime.calibrate; the values,
+#: the experiment each was fitted against and the procedure: docs/guide/simulated-machine.md).
+#: gear_coulomb, gear_viscous: Coulomb (N m) and viscous (N m s/rad) friction of every drive
+#: referred to the output, from the actuators-only PID run (thesis 3.5.3); wrist_coulomb:
+#: dry friction of each passive wrist (N m) and backlash_rad: the gearheads' effective dead
+#: zone (rad), from the PID run on the 6-bar.
 CALIBRATED = {
-    "actuated_friction": 0.8,
-    "actuated_damping": 0.3,
+    "gear_coulomb": 1.5,
+    "gear_viscous": 0.3,
+    "wrist_coulomb": 0.1,
     "backlash_rad": 0.01,
-    "wrist_friction": 0.02,
 }
+
+
+def calibrated_mass(
+    gear_coulomb: float = CALIBRATED["gear_coulomb"],
+    gear_viscous: float = CALIBRATED["gear_viscous"],
+    wrist_coulomb: float = CALIBRATED["wrist_coulomb"],
+    base: MassParams | None = None,
+) -> MassParams:
+    """``MassParams.thesis()`` (or ``base``) with the calibrated friction.
+
+    Shoulder and elbow bearings keep ``base``'s values; the wrists' Coulomb friction is
+    ``wrist_coulomb``.
+    """
+    base = base or MassParams.thesis()
+    bearing = np.array(base.bearing_coulomb, dtype=float)
+    bearing[[BEARINGS.index(w) for w in ("w1", "w2", "w3")]] = wrist_coulomb
+    return base.replace(
+        gear_coulomb=gear_coulomb, gear_viscous=gear_viscous, bearing_coulomb=bearing
+    )
 
 
 @dataclass(frozen=True)
@@ -79,58 +108,30 @@ class PlantParams:
     """Physical parameters of the simulated machine (SI units).
 
     ``PlantParams()`` is the calibrated machine (the default everywhere);
-    :meth:`PlantParams.ideal` is the nearly frictionless, rigid-gear machine the toolkit used
+    :meth:`PlantParams.ideal` is the rigid-gear, lightly damped machine the toolkit used
     before calibration (kept for tests against exact values).
 
     Attributes:
-        motor: the DC motor on every actuated joint (Micro-Mo 3557 regular, thesis Appendix
-            A; gear efficiency 0.8, between the motor's ~0.77 and the datasheet class).
-        link_mass: mass of each link (aluminium bar), kg.
-        link_width: bar width (for the link's inertia about its centre), m.
-        elbow_motor_mass: motor + gearhead + encoder at the elbow, carried by link 1, kg.
-            Only where the elbow is actuated; a shoulder motor sits on the base.
-        platform_mass: platform with load cells and slides, kg.
-        platform_inertia: about its centre, kg m^2.
-        end_point_mass: the 5-bar's end point (locked forearm and platform lumped), kg.
-        actuated_friction: dry friction of motor + gearhead referred to the output, N m.
-            Calibrated against the thesis's actuators-only PID run (section 3.5.3: max
-            joint error ~0.02 rad at ~34 s); the datasheet's motor friction alone is
-            0.27-0.54 N m at the output, the gearhead (60-70 % efficient) adds its own.
-        actuated_damping: viscous friction of motor + gearhead at the output, N m s/rad.
-            Calibrated with ``actuated_friction`` against the same run's max voltage
-            (~4.4 V at ~8 s) and the PID run on the 6-bar.
-        passive_friction: dry friction of a passive bearing (shoulder, elbow, and the
-            output bearing of an actuated joint), N m. Order of a small ball bearing
-            under the link's out-of-plane load (reference.md section 8), not calibrated.
-        passive_damping: viscous friction of a passive bearing, N m s/rad (same source).
-        wrist_friction: dry friction of each passive wrist (crossed-roller slides and the
-            load-cell cable), N m. Calibrated against the PID run on the 6-bar (max wrist
-            force ~4 N at ~41 s).
-        backlash_rad: full width of the gearhead's dead zone at the output, rad (0: rigid
-            gear). The datasheet bounds it by 1 deg (1.75e-2 rad); the effective value is
-            calibrated against the 6-bar PID run (its platform errors).
-        gear_timeconst: time constant of the gear contact once the play is taken up
-            (MuJoCo ``solref`` of the backlash limit), s: a stiff gear, 2 ms.
-        hub_inertia: output hub of a bare actuator (``coupled=False``), kg m^2: the
-            gearhead's output shaft and coupling, order 1e-4.
+        motor: the DC motor on every actuated joint (its electrical constants). None: the
+            motor of ``mass.motors`` with the gear ratio, efficiency and rotor inertia of
+            ``mass``; a given motor must agree with ``mass`` on those three.
+        mass: masses, inertias and friction (:class:`MassParams`): by default the thesis's
+            masses with the calibrated friction (:func:`calibrated_mass`).
+        backlash_rad: full width of the gearheads' dead zone at the output, rad (0: rigid
+            gears). The datasheet bounds it by 1 deg (1.75e-2 rad, thesis Chapter 2); the
+            effective value is calibrated against the PID run on the 6-bar.
+        gear_timeconst: time constant of the gear contact once the play is taken up (MuJoCo
+            ``solref`` of the backlash limit), s: a stiff gear, settled within a few ms.
+        hub_inertia: output hub of a bare actuator (``coupled=False``), kg m^2: gearhead
+            output shaft and coupling, an order-of-magnitude assumption.
         amplifier_limit_v: the amplifiers' output range, +-V (the motors' 12 V rating,
             reference.md section 6).
         timestep: physics step, s.
         constraint_timeconst: stiffness of the loop-closure constraints (MuJoCo solref), s.
     """
 
-    motor: DCMotor = field(default_factory=lambda: DCMotor.regular(gear_efficiency=0.8))
-    link_mass: float = 0.08
-    link_width: float = 0.025
-    elbow_motor_mass: float = 0.40
-    platform_mass: float = 0.35
-    platform_inertia: float = 1.5e-3
-    end_point_mass: float = 0.10
-    actuated_friction: float = CALIBRATED["actuated_friction"]
-    actuated_damping: float = CALIBRATED["actuated_damping"]
-    passive_friction: float = 0.005
-    passive_damping: float = 0.002
-    wrist_friction: float = CALIBRATED["wrist_friction"]
+    motor: DCMotor | None = None
+    mass: MassParams = field(default_factory=calibrated_mass)
     backlash_rad: float = CALIBRATED["backlash_rad"]
     gear_timeconst: float = 2e-3
     hub_inertia: float = 1e-4
@@ -139,37 +140,53 @@ class PlantParams:
     constraint_timeconst: float = 2e-3
 
     def __post_init__(self) -> None:
-        for name in (
-            "actuated_friction",
-            "actuated_damping",
-            "passive_friction",
-            "passive_damping",
-            "wrist_friction",
-            "backlash_rad",
-        ):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0.0):
-                raise PlantParameterError(f"PlantParams.{name} must be >= 0, got {value!r}")
+        if not (np.isfinite(self.backlash_rad) and self.backlash_rad >= 0.0):
+            raise PlantParameterError(
+                f"PlantParams.backlash_rad must be >= 0, got {self.backlash_rad!r}"
+            )
         for name in ("gear_timeconst", "hub_inertia", "amplifier_limit_v", "timestep"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
                 raise PlantParameterError(f"PlantParams.{name} must be > 0, got {value!r}")
+        m = self.mass
+        if not isinstance(m, MassParams):
+            raise MassParamsError(f"PlantParams.mass must be a MassParams, got {m!r}")
+        for name in ("gear_ratio", "gear_efficiency", "rotor_inertia"):
+            if np.ptp(getattr(m, name)) != 0.0:
+                raise MassParamsError(
+                    f"the simulator drives every joint with one motor: mass.{name} must be "
+                    f"the same for every drive, got {getattr(m, name).tolist()}"
+                )
+        ratio, eff, rotor = m.gear_ratio[0], m.gear_efficiency[0], m.rotor_inertia[0]
+        if self.motor is None:
+            motor = DCMotor.named(
+                m.motors[0], gear_ratio=ratio, gear_efficiency=eff, rotor_inertia=rotor
+            )
+            object.__setattr__(self, "motor", motor)
+            return
+        for name, value in (("gear_ratio", ratio), ("gear_efficiency", eff),
+                            ("rotor_inertia", rotor)):  # fmt: skip
+            if not np.isclose(getattr(self.motor, name), value, rtol=1e-12, atol=0.0):
+                raise MassParamsError(
+                    f"motor.{name} = {getattr(self.motor, name):g} disagrees with "
+                    f"mass.{name} = {value:g}"
+                )
 
     @classmethod
-    def ideal(cls, **kw) -> PlantParams:
-        """The ideal machine: rigid gears, light friction, frictionless wrists.
+    def frictionless(cls, **kwargs) -> PlantParams:
+        """The ideal machine (rigid gears) without friction in drives and bearings."""
+        kwargs.setdefault("mass", MassParams.thesis().frictionless())
+        kwargs.setdefault("backlash_rad", 0.0)
+        return cls(**kwargs)
 
-        The simulator as it was before calibration (0.05 N m and 0.02 N m s/rad of gear
-        friction, no backlash); ``kw`` overrides fields.
-        """
-        base = {
-            "actuated_friction": 0.05,
-            "actuated_damping": 0.02,
-            "wrist_friction": 0.0,
-            "backlash_rad": 0.0,
-        }
-        base.update(kw)
-        return cls(**base)
+    @classmethod
+    def ideal(cls, **kwargs) -> PlantParams:
+        """The ideal machine: rigid gears, ``MassParams.thesis()``'s light friction
+        (0.05 N m, 0.02 N m s/rad per drive), frictionless wrists: the simulator as it was
+        before calibration. ``kwargs`` override fields."""
+        kwargs.setdefault("mass", MassParams.thesis())
+        kwargs.setdefault("backlash_rad", 0.0)
+        return cls(**kwargs)
 
     @property
     def motor_side(self) -> bool:
@@ -177,23 +194,27 @@ class PlantParams:
         return self.backlash_rad > 0.0
 
 
-def _link_inertia(mass: float, length: float, width: float) -> float:
-    return mass * (length**2 + width**2) / 12.0
-
-
 def _diag(i_z: float) -> str:
-    """Diagonal inertia of a bar along x with inertia ``i_z`` about z (and y)."""
+    """Diagonal inertia of a planar body with inertia ``i_z`` about z (and y)."""
     return f"{i_z / 10:.9g} {i_z:.9g} {i_z:.9g}"
+
+
+def _inertial(body) -> str:
+    cx, cy = body.com
+    return (
+        f'<inertial pos="{cx:.12g} {cy:.12g} 0" mass="{body.mass:.9g}" '
+        f'diaginertia="{_diag(body.inertia)}"/>'
+    )
 
 
 def _rotor(name: str, params: PlantParams, pos: str) -> str:
     """Motor-side body of actuated joint ``name`` (with backlash): rotor hinge ``m_<name>``."""
-    p = params
+    mp, k = params.mass, DRIVES.index(name)
+    arm, fr, damp = mp.reflected_inertia(name), mp.gear_coulomb[k], mp.gear_viscous[k]
     return (
         f'<body name="rotor_{name}" pos="{pos}">'
         f'<joint name="m_{name}" type="hinge" axis="0 0 1" '
-        f'armature="{p.motor.reflected_inertia:.9g}" frictionloss="{p.actuated_friction:.9g}" '
-        f'damping="{p.actuated_damping:.9g}"/>'
+        f'armature="{arm:.9g}" frictionloss="{fr:.9g}" damping="{damp:.9g}"/>'
         f'<inertial pos="0 0 0" mass="1e-3" diaginertia="1e-8 1e-8 1e-8"/></body>'
     )
 
@@ -210,10 +231,14 @@ def _tendons(robot, params: PlantParams, coupled: bool) -> str:
                 f'solreflimit="{p.gear_timeconst:.9g} 1" solimplimit="0.95 0.99 0.001">'
                 f'<joint joint="m_{name}" coef="1"/><joint joint="{name}" coef="-1"/></fixed>'
             )
-    if coupled and robot.mechanism != "5bar" and p.wrist_friction > 0.0:
+    if coupled and robot.mechanism != "5bar":
         for j in robot.branches:
+            k = BEARINGS.index(f"w{j}")
+            fr, damp = p.mass.bearing_coulomb[k], p.mass.bearing_viscous[k]
+            if fr == 0.0 and damp == 0.0:
+                continue
             out.append(
-                f'    <fixed name="wrist_{j}" frictionloss="{p.wrist_friction:.9g}">'
+                f'    <fixed name="wrist_{j}" frictionloss="{fr:.9g}" damping="{damp:.9g}">'
                 f'<joint joint="pphi" coef="1"/><joint joint="s{j}" coef="-1"/>'
                 f'<joint joint="e{j}" coef="-1"/></fixed>'
             )
@@ -230,11 +255,15 @@ def build_xml(robot, params: PlantParams, coupled: bool = True) -> str:
     actuated = set(robot.actuated)
     p = params
 
+    mp = p.mass
+
     def joint(name: str) -> str:
         if name in actuated and not p.motor_side:
-            arm, fr, damp = p.motor.reflected_inertia, p.actuated_friction, p.actuated_damping
+            k = DRIVES.index(name)
+            arm, fr, damp = mp.reflected_inertia(name), mp.gear_coulomb[k], mp.gear_viscous[k]
         else:  # a passive joint, or the output bearing of a gearhead with play
-            arm, fr, damp = 0.0, p.passive_friction, p.passive_damping
+            k = BEARINGS.index(name)
+            arm, fr, damp = 0.0, mp.bearing_coulomb[k], mp.bearing_viscous[k]
         return (
             f'<joint name="{name}" type="hinge" axis="0 0 1" armature="{arm:.9g}" '
             f'frictionloss="{fr:.9g}" damping="{damp:.9g}"/>'
@@ -273,27 +302,21 @@ def build_xml(robot, params: PlantParams, coupled: bool = True) -> str:
     for j in robot.branches:
         a1, a2 = g.links[j - 1]
         bx, by = g.bases[j - 1]
-        m1 = p.link_mass
-        i1 = _link_inertia(m1, a1, p.link_width)
-        com1 = 0.5 * a1
-        if f"e{j}" in actuated:  # elbow motor carried at the distal end of link 1
-            mm = p.elbow_motor_mass
-            com1 = (m1 * 0.5 * a1 + mm * a1) / (m1 + mm)
-            i1 += m1 * (0.5 * a1 - com1) ** 2 + mm * (a1 - com1) ** 2
-            m1 += mm
-        m2 = p.link_mass
-        i2 = _link_inertia(m2, a2, p.link_width)
+        parts = [mp.link_body(j, 1)]
+        if f"e{j}" in actuated:  # the elbow drive rides on link 1, at the elbow axis
+            parts.append(mp.drive_body(j, a1))
+        b1, b2 = composite(parts), mp.link_body(j, 2)
         bodies.append(
             f"""
     {rotor(f"s{j}", f"{bx:.12g} {by:.12g} 0")}
     <body name="link1_{j}" pos="{bx:.12g} {by:.12g} 0">
       {joint(f"s{j}")}
-      <inertial pos="{com1:.12g} 0 0" mass="{m1:.9g}" diaginertia="{_diag(i1)}"/>
+      {_inertial(b1)}
       <geom type="capsule" fromto="0 0 0 {a1:.12g} 0 0" size="0.008" contype="0" conaffinity="0"/>
       {rotor(f"e{j}", f"{a1:.12g} 0 0")}
       <body name="link2_{j}" pos="{a1:.12g} 0 0">
         {joint(f"e{j}")}
-        <inertial pos="{0.5 * a2:.12g} 0 0" mass="{m2:.9g}" diaginertia="{_diag(i2)}"/>
+        {_inertial(b2)}
         <geom type="capsule" fromto="0 0 0 {a2:.12g} 0 0" size="0.006" contype="0" conaffinity="0"/>
         <site name="tip_{j}" pos="{a2:.12g} 0 0"/>
       </body>
@@ -305,18 +328,22 @@ def build_xml(robot, params: PlantParams, coupled: bool = True) -> str:
     <body name="platform" pos="0 0 0">
       <joint name="px" type="slide" axis="1 0 0"/>
       <joint name="py" type="slide" axis="0 1 0"/>
-      <inertial pos="0 0 0" mass="{p.end_point_mass:.9g}" diaginertia="{im} {im} {im}"/>
+      <inertial pos="0 0 0" mass="{mp.end_point_mass:.9g}" diaginertia="{im} {im} {im}"/>
       <geom type="sphere" size="0.01" contype="0" conaffinity="0"/>"""
         for j in robot.branches:
             plat += f'\n      <site name="wrist_{j}" pos="0 0 0"/>'
     else:
-        ip = p.platform_inertia
+        ip, (cx, cy) = mp.platform_inertia, mp.platform_com
+        plat_inertial = (
+            f'<inertial pos="{cx:.12g} {cy:.12g} 0" mass="{mp.platform_mass:.9g}" '
+            f'diaginertia="{ip / 2:.9g} {ip / 2:.9g} {ip:.9g}"/>'
+        )
         plat = f"""
     <body name="platform" pos="0 0 0">
       <joint name="px" type="slide" axis="1 0 0"/>
       <joint name="py" type="slide" axis="0 1 0"/>
       <joint name="pphi" type="hinge" axis="0 0 1"/>
-      <inertial pos="0 0 0" mass="{p.platform_mass:.9g}" diaginertia="{ip / 2} {ip / 2} {ip}"/>"""
+      {plat_inertial}"""
         for j in robot.branches:
             ox, oy = g.wrist_offsets[j - 1]
             plat += f'\n      <site name="wrist_{j}" pos="{ox:.12g} {oy:.12g} 0"/>'
