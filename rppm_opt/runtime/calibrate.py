@@ -24,9 +24,8 @@ validates (within a factor 2). Every run's figures are cached on disk, keyed by 
 experiment and every parameter, so a repeated search costs nothing. The conditioners' lag is
 not visible in a PID run; it is set from the hybrid loop's stability boundary (:func:`kf_sweep`).
 
-K_F sweep (:func:`kf_sweep`): the hybrid run over the first line segment of the trajectory
-(8-12 s, where the joints carry their largest accelerations) for each force gain; the
-loop is called unstable when the force term oscillates cycle to cycle by more than
+K_F sweep (:func:`kf_sweep`): the hybrid layout and law holding the start pose for each
+force gain; the loop is called unstable when the force term oscillates cycle to cycle by more than
 ``threshold_nm`` (a limit cycle at the loop's Nyquist frequency, the signature of a
 delayed integrator whose gain is too high), or when the run trips.
 """
@@ -45,7 +44,7 @@ from rppm_opt.runtime.hybrid import HybridController, HybridGains
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.plant import CALIBRATED, PlantParams, calibrated_mass
 from rppm_opt.runtime.sim import SensorParams, SimulatedMachine
-from rppm_opt.runtime.trajectory import ThesisTrajectory, start_pose
+from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, start_pose
 
 __all__ = [
     "EXPERIMENTS",
@@ -197,6 +196,7 @@ def run_experiment(
     duration: float = 59.0,
     seed: int = 0,
     kf: float = 0.875,
+    trajectory: str = "thesis",
 ) -> Run:
     """Run the thesis experiment ``name`` (``"actuators"``, ``"pid"``, ``"hybrid"``).
 
@@ -206,6 +206,7 @@ def run_experiment(
         duration: run length, s (the thesis trajectory lasts 59 s).
         seed: seed of the sensors' random draws (homing error, noise).
         kf: the hybrid's force gain.
+        trajectory: ``"thesis"`` (the test trajectory) or ``"hold"`` (rest at the start).
     """
     from rppm_opt.models import RPPM
 
@@ -223,7 +224,7 @@ def run_experiment(
         robot,
         machine,
         ctrl,
-        ThesisTrajectory(start),
+        ThesisTrajectory(start) if trajectory == "thesis" else Hold(start),
         duration=duration,
         motor=plant.motor,
         overrun_burst=None,
@@ -344,7 +345,7 @@ class CalibrationResult:
 #: stage-1 friction. Small on purpose: one 59 s run costs 15-20 s on a quiet core.
 DEFAULT_GRID = {
     "friction": ((0.8, 0.3), (1.5, 0.3), (1.5, 0.5)),
-    "machine": ((0.01, 0.1), (0.005, 0.15)),
+    "machine": ((0.002, 0.1),),
 }
 
 
@@ -446,19 +447,22 @@ def kf_sweep(
     kf_values=(0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 3.0),
     plant: PlantParams | None = None,
     sensors: SensorParams | None = None,
-    duration: float = 12.0,
-    settle_s: float = 8.0,
+    duration: float = 1.5,
+    settle_s: float = 0.5,
     threshold_nm: float = 1.0,
     seed: int = 0,
 ) -> KFSweep:
-    """The hybrid experiment at each force gain over its first ``duration`` s.
+    """The hybrid experiment's layout and law at each force gain, holding the start pose.
 
-    The oscillation is measured after ``settle_s`` (the pause before the first line).
+    Holding is where the thesis's zero-force loop is most exposed: nothing but the cells'
+    noise and the homing errors' internal forces excites it, so a growing oscillation is
+    the loop's own. The oscillation is measured after ``settle_s`` (the bumpless start).
     """
     kfs = np.asarray(kf_values, dtype=float)
     osc, reasons = np.zeros(kfs.size), []
     for k, kf in enumerate(kfs):
-        run = run_experiment("hybrid", plant, sensors, duration, seed, kf=float(kf))
+        run = run_experiment("hybrid", plant, sensors, duration, seed, kf=float(kf),
+                             trajectory="hold")  # fmt: skip
         frame = run.log
         cols = [c for c in frame.columns if c.startswith("tau_force_")]
         tf = frame.loc[frame.t >= settle_s, cols].dropna(axis=1, how="all").fillna(0.0)

@@ -80,7 +80,7 @@ CALIBRATED = {
     "gear_coulomb": 1.5,
     "gear_viscous": 0.3,
     "wrist_coulomb": 0.1,
-    "backlash_rad": 0.01,
+    "backlash_rad": 0.002,
 }
 
 

@@ -49,7 +49,7 @@ __all__ = ["Faults", "SensorParams", "SimulatedMachine"]
 
 
 #: Calibrated sensor values (rppm_opt.runtime.calibrate, docs/guide/simulated-machine.md).
-CALIBRATED_SENSORS = {"cell_lag_s": 2e-3}
+CALIBRATED_SENSORS = {"cell_lag_s": 5e-3}
 
 
 @dataclass(frozen=True)
