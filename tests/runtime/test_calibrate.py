@@ -1,0 +1,149 @@
+"""The simulated machine that errs like the lab: backlash, cell lag, latency, calibration."""
+
+import numpy as np
+import pytest
+
+import rppm_opt as ro
+from rppm_opt.errors import PlantParameterError
+from rppm_opt.runtime.calibrate import EXPERIMENTS, compare, kf_sweep, measured_figures
+from rppm_opt.runtime.calibrate import run_experiment as run_thesis_experiment
+from rppm_opt.runtime.motor import MotorLaw
+from rppm_opt.runtime.plant import Plant, PlantParams
+from rppm_opt.runtime.sim import SensorParams, SimulatedMachine
+from rppm_opt.runtime.trajectory import start_pose
+
+BACKLASH = 0.01
+
+
+def _bare_actuator(backlash=BACKLASH, **kw):
+    robot = ro.RPPM(mechanism="6bar", actuated=("e1", "s2", "e2"))
+    params = PlantParams.frictionless(backlash_rad=backlash, **kw)
+    return Plant(robot, params, start_pose(robot), coupled=False)
+
+
+def test_output_does_not_move_while_the_motor_side_crosses_the_dead_zone():
+    """A constant voltage turns the rotor across the play; the output stays put until the
+    motor side is b/2 ahead, then is taken along, never more than b/2 behind (a dead zone
+    of width b, the gear contact stiff)."""
+    plant = _bare_actuator()
+    q0 = plant.actuated_angles.copy()
+    plant.amplifiers_on = True
+    plant.volts[:] = (0.3, 0.0, 0.0)
+    crossed_at = None
+    for _ in range(400):  # 0.4 s in 1 ms steps
+        plant.advance(1e-3)
+        gap = plant.motor_angles[0] - plant.actuated_angles[0]
+        moved = abs(plant.actuated_angles[0] - q0[0])
+        assert abs(gap) <= 0.5 * BACKLASH + 2e-4
+        if crossed_at is None:
+            if gap < 0.5 * BACKLASH - 1e-4:
+                assert moved < 1e-9  # nothing reaches the output inside the gap
+            else:
+                crossed_at = plant.time
+    assert crossed_at is not None and crossed_at > 2e-3
+    assert plant.actuated_angles[0] - q0[0] > 0.01  # taken along once the play is closed
+    # the other two joints saw no voltage and do not move
+    assert np.allclose(plant.actuated_angles[1:], q0[1:], atol=1e-12)
+
+
+def test_rigid_gear_has_no_motor_side_and_reads_the_output():
+    """With zero backlash the encoder's motor-side angle is the output angle."""
+    plant = _bare_actuator(backlash=0.0)
+    plant.amplifiers_on = True
+    plant.volts[:] = (0.3, -0.2, 0.1)
+    plant.advance(0.05)
+    assert np.array_equal(plant.motor_angles, plant.actuated_angles)
+    assert "m_e1" not in plant.xml
+
+
+def test_cells_lag_the_true_force_by_a_first_order_step_response():
+    """A step in the true wrist force reaches the sensed one as 1 - exp(-t/T)."""
+    robot = ro.RPPM.thesis()
+    start = start_pose(robot)
+    tc = 0.02
+    plant = Plant(robot, PlantParams.frictionless(), start, cell_lag_s=tc)
+    motor = plant.params.motor
+    tau_cmd = np.array([0.6, -0.4, 0.3, 0.5, -0.2, 0.35])
+    volts = MotorLaw.of(motor).voltage(np.zeros(6), tau_cmd)
+    tau = motor.output_torque(motor.steady_current(volts, np.zeros(6)))
+    plant.external_wrench[:] = -robot.wrench_matrix(start) @ tau  # the platform stays at rest
+    plant.amplifiers_on = True
+    plant.volts[:] = volts
+    plant.advance(0.02)  # the current settles (L/R = 0.2 ms); the true force is static
+    final = plant.wrist_forces
+    assert np.abs(final).max() > 1.0
+    plant._sensed_forces[:] = 0.0  # a cell switched on now: the step
+    for k in (1, 2, 3):
+        plant.advance(tc)
+        expected = (1.0 - np.exp(-k)) * final
+        assert np.allclose(plant.sensed_wrist_forces, expected, atol=0.01 * np.abs(final).max())
+        assert np.allclose(plant.wrist_forces, final, atol=1e-3 * np.abs(final).max())
+
+
+def test_voltages_reach_the_motors_one_cycle_after_they_are_written():
+    """With the lab's one-cycle latency a write takes effect at the next latch, not before."""
+    robot = ro.RPPM(mechanism="6bar", actuated=("e1", "s2", "e2"))
+    m = SimulatedMachine(robot, start_pose(robot), sensors=SensorParams(latency_cycles=1))
+    m.configure()
+    m.activate()
+    m.read()
+    m.write(np.array([1.0, -2.0, 0.5]))
+    assert np.all(m.plant.volts == 0.0)
+    m.advance(1e-3)
+    m.read()
+    assert np.allclose(m.plant.volts, [1.0, -2.0, 0.5])
+    ideal = SimulatedMachine(robot, start_pose(robot), sensors=SensorParams.ideal())
+    ideal.configure()
+    ideal.activate()
+    ideal.read()
+    ideal.write(np.array([1.0, -2.0, 0.5]))
+    assert np.allclose(ideal.plant.volts, [1.0, -2.0, 0.5])
+
+
+def test_impossible_machine_parameters_are_named_errors():
+    """Negative backlash, friction or lag are refused with the field and value named."""
+    with pytest.raises(PlantParameterError, match=r"backlash_rad.*-0\.1"):
+        PlantParams(backlash_rad=-0.1)
+    with pytest.raises(PlantParameterError, match="cell_lag_s"):
+        SensorParams(cell_lag_s=float("nan"))
+    with pytest.raises(PlantParameterError, match="latency_cycles"):
+        SensorParams(latency_cycles=3)
+
+
+def test_measured_figures_read_the_maxima_and_their_times():
+    """The figures of a short actuators-only run are the log's maxima at the logged times."""
+    run = run_thesis_experiment("actuators", duration=2.0)
+    figs = measured_figures(run)
+    log = run.log
+    e = log[["qd_e1", "qd_s2", "qd_e2"]].to_numpy() - log[["q_e1", "q_s2", "q_e2"]].to_numpy()
+    k, j = np.unravel_index(np.argmax(np.abs(e)), e.shape)
+    assert figs["joint_error"].value == pytest.approx(abs(e[k, j]))
+    assert figs["joint_error"].at_s == pytest.approx(log.t[k])
+    assert figs["joint_error"].where == ("e1", "s2", "e2")[j]
+    assert np.isnan(log.x_true).all()  # bare actuators have no true pose
+    rows = compare("actuators", figs)
+    assert [r.quantity for r in rows] == ["joint_error", "voltage"]
+
+
+# -- the calibrated machine against the thesis (full runs) ---------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["actuators", "pid", "hybrid"])
+def test_calibrated_machine_reproduces_the_thesis_figures(name):
+    """Each PID figure within a factor 1.5 of the thesis (calibration experiments), each
+    hybrid figure within a factor 2 (validation, not used in the calibration)."""
+    run = run_thesis_experiment(name, duration=40.0 if name == "actuators" else 59.0)
+    assert run.stop_reason == "completed"
+    rows = compare(name, measured_figures(run))
+    bad = [(r.quantity, round(r.ratio, 2)) for r in rows if not r.within]
+    assert not bad, f"{name}: outside x{EXPERIMENTS[name].factor}: {bad}"
+
+
+@pytest.mark.slow
+def test_hybrid_goes_unstable_for_force_gains_above_about_one():
+    """The K_F sweep on the calibrated machine: 0.875 stable, boundary between 0.5 and 3;
+    on the ideal machine (no cell lag, no latency, rigid gears) the boundary is higher."""
+    sweep = kf_sweep((0.5, 0.875, 1.0, 1.5, 2.0, 3.0))
+    assert not sweep.unstable[list(sweep.kf).index(0.875)]
+    assert 0.5 < sweep.boundary <= 3.0
