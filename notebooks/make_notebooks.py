@@ -402,7 +402,8 @@ CONTROL = [
         "actuated) under the PID joint-space controller along the thesis test trajectory "
         "(59 s at 1 kHz). Everything below is read from the run log: tracking errors, wrist "
         "forces, the joint torques against their 4.2 N m limit, and the force capability "
-        "along the path from a pose sweep of the logged poses."
+        "along the path from a pose sweep of the logged poses. The machine is the default "
+        "one, calibrated against the thesis's PID runs (notebook 04)."
     ),
     new_code_cell(SETUP),
     new_code_cell(
@@ -555,7 +556,7 @@ pd.DataFrame(
 from rppm_opt.runtime.sim import SensorParams
 
 assert run.summary["stop_reason"] == "completed"
-assert run.summary["max_joint_error_rad"] <= 0.025  # thesis PID: ~0.025 rad
+assert run.summary["max_joint_error_rad"] <= 1.5 * 0.025  # thesis PID ~0.025 rad, x1.5
 mm, pv = runs8["minmax"].summary, runs8["pinv"].summary
 assert mm["stop_reason"] == pv["stop_reason"] == "completed"
 assert mm["peak_tau_des_nm"] < pv["peak_tau_des_nm"]  # min-max never above pinv
@@ -567,10 +568,113 @@ print("checks passed")"""
     ),
 ]
 
+TWIN = [
+    new_markdown_cell(
+        "# The simulated machine against the lab's\n\n"
+        "The default simulated machine errs like the lab's: gear backlash as mechanics (a "
+        "motor-side rotor behind a dead zone, the encoders on the motor side), the drives' "
+        "Coulomb and viscous friction, wrist friction, the load-cell conditioners' lag and "
+        "one cycle between reading the encoders and applying the voltages. Its unstated "
+        "parameters were calibrated against the thesis's two PID experiments (the actuators "
+        "alone, then the 6-bar); the hybrid run was kept out and validates. "
+        "`docs/guide/simulated-machine.md` lists every parameter and its source. This "
+        "notebook runs all three experiments on the calibrated machine (full 59 s runs: "
+        "minutes), puts each figure beside the thesis's with the time at which its maximum "
+        "occurs, and sweeps the hybrid's force gain K_F."
+    ),
+    new_code_cell(SETUP),
+    new_code_cell(
+        """\
+from rppm_opt.runtime.calibrate import (
+    EXPERIMENTS, compare, kf_sweep, measured_figures, plot_kf_sweep, run_experiment,
+)
+
+runs = {name: run_experiment(name, duration=40.0 if name == "actuators" else 59.0)
+        for name in EXPERIMENTS}
+rows = [r for name, run in runs.items() for r in compare(name, measured_figures(run))]
+pd.DataFrame(
+    [{"experiment": r.experiment, "quantity": f"{r.quantity} ({r.unit})",
+      "thesis": r.thesis, "thesis at (s)": r.thesis_at_s, "thesis where": r.thesis_where,
+      "simulated": r.sim, "simulated at (s)": r.sim_at_s, "simulated where": r.sim_where,
+      "ratio": r.ratio, "asked": f"x{r.factor:g}", "within": r.within} for r in rows]
+).round(4)"""
+    ),
+    new_markdown_cell(
+        "## The curves\n\n"
+        "Joint errors, platform errors and voltages of the PID run on the 6-bar, with the "
+        "thesis's maxima marked at the times it reports them (crosses)."
+    ),
+    new_code_cell(
+        """\
+log = runs["pid"].log
+t = log["t"].to_numpy()
+thesis = {f.quantity: f for f in EXPERIMENTS["pid"].figures}
+fig, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
+for j in ("e1", "s2", "e2"):
+    axes[0].plot(t, log[f"qd_{j}"] - log[f"q_{j}"], lw=0.8, label=j)
+    axes[3].plot(t, log[f"v_{j}"], lw=0.8, label=j)
+for c, k in (("x", 1e3), ("y", 1e3)):
+    axes[1].plot(t, k * (log[f"{c}_d"] - log[c]), lw=0.8, label=f"{c} (mm)")
+axes[2].plot(t, log["phi_d"] - log["phi"], lw=0.8, label="phi")
+marks = [(0, "joint_error", 1), (1, "x_error", 1e3), (1, "y_error", 1e3),
+         (2, "orientation_error", 1), (3, "voltage", 1)]
+for ax, q, k in marks:
+    f = thesis[q]
+    axes[ax].plot([f.at_s, f.at_s], [k * f.value, -k * f.value], "kx", ms=9)
+for ax, lab in zip(axes, ("joint error (rad)", "platform error (mm)", "orientation (rad)",
+                          "voltage (V)")):
+    ax.set_ylabel(lab)
+    ax.legend(loc="upper right", fontsize=8, ncol=3)
+axes[0].set_title("PID on the calibrated 6-bar, thesis trajectory (crosses: thesis maxima)")
+axes[-1].set_xlabel("time (s)")
+fig.tight_layout()
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## The hybrid loop's stability against K_F\n\n"
+        "The thesis ran the hybrid law at K_F = 0.875 and found it unstable above about 1. "
+        "The sweep holds the 1-DOR 6-bar at its start pose under the hybrid law for each "
+        "gain and measures the largest cycle-to-cycle change of the force term; above the "
+        "threshold the loop is limit-cycling at its Nyquist rate. On the ideal machine (no "
+        "conditioner lag, no latency, rigid gears) the same sweep is shown for comparison."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.runtime import PlantParams, SensorParams
+
+gains = (0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 3.0)
+sweep = kf_sweep(gains)
+ideal = kf_sweep(gains, plant=PlantParams.ideal(), sensors=SensorParams.uncalibrated())
+fig, ax = plt.subplots(figsize=(7, 4))
+plot_kf_sweep(sweep, ax=ax)
+ax.semilogy(ideal.kf, ideal.oscillation_nm, "s--", color="0.5", label="ideal machine")
+ax.legend(fontsize=7)
+plt.show()
+pd.DataFrame({"K_F": sweep.kf, "calibrated": sweep.oscillation_nm,
+              "ideal": ideal.oscillation_nm, "unstable (calibrated)": sweep.unstable})"""
+    ),
+    new_markdown_cell(
+        "## Checks\n\n"
+        "Each PID figure within a factor 1.5 of the thesis's, each hybrid figure (not used "
+        "in the calibration) within a factor 2, the thesis's K_F = 0.875 stable and the "
+        "boundary between 0.5 and 3."
+    ),
+    new_code_cell(
+        """\
+assert all(run.stop_reason == "completed" for run in runs.values())
+bad = [(r.experiment, r.quantity, round(r.ratio, 2)) for r in rows if not r.within]
+assert not bad, bad
+assert not sweep.unstable[list(sweep.kf).index(0.875)]
+assert 0.5 < sweep.boundary <= 3.0, sweep.boundary
+print("checks passed")"""
+    ),
+]
+
 NOTEBOOKS = {
     "01_thesis_chapter5.ipynb": CHAPTER5,
     "02_workspace_studies.ipynb": WORKSPACE,
     "03_control_run.ipynb": CONTROL,
+    "04_simulated_machine.ipynb": TWIN,
 }
 
 

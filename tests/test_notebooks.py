@@ -55,3 +55,13 @@ def test_notebook_runs_and_its_checks_pass(name, figures):
     outputs = _execute(name)
     assert _checks_passed(outputs)
     assert _figures(outputs) >= figures
+
+
+@pytest.mark.slow
+def test_simulated_machine_notebook_runs_and_its_checks_pass():
+    """Notebook 04 (three full thesis runs on the calibrated machine and two K_F sweeps,
+    minutes): its closing cell asserts the thesis figures within x1.5 / x2 and the K_F
+    boundary."""
+    outputs = _execute("04_simulated_machine.ipynb")
+    assert _checks_passed(outputs)
+    assert _figures(outputs) >= 2

@@ -18,7 +18,7 @@ from rich.text import Text
 import rppm_opt as ro
 from rppm_opt.cli._common import MACHINE, app, console, fail, progress_bar
 
-__all__ = ["print_summary", "run", "run_command"]
+__all__ = ["print_summary", "print_thesis_figures", "run", "run_command"]
 
 _ROWS = (
     ("max joint error (rad)", "max_joint_error_rad", "{:.4f}"),
@@ -72,6 +72,21 @@ def print_summary(summary: dict, console: Console, reference: dict | None = None
         console.print(f"stop detail: {summary['stop_detail']}", markup=False)
 
 
+def print_thesis_figures(rows, console: Console) -> None:
+    """The thesis's maxima beside the run's, each with its time and joint or wrist
+    (:func:`rppm_opt.runtime.calibrate.compare` rows)."""
+    t = Table(title=Text("beside the thesis (maxima, where and when)"), title_justify="left")
+    for col in ("quantity", "thesis", "at (s)", "where", "simulated", "at (s)", "where", "ratio"):
+        t.add_column(col, justify="left" if col in ("quantity", "where") else "right")
+    for r in rows:
+        t.add_row(
+            f"{r.quantity} ({r.unit})", f"{r.thesis:.4g}", f"{r.thesis_at_s:.0f}",
+            r.thesis_where or "-", f"{r.sim:.4g}", f"{r.sim_at_s:.1f}", r.sim_where or "-",
+            f"{r.ratio:.2f}",
+        )  # fmt: skip
+    console.print(t)
+
+
 def run_command(
     preset: str | None = "6bar",
     mechanism: str = "6bar",
@@ -83,9 +98,15 @@ def run_command(
     out: Path | None = Path("runs/latest"),
     plots: bool = True,
     console: Console = console,
+    machine: str = "calibrated",
 ) -> dict:
-    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary."""
-    from rppm_opt.runtime import THESIS_PID, simulate
+    """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary.
+
+    ``machine``: ``"calibrated"`` (the default simulated machine, calibrated against the
+    thesis's PID runs) or ``"ideal"`` (rigid gears, light friction, no cell lag or latency).
+    """
+    from rppm_opt.runtime import THESIS_PID, PlantParams, SensorParams, simulate
+    from rppm_opt.runtime.calibrate import compare, measured_figures
     from rppm_opt.runtime.hybrid import THESIS_HYBRID
     from rppm_opt.runtime.plots import plot_run
 
@@ -93,9 +114,15 @@ def run_command(
         robot = ro.RPPM.preset(preset)
     else:
         robot = ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")))
+    if machine not in ("calibrated", "ideal"):
+        raise ValueError(f"machine must be 'calibrated' or 'ideal', not {machine!r}")
+    kw = {}
+    if machine == "ideal":
+        kw = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
     with progress_bar("simulating", "cycles") as progress:
         result = simulate(
             robot,
+            **kw,
             controller=controller,
             trajectory=trajectory,
             duration=duration,
@@ -110,6 +137,10 @@ def run_command(
         ("hybrid", frozenset({"s1", "e1", "s2", "e2"})): THESIS_HYBRID,
     }.get((controller, frozenset(layout or ())))
     print_summary(result.summary, console, reference)
+    console.print(f"machine: {machine}", markup=False)
+    if reference is not None and trajectory == "thesis":
+        experiment = "pid" if controller == "pid" else "hybrid"
+        print_thesis_figures(compare(experiment, measured_figures(result)), console)
     if out is not None:
         paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
         console.print("wrote " + ", ".join(str(p) for p in paths), markup=False)
@@ -129,6 +160,9 @@ def run(
         "runs/latest"
     ),
     plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
+    machine: Annotated[
+        str, typer.Option(help="calibrated (errs like the lab) or ideal (rigid, no lag)")
+    ] = "calibrated",
 ) -> None:
     """Run a controller on the simulated machine; print the summary beside the thesis's."""
     try:  # bad settings are readable errors; a run that stops still writes its log
@@ -140,6 +174,7 @@ def run(
             seed=seed,
             out=out,
             plots=plots,
+            machine=machine,
         )
     except (ro.RPPMError, ValueError) as exc:
         raise fail(exc) from None

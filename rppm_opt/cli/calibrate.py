@@ -1,0 +1,50 @@
+"""``rppm-opt calibrate``: the simulated machine against the thesis's experiments.
+
+Runs :func:`rppm_opt.runtime.calibrate.calibrate` (the PID experiments, every run's figures
+cached in ``--cache``), the hybrid validation run and, unless ``--no-sweep``, the K_F sweep;
+prints the thesis's figures beside the simulated ones with the time of each maximum.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rppm_opt.cli._common import MACHINE, app, console, err_console, fail
+from rppm_opt.cli.run import print_thesis_figures
+
+__all__ = ["calibrate"]
+
+
+@app.command(rich_help_panel=MACHINE)
+def calibrate(
+    cache: Annotated[Path, typer.Option(help="folder caching each run's figures")] = Path(
+        "benchmarks/calibration"
+    ),
+    sweep: Annotated[bool, typer.Option(help="run the hybrid K_F sweep too")] = True,
+    png: Annotated[Path | None, typer.Option(help="write the K_F sweep figure here")] = None,
+) -> None:
+    """Calibrate the simulated machine on the thesis's PID runs; validate on the hybrid."""
+    from rppm_opt.runtime import calibrate as cal
+
+    def progress(stage, cand, cost):
+        err_console.print(f"stage {stage}: {cand} cost {cost:.3f}", markup=False)
+
+    try:
+        result = cal.calibrate(cache_dir=cache, progress=progress)
+        plant = cal.machine_params(**result.best)
+        hybrid = cal.compare("hybrid", cal.cached_figures("hybrid", plant, cache_dir=cache))
+    except (ValueError, RuntimeError) as exc:
+        raise fail(exc) from None
+    console.print(f"best: {result.best} (cost {result.cost:.3f})", markup=False)
+    print_thesis_figures(result.rows + hybrid, console)
+    if sweep:
+        s = cal.kf_sweep(plant=plant)
+        for kf, osc, reason in zip(s.kf, s.oscillation_nm, s.stop_reasons, strict=True):
+            console.print(f"K_F {kf:5.3f}: max |dtau_F| {osc:.3f} N m ({reason})", markup=False)
+        console.print(f"K_F boundary: {s.boundary:g}", markup=False)
+        if png is not None:
+            cal.plot_kf_sweep(s).savefig(png, dpi=120)
+            console.print(f"wrote {png}", markup=False)
