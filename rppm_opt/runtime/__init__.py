@@ -3,7 +3,9 @@
 - :mod:`.hardware`: the machine interface (lifecycle, boards, A/D, safety I/O).
 - :mod:`.calibration`: encoder, load-cell and voltage calibrations.
 - :mod:`.motor`: the DC motor model and the thesis's motor law.
-- :mod:`.plant`, :mod:`.sim`: the MuJoCo plant and the simulated machine (the default).
+- :mod:`.plant`, :mod:`.sim`: the MuJoCo plant and the simulated machine (the default),
+  calibrated against the thesis's experiments (:mod:`.calibrate`; the ideal machine:
+  ``PlantParams.ideal()``, ``SensorParams.ideal()``).
 - :mod:`.control`: the controller interface and the thesis's PID.
 - :mod:`.hybrid`, :mod:`.wrench_profile`: hybrid position/force control with the torque
   distribution in the loop, and desired-wrench profiles.
