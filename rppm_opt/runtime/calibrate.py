@@ -444,7 +444,7 @@ class KFSweep:
 
 
 def kf_sweep(
-    kf_values=(0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 3.0),
+    kf_values=(0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0),
     plant: PlantParams | None = None,
     sensors: SensorParams | None = None,
     duration: float = 1.5,
