@@ -85,6 +85,19 @@ class PlantParameterError(RPPMError, ValueError):
     non-positive time constant, ...); the message names the field and quotes the value."""
 
 
+class OptionValueError(RPPMError, ValueError):
+    """A command-line option given a value it cannot take; names the option, quotes the value.
+
+    ``option`` is the flag (``"--tau-max"``), ``value`` the text or number given.
+    """
+
+    def __init__(self, option: str, value, reason: str) -> None:
+        super().__init__(f"{option} {value!r}: {reason}")
+        self.option = option
+        self.value = value
+        self.reason = reason
+
+
 class MassParamsError(RPPMError, ValueError):
     """Physically impossible mass or friction parameters (negative mass, non-positive
     inertia, efficiency outside (0, 1], NaN, misshapen arrays)."""

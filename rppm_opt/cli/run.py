@@ -16,7 +16,22 @@ from rich.table import Table
 from rich.text import Text
 
 import rppm_opt as ro
-from rppm_opt.cli._common import MACHINE, app, console, fail, progress_bar
+from rppm_opt.cli._common import (
+    MACHINE,
+    about,
+    app,
+    computing,
+    console,
+    float_option,
+    int_option,
+    output_path,
+    positive,
+    progress_bar,
+)
+from rppm_opt.errors import OptionValueError
+
+#: Longest run the command accepts, s: the run log keeps every 1 kHz cycle in memory.
+MAX_DURATION = 3600.0
 
 __all__ = ["print_summary", "print_thesis_figures", "run", "run_command"]
 
@@ -98,51 +113,97 @@ def run_command(
     out: Path | None = Path("runs/latest"),
     plots: bool = True,
     console: Console = console,
+    feedforward: str = "none",
+    speed: float = 1.0,
     machine: str = "calibrated",
 ) -> dict:
     """Simulate, print the summary, write log/summary/plots to ``out``; returns the summary.
 
-    ``machine``: ``"calibrated"`` (the default simulated machine, calibrated against the
-    thesis's PID runs) or ``"ideal"`` (rigid gears, light friction, no cell lag or latency).
+    Every setting is checked before the run starts; a bad one ends the command with a
+    message naming the option and quoting its value (exit code 2). ``machine``:
+    ``"calibrated"`` (the default simulated machine, calibrated against the thesis's PID
+    runs) or ``"ideal"`` (rigid gears, light friction, no cell lag or latency).
     """
+    from rppm_opt.cli._common import joints_from_text
     from rppm_opt.runtime import THESIS_PID, PlantParams, SensorParams, simulate
     from rppm_opt.runtime.calibrate import compare, measured_figures
     from rppm_opt.runtime.hybrid import THESIS_HYBRID
     from rppm_opt.runtime.plots import plot_run
+    from rppm_opt.runtime.simulate import make_controller, make_trajectory
+    from rppm_opt.runtime.trajectory import start_pose
 
-    if preset is not None:
-        robot = ro.RPPM.preset(preset)
-    else:
-        robot = ro.RPPM(mechanism=mechanism, actuated=tuple(actuated.split(",")))
-    if machine not in ("calibrated", "ideal"):
-        raise ValueError(f"machine must be 'calibrated' or 'ideal', not {machine!r}")
-    kw = {}
-    if machine == "ideal":
-        kw = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
-    with progress_bar("simulating", "cycles") as progress:
-        result = simulate(
-            robot,
-            **kw,
-            controller=controller,
-            trajectory=trajectory,
-            duration=duration,
-            seed=seed,
-            out_dir=out,
-            progress=progress,
-        )
+    with computing():
+        positive("--duration", duration)
+        if duration > MAX_DURATION:
+            raise OptionValueError(
+                "--duration", duration, f"at most {MAX_DURATION:g} s (the log keeps every cycle)"
+            )
+        if seed < 0:
+            raise OptionValueError("--seed", seed, "must be >= 0")
+        if feedforward not in ("none", "model"):
+            raise OptionValueError("--feedforward", feedforward, "choose none or model")
+        positive("--speed", speed)
+        if machine not in ("calibrated", "ideal"):
+            raise OptionValueError("--machine", machine, "choose calibrated or ideal")
+        kw = {}
+        if machine == "ideal":
+            kw = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
+        ff = None if feedforward == "none" else feedforward
+        if preset is not None:
+            with about("--preset", preset):
+                robot = ro.RPPM.preset(preset)
+        else:
+            with about("--actuated", actuated):
+                robot = ro.RPPM(mechanism=mechanism, actuated=joints_from_text(actuated))
+        with about("--controller", controller):
+            ctrl = make_controller(controller, ff)
+        with about("--trajectory", trajectory):
+            traj = make_trajectory(robot, trajectory, start_pose(robot))
+        if out is not None:
+            out = output_path("--out", out, folder=True)
+        with progress_bar("simulating", "cycles") as progress:
+            result = simulate(
+                robot,
+                controller=ctrl,
+                trajectory=traj,
+                duration=duration,
+                seed=seed,
+                out_dir=out,
+                progress=progress,
+                feedforward=ff,
+                speed=speed,
+                **kw,
+            )
+        paths = []
+        if out is not None:
+            paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
     # the thesis's figures where the run is one of its experiments (reference.md section 7)
     layout = set(robot.actuated) if robot.mechanism == "6bar" else None
     reference = {
         ("pid", frozenset({"e1", "s2", "e2"})): THESIS_PID,
         ("hybrid", frozenset({"s1", "e1", "s2", "e2"})): THESIS_HYBRID,
     }.get((controller, frozenset(layout or ())))
+    if speed != 1.0 or ff is not None:
+        reference = None  # the thesis ran its own speed without a model
     print_summary(result.summary, console, reference)
     console.print(f"machine: {machine}", markup=False)
     if reference is not None and trajectory == "thesis":
         experiment = "pid" if controller == "pid" else "hybrid"
         print_thesis_figures(compare(experiment, measured_figures(result)), console)
-    if out is not None:
-        paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
+    if "feedforward_status" in result.summary:
+        s = result.summary
+        where = (
+            f" (first at t = {s['feedforward_exceeded_at_s']:.3f} s, "
+            f"{s['feedforward_exceeded_joint']})"
+            if s["feedforward_exceeded_at_s"] is not None
+            else ""
+        )
+        console.print(
+            f"model feed-forward: {s['feedforward_status']}{where}, peak torque ratio "
+            f"{s['feedforward_max_ratio']:.3f}",
+            markup=False,
+        )
+    if paths:
         console.print("wrote " + ", ".join(str(p) for p in paths), markup=False)
     return result.summary
 
@@ -154,29 +215,37 @@ def run(
         str, typer.Option(help="pid or hybrid (thesis law, min-max distribution)")
     ] = "pid",
     trajectory: Annotated[str, typer.Option(help="thesis or hold")] = "thesis",
-    duration: Annotated[float, typer.Option(help="run length (s)")] = 59.0,
-    seed: Annotated[int, typer.Option(help="seed of the simulated sensors")] = 0,
+    duration: Annotated[
+        float, float_option(f"run length (s), > 0, at most {MAX_DURATION:g}")
+    ] = 59.0,
+    seed: Annotated[int, int_option("seed of the simulated sensors (>= 0)")] = 0,
     out: Annotated[Path, typer.Option(help="folder for log.parquet, summary.json, plots")] = Path(
         "runs/latest"
     ),
     plots: Annotated[bool, typer.Option(help="write the thesis-style figures")] = True,
+    feedforward: Annotated[
+        str, typer.Option(help="none (the thesis's laws) or model (inverse-dynamics torques)")
+    ] = "none",
+    speed: Annotated[
+        float,
+        float_option("trajectory speed factor, > 0 (same path; --duration in its own time)"),
+    ] = 1.0,
     machine: Annotated[
         str, typer.Option(help="calibrated (errs like the lab) or ideal (rigid, no lag)")
     ] = "calibrated",
 ) -> None:
     """Run a controller on the simulated machine; print the summary beside the thesis's."""
-    try:  # bad settings are readable errors; a run that stops still writes its log
-        summary = run_command(
-            preset=preset,
-            controller=controller,
-            trajectory=trajectory,
-            duration=duration,
-            seed=seed,
-            out=out,
-            plots=plots,
-            machine=machine,
-        )
-    except (ro.RPPMError, ValueError) as exc:
-        raise fail(exc) from None
+    summary = run_command(
+        preset=preset,
+        controller=controller,
+        trajectory=trajectory,
+        duration=duration,
+        seed=seed,
+        out=out,
+        plots=plots,
+        feedforward=feedforward,
+        speed=speed,
+        machine=machine,
+    )
     if summary["stop_reason"] != "completed":
         raise typer.Exit(code=1)
