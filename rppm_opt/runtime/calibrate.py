@@ -48,6 +48,7 @@ from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, start_pose
 
 __all__ = [
     "EXPERIMENTS",
+    "FF_KEYS",
     "CalibrationResult",
     "ComparisonRow",
     "Experiment",
@@ -57,6 +58,7 @@ __all__ = [
     "cached_figures",
     "calibrate",
     "compare",
+    "feedforward_comparison",
     "kf_sweep",
     "machine_params",
     "measured_figures",
@@ -488,3 +490,58 @@ def plot_kf_sweep(sweep: KFSweep, ax=None):
     ax.set_ylabel("max |Delta tau_F| per cycle, N m")
     ax.legend(fontsize=7)
     return ax.figure
+
+
+#: The figures of :func:`feedforward_comparison`, run-summary keys.
+FF_KEYS = (
+    "max_joint_error_rad",
+    "max_x_error_m",
+    "max_y_error_m",
+    "max_orientation_error_rad",
+    "max_voltage_v",
+)
+
+
+def feedforward_comparison(
+    controller: str = "pid",
+    speeds=(1.0, 2.0, 3.0),
+    feedforwards=(None, "model"),
+    duration: float = 59.0,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    seed: int = 0,
+) -> list[dict]:
+    """Max joint and pose errors of a thesis experiment with and without the model's
+    feed-forward, along the thesis trajectory run ``speed`` times faster.
+
+    Args:
+        controller: ``"pid"`` (6-bar e1, s2, e2) or ``"hybrid"`` (1-DOR 6-bar, K_F 0.875).
+        speeds: trajectory speed factors (same path).
+        feedforwards: ``None`` (the thesis's laws) and/or ``"model"``.
+        duration: how much of the trajectory, in its own time (59 s: all of it).
+        plant, sensors: the machine (default: the calibrated one).
+        seed: the sensors' seed.
+
+    Returns:
+        One dict per (speed, feed-forward): the settings, the stop reason and :data:`FF_KEYS`.
+    """
+    from rppm_opt.models import RPPM
+    from rppm_opt.runtime.simulate import simulate
+
+    exp = EXPERIMENTS["pid" if controller == "pid" else "hybrid"]
+    robot = RPPM(mechanism="6bar", actuated=exp.actuated)
+    rows = []
+    for speed in speeds:
+        for ff in feedforwards:
+            if controller == "hybrid":
+                ctrl, kw = HybridController(feedforward=ff or "desired"), {}
+            else:
+                ctrl, kw = "pid", {"feedforward": ff}
+            run = simulate(robot, ctrl, "thesis", duration=duration, seed=seed, speed=speed,
+                           plant=plant, sensors=sensors, overrun_burst=None, **kw)  # fmt: skip
+            s = run.summary
+            row = {"controller": controller, "speed": float(speed), "feedforward": ff or "none",
+                   "stop": s["stop_reason"]}  # fmt: skip
+            row.update({k: s[k] for k in FF_KEYS})
+            rows.append(row)
+    return rows

@@ -72,10 +72,11 @@ def test_fds_pose_matches_the_simulator_within_the_homing_error(thesis_start):
 
 @pytest.mark.parametrize("name", LAYOUTS)
 def test_every_mechanism_runs_by_configuration(name, tmp_path):
-    """5-, 6- and 8-bar, redundant and not: the same loop tracks an out-and-back motion."""
+    """5-, 6- and 8-bar, redundant and not: the same loop tracks an out-and-back motion
+    (on the ideal machine: the bound is the thesis PID figure, a loop check here)."""
     robot = ro.RPPM.preset(name)
     traj = _out_and_back(robot)
-    run = simulate(robot, trajectory=traj, duration=2.6, out_dir=tmp_path)
+    run = simulate(robot, trajectory=traj, duration=2.6, out_dir=tmp_path, **IDEAL)
     s = run.summary
     assert s["stop_reason"] == "completed", s["stop_detail"]
     assert s["max_joint_error_rad"] <= 0.025
