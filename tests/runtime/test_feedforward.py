@@ -115,7 +115,10 @@ def test_hybrid_with_model_feedforward():
     robot = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
     traj = _move(robot, 0.6)
     policy = FaultPolicy(stale_cycles=None)  # noise-free cells never change at rest
-    kw = dict(duration=0.9, sensors=SensorParams.ideal(), overrun_burst=None)
+    # the ideal machine: the figures below were measured without backlash, cell lag or
+    # latency (on the calibrated machine: 0.033 rad without, 0.0094 rad with)
+    kw = dict(duration=0.9, plant=PlantParams.ideal(), sensors=SensorParams.ideal(),
+              overrun_burst=None)  # fmt: skip
     plain = simulate(robot, HybridController(policy=policy), traj, **kw)
     model = simulate(robot, HybridController(policy=policy, feedforward="model"), traj, **kw)
     assert model.stop_reason == "completed"
