@@ -654,6 +654,22 @@ pd.DataFrame({"K_F": sweep.kf, "calibrated": sweep.oscillation_nm,
               "ideal": ideal.oscillation_nm, "unstable (calibrated)": sweep.unstable})"""
     ),
     new_markdown_cell(
+        "## What the model buys at speed\n\n"
+        "The first 16 s of the thesis trajectory (the pause and the first line, twice out "
+        "and back) at 1x, 2x and 3x speed along the same path, PID and hybrid, with the "
+        "thesis's laws and with the model's feed-forward (`feedforward=\"model\"`: inverse "
+        "dynamics of the desired motion plus the calibrated friction)."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.runtime.calibrate import feedforward_comparison
+
+ff_rows = feedforward_comparison("pid", duration=16.0) + feedforward_comparison(
+    "hybrid", duration=16.0)
+ff = pd.DataFrame(ff_rows).set_index(["controller", "speed", "feedforward"])
+ff.round(4)"""
+    ),
+    new_markdown_cell(
         "## Checks\n\n"
         "Each PID figure within a factor 1.5 of the thesis's, each hybrid figure (not used "
         "in the calibration) within a factor 2 but the two that do not match (the hybrid's x "
@@ -671,6 +687,9 @@ print("known mismatches:", [(r.experiment, r.quantity, round(r.ratio, 2)) for r 
                             if (r.experiment, r.quantity) in mismatch])
 assert not sweep.unstable[list(sweep.kf).index(0.875)]
 assert 0.5 < sweep.boundary <= 3.0, sweep.boundary
+for speed in (1.0, 2.0, 3.0):  # the model cuts the PID's joint error at every speed
+    pid = ff.loc["pid", speed]
+    assert pid.loc["model", "max_joint_error_rad"] < 0.5 * pid.loc["none", "max_joint_error_rad"]
 print("checks passed")"""
     ),
 ]

@@ -92,8 +92,14 @@ def calibrated_mass(
 ) -> MassParams:
     """``MassParams.thesis()`` (or ``base``) with the calibrated friction.
 
-    Shoulder and elbow bearings keep ``base``'s values; the wrists' Coulomb friction is
-    ``wrist_coulomb``.
+    Args:
+        gear_coulomb: Coulomb friction of every drive at the output, N m; calibrated against
+            the thesis's actuators-only PID run (section 3.5.3: max joint error ~0.02 rad,
+            max voltage ~4.4 V).
+        gear_viscous: viscous friction of every drive at the output, N m s/rad; same run.
+        wrist_coulomb: Coulomb friction of each passive wrist, N m; calibrated against the
+            PID run on the 6-bar (its wrist force and orientation error).
+        base: the masses (and the shoulder and elbow bearings' friction, not calibrated).
     """
     base = base or MassParams.thesis()
     bearing = np.array(base.bearing_coulomb, dtype=float)
