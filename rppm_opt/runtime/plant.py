@@ -125,7 +125,9 @@ class PlantParams:
             masses with the calibrated friction (:func:`calibrated_mass`).
         backlash_rad: full width of the gearheads' dead zone at the output, rad (0: rigid
             gears). The datasheet bounds it by 1 deg (1.75e-2 rad, thesis Chapter 2); the
-            effective value is calibrated against the PID run on the 6-bar.
+            effective value is calibrated against the PID run on the 6-bar (its figures
+            within x1.5) and the hybrid's K_F boundary (a 1e-2 rad play showed no
+            instability up to K_F = 3 at hold: the loop rests in the play at zero force).
         gear_timeconst: time constant of the gear contact once the play is taken up (MuJoCo
             ``solref`` of the backlash limit), s: a stiff gear, settled within a few ms.
         hub_inertia: output hub of a bare actuator (``coupled=False``), kg m^2: gearhead
