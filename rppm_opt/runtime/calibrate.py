@@ -426,7 +426,6 @@ class KFSweep:
         oscillation_nm: per gain, the largest cycle-to-cycle change of the force term, N m.
         stop_reasons: per gain, how the run ended.
         threshold_nm: the oscillation above which the loop counts as unstable.
-        boundary: the smallest unstable gain (NaN when none was).
     """
 
     kf: np.ndarray
@@ -436,11 +435,13 @@ class KFSweep:
 
     @property
     def unstable(self) -> np.ndarray:
+        """Per gain: oscillation above the threshold, or the run tripped."""
         trips = np.array([r != "completed" for r in self.stop_reasons])
         return (self.oscillation_nm > self.threshold_nm) | trips
 
     @property
     def boundary(self) -> float:
+        """The smallest unstable gain (NaN when none was)."""
         bad = np.flatnonzero(self.unstable)
         return float(self.kf[bad[0]]) if bad.size else float("nan")
 
