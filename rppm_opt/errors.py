@@ -108,6 +108,11 @@ class PlanningError(RPPMError, ValueError):
     limits below the drives' friction, a plan used before it is optimal."""
 
 
+class PlantParameterError(RPPMError, ValueError):
+    """A simulated machine's parameter that is physically impossible (negative friction,
+    non-positive time constant, ...); the message names the field and quotes the value."""
+
+
 class OptionValueError(RPPMError, ValueError):
     """A command-line option given a value it cannot take; names the option, quotes the value.
 

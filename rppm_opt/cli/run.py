@@ -33,7 +33,7 @@ from rppm_opt.errors import OptionValueError
 #: Longest run the command accepts, s: the run log keeps every 1 kHz cycle in memory.
 MAX_DURATION = 3600.0
 
-__all__ = ["print_summary", "run", "run_command"]
+__all__ = ["print_summary", "print_thesis_figures", "run", "run_command"]
 
 _ROWS = (
     ("max joint error (rad)", "max_joint_error_rad", "{:.4f}"),
@@ -87,6 +87,21 @@ def print_summary(summary: dict, console: Console, reference: dict | None = None
         console.print(f"stop detail: {summary['stop_detail']}", markup=False)
 
 
+def print_thesis_figures(rows, console: Console) -> None:
+    """The thesis's maxima beside the run's, each with its time and joint or wrist
+    (:func:`rppm_opt.runtime.calibrate.compare` rows)."""
+    t = Table(title=Text("beside the thesis (maxima, where and when)"), title_justify="left")
+    for col in ("quantity", "thesis", "at (s)", "where", "simulated", "at (s)", "where", "ratio"):
+        t.add_column(col, justify="left" if col in ("quantity", "where") else "right")
+    for r in rows:
+        t.add_row(
+            f"{r.quantity} ({r.unit})", f"{r.thesis:.4g}", f"{r.thesis_at_s:.0f}",
+            r.thesis_where or "-", f"{r.sim:.4g}", f"{r.sim_at_s:.1f}", r.sim_where or "-",
+            f"{r.ratio:.2f}",
+        )  # fmt: skip
+    console.print(t)
+
+
 def run_command(
     preset: str | None = "6bar",
     mechanism: str = "6bar",
@@ -102,17 +117,21 @@ def run_command(
     speed: float = 1.0,
     machine: str = "sim",
     config: Path | None = None,
+    plant: str = "calibrated",
 ) -> dict:
     """Run, print the summary, write log/summary/plots to ``out``; returns the summary.
 
     ``machine``: ``"sim"`` (the simulated machine), ``"canopen-virtual"`` (the loop over
     CANopen against simulated nodes on python-can's virtual bus) or ``"canopen"`` (a real
-    bus described by the TOML file ``config``). Every setting is checked before the run
-    starts; a bad one ends the command with a message naming the option and quoting its
-    value (exit code 2).
+    bus described by the TOML file ``config``). ``plant``: ``"calibrated"`` (the default
+    simulated machine, calibrated against the thesis's PID runs) or ``"ideal"`` (rigid
+    gears, light friction, no cell lag or latency), for ``sim`` and ``canopen-virtual``.
+    Every setting is checked before the run starts; a bad one ends the command with a
+    message naming the option and quoting its value (exit code 2).
     """
     from rppm_opt.cli._common import joints_from_text
-    from rppm_opt.runtime import THESIS_PID, simulate
+    from rppm_opt.runtime import THESIS_PID, PlantParams, SensorParams, simulate
+    from rppm_opt.runtime.calibrate import compare, measured_figures
     from rppm_opt.runtime.hybrid import THESIS_HYBRID
     from rppm_opt.runtime.plots import plot_run
     from rppm_opt.runtime.simulate import make_controller, make_trajectory
@@ -135,6 +154,13 @@ def run_command(
             raise OptionValueError(
                 "--machine", machine, "--feedforward and --speed run on the simulated machine"
             )
+        if plant not in ("calibrated", "ideal"):
+            raise OptionValueError("--plant", plant, "choose calibrated or ideal")
+        kw = {}
+        if plant == "ideal":
+            if machine == "canopen":
+                raise OptionValueError("--plant", plant, "a real bus has no simulated plant")
+            kw = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
         ff = None if feedforward == "none" else feedforward
         if preset is not None:
             with about("--preset", preset):
@@ -161,6 +187,7 @@ def run_command(
                     progress=progress,
                     feedforward=ff,
                     speed=speed,
+                    **kw,
                 )
             else:
                 from rppm_opt.runtime.bus import run_on_bus
@@ -175,6 +202,7 @@ def run_command(
                     config=config,
                     out_dir=out,
                     progress=progress,
+                    **kw,
                 )
         if machine != "sim":
             console.print(f"bus: {result.summary['bus']}", markup=False)
@@ -190,6 +218,10 @@ def run_command(
     if speed != 1.0 or ff is not None:
         reference = None  # the thesis ran its own speed without a model
     print_summary(result.summary, console, reference)
+    console.print(f"machine: {machine}", markup=False)
+    if reference is not None and trajectory == "thesis":
+        experiment = "pid" if controller == "pid" else "hybrid"
+        print_thesis_figures(compare(experiment, measured_figures(result)), console)
     if "feedforward_status" in result.summary:
         s = result.summary
         where = (
@@ -237,6 +269,12 @@ def run(
     config: Annotated[
         Path | None, typer.Option(help="bus configuration (TOML) for --machine canopen")
     ] = None,
+    plant: Annotated[
+        str,
+        typer.Option(
+            help="simulated plant: calibrated (errs like the lab) or ideal (rigid, no lag)"
+        ),
+    ] = "calibrated",
 ) -> None:
     """Run a controller on the machine (simulated by default); the summary beside the thesis's."""
     summary = run_command(
@@ -251,6 +289,7 @@ def run(
         speed=speed,
         machine=machine,
         config=config,
+        plant=plant,
     )
     if summary["stop_reason"] != "completed":
         raise typer.Exit(code=1)
