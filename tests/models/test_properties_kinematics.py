@@ -153,6 +153,17 @@ def test_ik_fk_many(robot, pose):
     _check_fk_contains(robot, pose)
 
 
+def _same_root(res, x, y) -> bool:
+    """Two least-squares solutions are one root when they are within 1e-6 or, at a fold
+    where a double root spreads the solutions over ~sqrt(eps), when the pose halfway
+    between them satisfies the sensing as tightly (1e-10)."""
+    dphi = np.angle(np.exp(1j * (x[2] - y[2])))
+    if np.max(np.abs(np.r_[x[:2] - y[:2], dphi])) <= 1e-6:
+        return True
+    mid = np.r_[(x[:2] + y[:2]) / 2, y[2] + dphi / 2]
+    return bool(np.max(np.abs(res(mid))) <= 1e-10)
+
+
 def _multistart_count(robot, sensed, starts: int, seed: int) -> int:
     """Distinct poses a least-squares search from random starts finds for ``sensed``."""
     rng = np.random.default_rng(seed)
@@ -178,9 +189,7 @@ def _multistart_count(robot, sensed, starts: int, seed: int) -> int:
             continue
         if any(abs(np.angle(np.exp(1j * (q[k] - v)))) > 1e-7 for k, v in sensed.items()):
             continue
-        d = [np.max(np.abs(np.r_[x[:2] - y[:2], np.angle(np.exp(1j * (x[2] - y[2])))]))
-             for y in found]  # fmt: skip
-        if not d or min(d) > 1e-6:
+        if not any(_same_root(res, x, y) for y in found):
             found.append(x)
     return len(found)
 

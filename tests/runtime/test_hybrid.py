@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import rppm_opt as ro
+from rppm_opt.models.dynamics import BEARINGS
 from rppm_opt.problems import DistributionSolver
 from rppm_opt.problems.distribution import Distribution, Status
 from rppm_opt.runtime import simulate
@@ -175,7 +176,7 @@ def test_eight_bar_holds_a_load_while_tracking():
     true one within the sensor model's budget, cycle by cycle (gain error on each channel's
     force, noise and quantisation twice for the tare, the FDS pose error in the arms).
     """
-    run = _held("minmax", 9.5, force_space="internal")
+    run = _held("minmax", 9.5, force_space="internal")  # the uncalibrated machine, IDEAL
     s = run.summary
     assert s["stop_reason"] == "completed"
     assert s["max_joint_error_rad"] < 0.03 and s["max_position_error_m"] < 3e-3
@@ -183,7 +184,12 @@ def test_eight_bar_holds_a_load_while_tracking():
     assert s["dist_solve_us"]["p99"] > 0 and s["dist_warm_hits"] > 0.99 * s["cycles"]
 
     log = run.log[run.log.t > 0.5]
-    robot, mass, sensors = ro.RPPM.thesis(), PlantParams().mass, SensorParams()
+    robot, sensors = ro.RPPM.thesis(), IDEAL["sensors"]
+    mass = IDEAL["plant"].mass
+    # the wrist bearings' friction torques act on the platform beside the wrist forces
+    wrist_friction = sum(
+        np.broadcast_to(mass.bearing_coulomb, (9,))[BEARINGS.index(f"w{j}")] for j in robot.branches
+    )
     assert np.allclose(mass.platform_com, 0.0)  # centre of mass at the platform centre
     ws = [f"w{j}" for j in robot.branches]
     f_true = np.stack([log[[f"fx_true_{w}", f"fy_true_{w}"]].to_numpy() for w in ws], 1)
@@ -208,7 +214,7 @@ def test_eight_bar_holds_a_load_while_tracking():
     n = len(residual) // 10 * 10
     windowed = residual[:n].reshape(-1, 10, 3).mean(1)
     assert np.abs(windowed[:, :2]).max() < 0.02  # N, of a 20 N load
-    assert np.abs(windowed[:, 2]).max() < 1e-3  # N m, of 0.5 N m
+    assert np.abs(windowed[:, 2]).max() < wrist_friction + 1e-3  # N m, of 0.5 N m
 
     # the cells against the truth, within the sensor model's budget: per channel the gain
     # error on its force, noise (5 sigma) and quantisation twice (reading and tare); the

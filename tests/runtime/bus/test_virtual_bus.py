@@ -27,6 +27,7 @@ from rppm_opt.runtime import (
 )
 from rppm_opt.runtime.bus import LAB_CONFIG, BusConfig, BusFaults, make_bus_machine, run_on_bus
 from rppm_opt.runtime.bus.transport import DRIVE_EDS
+from rppm_opt.runtime.plant import PlantParams
 
 _channel = itertools.count()
 # The bus samples the cells at every SYNC, activation included, so its noise draws are not
@@ -123,11 +124,17 @@ def _out_and_back(robot):
 
 @pytest.fixture(scope="module")
 def pid_move():
-    """The thesis 6-bar moving out and back (0.8 s) over the bus, traced, and directly."""
+    """The thesis 6-bar moving out and back (0.8 s) over the bus, traced, and directly.
+
+    Both on the uncalibrated plant (rigid gears, no read-write latency of the simulated
+    boards), so that the one period the bus adds is the only difference between them.
+    """
     robot = ro.RPPM.preset("6bar")
     threads = threading.active_count()
-    run, trace = _traced_run(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3)
-    direct = simulate(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3)
+    machine = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
+    traj = _out_and_back(robot)
+    run, trace = _traced_run(robot, trajectory=traj, duration=0.8, seed=3, **machine)
+    direct = simulate(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3, **machine)
     return robot, run, trace, direct, threads
 
 
