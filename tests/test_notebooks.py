@@ -45,8 +45,9 @@ def _checks_passed(outputs: list) -> bool:
     ("name", "figures"),
     [
         ("01_thesis_chapter5.ipynb", 3),
-        ("02_workspace_studies.ipynb", 6),
-        ("03_control_run.ipynb", 5),
+        # a minute each (workspace maps; a control run on the calibrated machine): slow
+        pytest.param("02_workspace_studies.ipynb", 6, marks=pytest.mark.slow),
+        pytest.param("03_control_run.ipynb", 5, marks=pytest.mark.slow),
     ],
 )
 def test_notebook_runs_and_its_checks_pass(name, figures):
