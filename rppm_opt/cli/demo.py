@@ -201,7 +201,10 @@ def run_hybrid_demo(out_dir: Path, duration: float = 5.0, seed: int = 0) -> dict
 
 def print_hybrid_demo(out: Path) -> dict:
     """A short simulated hybrid run of the 8-bar holding a load, with its figures."""
-    heading("Hybrid position/force control, min-max distribution in the loop")
+    heading(
+        "Hybrid position/force control, min-max distribution in the loop "
+        "(the calibrated simulated machine)"
+    )
     with err_console.status("simulating the 8-bar (all six actuated) holding a load"), computing():
         s = run_hybrid_demo(out)
     held = [-v for v in s["mean_measured_wrench"]]
@@ -217,7 +220,7 @@ def print_hybrid_demo(out: Path) -> dict:
             f"{s['dist_solve_us']['p50']:.0f} / {s['dist_solve_us']['p99']:.0f}",
         ),
         (
-            "whole cycle p50 / p99 (us), period 1000",
+            "cycle compute, machine I/O apart, p50 / p99 (us), period 1000",
             f"{s['cycle_compute_us']['p50']:.0f} / {s['cycle_compute_us']['p99']:.0f}",
         ),
         ("max joint error (rad)", f"{s['max_joint_error_rad']:.4f}"),
