@@ -192,7 +192,13 @@ class PlantParams:
         """The ideal machine: rigid gears, ``MassParams.thesis()``'s light friction
         (0.05 N m, 0.02 N m s/rad per drive), frictionless wrists: the simulator as it was
         before calibration. ``kwargs`` override fields."""
-        kwargs.setdefault("mass", MassParams.thesis())
+        if "mass" not in kwargs:
+            thesis = MassParams.thesis()
+            wrist = np.array([b.startswith("w") for b in BEARINGS])
+            kwargs["mass"] = thesis.replace(
+                bearing_coulomb=np.where(wrist, 0.0, np.broadcast_to(thesis.bearing_coulomb, 9)),
+                bearing_viscous=np.where(wrist, 0.0, np.broadcast_to(thesis.bearing_viscous, 9)),
+            )
         kwargs.setdefault("backlash_rad", 0.0)
         return cls(**kwargs)
 

@@ -357,10 +357,12 @@ HYBRID_FIGURES = tuple(k for k in FIGURES if k != "max_y_error_m")
     ],
 )
 def test_thesis_runs_over_the_bus_match_the_direct_machine(controller, actuated, figures):
-    """The 59 s thesis PID and hybrid runs over the bus give the direct machine's figures."""
+    """The 59 s thesis PID and hybrid runs over the bus give the direct machine's figures
+    (both on the uncalibrated plant: the bus's period of latency is the one difference)."""
     robot = ro.RPPM(mechanism="6bar", actuated=actuated)
-    bus = run_on_bus(robot, controller=controller, seed=0)
-    direct = simulate(robot, controller=controller, seed=0, overrun_burst=None)
+    machine = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
+    bus = run_on_bus(robot, controller=controller, seed=0, **machine)
+    direct = simulate(robot, controller=controller, seed=0, overrun_burst=None, **machine)
     assert bus.stop_reason == direct.stop_reason == "completed"
     _assert_same_figures(bus, direct, figures)
 
