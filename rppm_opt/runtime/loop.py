@@ -354,11 +354,11 @@ class ControlLoop:
             summary.update(self.controller.run_summary(log))
         except Exception as exc:  # a summary must never cost the log
             summary["controller_summary_error"] = repr(exc)
+        if guard.held:  # in summary.json too
+            summary["signals_held_during_stop"] = [signal.Signals(s).name for s in guard.held]
         run = Run(summary, log, error=error, machine=m)
         if self.out_dir is not None:
             self._write(run, stream)
-        if guard.held:
-            summary["signals_held_during_stop"] = [signal.Signals(s).name for s in guard.held]
         return run
 
     def _write(self, run: Run, stream: LogStream | None) -> None:

@@ -244,7 +244,7 @@ def test_a_signal_during_the_stop_path_waits_for_the_log(tmp_path):
 
     run = simulate(ro.RPPM.preset("6bar"), Summarising(), duration=0.3, out_dir=tmp_path)
     assert run.summary["signals_held_during_stop"] == ["SIGTERM"]
-    _on_disk(tmp_path, "completed")
+    assert _on_disk(tmp_path, "completed")["signals_held_during_stop"] == ["SIGTERM"]
 
 
 _CHILD = textwrap.dedent(
