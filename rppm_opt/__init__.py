@@ -9,6 +9,7 @@ wrench matrix (:mod:`rppm_opt.problems`) and runs the machine, simulated by defa
 
 from rppm_opt.errors import RPPMError
 from rppm_opt.models import PRESETS, RPPM, Geometry, Pose
+from rppm_opt.models import dynamics as _dynamics
 from rppm_opt.problems import (
     DistributionSolver,
     capacity,
@@ -18,6 +19,11 @@ from rppm_opt.problems import (
     moment_capacity,
     wrench_zonotope,
 )
+from rppm_opt.problems import Status as _Status
+from rppm_opt.problems import torque_limits as _torque_limits
+
+# the one place models meet problems: inverse dynamics distributes through problems
+_dynamics.use_distribution(distribute, _torque_limits, _Status.INFEASIBLE)
 
 __version__ = "0.1.0"
 

@@ -77,3 +77,21 @@ def test_importing_every_cli_module_runs_no_command(monkeypatch):
     for path in sorted((PACKAGE / "cli").glob("*.py")):
         name = "rppm_opt.cli" if path.stem == "__init__" else f"rppm_opt.cli.{path.stem}"
         importlib.import_module(name)  # a SystemExit here would fail the test
+
+
+def test_layers_import_one_way():
+    """problems imports neither models nor runtime; models imports neither problems nor
+    runtime (AST scan of every import, function-local ones included)."""
+    bad = []
+    for layer, banned in (("problems", ("models", "runtime")), ("models", ("problems", "runtime"))):
+        for path in (PACKAGE / layer).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = []
+                if isinstance(node, ast.ImportFrom) and node.module:
+                    names = [node.module]
+                elif isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                for n in names:
+                    if any(n.startswith(f"rppm_opt.{b}") for b in banned):
+                        bad.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {n}")
+    assert bad == []

@@ -61,11 +61,29 @@ import numpy as np
 from rppm_opt.errors import (
     MassParamsError,
     NonFiniteInputError,
+    RPPMError,
     ShapeError,
     SingularPoseError,
 )
 from rppm_opt.models.geometry import Geometry
 from rppm_opt.models.kinematics import rot
+
+#: How :meth:`Dynamics.inverse_dynamics` distributes a wrench over the drives: a namespace
+#: with ``distribute(A, w, (lo, hi), method, **options)``, ``torque_limits(limits, n)`` and
+#: ``infeasible`` (the status of a wrench beyond reach). Models never import problems; the
+#: package above both (``rppm_opt/__init__.py``) plugs :mod:`rppm_opt.problems` in here.
+DISTRIBUTION = None
+
+
+def use_distribution(distribute, torque_limits, infeasible) -> None:
+    """Set the distribution :meth:`Dynamics.inverse_dynamics` calls (see ``DISTRIBUTION``)."""
+    global DISTRIBUTION
+    from types import SimpleNamespace
+
+    DISTRIBUTION = SimpleNamespace(
+        distribute=distribute, torque_limits=torque_limits, infeasible=infeasible
+    )
+
 
 __all__ = [
     "BEARINGS",
@@ -705,9 +723,10 @@ class Dynamics:
     ) -> InverseDynamics:
         """The drive torques for a motion (see :class:`InverseDynamics`).
 
-        The required wrench is distributed over the actuators by
-        :func:`rppm_opt.problems.distribute` (``"minmax"``, ``"qp"`` or ``"pinv"``; in a
-        non-redundant layout every method gives ``A^-1 w``); the drives' friction is added.
+        The required wrench is distributed over the actuators by the plugged-in
+        distribution, :func:`rppm_opt.problems.distribute` (``"minmax"``, ``"qp"`` or
+        ``"pinv"``; in a non-redundant layout every method gives ``A^-1 w``); the drives'
+        friction is added.
         The distribution's limits are the torque limits less the friction torque, so that
         the total stays within ``limits``.
 
@@ -719,15 +738,16 @@ class Dynamics:
             friction: include the bearings' and drives' friction.
             options: passed on to :func:`~rppm_opt.problems.distribute`.
         """
-        from rppm_opt.problems import Status, distribute, torque_limits
-
+        dist = DISTRIBUTION
+        if dist is None:
+            raise RPPMError("no distribution plugged in: import rppm_opt, not its models alone")
         if method not in ("minmax", "qp", "pinv"):
             raise ValueError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
         p = self._pose(pose)
         v = self._vec("twist", twist, self.dof)
         w = self.required_wrench(p, v, accel, friction=friction)
         A = self.robot.wrench_matrix(p if self.dof == 3 else np.append(p, 0.0))
-        lim = torque_limits(limits, self.n)
+        lim = dist.torque_limits(limits, self.n)
         if friction:
             tau_f = self._finite("joint rate", self.actuated_friction(self.actuated_rates(p, v)), p)
         else:
@@ -735,9 +755,9 @@ class Dynamics:
         lo, hi = lim.lo - tau_f, lim.hi - tau_f
         if np.any(lo > 0) or np.any(hi < 0):  # friction alone beyond a limit
             tau_d = np.zeros(self.n)
-            status, scale = Status.INFEASIBLE, 0.0
+            status, scale = dist.infeasible, 0.0
         else:
-            d = distribute(A, w, (lo, hi), method, **options)
+            d = dist.distribute(A, w, (lo, hi), method, **options)
             tau_d, status, scale = d.tau, d.status, d.scale
         tau = tau_d + tau_f
         return InverseDynamics(tau, tau_d, tau_f, w, status, float(scale), lim.ratio(tau))
