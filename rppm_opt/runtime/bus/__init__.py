@@ -63,7 +63,9 @@ def make_bus_machine(
     On the virtual bus the bench's plant is :class:`rppm_opt.runtime.sim.SimulatedMachine`
     with the same ``start``, ``seed``, ``plant``, ``sensors``, ``faults`` and
     ``external_wrench`` as :func:`rppm_opt.runtime.simulate` would use (its motors current-
-    driven), and the encoders are calibrated as the simulated machine's are.
+    driven, and the bus's period of delay in place of the lab boards' latch latency:
+    :meth:`VirtualBench.bus_sensors`), and the encoders are calibrated as the simulated
+    machine's are.
     """
     from rppm_opt.runtime.plant import PlantParams
     from rppm_opt.runtime.sim import SimulatedMachine
@@ -92,7 +94,7 @@ def make_bus_machine(
         start,
         seed=seed,
         plant=VirtualBench.current_driven(plant),
-        sensors=sensors,
+        sensors=VirtualBench.bus_sensors(sensors),
         faults=faults,
         external_wrench=external_wrench,
     )

@@ -272,6 +272,20 @@ class VirtualBench:
         """``plant_params`` with its motors fed by an ideal current loop (no back-EMF, no L)."""
         return replace(plant_params, motor=replace(plant_params.motor, k_emf=0.0, inductance=0.0))
 
+    @staticmethod
+    def bus_sensors(sensor_params):
+        """``sensor_params`` without the lab boards' read-write latch latency.
+
+        The lab's motor boards latch the encoders and apply the voltages together, one cycle
+        late (:class:`rppm_opt.runtime.sim.SensorParams`); a CiA 402 drive in cyclic
+        synchronous torque mode has its own delay instead: a target sent after SYNC k is
+        applied at SYNC k + 1, which the bus itself gives. Keeping both would delay every
+        command by two periods.
+        """
+        from rppm_opt.runtime.sim import SensorParams
+
+        return replace(sensor_params or SensorParams(), latency_cycles=0)
+
     @property
     def time(self) -> float:
         """Plant time, s (the fault schedule's clock)."""

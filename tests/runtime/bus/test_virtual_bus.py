@@ -252,6 +252,19 @@ def test_bus_figures_match_the_direct_machine(pid_move):
     _assert_same_figures(run, direct)
 
 
+def test_on_the_calibrated_machine_the_bus_delay_replaces_the_boards_latch():
+    """On the default (calibrated) machine the direct run has the lab boards' one-cycle latch
+    latency and the bus run the bus's one period instead, so their figures agree as on the
+    uncalibrated plant (stacking both delays made the bus run's voltage 1.35x and its peak
+    wrist force 2.1x the direct run's on this move)."""
+    robot = ro.RPPM.preset("6bar")
+    config = _config(robot)
+    bus = run_on_bus(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3, config=config)
+    direct = simulate(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3)
+    assert direct.machine.sensors.latency_cycles == 1  # the calibrated boards latch a cycle late
+    _assert_same_figures(bus, direct)
+
+
 # -- faults ----------------------------------------------------------------------------------
 
 
