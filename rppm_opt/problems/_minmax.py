@@ -419,3 +419,170 @@ def warm_answer(cols, lo, hi, w, m: int, seed: tuple[int, ...]) -> Answer | None
             return None
         tau[i] = min(max(alpha, s * lo[i]), s * hi[i])
     return Answer("ok", s, tau, seed)
+
+
+def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
+    """Certificate of one facet for three rows, on the rows of ``A`` (the per-cycle kernel).
+
+    The facet spanned by columns ``i`` and ``j`` (outward normal ``n = +-(a_i x a_j)``, the
+    sign facing ``w``): every joint in ``others`` at ``s`` times the limit on the side of
+    ``sign(n . a_k)``, ``s = n . w / h(n)``, and ``i``, ``j`` from ``r = alpha a_i + beta a_j``
+    (Cramer's rule through triple products). Primal feasible at ``s`` with ``s`` the dual
+    bound of ``n``: the optimum (zero gap). Same tests and tolerances as
+    :func:`warm_answer`, plus a parallel pair (``|a_i x a_j| <= PARALLEL_SIN |a_i| |a_j|``),
+    whose normal is too inaccurate to certify anything.
+
+    Args:
+        r0, r1, r2: The rows of ``A`` (lists of ``n`` floats, moderate magnitudes).
+        lo, hi: Limits per joint (lists of ``n``).
+        w0, w1, w2: The wrench.
+        i, j: The spanning joints.
+        others: Every other joint that can carry torque (not ``i``, ``j``, not locked).
+        tau: List of ``n`` floats; on success the torques of ``others``, ``i`` and ``j``
+            are written into it (entries of other joints are left as they are).
+        big: The largest limit magnitude (the range check's tolerance is
+            ``RANGE_RTOL * s * big``, as in :func:`warm_answer`).
+
+    Returns:
+        The ratio ``s`` (> 0) when this facet certifies the optimum. Otherwise ``tau`` is
+        partly written and the result says why: :data:`EXIT_I` (``-1.0``) or :data:`EXIT_J`
+        (``-2.0``) when joint ``i`` (``j``) leaves its range, the larger relative excess
+        if both do (the ray of ``w`` leaves the facet across the ridge where that joint is
+        at its limit; see :func:`walk3`); ``0.0`` for anything else (a parallel pair,
+        another non-zero column in the facet plane, ``h <= 0``).
+    """
+    a0, a1, a2 = r0[i], r1[i], r2[i]
+    b0, b1, b2 = r0[j], r1[j], r2[j]
+    n0 = a1 * b2 - a2 * b1
+    n1 = a2 * b0 - a0 * b2
+    n2 = a0 * b1 - a1 * b0
+    nw = n0 * w0 + n1 * w1 + n2 * w2
+    sgn = 1.0
+    if nw < 0.0:
+        n0, n1, n2, nw, sgn = -n0, -n1, -n2, -nw, -1.0
+    nn = n0 * n0 + n1 * n1 + n2 * n2
+    if nn <= _PAR2 * (a0 * a0 + a1 * a1 + a2 * a2) * (b0 * b0 + b1 * b1 + b2 * b2):
+        return 0.0
+    cop = _COP2 * nn
+    h = q0 = q1 = q2 = 0.0
+    for k in others:
+        c0 = r0[k]
+        c1 = r1[k]
+        c2 = r2[k]
+        p = n0 * c0 + n1 * c1 + n2 * c2
+        lim = hi[k] if p > 0.0 else lo[k]
+        if p * p <= cop * (c0 * c0 + c1 * c1 + c2 * c2):
+            if c0 == 0.0 and c1 == 0.0 and c2 == 0.0:
+                tau[k] = 0.0  # a zero column carries nothing
+                continue
+            return 0.0  # another column in the facet plane: a degenerate facet
+        tau[k] = lim
+        h += lim * p
+        q0 += lim * c0
+        q1 += lim * c1
+        q2 += lim * c2
+    if not h > 0.0:
+        return 0.0
+    s = nw / h
+    x0 = w0 - s * q0
+    x1 = w1 - s * q1
+    x2 = w2 - s * q2
+    for k in others:
+        tau[k] *= s
+    # r = alpha a + beta b with sgn n = a x b
+    alpha = sgn * ((x1 * b2 - x2 * b1) * n0 + (x2 * b0 - x0 * b2) * n1 + (x0 * b1 - x1 * b0) * n2)
+    beta = sgn * ((a1 * x2 - a2 * x1) * n0 + (a2 * x0 - a0 * x2) * n1 + (a0 * x1 - a1 * x0) * n2)
+    alpha /= nn
+    beta /= nn
+    tol = RANGE_RTOL * s * big
+    lo_i, hi_i, lo_j, hi_j = s * lo[i], s * hi[i], s * lo[j], s * hi[j]
+    if alpha > hi_i + tol or alpha < lo_i - tol or beta > hi_j + tol or beta < lo_j - tol:
+        ei = (alpha - hi_i) / (hi_i - lo_i) if alpha > hi_i else (lo_i - alpha) / (hi_i - lo_i)
+        ej = (beta - hi_j) / (hi_j - lo_j) if beta > hi_j else (lo_j - beta) / (hi_j - lo_j)
+        return EXIT_I if ei >= ej else EXIT_J
+    tau[i] = hi_i if alpha > hi_i else (lo_i if alpha < lo_i else alpha)
+    tau[j] = hi_j if beta > hi_j else (lo_j if beta < lo_j else beta)
+    return s
+
+
+_PAR2 = PARALLEL_SIN * PARALLEL_SIN
+_COP2 = COPLANAR_COS * COPLANAR_COS
+#: :func:`facet3`'s answers when the first (second) spanning joint leaves its range.
+EXIT_I = -1.0
+EXIT_J = -2.0
+
+
+def walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, cands, moving):
+    """The facet across a ridge: the spanning pair ``(keep, k)`` of best dual bound.
+
+    When a spanning joint of a facet leaves its range, the ray of ``w`` leaves the facet
+    across the ridge (an edge of the zonotope along ``a_keep``) where that joint is at its
+    limit. Every facet through that ridge is spanned by ``a_keep`` and one more column
+    ``a_k``; for each candidate ``k`` this returns the largest dual bound
+    ``|n . w| / h(n)`` with ``n = a_keep x a_k`` on the side facing ``w``, ``h`` the support
+    value over the other moving joints. Any ``n`` gives a lower bound of the optimum (weak
+    duality), so the largest one is the neighbour the ray enters (for a move within the
+    facet's neighbourhood); the caller certifies it with :func:`facet3`, exactly as any
+    other facet.
+
+    Args:
+        r0, r1, r2: The rows of ``A``.
+        lo, hi: Limits per joint.
+        w0, w1, w2: The wrench.
+        keep: The spanning joint that stays.
+        cands: The candidates ``k`` (the moving joints but ``keep`` and the one that left).
+        moving: Every joint that can carry torque.
+
+    Returns:
+        The best ``k``, or ``-1`` when no candidate has ``h > 0``.
+    """
+    a0, a1, a2 = r0[keep], r1[keep], r2[keep]
+    best, kbest = -1.0, -1
+    for k in cands:
+        b0, b1, b2 = r0[k], r1[k], r2[k]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        nw = n0 * w0 + n1 * w1 + n2 * w2
+        if nw < 0.0:
+            n0, n1, n2, nw = -n0, -n1, -n2, -nw
+        h = 0.0
+        for q in moving:
+            if q in (k, keep):
+                continue
+            p = n0 * r0[q] + n1 * r1[q] + n2 * r2[q]
+            h += hi[q] * p if p > 0.0 else lo[q] * p
+        if h > 0.0 and nw > best * h:
+            best, kbest = nw / h, k
+    return kbest
+
+
+def best3(r0, r1, r2, lo, hi, w0, w1, w2, pairs, others):
+    """The spanning pair of largest dual bound ``|n . w| / h(n)`` over every facet (3 rows).
+
+    ``n = a_i x a_j`` on the side facing ``w``, ``h`` its support value over ``others[(i, j)]``.
+    The optimum is the largest bound (the facet the ray of ``w`` meets); the caller
+    certifies the pair with :func:`facet3`. ``None`` when some pair has ``h <= 0`` with a
+    wrench not in its plane (a facet through the origin: outside the cone, or zero columns;
+    the general closed form decides) or no pair has a bound.
+    """
+    best, pbest = 0.0, None
+    for pair in pairs:
+        i, j = pair
+        a0, a1, a2 = r0[i], r1[i], r2[i]
+        b0, b1, b2 = r0[j], r1[j], r2[j]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        nw = n0 * w0 + n1 * w1 + n2 * w2
+        if nw < 0.0:
+            n0, n1, n2, nw = -n0, -n1, -n2, -nw
+        h = 0.0
+        for q in others[pair]:
+            p = n0 * r0[q] + n1 * r1[q] + n2 * r2[q]
+            h += hi[q] * p if p > 0.0 else lo[q] * p
+        if not h > 0.0:
+            return None
+        if nw > best * h:
+            best, pbest = nw / h, pair
+    return pbest

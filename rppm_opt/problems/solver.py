@@ -14,13 +14,21 @@ previous cycle's answer:
     system. The answer is optimal exactly when the spanning joints are within
     ``[s lo, s hi]``: then it is primal feasible with value ``s``, while ``s = n . w / h`` is
     the value of a dual-feasible point (every facet normal is), so the duality gap is zero.
-    Otherwise (the facet changed) one full closed-form solve over all facets follows
-    (:mod:`rppm_opt.problems._minmax`, scalar code, no LP) and its spanning joints become
-    the next warm start. Locked joints (``lo = hi``) are left out once at construction,
-    zero columns each cycle; one-sided limits, degenerate facets and wrenches outside the
-    cone of the reachable set are answered by the same closed form. No cycle calls an LP
-    solver. In a smooth sequence the check succeeds in nearly every cycle; it costs a
-    cross product and a few dot products.
+    When a spanning joint leaves its range, the wrench's ray left the facet across the
+    ridge where that joint is at its limit; with three rows the facets through that ridge
+    (the other spanning joint and one more) are tried first, the one of largest dual bound
+    certified by the same test (:func:`~rppm_opt.problems._minmax.walk3`). Otherwise one
+    pass over every facet's dual bound picks the facet to certify
+    (:func:`~rppm_opt.problems._minmax.best3`), and what that does not certify (degenerate
+    facets, zero columns, wrenches outside the cone, extreme magnitudes, two-row layouts)
+    goes to the general closed form (:func:`rppm_opt.problems._minmax.solve`, scalar code,
+    no LP); the certified facet becomes the next warm start. Locked joints (``lo = hi``)
+    are left out once at construction, zero columns each cycle; one-sided limits,
+    degenerate facets and wrenches outside the cone of the reachable set are answered by
+    the same closed form. No cycle calls an LP solver. In a smooth sequence the warm check
+    succeeds in nearly every cycle; it costs a cross product and a few dot products.
+    :meth:`DistributionSolver.solve_into` is the same computation without building a
+    result object, for a caller with its own buffers.
 ``method="qp"`` or ``"minmax"`` with ``backend="daqp"``
     DAQP (dual active set) on preallocated arrays updated in place, started from the
     previous primal solution.
@@ -65,6 +73,10 @@ __all__ = ["DistributionSolver"]
 
 #: Magnitudes of ``A`` and ``w`` the scalar closed form takes without rescaling.
 _SAFE = (2.0**-60, 2.0**60)
+#: The same for the squared norm of ``w`` (the per-cycle path's test).
+_SAFE2 = (2.0**-118, 2.0**118)
+_F64 = np.dtype(float)
+_W3 = (3,)
 
 
 class DistributionSolver:
@@ -84,7 +96,16 @@ class DistributionSolver:
 
     Attributes:
         warm_hits: Cycles answered from the warm start alone (``"zonotope"``).
-        cold_solves: Cycles that needed a full solve.
+        cold_solves: Cycles that needed more than the warm check (walk, full pass or
+            general closed form; the warm start's misses).
+        walk_hits: Of those, cycles answered by the facet across the exit ridge (three
+            rows, :meth:`solve_into`).
+        full_solves: Cycles answered by the pass over every facet's dual bound.
+        general_solves: Cycles that went to the general closed form from the per-cycle
+            path (three rows; the two-row layout always takes it on a miss).
+        last_path: The path of the last :meth:`solve_into` or :meth:`solve` on the three-row
+            closed form: ``"warm"``, ``"walk"``, ``"full"``, ``"general"`` or
+            ``"zero-wrench"``.
 
     Raises:
         InvalidSettingError: An unknown method or back-end, a bad row or joint count, or
@@ -138,17 +159,56 @@ class DistributionSolver:
         self._hi = np.ldexp(lim.hi[moving], -self._el).tolist()
         self._facet: tuple[int, ...] | None = None
         self._x: np.ndarray | None = None
+        self.walk_hits = 0
+        self.full_solves = 0
+        self.general_solves = 0
+        self.last_path = ""
+        self._lean = backend == "zonotope" and n_rows == 3
+        if self._lean:
+            self._setup_lean()
         if backend != "zonotope":
             self._setup_solver()
 
     def reset(self) -> None:
         """Forget the warm start (the next cycle solves from scratch)."""
         self._facet = None
+        self._pair = None
         self._x = None
         if self.backend == "osqp":
             self._setup_solver()
 
     # --- building (once) -------------------------------------------------------------
+
+    def _setup_lean(self) -> None:
+        """Per-layout constants of the three-row per-cycle path (:meth:`solve_into`)."""
+        n, mv = self.n, self._moving
+        lo = [0.0] * n
+        hi = [0.0] * n
+        for x, k in enumerate(mv):
+            lo[k], hi[k] = self._lo[x], self._hi[x]
+        self._lo_n, self._hi_n = lo, hi  # by joint, scaled by 2^-el; locked joints 0
+        self._big = max(max(hi, default=0.0), -min(lo, default=0.0))
+        self._inv_el = math.ldexp(1.0, -self._el)
+        self._shape = (3, n)
+        self._t: list[float] = []
+        self._pair: tuple[int, int] | None = None  # the warm facet, joint indices
+        pairs = [(i, j) for x, i in enumerate(mv) for j in mv[x + 1 :]]
+        self._pairs = pairs
+        self._others = {(i, j): tuple(k for k in mv if k not in (i, j)) for i, j in pairs}
+        self._index = {k: x for x, k in enumerate(mv)}
+
+    def _set_pair(self, pair: tuple[int, int]) -> None:
+        """The warm facet from its spanning joints (joint indices)."""
+        self._pair = pair
+        ix = self._index
+        self._facet = (ix[pair[0]], ix[pair[1]])
+
+    def _set_facet(self, span: tuple[int, ...] | None) -> None:
+        """The warm facet from spanning joints given as indices of the moving joints."""
+        self._facet = span
+        if self._lean:
+            mv = self._moving
+            self._pair = (mv[span[0]], mv[span[1]]) if span is not None and len(span) == 2 else None
 
     def _template(self):
         A0 = np.ones((self.m, self.n))
@@ -208,6 +268,28 @@ class DistributionSolver:
         (``"zonotope-warm"`` for a warm facet hit, ``"zonotope"`` for the full closed form).
         """
         t0 = time.perf_counter()
+        if self._lean:
+            tau = np.empty(self.n)
+            res = self._lean_into(A, wrench, tau)
+            if res.__class__ is not tuple:
+                return res
+            status, ratio, scale = res
+            path = self.last_path
+            if path == "zero-wrench":
+                at_limit: tuple[int, ...] = ()
+                backend = path
+            else:
+                t = self._t
+                at_limit = tuple([k for k in self._others[self._pair] if t[k]]) if scale else ()
+                backend = "zonotope-warm" if path == "warm" else "zonotope"
+            # the fields set directly: a frozen dataclass's __init__ costs ~2.5 us a call
+            d = object.__new__(Distribution)
+            d.__dict__.update(
+                tau=tau, max_ratio=ratio, status=status, scale=scale, joints_at_limit=at_limit,
+                iterations=None, solve_time=time.perf_counter() - t0, method=self.method,
+                backend=backend,
+            )  # fmt: skip
+            return d
         if not (isinstance(A, np.ndarray) and A.dtype == float):
             A = _checks.as_float_array(A, "the wrench matrix")
         if not (isinstance(wrench, np.ndarray) and wrench.dtype == float):
@@ -234,8 +316,165 @@ class DistributionSolver:
             return self._closed_form(A, w, wl, flat, t0)
         return self._solve_workspace(A, w, t0)
 
+    def solve_into(self, A: np.ndarray, wrench: np.ndarray, tau: np.ndarray) -> tuple:
+        """The per-cycle min-max without a result object: the torques written into ``tau``.
+
+        The same answer as :meth:`solve` (same torques, status, ratio and scale, the same warm
+        facet carried to the next cycle, the same exceptions), for a caller that keeps its own
+        buffers: no :class:`~rppm_opt.problems.distribution.Distribution` is built and
+        nothing is timed. On the three-row closed form (``method="minmax"``,
+        ``backend="zonotope"``, ``n_rows=3``) a cycle takes one of these paths, named in
+        :attr:`last_path` afterwards and counted:
+
+        ``"warm"`` (:attr:`warm_hits`)
+            The previous cycle's facet still certifies the optimum
+            (:func:`~rppm_opt.problems._minmax.facet3`: primal feasible at ``s``, ``s`` the
+            dual bound of its normal).
+        ``"walk"`` (:attr:`walk_hits`)
+            The warm facet failed because a spanning joint left its range: the wrench's ray
+            left the facet across the ridge where that joint is at its limit, and a facet
+            across that ridge (it keeps the other spanning joint) certifies the optimum.
+        ``"full"`` (:attr:`full_solves`)
+            Every facet's dual bound ``|n . w| / h(n)`` at once (numpy, a few array
+            operations), the largest one certified by the same check.
+        ``"general"`` (:attr:`general_solves`)
+            Everything the checks above do not certify (degenerate facets, zero columns in
+            a spanning pair, wrenches outside the cone, magnitudes outside ``2^+-60``,
+            ties at rounding level): the scalar closed form of :meth:`solve`.
+        ``"zero-wrench"``
+            ``w = 0``: zero torques.
+
+        :attr:`cold_solves` counts the cycles that were not warm hits. Other layouts and
+        back-ends go through :meth:`solve` and copy its torques.
+
+        Args:
+            A: The wrench matrix, a float ndarray of shape ``(m, n)`` (any memory order).
+            wrench: The wrench, a float ndarray of shape ``(m,)``.
+            tau: Float ndarray of shape ``(n,)``, overwritten with the torques (those of
+                ``scale * wrench`` when INFEASIBLE).
+
+        Returns:
+            ``(status, max_ratio, scale)``: a :class:`~rppm_opt.problems.distribution.Status`
+            and two floats, as the fields of the same name of :meth:`solve`'s result.
+
+        Raises:
+            ShapeError: ``A`` or ``wrench`` of another layout.
+            NotNumericError, NonFiniteError: As :meth:`solve`.
+            InfeasibleWrenchError: Beyond reach with ``strict=True``.
+        """
+        res = self._lean_into(A, wrench, tau) if self._lean else None
+        if res is None or res.__class__ is not tuple:
+            d = res if res is not None else self.solve(A, wrench)
+            tau[:] = d.tau
+            if not self._lean:
+                self.last_path = d.backend or ""
+            return d.status, d.max_ratio, d.scale
+        return res
+
+    def _lean_into(self, A, wrench, tau):
+        """:meth:`solve_into` on the three-row closed form; a Distribution from the general
+        path, or ``(status, ratio, scale)``."""
+        if not (A.__class__ is np.ndarray and A.dtype is _F64):
+            A = _checks.as_float_array(A, "the wrench matrix")
+        if not (wrench.__class__ is np.ndarray and wrench.dtype is _F64):
+            wrench = _checks.as_float_array(wrench, "the wrench")
+        n = self.n
+        if A.shape != self._shape or wrench.shape != _W3:
+            raise ShapeError(
+                f"this solver takes A of shape {(3, n)} and a wrench of 3, "
+                f"got {A.shape} and {wrench.shape}"
+            )
+        flat = A.ravel().tolist()
+        w0, w1, w2 = wl = wrench.tolist()
+        amax = max(flat)
+        low = min(flat)
+        if -low > amax:
+            amax = -low
+        ww = w0 * w0 + w1 * w1 + w2 * w2  # NaN or inf fail the range test
+        if not (
+            _SAFE[0] <= amax <= _SAFE[1]
+            and _SAFE2[0] <= ww <= _SAFE2[1]
+            and math.isfinite(sum(flat))
+        ):
+            if ww == 0.0 and math.isfinite(sum(flat)):  # free motion: zero torques
+                tau[:] = 0.0
+                self.last_path = "zero-wrench"
+                return Status.OPTIMAL, 0.0, 1.0
+            return self._general(A, wrench, wl, flat)
+        r0, r1, r2 = flat[:n], flat[n : 2 * n], flat[2 * n :]
+        t = [0.0] * n
+        lo, hi, big, others = self._lo_n, self._hi_n, self._big, self._others
+        pair = self._pair
+        s = 0.0
+        if pair is not None:
+            s = _minmax.facet3(r0, r1, r2, lo, hi, w0, w1, w2, *pair, others[pair], t, big)
+            if s > 0.0:
+                self.warm_hits += 1
+                self.last_path = "warm"
+            elif s < 0.0:  # a spanning joint left its range: the facet across that ridge
+                keep = pair[1] if s == _minmax.EXIT_I else pair[0]
+                k = _minmax.walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, others[pair], self._moving)
+                s = 0.0
+                if k >= 0:
+                    pair = (keep, k) if keep < k else (k, keep)
+                    t = [0.0] * n
+                    s = _minmax.facet3(r0, r1, r2, lo, hi, w0, w1, w2, *pair, others[pair], t, big)
+                    if s > 0.0:
+                        self.walk_hits += 1
+                        self.cold_solves += 1
+                        self.last_path = "walk"
+                        self._set_pair(pair)
+        if not s > 0.0:
+            pair = _minmax.best3(r0, r1, r2, lo, hi, w0, w1, w2, self._pairs, others)
+            if pair is not None:
+                t = [0.0] * n
+                s = _minmax.facet3(r0, r1, r2, lo, hi, w0, w1, w2, *pair, others[pair], t, big)
+            if not s > 0.0:
+                return self._general(A, wrench, wl, flat)
+            self.full_solves += 1
+            self.cold_solves += 1
+            self.last_path = "full"
+            self._set_pair(pair)
+        self._t = t
+        ratio = s * self._inv_el
+        if ratio <= 1.0 + CHECK_RTOL:
+            tau[:] = t
+            return Status.OPTIMAL, ratio, 1.0
+        scale = _minmax.ldexp(1.0 / s, self._el)  # 1 / ratio: the torques of scale * w
+        if scale == 0.0:
+            tau[:] = 0.0
+            ratio = 0.0
+        else:
+            tau[:] = [x * scale for x in t]
+            ratio = 1.0
+        if self.strict:
+            from rppm_opt.errors import InfeasibleWrenchError
+
+            raise InfeasibleWrenchError(
+                f"the wrench {wl} is beyond reach: torque ratio "
+                f"{s * self._inv_el:.6g}; best reachable scale {scale:.6g}"
+            )
+        return Status.INFEASIBLE, ratio, scale
+
+    def _general(self, A: np.ndarray, w: np.ndarray, wl: list, flat: list) -> Distribution:
+        """The scalar closed form of :meth:`solve` (rare cycles), counted and named."""
+        self.general_solves += 1
+        self.last_path = "general"
+        if not (math.isfinite(sum(flat)) and math.isfinite(sum(wl))):
+            _checks.wrench_matrix(A)
+            _checks.vector(w, self.m, "wrench")
+        t0 = time.perf_counter()
+        if not any(wl):
+            self.general_solves -= 1
+            self.last_path = "zero-wrench"
+            return Distribution(
+                np.zeros(self.n), 0.0, Status.OPTIMAL, 1.0, (), None,
+                time.perf_counter() - t0, self.method, "zero-wrench",
+            )  # fmt: skip
+        return self._closed_form(A, w, wl, flat, t0, warm=False)
+
     def _closed_form(
-        self, A: np.ndarray, w: np.ndarray, wl: list, flat: list, t0: float
+        self, A: np.ndarray, w: np.ndarray, wl: list, flat: list, t0: float, warm: bool = True
     ) -> Distribution:
         m = self.m
         cols = A.T.tolist()
@@ -260,13 +499,13 @@ class DistributionSolver:
         lo, hi = self._lo, self._hi
         ans = None
         backend = "zonotope-warm"
-        if self._facet is not None:
+        if self._facet is not None and warm:
             ans = _minmax.warm_answer(cols, lo, hi, wl, m, self._facet)
         if ans is None:
             backend = "zonotope"
             self.cold_solves += 1
             ans = _minmax.solve(cols, lo, hi, wl, m)
-            self._facet = ans.span if ans.status == "ok" and len(ans.span) == m - 1 else None
+            self._set_facet(ans.span if ans.status == "ok" and len(ans.span) == m - 1 else None)
         else:
             self.warm_hits += 1
         if ans.status == _minmax.CONE and self._spans(A):
