@@ -9,8 +9,12 @@ per-call wall time); nothing keeps the best of several runs.
    smooth motion on loops around the thesis pose, with abrupt jumps mixed in (every
    ``jump_every`` cycles a new pose far away, and the wrench flips sign). Three layouts of
    limits: all six at 4.2 N m, one joint locked (``lo = hi = 0``), two one-sided joints
-   (push only / pull only). Exactness against an independent LP (``scipy.optimize.linprog``
-   with HiGHS, formulated here) on a sample of cycles, every jump included.
+   (push only / pull only). Three variants side by side, interleaved cycle by cycle:
+   ``solve_into`` (the lean per-cycle call, keys ``minmax_<layout>_*``), ``solve`` (the
+   result object, ``minmax_<layout>_solve_*``) and the former path (warm facet check, else
+   the general closed form; ``minmax_<layout>_before_*``), with the count of cycles per
+   path. Exactness against an independent LP (``scipy.optimize.linprog`` with HiGHS,
+   formulated here) on a sample of cycles, every jump included.
 2. The other per-cycle back-ends (DAQP, OSQP; min-max and qp) and the thesis's p-norm
    BFGS, per call, on the smooth thesis path (``benchmarks/paths.py``), each after one
    warm-up call.
@@ -141,48 +145,88 @@ def jumpy_motion(cycles: int, jump_every: int = 997, force_n: float = 20.0, seed
     return As, ws, jumps
 
 
+#: The variants of the per-cycle min-max timed side by side (section 1).
+VARIANTS = ("before", "solve", "into")
+
+
+def _ok_vs_lp(status: Status, ratio: float, scale: float, s: float) -> tuple[bool, float]:
+    """Whether an answer ``(status, ratio, scale)`` is the LP optimum ``s``, and its error."""
+    if np.isinf(s):
+        ok = status is Status.INFEASIBLE and scale == 0.0
+        return ok, 0.0 if ok else np.inf
+    if s <= 1.0:
+        err = abs(ratio - s) / s
+        return status is Status.OPTIMAL and err <= 1e-9, err
+    err = abs(scale - 1.0 / s) * s
+    return status is Status.INFEASIBLE and err <= 1e-9, err
+
+
 def minmax_cycles(cycles: int = 100_000, jump_every: int = 997, sample: int = 400) -> dict:
-    """The per-cycle min-max over ``cycles`` cycles, three layouts (module docstring)."""
+    """The per-cycle min-max over ``cycles`` cycles, three layouts (module docstring).
+
+    Three variants run side by side, interleaved cycle by cycle (so they share the
+    machine's load), each with its own solver: ``into`` (the keys ``minmax_<layout>_*``),
+    :meth:`~rppm_opt.problems.DistributionSolver.solve_into` into a preallocated buffer;
+    ``solve`` (``minmax_<layout>_solve_*``), the call that returns a
+    :class:`~rppm_opt.problems.Distribution`; ``before`` (``minmax_<layout>_before_*``),
+    the former per-cycle path (warm facet check, else the general closed form over every
+    facet), kept in the solver as its general path. Path counts of ``into``:
+    ``minmax_<layout>_paths_<path>`` (warm, walk, full, general, zero-wrench).
+    """
     As, ws, jumps = jumpy_motion(cycles, jump_every)
     out: dict = {"minmax_cycles": cycles, "minmax_jumps": len(jumps)}
     check = sorted(set(np.linspace(0, cycles - 1, sample).astype(int).tolist()) | set(jumps))
     # check the answer at a jump and at the cycle after it (the warm start's first try)
     check = sorted(set(check) | {j + 1 for j in jumps if j + 1 < cycles})
+    check_set = set(check)
+    clock = time.perf_counter
     for name, (lo, hi) in LAYOUTS.items():
         lo_a, hi_a = np.array(lo), np.array(hi)
-        solver = DistributionSolver(6, (lo_a, hi_a))
-        times = np.empty(cycles)
-        results = {}
-        check_set = set(check)
-        solve = solver.solve
-        clock = time.perf_counter
+        solvers = {v: DistributionSolver(6, (lo_a, hi_a)) for v in VARIANTS}
+        solvers["before"]._lean = False  # the former path (see the docstring)
+        before, new = solvers["before"].solve, solvers["solve"].solve
+        into = solvers["into"].solve_into
+        last = solvers["into"]
+        times = {v: np.empty(cycles) for v in VARIANTS}
+        t_b, t_s, t_i = times["before"], times["solve"], times["into"]
+        results: dict = {v: {} for v in VARIANTS}
+        paths: dict[str, int] = {}
+        buf = np.empty(6)
         for k in range(cycles):
             A, w = As[k], ws[k]
             t0 = clock()
-            r = solve(A, w)
-            times[k] = clock() - t0
+            rb = before(A, w)
+            t1 = clock()
+            rs = new(A, w)
+            t2 = clock()
+            ri = into(A, w, buf)
+            t3 = clock()
+            t_b[k], t_s[k], t_i[k] = t1 - t0, t2 - t1, t3 - t2
+            paths[last.last_path] = paths.get(last.last_path, 0) + 1
             if k in check_set:
-                results[k] = r
-        out.update(percentiles(times, f"minmax_{name}"))
-        out[f"minmax_{name}_warm_hits"] = solver.warm_hits
-        out[f"minmax_{name}_cold_solves"] = solver.cold_solves
-        worst, wrong = 0.0, 0
-        for k, r in results.items():
+                results["before"][k] = (rb.status, rb.max_ratio, rb.scale)
+                results["solve"][k] = (rs.status, rs.max_ratio, rs.scale)
+                results["into"][k] = ri
+        for v in VARIANTS:
+            key = f"minmax_{name}" if v == "into" else f"minmax_{name}_{v}"
+            out.update(percentiles(times[v], key))
+            out[f"{key}_warm_hits"] = solvers[v].warm_hits
+            out[f"{key}_cold_solves"] = solvers[v].cold_solves
+        for p in ("warm", "walk", "full", "general", "zero-wrench"):
+            out[f"minmax_{name}_paths_{p}"] = paths.get(p, 0)
+        worst = {v: 0.0 for v in VARIANTS}
+        wrong = {v: 0 for v in VARIANTS}
+        for k in check:
             s = lp_minmax(As[k], ws[k], lo_a, hi_a)
-            if np.isinf(s):
-                ok = r.status is Status.INFEASIBLE and r.scale == 0.0
-                err = 0.0 if ok else np.inf
-            elif s <= 1.0:
-                err = abs(r.max_ratio - s) / s
-                ok = r.status is Status.OPTIMAL and err <= 1e-9
-            else:
-                err = abs(r.scale - 1.0 / s) * s
-                ok = r.status is Status.INFEASIBLE and err <= 1e-9
-            worst = max(worst, err)
-            wrong += not ok
-        out[f"minmax_{name}_lp_checked"] = len(results)
-        out[f"minmax_{name}_lp_max_rel_err"] = float(worst)
-        out[f"minmax_{name}_lp_mismatches"] = wrong
+            for v in VARIANTS:
+                ok, err = _ok_vs_lp(*results[v][k], s)
+                worst[v] = max(worst[v], err)
+                wrong[v] += not ok
+        for v in VARIANTS:
+            key = f"minmax_{name}" if v == "into" else f"minmax_{name}_{v}"
+            out[f"{key}_lp_checked"] = len(check)
+            out[f"{key}_lp_max_rel_err"] = float(worst[v])
+            out[f"{key}_lp_mismatches"] = wrong[v]
     return out
 
 
@@ -250,12 +294,17 @@ def run(
         np.max(np.abs(poly.radius(lp.angles) - lp.radii) / lp.radii)
     )
     out["speedup_polygon_exact_vs_lp_p50"] = out["polygon_lp_p50_ms"] / out["polygon_exact_p50_ms"]
-    exact = all(out[f"minmax_{k}_lp_mismatches"] == 0 for k in LAYOUTS)
+    exact = all(out[f"minmax_{k}{v}_lp_mismatches"] == 0 for k in LAYOUTS for v in ("", "_solve"))
     fast = all(
         out[f"minmax_{k}_p50_us"] <= 10.0 and out[f"minmax_{k}_p99.9_us"] <= 50.0 for k in LAYOUTS
     )
     out["minmax_exact_vs_lp"] = exact
-    out["minmax_timing_targets_met"] = fast  # p50 <= 10 us, p99.9 <= 50 us (quiet machine)
+    # p50 <= 10 us, p99.9 <= 50 us (quiet machine), on solve_into
+    out["minmax_timing_targets_met"] = fast
+    out["minmax_solve_timing_targets_met"] = all(
+        out[f"minmax_{k}_solve_p50_us"] <= 10.0 and out[f"minmax_{k}_solve_p99.9_us"] <= 50.0
+        for k in LAYOUTS
+    )
     out["targets_met"] = bool(
         exact
         and fast
