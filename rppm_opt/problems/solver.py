@@ -359,7 +359,7 @@ class DistributionSolver:
 
         Raises:
             ShapeError: ``A`` or ``wrench`` of another layout.
-            NotNumericError, NonFiniteError: As :meth:`solve`.
+            NotNumericError, NonFiniteInputError: As :meth:`solve`.
             InfeasibleWrenchError: Beyond reach with ``strict=True``.
         """
         res = self._lean_into(A, wrench, tau) if self._lean else None
@@ -396,7 +396,7 @@ class DistributionSolver:
             and _SAFE2[0] <= ww <= _SAFE2[1]
             and math.isfinite(sum(flat))
         ):
-            if ww == 0.0 and math.isfinite(sum(flat)):  # free motion: zero torques
+            if not (w0 or w1 or w2) and math.isfinite(sum(flat)):  # free motion: no torques
                 tau[:] = 0.0
                 self.last_path = "zero-wrench"
                 return Status.OPTIMAL, 0.0, 1.0

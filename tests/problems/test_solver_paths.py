@@ -1,0 +1,246 @@
+"""The per-cycle min-max paths (warm facet, walk across a ridge, full pass, general closed
+form) and ``solve_into``, each answer against an independent HiGHS LP.
+
+The LP and the comparison are those of ``test_properties_distribution`` (written there,
+not taken from the library). Example counts: ``RPPM_HYPOTHESIS_EXAMPLES``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import rppm_opt as ro
+from rppm_opt.errors import NonFiniteInputError, ShapeError
+from rppm_opt.problems import Distribution, DistributionSolver, Status
+from tests.problems.test_properties_distribution import (
+    COMMON,
+    EXAMPLES,
+    _check_against_lp,
+    _reference,
+    cases,
+)
+
+PATHS = ("warm", "walk", "full", "general", "zero-wrench")
+
+
+class _Into:
+    """``solve_into``'s answer with the fields the LP comparison reads."""
+
+    def __init__(self, solver, A, w):
+        self.tau = np.full(solver.n, np.nan)
+        self.status, self.max_ratio, self.scale = solver.solve_into(A, w, self.tau)
+        self.path = solver.last_path
+
+
+def _thesis_motion(cycles: int, seed: int):
+    """The thesis 8-bar's wrench matrices on small loops with a far jump (and a flipped
+    wrench) every 97 cycles."""
+    robot = ro.RPPM.thesis()
+    rng = np.random.default_rng(seed)
+    As, ws = [], []
+    sign = 1.0
+    centre = np.array([0.25, 0.18, -np.pi / 12])
+    for k in range(cycles):
+        if k % 97 == 0:
+            sign = -sign
+            while True:
+                c = np.array([0.25, 0.18, -np.pi / 12]) + rng.uniform(
+                    [-0.06, -0.05, -0.3], [0.06, 0.05, 0.3]
+                )
+                try:
+                    robot.wrench_matrix(ro.Pose(*c))
+                    break
+                except ro.RPPMError:
+                    continue
+            centre, phase = c, rng.uniform()
+        t = (k % 97) / 200.0 + phase
+        loop = np.array([0.01 * np.cos(2 * np.pi * t), 0.01 * np.sin(2 * np.pi * t),
+                         0.05 * np.sin(4 * np.pi * t)])  # fmt: skip
+        pose = centre + loop
+        As.append(robot.wrench_matrix(ro.Pose(*pose)))
+        ang = 2 * np.pi * t * 3
+        ws.append(sign * 20.0 * np.array([np.cos(ang), np.sin(ang), 0.02 * np.sin(3 * ang)]))
+    return As, ws
+
+
+LAYOUTS = {
+    "all": ([-4.2] * 6, [4.2] * 6),
+    "locked": ([-4.2] * 5 + [0.0], [4.2] * 5 + [0.0]),
+    "one_sided": ([0.0] + [-4.2] * 5, [4.2] * 5 + [0.0]),
+    "asymmetric": ([-1.0, -4.2, -2.0, -4.2, -3.0, -0.5], [4.2, 1.5, 4.2, 2.5, 4.2, 4.2]),
+}
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_every_cycle_of_a_jumpy_thesis_motion_equals_the_lp(layout):
+    """600 cycles on the thesis 8-bar with jumps: solve_into and solve equal the LP in every
+    cycle, with the torques producing the wrench within the limits, through warm, walk and
+    full paths."""
+    lo, hi = (np.array(x) for x in LAYOUTS[layout])
+    As, ws = _thesis_motion(600, seed=11)
+    into, full = DistributionSolver(6, (lo, hi)), DistributionSolver(6, (lo, hi))
+    paths = dict.fromkeys(PATHS, 0)
+    for A, w in zip(As, ws, strict=True):
+        ref = _reference(A, w, lo, hi)
+        res = _Into(into, A, w)
+        paths[res.path] += 1
+        _check_against_lp(res, A, w, lo, hi, 1.0, ref, f"solve_into/{res.path}")
+        _check_against_lp(full.solve(A, w), A, w, lo, hi, 1.0, ref, "solve")
+        assert not res.tau[(lo == hi)].any()
+    assert paths["warm"] > 400 and paths["walk"] > 0 and paths["full"] > 0, paths
+    assert sum(paths.values()) == 600
+    assert into.warm_hits == paths["warm"]
+    assert into.walk_hits == paths["walk"] and into.full_solves == paths["full"]
+
+
+def test_zero_columns_and_jumps_through_solve_into_equal_the_lp():
+    """Random smooth matrices with zero columns, locked and one-sided joints, jumps and
+    flipped wrenches: every solve_into answer equals the LP."""
+    rng = np.random.default_rng(5)
+    lo, hi = np.full(6, -2.0), np.full(6, 2.0)
+    lo[5] = hi[5] = 0.0
+    lo[0] = 0.0
+    A0, A1 = rng.normal(size=(2, 3, 6))
+    solver = DistributionSolver(6, (lo, hi))
+    seen = set()
+    for t in range(400):
+        if t % 37 == 36:
+            A0 = rng.normal(size=(3, 6))
+        A = A0 + 0.3 * np.sin(0.05 * t) * A1
+        if t % 50 < 10:
+            A[:, 2] = 0.0  # a zero column
+        w = np.array([np.cos(0.1 * t), np.sin(0.1 * t), 0.2]) * (1.0 if t % 60 < 30 else -1.0)
+        res = _Into(solver, A, w)
+        seen.add(res.path)
+        _check_against_lp(res, A, w, lo, hi, 1.0, _reference(A, w, lo, hi), res.path)
+        assert res.tau[5] == 0.0 and res.tau[0] >= 0.0
+    assert {"warm", "walk"} <= seen, seen
+
+
+@settings(max_examples=EXAMPLES, **COMMON)
+@given(cases(), st.integers(0, 2**32 - 1))
+def test_solve_into_from_any_warm_facet_equals_the_lp(case, seed):
+    """From the warm facet of an unrelated problem, solve_into on random and adversarial
+    inputs (parallel and zero columns, locked and one-sided joints, extreme scales) equals
+    the LP or gives the LP's named status."""
+    A, w, lo, hi, scale = case
+    m, n = A.shape
+    solver = DistributionSolver(n, (lo, hi), n_rows=m)
+    rng = np.random.default_rng(seed)
+    solver.solve(rng.normal(size=(m, n)), rng.normal(size=m))  # some warm facet, or none
+    res = _Into(solver, scale * A, w)
+    _check_against_lp(res, A, w, lo, hi, scale, _reference(A, w, lo, hi), res.path)
+
+
+@settings(max_examples=max(EXAMPLES // 5, 10), **COMMON)
+@given(st.data())
+def test_solve_into_warm_sequences_equal_the_lp(data):
+    """Warm sequences through solve_into (smooth with jumps, zero columns, locked and
+    one-sided joints, scaled matrices) equal the LP in every cycle."""
+    n = data.draw(st.integers(3, 8))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    lkind = data.draw(st.sampled_from(["sym", "one_sided", "locked", "asym"]))
+    lo, hi = -rng.uniform(0.5, 4, n), rng.uniform(0.5, 4, n)
+    if lkind == "one_sided":
+        lo[0] = 0.0
+        hi[-1] = 0.0
+    elif lkind == "locked":
+        lo[-1] = hi[-1] = 0.0
+    scale = 10.0 ** data.draw(st.sampled_from([0, 0, -150, 150]))
+    zero_col = data.draw(st.booleans())
+    A0, A1 = rng.normal(size=(2, 3, n))
+    solver = DistributionSolver(n, (lo, hi))
+    for t in range(40):
+        if t % 13 == 12:
+            A0 = rng.normal(size=(3, n))
+        A = A0 + 0.3 * np.sin(0.05 * t) * A1
+        if zero_col:
+            A[:, 0] = 0.0
+        w = np.array([np.cos(0.1 * t), np.sin(0.1 * t), 0.2]) * (1.0 if t % 17 < 9 else -1.0)
+        res = _Into(solver, scale * A, w)
+        _check_against_lp(res, A, w, lo, hi, scale, _reference(A, w, lo, hi), res.path)
+
+
+def test_solve_into_never_calls_a_back_end(monkeypatch):
+    """Locked, one-sided, zero columns, jumps: solve_into calls no LP back-end."""
+    from rppm_opt.problems import solvers
+
+    def boom(*args, **kwargs):
+        raise AssertionError("a back-end was called")
+
+    for name in list(solvers.BACKENDS):
+        monkeypatch.setitem(solvers.BACKENDS, name, boom)
+    rng = np.random.default_rng(2)
+    lo, hi = np.full(6, -2.0), np.full(6, 2.0)
+    lo[3] = hi[3] = 0.0
+    hi[1] = 0.0
+    solver = DistributionSolver(6, (lo, hi))
+    tau = np.empty(6)
+    A0 = rng.normal(size=(3, 6))
+    for t in range(300):
+        A = A0 + 0.2 * np.sin(0.03 * t) * np.ones((3, 6))
+        if t % 40 == 5:
+            A[:, 4] = 0.0
+        if t % 70 == 20:
+            A0 = rng.normal(size=(3, 6))
+        status, _, _ = solver.solve_into(A, rng.normal(size=3), tau)
+        assert status in (Status.OPTIMAL, Status.INFEASIBLE)
+
+
+def test_joints_at_limit_are_the_joints_at_their_limit():
+    """solve()'s joints_at_limit on the per-cycle path are exactly the joints whose torque
+    is max_ratio times a limit, outside the spanning pair (read off tau and the limits)."""
+    lo, hi = np.array(LAYOUTS["asymmetric"][0]), np.array(LAYOUTS["asymmetric"][1])
+    As, ws = _thesis_motion(200, seed=3)
+    solver = DistributionSolver(6, (lo, hi))
+    for A, w in zip(As, ws, strict=True):
+        d = solver.solve(A, w)
+        r = d.max_ratio
+        at = np.isclose(d.tau, r * hi, rtol=1e-12, atol=0) | np.isclose(
+            d.tau, r * lo, rtol=1e-12, atol=0
+        )
+        at &= d.tau != 0.0
+        assert set(d.joints_at_limit) <= set(np.flatnonzero(at).tolist())
+        assert len(d.joints_at_limit) == 4  # six joints, two span the facet
+
+
+def test_the_result_object_has_every_field_of_the_dataclass():
+    """The per-cycle path's Distribution carries exactly the dataclass's fields, equal to one
+    built by its constructor."""
+    rng = np.random.default_rng(0)
+    A, w = rng.normal(size=(3, 6)), rng.normal(size=3)
+    d = DistributionSolver(6, 4.2).solve(A, w)
+    names = [f.name for f in dataclasses.fields(Distribution)]
+    assert sorted(vars(d)) == sorted(names)
+    rebuilt = Distribution(**{k: getattr(d, k) for k in names})
+    assert dataclasses.astuple(rebuilt)[1:] == dataclasses.astuple(d)[1:]
+    assert d.ok
+
+
+def test_solve_into_bad_input_is_a_named_error():
+    """A wrong shape is ShapeError and a NaN NonFiniteInputError from solve_into, as from solve."""
+    solver = DistributionSolver(6, 2.0)
+    tau = np.empty(6)
+    with pytest.raises(ShapeError):
+        solver.solve_into(np.ones((3, 5)), np.ones(3), tau)
+    A = np.random.default_rng(1).normal(size=(3, 6))
+    with pytest.raises(NonFiniteInputError):
+        solver.solve_into(np.where(np.eye(3, 6) > 0, np.nan, A), np.ones(3), tau)
+    with pytest.raises(NonFiniteInputError):
+        solver.solve_into(A, np.array([1.0, np.nan, 0.0]), tau)
+
+
+def test_solve_into_takes_lists_and_two_row_layouts():
+    """Lists and the two-row layout go through solve_into with the LP's answer."""
+    rng = np.random.default_rng(4)
+    lo, hi = np.full(5, -1.5), np.full(5, 2.0)
+    for m in (2, 3):
+        A, w = rng.normal(size=(m, 5)), rng.normal(size=m)
+        solver = DistributionSolver(5, (lo, hi), n_rows=m)
+        res = _Into(solver, A.tolist(), w.tolist())
+        _check_against_lp(res, A, w, lo, hi, 1.0, _reference(A, w, lo, hi), "list")
