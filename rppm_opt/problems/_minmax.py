@@ -30,11 +30,17 @@ nor underflow.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 __all__ = ["CONE", "FLAT", "Answer", "facet_answer", "normalise", "solve"]
 
 #: Columns whose unit cross product is below this are parallel (no facet of their own).
 PARALLEL_SIN = 1e-10
+#: Below this unit cross product a pair is thin: its facet's normal is computed exactly
+#: (:func:`cross_exact`) and its torques in an orthonormal basis of the facet plane
+#: (:func:`_thin_pair`); the per-cycle kernel :func:`facet3` leaves such pairs to
+#: :func:`solve`.
+THIN_SIN = 1e-6
 #: A column is in a facet plane when ``|n . a_k| <= COPLANAR_COS |n| |a_k|``.
 COPLANAR_COS = 1e-11
 #: Relative tolerance of the spanning joints' range check (to ``s`` times the largest limit).
@@ -173,6 +179,7 @@ def _candidates3(cols, lo, hi, w, active):
     wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     norms = {k: cols[k][0] ** 2 + cols[k][1] ** 2 + cols[k][2] ** 2 for k in active}
     par = PARALLEL_SIN * PARALLEL_SIN
+    thin = THIN_SIN * THIN_SIN
     cop = COPLANAR_COS * COPLANAR_COS
     cands = []
     for x, i in enumerate(active):
@@ -186,6 +193,9 @@ def _candidates3(cols, lo, hi, w, active):
             nn = n0 * n0 + n1 * n1 + n2 * n2
             if nn <= par * aa * norms[j]:
                 continue
+            if nn <= thin * aa * norms[j]:  # a thin pair: its normal to the last bit
+                n0, n1, n2 = cross_exact(cols[i], cols[j])
+                nn = n0 * n0 + n1 * n1 + n2 * n2
             hp = hn = 0.0
             tol = cop * nn
             for k in active:
@@ -262,6 +272,12 @@ def facet_answer(cols, lo, hi, w, m, active, n, nn, seed, sign, s):
                 a[0] * b[1] - a[1] * b[0],
             )
             nn = _dot(n, n, 3)
+            if nn <= THIN_SIN * THIN_SIN * _dot(a, a, 3) * _dot(b, b, 3):
+                free = _thin_pair(a, b, r, s * lo[i], s * hi[i], s * lo[j], s * hi[j], tol)
+                if free is None:
+                    return None
+                tau[i], tau[j] = free
+                return Answer("ok", s, tau, tuple(span))
             # r = alpha a + beta b, n = a x b: alpha = (r x b) . n / |n|^2,
             # beta = (a x r) . n / |n|^2
             alpha = (
@@ -295,6 +311,51 @@ def facet_answer(cols, lo, hi, w, m, active, n, nn, seed, sign, s):
     for x, k in enumerate(span):
         tau[k] = ans.tau[x]
     return Answer("ok", s, tau, tuple(span))
+
+
+def cross_exact(a, b) -> tuple[float, float, float]:
+    """``a x b`` rounded once from the exact products (rational arithmetic): accurate to the
+    last bit however close to parallel ``a`` and ``b`` are (a thin facet's normal)."""
+    a0, a1, a2 = (Fraction(x) for x in a)
+    b0, b1, b2 = (Fraction(x) for x in b)
+    return float(a1 * b2 - a2 * b1), float(a2 * b0 - a0 * b2), float(a0 * b1 - a1 * b0)
+
+
+def _thin_pair(a, b, r, lo_a, hi_a, lo_b, hi_b, tol):
+    """``r = alpha a + beta b`` for nearly parallel ``a``, ``b``, within the ranges.
+
+    In an orthonormal basis of the facet plane (``e1 = a / |a|``, ``e2`` from the exact
+    normal) ``a = (|a|, 0)`` and ``b = (b1, b2)`` with ``b2`` small, so ``beta = r2 / b2``
+    carries a large relative error while ``alpha |a| + beta b1 = r1`` holds to rounding.
+    Moving ``beta`` by ``d`` along that equation changes ``A tau`` by ``d b2`` only, so
+    ``beta`` is clamped into its range when that move is within rounding of ``r``
+    (``|d b2| <= 4 eps (|r| + |beta b|)``) and ``alpha`` re-solved from the first equation.
+    ``None`` when ``alpha`` is out of range, or ``beta`` by more than rounding: this facet
+    does not hold ``r``.
+    """
+    n = cross_exact(a, b)
+    nrm = math.sqrt(_dot(n, n, 3))
+    an = math.sqrt(_dot(a, a, 3))
+    if nrm == 0.0 or an == 0.0:
+        return None
+    e1 = [x / an for x in a]
+    u = [x / nrm for x in n]
+    e2 = [u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0]]
+    b1, b2 = _dot(b, e1, 3), _dot(b, e2, 3)
+    r1, r2 = _dot(r, e1, 3), _dot(r, e2, 3)
+    if b2 == 0.0:
+        return None
+    beta = r2 / b2
+    clamped = min(max(beta, lo_b), hi_b)
+    if clamped != beta:
+        slack = 4.0 * 2.0**-52 * (math.sqrt(_dot(r, r, 3)) + abs(beta) * math.sqrt(_dot(b, b, 3)))
+        if abs((beta - clamped) * b2) > slack and (beta > hi_b + tol or beta < lo_b - tol):
+            return None
+        beta = clamped
+    alpha = (r1 - beta * b1) / an
+    if alpha > hi_a + tol or alpha < lo_a - tol:
+        return None
+    return min(max(alpha, lo_a), hi_a), beta
 
 
 def _plane_basis(a, n, m):
@@ -448,7 +509,7 @@ def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
         partly written and the result says why: :data:`EXIT_I` (``-1.0``) or :data:`EXIT_J`
         (``-2.0``) when joint ``i`` (``j``) leaves its range, the larger relative excess
         if both do (the ray of ``w`` leaves the facet across the ridge where that joint is
-        at its limit; see :func:`walk3`); ``0.0`` for anything else (a parallel pair,
+        at its limit; see :func:`walk3`); ``0.0`` for anything else (a thin pair,
         another non-zero column in the facet plane, ``h <= 0``).
     """
     a0, a1, a2 = r0[i], r1[i], r2[i]
@@ -461,8 +522,8 @@ def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
     if nw < 0.0:
         n0, n1, n2, nw, sgn = -n0, -n1, -n2, -nw, -1.0
     nn = n0 * n0 + n1 * n1 + n2 * n2
-    if nn <= _PAR2 * (a0 * a0 + a1 * a1 + a2 * a2) * (b0 * b0 + b1 * b1 + b2 * b2):
-        return 0.0
+    if nn <= _THIN2 * (a0 * a0 + a1 * a1 + a2 * a2) * (b0 * b0 + b1 * b1 + b2 * b2):
+        return 0.0  # a thin (or parallel) pair: solve() computes its normal exactly
     cop = _COP2 * nn
     h = q0 = q1 = q2 = 0.0
     for k in others:
@@ -505,7 +566,7 @@ def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
     return s
 
 
-_PAR2 = PARALLEL_SIN * PARALLEL_SIN
+_THIN2 = THIN_SIN * THIN_SIN
 _COP2 = COPLANAR_COS * COPLANAR_COS
 #: :func:`facet3`'s answers when the first (second) spanning joint leaves its range.
 EXIT_I = -1.0
