@@ -45,6 +45,11 @@ THIN_SIN = 1e-6
 COPLANAR_COS = 1e-11
 #: Relative tolerance of the spanning joints' range check (to ``s`` times the largest limit).
 RANGE_RTOL = 1e-9
+#: The same for the per-cycle kernel :func:`facet3`: a spanning joint past its limit by more
+#: than rounding is a miss there (the torque clamped to the limit would leave a residual
+#: of up to the tolerance, which a nearly degenerate facet turns into a wrong ratio);
+#: :func:`solve` takes the cycle.
+FAST_RTOL = 1e-12
 
 #: Status strings of :func:`solve`.
 CONE = "outside_cone"
@@ -489,9 +494,9 @@ def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
     sign facing ``w``): every joint in ``others`` at ``s`` times the limit on the side of
     ``sign(n . a_k)``, ``s = n . w / h(n)``, and ``i``, ``j`` from ``r = alpha a_i + beta a_j``
     (Cramer's rule through triple products). Primal feasible at ``s`` with ``s`` the dual
-    bound of ``n``: the optimum (zero gap). Same tests and tolerances as
-    :func:`warm_answer`, plus a parallel pair (``|a_i x a_j| <= PARALLEL_SIN |a_i| |a_j|``),
-    whose normal is too inaccurate to certify anything.
+    bound of ``n``: the optimum (zero gap). Same tests as :func:`warm_answer` with the range
+    tolerance :data:`FAST_RTOL`; a thin pair (``|a_i x a_j| <= THIN_SIN |a_i| |a_j|``) is left
+    to :func:`solve`, which computes its normal exactly.
 
     Args:
         r0, r1, r2: The rows of ``A`` (lists of ``n`` floats, moderate magnitudes).
@@ -502,7 +507,7 @@ def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
         tau: List of ``n`` floats; on success the torques of ``others``, ``i`` and ``j``
             are written into it (entries of other joints are left as they are).
         big: The largest limit magnitude (the range check's tolerance is
-            ``RANGE_RTOL * s * big``, as in :func:`warm_answer`).
+            ``FAST_RTOL * s * big``).
 
     Returns:
         The ratio ``s`` (> 0) when this facet certifies the optimum. Otherwise ``tau`` is
@@ -555,7 +560,7 @@ def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
     beta = sgn * ((a1 * x2 - a2 * x1) * n0 + (a2 * x0 - a0 * x2) * n1 + (a0 * x1 - a1 * x0) * n2)
     alpha /= nn
     beta /= nn
-    tol = RANGE_RTOL * s * big
+    tol = FAST_RTOL * s * big
     lo_i, hi_i, lo_j, hi_j = s * lo[i], s * hi[i], s * lo[j], s * hi[j]
     if alpha > hi_i + tol or alpha < lo_i - tol or beta > hi_j + tol or beta < lo_j - tol:
         ei = (alpha - hi_i) / (hi_i - lo_i) if alpha > hi_i else (lo_i - alpha) / (hi_i - lo_i)
