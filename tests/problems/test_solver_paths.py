@@ -244,3 +244,81 @@ def test_solve_into_takes_lists_and_two_row_layouts():
         solver = DistributionSolver(5, (lo, hi), n_rows=m)
         res = _Into(solver, A.tolist(), w.tolist())
         _check_against_lp(res, A, w, lo, hi, 1.0, _reference(A, w, lo, hi), "list")
+
+
+def _exact_gauge(A, w, lo, hi) -> float:
+    """The min-max value in exact rational arithmetic: the largest ``n . w / h(n)`` over the
+    normals ``n = +-(a_i x a_j)`` of every pair of columns with a range (for three rows every
+    facet normal of the wrench zonotope is one of them; each is a lower bound by weak
+    duality). ``inf`` when a facet through the origin faces ``w``."""
+    from fractions import Fraction as F
+
+    act = [k for k in range(A.shape[1]) if hi[k] > lo[k] and A[:, k].any()]
+    C = {k: [F(float(x)) for x in A[:, k]] for k in act}
+    W = [F(float(x)) for x in w]
+    L = {k: F(float(lo[k])) for k in act}
+    H = {k: F(float(hi[k])) for k in act}
+    best = F(0)
+    for x, i in enumerate(act):
+        for j in act[x + 1 :]:
+            a, b = C[i], C[j]
+            n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+            if not any(n):
+                continue
+            for sg in (1, -1):
+                nw = sg * sum(p * q for p, q in zip(n, W, strict=True))
+                h = F(0)
+                for k in act:
+                    p = sg * sum(u * v for u, v in zip(n, C[k], strict=True))
+                    h += max(H[k] * p, L[k] * p)
+                if h == 0:
+                    if nw > 0:
+                        return np.inf
+                    continue
+                best = max(best, nw / h)
+    return float(best)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_thin_facets_of_nearly_parallel_columns_equal_the_exact_value(seed, monkeypatch):
+    """Two columns 1e-10..1e-5 rad from parallel and a wrench aimed at their thin facet:
+    solve, solve_into and distribute give the value computed in exact rational arithmetic
+    (1e-9), torques that produce the wrench, and call no LP back-end."""
+    from rppm_opt.problems import distribute, solvers
+    from tests.problems.test_properties_distribution import relative_residual
+
+    def boom(*args, **kwargs):
+        raise AssertionError("a back-end was called")
+
+    for name in list(solvers.BACKENDS):
+        monkeypatch.setitem(solvers.BACKENDS, name, boom)
+    rng = np.random.default_rng(100 + seed)
+    for trial in range(60):
+        A = rng.normal(size=(3, 6))
+        u = rng.normal(size=3)
+        u -= (u @ A[:, 0]) / (A[:, 0] @ A[:, 0]) * A[:, 0]
+        u /= np.linalg.norm(u)
+        ang = 10.0 ** rng.uniform(-10, -5)
+        k = rng.uniform(0.3, 2.0) * rng.choice([-1.0, 1.0])
+        A[:, 1] = k * (A[:, 0] + ang * np.linalg.norm(A[:, 0]) * u)
+        lo, hi = -rng.uniform(0.5, 2.0, 6), rng.uniform(0.5, 2.0, 6)
+        if trial % 3 == 0:
+            lo[2] = 0.0  # one-sided
+        if trial % 4 == 0:
+            lo[5] = hi[5] = 0.0  # locked
+        n = np.cross(A[:, 0], A[:, 1]) * rng.choice([-1.0, 1.0])
+        p = n @ A
+        w = sum((hi[q] if p[q] > 0 else lo[q]) * A[:, q] for q in range(2, 6))
+        w = rng.uniform(0.3, 2.0) * (
+            w + rng.uniform(lo[0], hi[0]) * A[:, 0] + rng.uniform(lo[1], hi[1]) * A[:, 1]
+        )
+        s = _exact_gauge(A, w, lo, hi)
+        solver = DistributionSolver(6, (lo, hi))
+        for res in (solver.solve(A, w), _Into(solver, A, w), distribute(A, w, (lo, hi))):
+            if s <= 1.0:
+                assert res.status is Status.OPTIMAL
+                assert res.max_ratio == pytest.approx(s, rel=1e-9)
+            else:
+                assert res.status is Status.INFEASIBLE
+                assert res.scale == pytest.approx(1.0 / s, rel=1e-9)
+            assert relative_residual(A, res.tau, res.scale * w) <= 1e-9
