@@ -133,8 +133,7 @@ def test_solve_into_from_any_warm_facet_equals_the_lp(case, seed):
     solver = DistributionSolver(n, (lo, hi), n_rows=m)
     rng = np.random.default_rng(seed)
     solver.solve(rng.normal(size=(m, n)), rng.normal(size=m))  # some warm facet, or none
-    res = _Into(solver, scale * A, w)
-    _check_against_lp(res, A, w, lo, hi, scale, _reference(A, w, lo, hi), res.path)
+    _check(_Into(solver, scale * A, w), A, w, lo, hi, scale, "solve_into")
 
 
 @settings(max_examples=max(EXAMPLES // 5, 10), **COMMON)
@@ -162,8 +161,7 @@ def test_solve_into_warm_sequences_equal_the_lp(data):
         if zero_col:
             A[:, 0] = 0.0
         w = np.array([np.cos(0.1 * t), np.sin(0.1 * t), 0.2]) * (1.0 if t % 17 < 9 else -1.0)
-        res = _Into(solver, scale * A, w)
-        _check_against_lp(res, A, w, lo, hi, scale, _reference(A, w, lo, hi), res.path)
+        _check(_Into(solver, scale * A, w), A, w, lo, hi, scale, "solve_into")
 
 
 def test_solve_into_never_calls_a_back_end(monkeypatch):
@@ -259,12 +257,18 @@ def _exact_gauge(A, w, lo, hi) -> float:
     L = {k: F(float(lo[k])) for k in act}
     H = {k: F(float(hi[k])) for k in act}
     best = F(0)
-    for x, i in enumerate(act):
-        for j in act[x + 1 :]:
-            a, b = C[i], C[j]
-            n = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-            if not any(n):
-                continue
+    if A.shape[0] == 2:
+        normals = [[-C[i][1], C[i][0]] for i in act]
+    else:
+        normals = []
+        for x, i in enumerate(act):
+            for j in act[x + 1 :]:
+                a, b = C[i], C[j]
+                n0 = a[1] * b[2] - a[2] * b[1]
+                n1 = a[2] * b[0] - a[0] * b[2]
+                normals.append([n0, n1, a[0] * b[1] - a[1] * b[0]])
+    for n in normals:
+        if any(n):
             for sg in (1, -1):
                 nw = sg * sum(p * q for p, q in zip(n, W, strict=True))
                 h = F(0)
@@ -277,6 +281,34 @@ def _exact_gauge(A, w, lo, hi) -> float:
                     continue
                 best = max(best, nw / h)
     return float(best)
+
+
+def _check(res, A, w, lo, hi, scale, path):
+    """The LP comparison; where it fails, the exact rational value referees (HiGHS misjudges
+    some ill-conditioned problems: a cone verdict at condition 1e10 with two-sided limits, a
+    value 6e-9 off where every method agrees on another): the answer must then equal the
+    exact value within the same relative tolerance, with the same residual checks."""
+    from tests.problems.test_properties_distribution import relative_residual
+
+    ref = _reference(A, w, lo, hi)
+    try:
+        _check_against_lp(res, A, w, lo, hi, scale, ref, path)
+    except AssertionError:
+        if ref[0] == "singular" or not w.any():
+            raise
+        wn = float(np.max(np.abs(w)))
+        g = _exact_gauge(A, w / wn, lo, hi)
+        if np.isinf(g):
+            assert res.status is Status.INFEASIBLE and res.scale == 0.0, (path, res.status)
+            return
+        s_true = g / scale * wn
+        if s_true <= 1.0:
+            assert res.status is Status.OPTIMAL, (path, res.status, s_true)
+            assert res.max_ratio == pytest.approx(s_true, rel=ref[2], abs=1e-300)
+        else:
+            assert res.status is Status.INFEASIBLE, (path, res.status, s_true)
+            assert res.scale == pytest.approx(1.0 / s_true, rel=ref[2], abs=1e-300)
+        assert relative_residual(scale * A, res.tau, res.scale * w) <= 1e-9
 
 
 @pytest.mark.parametrize("seed", range(4))
