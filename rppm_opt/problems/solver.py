@@ -191,6 +191,7 @@ class DistributionSolver:
         self._inv_el = math.ldexp(1.0, -self._el)
         self._shape = (3, n)
         self._t: list[float] = []
+        self._general_result: Distribution | None = None
         self._pair: tuple[int, int] | None = None  # the warm facet, joint indices
         pairs = [(i, j) for x, i in enumerate(mv) for j in mv[x + 1 :]]
         self._pairs = pairs
@@ -270,11 +271,10 @@ class DistributionSolver:
         t0 = time.perf_counter()
         if self._lean:
             tau = np.empty(self.n)
-            res = self._lean_into(A, wrench, tau)
-            if res.__class__ is not tuple:
-                return res
-            status, ratio, scale = res
+            status, ratio, scale = self._lean_into(A, wrench, tau)
             path = self.last_path
+            if path == "general":
+                return self._general_result
             if path == "zero-wrench":
                 at_limit: tuple[int, ...] = ()
                 backend = path
@@ -362,18 +362,16 @@ class DistributionSolver:
             NotNumericError, NonFiniteInputError: As :meth:`solve`.
             InfeasibleWrenchError: Beyond reach with ``strict=True``.
         """
-        res = self._lean_into(A, wrench, tau) if self._lean else None
-        if res is None or res.__class__ is not tuple:
-            d = res if res is not None else self.solve(A, wrench)
-            tau[:] = d.tau
-            if not self._lean:
-                self.last_path = d.backend or ""
-            return d.status, d.max_ratio, d.scale
-        return res
+        if self._lean:
+            return self._lean_into(A, wrench, tau)
+        d = self.solve(A, wrench)
+        tau[:] = d.tau
+        self.last_path = d.backend or ""
+        return d.status, d.max_ratio, d.scale
 
     def _lean_into(self, A, wrench, tau):
-        """:meth:`solve_into` on the three-row closed form; a Distribution from the general
-        path, or ``(status, ratio, scale)``."""
+        """:meth:`solve_into` on the three-row closed form; the general path's Distribution
+        is kept in ``self._general_result`` for :meth:`solve`."""
         if not (A.__class__ is np.ndarray and A.dtype is _F64):
             A = _checks.as_float_array(A, "the wrench matrix")
         if not (wrench.__class__ is np.ndarray and wrench.dtype is _F64):
@@ -400,7 +398,7 @@ class DistributionSolver:
                 tau[:] = 0.0
                 self.last_path = "zero-wrench"
                 return Status.OPTIMAL, 0.0, 1.0
-            return self._general(A, wrench, wl, flat)
+            return self._general_into(A, wrench, wl, flat, tau)
         r0, r1, r2 = flat[:n], flat[n : 2 * n], flat[2 * n :]
         t = [0.0] * n
         lo, hi, big, others = self._lo_n, self._hi_n, self._big, self._others
@@ -430,7 +428,7 @@ class DistributionSolver:
                 t = [0.0] * n
                 s = _minmax.facet3(r0, r1, r2, lo, hi, w0, w1, w2, *pair, others[pair], t, big)
             if not s > 0.0:
-                return self._general(A, wrench, wl, flat)
+                return self._general_into(A, wrench, wl, flat, tau)
             self.full_solves += 1
             self.cold_solves += 1
             self.last_path = "full"
@@ -455,6 +453,12 @@ class DistributionSolver:
                 f"{s * self._inv_el:.6g}; best reachable scale {scale:.6g}"
             )
         return Status.INFEASIBLE, ratio, scale
+
+    def _general_into(self, A, w, wl, flat, tau) -> tuple:
+        """:meth:`_general` for :meth:`_lean_into`: the torques into ``tau``, the result kept."""
+        d = self._general_result = self._general(A, w, wl, flat)
+        tau[:] = d.tau
+        return d.status, d.max_ratio, d.scale
 
     def _general(self, A: np.ndarray, w: np.ndarray, wl: list, flat: list) -> Distribution:
         """The scalar closed form of :meth:`solve` (rare cycles), counted and named."""
