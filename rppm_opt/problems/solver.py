@@ -101,8 +101,8 @@ class DistributionSolver:
         walk_hits: Of those, cycles answered by the facet across the exit ridge (three
             rows, :meth:`solve_into`).
         full_solves: Cycles answered by the pass over every facet's dual bound.
-        general_solves: Cycles that went to the general closed form from the per-cycle
-            path (three rows; the two-row layout always takes it on a miss).
+        general_solves: Cycles the three-row per-cycle path handed to the general closed
+            form (two-row layouts take it on every miss and do not count here).
         last_path: The path of the last :meth:`solve_into` or :meth:`solve` on the three-row
             closed form: ``"warm"``, ``"walk"``, ``"full"``, ``"general"`` or
             ``"zero-wrench"``.
@@ -335,8 +335,9 @@ class DistributionSolver:
             left the facet across the ridge where that joint is at its limit, and a facet
             across that ridge (it keeps the other spanning joint) certifies the optimum.
         ``"full"`` (:attr:`full_solves`)
-            Every facet's dual bound ``|n . w| / h(n)`` at once (numpy, a few array
-            operations), the largest one certified by the same check.
+            One pass over every facet's dual bound ``|n . w| / h(n)``
+            (:func:`~rppm_opt.problems._minmax.best3`), the largest one certified by the
+            same check.
         ``"general"`` (:attr:`general_solves`)
             Everything the checks above do not certify (degenerate facets, zero columns in
             a spanning pair, wrenches outside the cone, magnitudes outside ``2^+-60``,
