@@ -121,3 +121,45 @@ def lp_worst_force(A, lo, hi, n_angles: int = 72) -> float:
 def size_of(A, lo, hi) -> float:
     """``sum_i |a_i| (hi_i - lo_i) / 2``: a length scale of the reachable set."""
     return float(np.sum(np.linalg.norm(A, axis=0) * (np.asarray(hi) - np.asarray(lo)) / 2))
+
+
+def exact_gauge(A, w, lo, hi) -> float:
+    """The min-max value (``min s``: ``A tau = w``, ``s lo <= tau <= s hi``) in exact rational
+    arithmetic, no LP: the largest ``n . w / h(n)`` over the normals ``n = +-(a_i x a_j)``
+    (three rows) or ``+-perp(a_i)`` (two rows) of the columns with a range, ``h`` the
+    support value of the torque box. Every facet normal of the wrench zonotope is one of
+    them and each gives a lower bound (weak duality), so the largest is the value for a
+    matrix of full rank. ``inf`` when a facet through the origin faces ``w`` (outside the
+    cone)."""
+    from fractions import Fraction as F
+
+    act = [k for k in range(A.shape[1]) if hi[k] > lo[k] and A[:, k].any()]
+    C = {k: [F(float(x)) for x in A[:, k]] for k in act}
+    W = [F(float(x)) for x in w]
+    L = {k: F(float(lo[k])) for k in act}
+    H = {k: F(float(hi[k])) for k in act}
+    best = F(0)
+    if A.shape[0] == 2:
+        normals = [[-C[i][1], C[i][0]] for i in act]
+    else:
+        normals = []
+        for x, i in enumerate(act):
+            for j in act[x + 1 :]:
+                a, b = C[i], C[j]
+                n0 = a[1] * b[2] - a[2] * b[1]
+                n1 = a[2] * b[0] - a[0] * b[2]
+                normals.append([n0, n1, a[0] * b[1] - a[1] * b[0]])
+    for n in normals:
+        if any(n):
+            for sg in (1, -1):
+                nw = sg * sum(p * q for p, q in zip(n, W, strict=True))
+                h = F(0)
+                for k in act:
+                    p = sg * sum(u * v for u, v in zip(n, C[k], strict=True))
+                    h += max(H[k] * p, L[k] * p)
+                if h == 0:
+                    if nw > 0:
+                        return np.inf
+                    continue
+                best = max(best, nw / h)
+    return float(best)

@@ -28,6 +28,7 @@ from scipy.optimize import linprog
 
 from rppm_opt.errors import RPPMError
 from rppm_opt.problems import DistributionSolver, Status, distribute
+from tests.problems.lp_oracle import exact_gauge
 
 EXAMPLES = int(os.environ.get("RPPM_HYPOTHESIS_EXAMPLES", "150"))
 SLOW_EXAMPLES = 2000
@@ -206,6 +207,10 @@ def _reference(A, w, lo, hi):
         s = float(np.max(np.abs(t) / np.where(lim > 0, lim, 1.0)))
         return "value", (s, wn), rel
     s = lp_value(A, w / wn, lo, hi)
+    if math.isinf(s) and np.all((lo[act] < 0.0) & (hi[act] > 0.0)):
+        # no cone with two-sided limits and full rank (the box holds a neighbourhood of 0):
+        # HiGHS misjudges some ill-conditioned problems; the exact rational value instead
+        s = exact_gauge(A, w / wn, lo, hi)
     return ("cone", None, rel) if math.isinf(s) else ("value", (s, wn), rel)
 
 

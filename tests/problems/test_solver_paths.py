@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 import rppm_opt as ro
 from rppm_opt.errors import NonFiniteInputError, ShapeError
 from rppm_opt.problems import Distribution, DistributionSolver, Status
+from tests.problems.lp_oracle import exact_gauge
 from tests.problems.test_properties_distribution import (
     COMMON,
     EXAMPLES,
@@ -244,45 +245,6 @@ def test_solve_into_takes_lists_and_two_row_layouts():
         _check_against_lp(res, A, w, lo, hi, 1.0, _reference(A, w, lo, hi), "list")
 
 
-def _exact_gauge(A, w, lo, hi) -> float:
-    """The min-max value in exact rational arithmetic: the largest ``n . w / h(n)`` over the
-    normals ``n = +-(a_i x a_j)`` of every pair of columns with a range (for three rows every
-    facet normal of the wrench zonotope is one of them; each is a lower bound by weak
-    duality). ``inf`` when a facet through the origin faces ``w``."""
-    from fractions import Fraction as F
-
-    act = [k for k in range(A.shape[1]) if hi[k] > lo[k] and A[:, k].any()]
-    C = {k: [F(float(x)) for x in A[:, k]] for k in act}
-    W = [F(float(x)) for x in w]
-    L = {k: F(float(lo[k])) for k in act}
-    H = {k: F(float(hi[k])) for k in act}
-    best = F(0)
-    if A.shape[0] == 2:
-        normals = [[-C[i][1], C[i][0]] for i in act]
-    else:
-        normals = []
-        for x, i in enumerate(act):
-            for j in act[x + 1 :]:
-                a, b = C[i], C[j]
-                n0 = a[1] * b[2] - a[2] * b[1]
-                n1 = a[2] * b[0] - a[0] * b[2]
-                normals.append([n0, n1, a[0] * b[1] - a[1] * b[0]])
-    for n in normals:
-        if any(n):
-            for sg in (1, -1):
-                nw = sg * sum(p * q for p, q in zip(n, W, strict=True))
-                h = F(0)
-                for k in act:
-                    p = sg * sum(u * v for u, v in zip(n, C[k], strict=True))
-                    h += max(H[k] * p, L[k] * p)
-                if h == 0:
-                    if nw > 0:
-                        return np.inf
-                    continue
-                best = max(best, nw / h)
-    return float(best)
-
-
 def _check(res, A, w, lo, hi, scale, path):
     """The LP comparison; where it fails, the exact rational value referees (HiGHS misjudges
     some ill-conditioned problems: a cone verdict at condition 1e10 with two-sided limits, a
@@ -297,7 +259,7 @@ def _check(res, A, w, lo, hi, scale, path):
         if ref[0] == "singular" or not w.any():
             raise
         wn = float(np.max(np.abs(w)))
-        g = _exact_gauge(A, w / wn, lo, hi)
+        g = exact_gauge(A, w / wn, lo, hi)
         if np.isinf(g):
             assert res.status is Status.INFEASIBLE and res.scale == 0.0, (path, res.status)
             return
@@ -344,7 +306,7 @@ def test_thin_facets_of_nearly_parallel_columns_equal_the_exact_value(seed, monk
         w = rng.uniform(0.3, 2.0) * (
             w + rng.uniform(lo[0], hi[0]) * A[:, 0] + rng.uniform(lo[1], hi[1]) * A[:, 1]
         )
-        s = _exact_gauge(A, w, lo, hi)
+        s = exact_gauge(A, w, lo, hi)
         solver = DistributionSolver(6, (lo, hi))
         for res in (solver.solve(A, w), _Into(solver, A, w), distribute(A, w, (lo, hi))):
             if s <= 1.0:
