@@ -316,3 +316,19 @@ def test_thin_facets_of_nearly_parallel_columns_equal_the_exact_value(seed, monk
                 assert res.status is Status.INFEASIBLE
                 assert res.scale == pytest.approx(1.0 / s, rel=1e-9)
             assert relative_residual(A, res.tau, res.scale * w) <= 1e-9
+
+
+def test_reset_forgets_the_warm_facet():
+    """After reset() the next cycle takes the full pass (no warm facet) and still equals the
+    LP; the cycle after it is a warm hit."""
+    lo, hi = np.array(LAYOUTS["one_sided"][0]), np.array(LAYOUTS["one_sided"][1])
+    As, ws = _thesis_motion(3, seed=8)
+    solver = DistributionSolver(6, (lo, hi))
+    solver.solve(As[0], ws[0])
+    solver.reset()
+    paths = []
+    for A, w in zip(As[1:], ws[1:], strict=True):
+        res = _Into(solver, A, w)
+        paths.append(res.path)
+        _check(res, A, w, lo, hi, 1.0, res.path)
+    assert paths == ["full", "warm"]
