@@ -652,3 +652,71 @@ def best3(r0, r1, r2, lo, hi, w0, w1, w2, pairs, others):
         if nw > best * h:
             best, pbest = nw / h, pair
     return pbest
+
+
+def facet2(r0, r1, lo, hi, w0, w1, i, others, tau, big):
+    """Certificate of one edge for two rows (the per-cycle kernel; :func:`facet3`'s twin).
+
+    The edge spanned by column ``i`` (outward normal ``n = +-perp(a_i)``, the sign facing
+    ``w``): every joint in ``others`` at ``s`` times the limit on the side of
+    ``sign(n . a_k)``, ``s = n . w / h(n)``, joint ``i`` from ``r = alpha a_i``. Optimal
+    when ``alpha`` is within ``[s lo_i, s hi_i]`` (tolerance :data:`FAST_RTOL`).
+
+    Returns:
+        ``s`` (> 0) on success; :data:`EXIT_I` when joint ``i`` leaves its range; ``0.0``
+        when another non-zero column is parallel to ``a_i`` or ``h <= 0``.
+    """
+    a0, a1 = r0[i], r1[i]
+    n0, n1 = -a1, a0
+    nw = n0 * w0 + n1 * w1
+    if nw < 0.0:
+        n0, n1, nw = -n0, -n1, -nw
+    nn = n0 * n0 + n1 * n1
+    cop = _COP2 * nn
+    h = q0 = q1 = 0.0
+    for k in others:
+        c0 = r0[k]
+        c1 = r1[k]
+        p = n0 * c0 + n1 * c1
+        lim = hi[k] if p > 0.0 else lo[k]
+        if p * p <= cop * (c0 * c0 + c1 * c1):
+            if c0 == 0.0 and c1 == 0.0:
+                tau[k] = 0.0
+                continue
+            return 0.0  # a parallel column: a degenerate edge
+        tau[k] = lim
+        h += lim * p
+        q0 += lim * c0
+        q1 += lim * c1
+    if not h > 0.0:
+        return 0.0
+    s = nw / h
+    for k in others:
+        tau[k] *= s
+    alpha = (a0 * (w0 - s * q0) + a1 * (w1 - s * q1)) / nn
+    tol = FAST_RTOL * s * big
+    lo_i, hi_i = s * lo[i], s * hi[i]
+    if alpha > hi_i + tol or alpha < lo_i - tol:
+        return EXIT_I
+    tau[i] = hi_i if alpha > hi_i else (lo_i if alpha < lo_i else alpha)
+    return s
+
+
+def best2(r0, r1, lo, hi, w0, w1, spans, others):
+    """:func:`best3` for two rows: the column whose edge has the largest dual bound."""
+    best, sbest = 0.0, None
+    for span in spans:
+        (i,) = span
+        n0, n1 = -r1[i], r0[i]
+        nw = n0 * w0 + n1 * w1
+        if nw < 0.0:
+            n0, n1, nw = -n0, -n1, -nw
+        h = 0.0
+        for q in others[span]:
+            p = n0 * r0[q] + n1 * r1[q]
+            h += hi[q] * p if p > 0.0 else lo[q] * p
+        if not h > 0.0:
+            return None
+        if nw > best * h:
+            best, sbest = nw / h, span
+    return sbest

@@ -19,9 +19,10 @@ previous cycle's answer:
     (the other spanning joint and one more) are tried first, the one of largest dual bound
     certified by the same test (:func:`~rppm_opt.problems._minmax.walk3`). Otherwise one
     pass over every facet's dual bound picks the facet to certify
-    (:func:`~rppm_opt.problems._minmax.best3`), and what that does not certify (degenerate
-    facets, zero columns, wrenches outside the cone, extreme magnitudes, two-row layouts)
-    goes to the general closed form (:func:`rppm_opt.problems._minmax.solve`, scalar code,
+    (:func:`~rppm_opt.problems._minmax.best3`; with two rows the walk is that pass,
+    :func:`~rppm_opt.problems._minmax.best2`), and what that does not certify (degenerate
+    facets, zero columns, wrenches outside the cone, extreme magnitudes) goes to the
+    general closed form (:func:`rppm_opt.problems._minmax.solve`, scalar code,
     no LP); the certified facet becomes the next warm start. Locked joints (``lo = hi``)
     are left out once at construction, zero columns each cycle; one-sided limits,
     degenerate facets and wrenches outside the cone of the reachable set are answered by
@@ -76,7 +77,6 @@ _SAFE = (2.0**-60, 2.0**60)
 #: The same for the squared norm of ``w`` (the per-cycle path's test).
 _SAFE2 = (2.0**-118, 2.0**118)
 _F64 = np.dtype(float)
-_W3 = (3,)
 
 
 class DistributionSolver:
@@ -99,13 +99,11 @@ class DistributionSolver:
         cold_solves: Cycles that needed more than the warm check (walk, full pass or
             general closed form; the warm start's misses).
         walk_hits: Of those, cycles answered by the facet across the exit ridge (three
-            rows, :meth:`solve_into`).
+            rows).
         full_solves: Cycles answered by the pass over every facet's dual bound.
-        general_solves: Cycles the three-row per-cycle path handed to the general closed
-            form (two-row layouts take it on every miss and do not count here).
-        last_path: The path of the last :meth:`solve_into` or :meth:`solve` on the three-row
-            closed form: ``"warm"``, ``"walk"``, ``"full"``, ``"general"`` or
-            ``"zero-wrench"``.
+        general_solves: Cycles the per-cycle path handed to the general closed form.
+        last_path: The path of the last :meth:`solve_into` or :meth:`solve` on the closed
+            form: ``"warm"``, ``"walk"``, ``"full"``, ``"general"`` or ``"zero-wrench"``.
 
     Raises:
         InvalidSettingError: An unknown method or back-end, a bad row or joint count, or
@@ -163,7 +161,7 @@ class DistributionSolver:
         self.full_solves = 0
         self.general_solves = 0
         self.last_path = ""
-        self._lean = backend == "zonotope" and n_rows == 3
+        self._lean = backend == "zonotope"
         if self._lean:
             self._setup_lean()
         if backend != "zonotope":
@@ -180,7 +178,7 @@ class DistributionSolver:
     # --- building (once) -------------------------------------------------------------
 
     def _setup_lean(self) -> None:
-        """Per-layout constants of the three-row per-cycle path (:meth:`solve_into`)."""
+        """Per-layout constants of the per-cycle closed form (:meth:`solve_into`)."""
         n, mv = self.n, self._moving
         lo = [0.0] * n
         hi = [0.0] * n
@@ -189,27 +187,32 @@ class DistributionSolver:
         self._lo_n, self._hi_n = lo, hi  # by joint, scaled by 2^-el; locked joints 0
         self._big = max(max(hi, default=0.0), -min(lo, default=0.0))
         self._inv_el = math.ldexp(1.0, -self._el)
-        self._shape = (3, n)
+        self._shape = (self.m, n)
+        self._wshape = (self.m,)
         self._t: list[float] = []
         self._general_result: Distribution | None = None
-        self._pair: tuple[int, int] | None = None  # the warm facet, joint indices
-        pairs = [(i, j) for x, i in enumerate(mv) for j in mv[x + 1 :]]
+        self._pair: tuple[int, ...] | None = None  # the warm facet's spanning joints
+        if self.m == 3:
+            pairs = [(i, j) for x, i in enumerate(mv) for j in mv[x + 1 :]]
+        else:
+            pairs = [(i,) for i in mv]
         self._pairs = pairs
-        self._others = {(i, j): tuple(k for k in mv if k not in (i, j)) for i, j in pairs}
+        self._others = {p: tuple(k for k in mv if k not in p) for p in pairs}
         self._index = {k: x for x, k in enumerate(mv)}
 
-    def _set_pair(self, pair: tuple[int, int]) -> None:
+    def _set_pair(self, pair: tuple[int, ...]) -> None:
         """The warm facet from its spanning joints (joint indices)."""
         self._pair = pair
         ix = self._index
-        self._facet = (ix[pair[0]], ix[pair[1]])
+        self._facet = tuple(ix[k] for k in pair)
 
     def _set_facet(self, span: tuple[int, ...] | None) -> None:
         """The warm facet from spanning joints given as indices of the moving joints."""
         self._facet = span
         if self._lean:
             mv = self._moving
-            self._pair = (mv[span[0]], mv[span[1]]) if span is not None and len(span) == 2 else None
+            ok = span is not None and len(span) == self.m - 1
+            self._pair = tuple(mv[k] for k in span) if ok else None
 
     def _template(self):
         A0 = np.ones((self.m, self.n))
@@ -322,22 +325,23 @@ class DistributionSolver:
         The same answer as :meth:`solve` (same torques, status, ratio and scale, the same warm
         facet carried to the next cycle, the same exceptions), for a caller that keeps its own
         buffers: no :class:`~rppm_opt.problems.distribution.Distribution` is built and
-        nothing is timed. On the three-row closed form (``method="minmax"``,
-        ``backend="zonotope"``, ``n_rows=3``) a cycle takes one of these paths, named in
-        :attr:`last_path` afterwards and counted:
+        nothing is timed. On the closed form (``method="minmax"``, ``backend="zonotope"``)
+        a cycle takes one of these paths, named in :attr:`last_path` afterwards and
+        counted:
 
         ``"warm"`` (:attr:`warm_hits`)
             The previous cycle's facet still certifies the optimum
             (:func:`~rppm_opt.problems._minmax.facet3`: primal feasible at ``s``, ``s`` the
             dual bound of its normal).
-        ``"walk"`` (:attr:`walk_hits`)
+        ``"walk"`` (:attr:`walk_hits`, three rows)
             The warm facet failed because a spanning joint left its range: the wrench's ray
             left the facet across the ridge where that joint is at its limit, and a facet
             across that ridge (it keeps the other spanning joint) certifies the optimum.
         ``"full"`` (:attr:`full_solves`)
             One pass over every facet's dual bound ``|n . w| / h(n)``
-            (:func:`~rppm_opt.problems._minmax.best3`), the largest one certified by the
-            same check.
+            (:func:`~rppm_opt.problems._minmax.best3`, or
+            :func:`~rppm_opt.problems._minmax.best2` for two rows), the largest one
+            certified by the same check.
         ``"general"`` (:attr:`general_solves`)
             Everything the checks above do not certify (degenerate facets, zero columns in
             a spanning pair, wrenches outside the cone, magnitudes outside ``2^+-60``,
@@ -345,8 +349,8 @@ class DistributionSolver:
         ``"zero-wrench"``
             ``w = 0``: zero torques.
 
-        :attr:`cold_solves` counts the cycles that were not warm hits. Other layouts and
-        back-ends go through :meth:`solve` and copy its torques.
+        :attr:`cold_solves` counts the cycles that were not warm hits. The other back-ends
+        go through :meth:`solve` and copy its torques.
 
         Args:
             A: The wrench matrix, a float ndarray of shape ``(m, n)`` (any memory order).
@@ -371,18 +375,20 @@ class DistributionSolver:
         return d.status, d.max_ratio, d.scale
 
     def _lean_into(self, A, wrench, tau):
-        """:meth:`solve_into` on the three-row closed form; the general path's Distribution
-        is kept in ``self._general_result`` for :meth:`solve`."""
+        """:meth:`solve_into` on the closed form; the general path's Distribution is kept in
+        ``self._general_result`` for :meth:`solve`."""
         if not (A.__class__ is np.ndarray and A.dtype is _F64):
             A = _checks.as_float_array(A, "the wrench matrix")
         if not (wrench.__class__ is np.ndarray and wrench.dtype is _F64):
             wrench = _checks.as_float_array(wrench, "the wrench")
         n = self.n
-        if A.shape != self._shape or wrench.shape != _W3:
+        if A.shape != self._shape or wrench.shape != self._wshape:
             raise ShapeError(
-                f"this solver takes A of shape {(3, n)} and a wrench of 3, "
+                f"this solver takes A of shape {self._shape} and a wrench of {self.m}, "
                 f"got {A.shape} and {wrench.shape}"
             )
+        if self.m == 2:
+            return self._lean_into2(A, wrench, tau)
         flat = A.ravel().tolist()
         w0, w1, w2 = wl = wrench.tolist()
         amax = max(flat)
@@ -434,6 +440,54 @@ class DistributionSolver:
             self.cold_solves += 1
             self.last_path = "full"
             self._set_pair(pair)
+        return self._finish_into(s, t, tau, wl)
+
+    def _lean_into2(self, A, wrench, tau):
+        """:meth:`_lean_into` for two rows: the warm edge, else one pass over every edge's
+        dual bound (:func:`~rppm_opt.problems._minmax.best2`), else the general path."""
+        n = self.n
+        flat = A.ravel().tolist()
+        w0, w1 = wl = wrench.tolist()
+        amax = max(flat)
+        low = min(flat)
+        if -low > amax:
+            amax = -low
+        ww = w0 * w0 + w1 * w1
+        if not (
+            _SAFE[0] <= amax <= _SAFE[1]
+            and _SAFE2[0] <= ww <= _SAFE2[1]
+            and math.isfinite(sum(flat))
+        ):
+            if not (w0 or w1) and math.isfinite(sum(flat)):  # free motion: no torques
+                tau[:] = 0.0
+                self.last_path = "zero-wrench"
+                return Status.OPTIMAL, 0.0, 1.0
+            return self._general_into(A, wrench, wl, flat, tau)
+        r0, r1 = flat[:n], flat[n:]
+        t = [0.0] * n
+        lo, hi, big, others = self._lo_n, self._hi_n, self._big, self._others
+        span = self._pair
+        s = 0.0
+        if span is not None:
+            s = _minmax.facet2(r0, r1, lo, hi, w0, w1, span[0], others[span], t, big)
+            if s > 0.0:
+                self.warm_hits += 1
+                self.last_path = "warm"
+        if not s > 0.0:
+            span = _minmax.best2(r0, r1, lo, hi, w0, w1, self._pairs, others)
+            if span is not None:
+                t = [0.0] * n
+                s = _minmax.facet2(r0, r1, lo, hi, w0, w1, span[0], others[span], t, big)
+            if not s > 0.0:
+                return self._general_into(A, wrench, wl, flat, tau)
+            self.full_solves += 1
+            self.cold_solves += 1
+            self.last_path = "full"
+            self._set_pair(span)
+        return self._finish_into(s, t, tau, wl)
+
+    def _finish_into(self, s: float, t: list, tau: np.ndarray, wl: list) -> tuple:
+        """Status, ratio and scale of a certified facet at ratio ``s`` (scaled limits)."""
         self._t = t
         ratio = s * self._inv_el
         if ratio <= 1.0 + CHECK_RTOL:

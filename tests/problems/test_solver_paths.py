@@ -332,3 +332,33 @@ def test_reset_forgets_the_warm_facet():
         paths.append(res.path)
         _check(res, A, w, lo, hi, 1.0, res.path)
     assert paths == ["full", "warm"]
+
+
+@pytest.mark.parametrize("layout", ["sym", "locked_one_sided"])
+def test_two_row_sequences_through_every_path_equal_the_lp(layout):
+    """Two rows (the 5-bar's fx, fy): a smooth sequence with jumps, flipped wrenches and
+    zero columns; every solve_into and solve answer equals the LP, through warm and full
+    paths."""
+    rng = np.random.default_rng(21)
+    lo, hi = -rng.uniform(0.5, 3.0, 5), rng.uniform(0.5, 3.0, 5)
+    if layout == "locked_one_sided":
+        lo[4] = hi[4] = 0.0
+        lo[0] = 0.0
+    A0, A1 = rng.normal(size=(2, 2, 5))
+    into, full = (
+        DistributionSolver(5, (lo, hi), n_rows=2),
+        DistributionSolver(5, (lo, hi), n_rows=2),
+    )
+    paths = dict.fromkeys(PATHS, 0)
+    for t in range(400):
+        if t % 53 == 52:
+            A0 = rng.normal(size=(2, 5))
+        A = A0 + 0.3 * np.sin(0.04 * t) * A1
+        if t % 90 < 6:
+            A[:, 2] = 0.0
+        w = np.array([np.cos(0.07 * t), np.sin(0.07 * t)]) * (1.0 if t % 70 < 35 else -3.0)
+        res = _Into(into, A, w)
+        paths[res.path] += 1
+        _check(res, A, w, lo, hi, 1.0, res.path)
+        _check(full.solve(A, w), A, w, lo, hi, 1.0, "solve")
+    assert paths["warm"] > 250 and paths["full"] > 0, paths
