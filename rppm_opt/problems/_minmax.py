@@ -30,15 +30,26 @@ nor underflow.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 __all__ = ["CONE", "FLAT", "Answer", "facet_answer", "normalise", "solve"]
 
 #: Columns whose unit cross product is below this are parallel (no facet of their own).
 PARALLEL_SIN = 1e-10
+#: Below this unit cross product a pair is thin: its facet's normal is computed exactly
+#: (:func:`cross_exact`) and its torques in an orthonormal basis of the facet plane
+#: (:func:`_thin_pair`); the per-cycle kernel :func:`facet3` leaves such pairs to
+#: :func:`solve`.
+THIN_SIN = 1e-6
 #: A column is in a facet plane when ``|n . a_k| <= COPLANAR_COS |n| |a_k|``.
 COPLANAR_COS = 1e-11
 #: Relative tolerance of the spanning joints' range check (to ``s`` times the largest limit).
 RANGE_RTOL = 1e-9
+#: The same for the per-cycle kernel :func:`facet3`: a spanning joint past its limit by more
+#: than rounding is a miss there (the torque clamped to the limit would leave a residual
+#: of up to the tolerance, which a nearly degenerate facet turns into a wrong ratio);
+#: :func:`solve` takes the cycle.
+FAST_RTOL = 1e-12
 
 #: Status strings of :func:`solve`.
 CONE = "outside_cone"
@@ -173,6 +184,7 @@ def _candidates3(cols, lo, hi, w, active):
     wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     norms = {k: cols[k][0] ** 2 + cols[k][1] ** 2 + cols[k][2] ** 2 for k in active}
     par = PARALLEL_SIN * PARALLEL_SIN
+    thin = THIN_SIN * THIN_SIN
     cop = COPLANAR_COS * COPLANAR_COS
     cands = []
     for x, i in enumerate(active):
@@ -186,6 +198,9 @@ def _candidates3(cols, lo, hi, w, active):
             nn = n0 * n0 + n1 * n1 + n2 * n2
             if nn <= par * aa * norms[j]:
                 continue
+            if nn <= thin * aa * norms[j]:  # a thin pair: its normal to the last bit
+                n0, n1, n2 = cross_exact(cols[i], cols[j])
+                nn = n0 * n0 + n1 * n1 + n2 * n2
             hp = hn = 0.0
             tol = cop * nn
             for k in active:
@@ -262,6 +277,12 @@ def facet_answer(cols, lo, hi, w, m, active, n, nn, seed, sign, s):
                 a[0] * b[1] - a[1] * b[0],
             )
             nn = _dot(n, n, 3)
+            if nn <= THIN_SIN * THIN_SIN * _dot(a, a, 3) * _dot(b, b, 3):
+                free = _thin_pair(a, b, r, s * lo[i], s * hi[i], s * lo[j], s * hi[j], tol)
+                if free is None:
+                    return None
+                tau[i], tau[j] = free
+                return Answer("ok", s, tau, tuple(span))
             # r = alpha a + beta b, n = a x b: alpha = (r x b) . n / |n|^2,
             # beta = (a x r) . n / |n|^2
             alpha = (
@@ -295,6 +316,51 @@ def facet_answer(cols, lo, hi, w, m, active, n, nn, seed, sign, s):
     for x, k in enumerate(span):
         tau[k] = ans.tau[x]
     return Answer("ok", s, tau, tuple(span))
+
+
+def cross_exact(a, b) -> tuple[float, float, float]:
+    """``a x b`` rounded once from the exact products (rational arithmetic): accurate to the
+    last bit however close to parallel ``a`` and ``b`` are (a thin facet's normal)."""
+    a0, a1, a2 = (Fraction(x) for x in a)
+    b0, b1, b2 = (Fraction(x) for x in b)
+    return float(a1 * b2 - a2 * b1), float(a2 * b0 - a0 * b2), float(a0 * b1 - a1 * b0)
+
+
+def _thin_pair(a, b, r, lo_a, hi_a, lo_b, hi_b, tol):
+    """``r = alpha a + beta b`` for nearly parallel ``a``, ``b``, within the ranges.
+
+    In an orthonormal basis of the facet plane (``e1 = a / |a|``, ``e2`` from the exact
+    normal) ``a = (|a|, 0)`` and ``b = (b1, b2)`` with ``b2`` small, so ``beta = r2 / b2``
+    carries a large relative error while ``alpha |a| + beta b1 = r1`` holds to rounding.
+    Moving ``beta`` by ``d`` along that equation changes ``A tau`` by ``d b2`` only, so
+    ``beta`` is clamped into its range when that move is within rounding of ``r``
+    (``|d b2| <= 4 eps (|r| + |beta b|)``) and ``alpha`` re-solved from the first equation.
+    ``None`` when ``alpha`` is out of range, or ``beta`` by more than rounding: this facet
+    does not hold ``r``.
+    """
+    n = cross_exact(a, b)
+    nrm = math.sqrt(_dot(n, n, 3))
+    an = math.sqrt(_dot(a, a, 3))
+    if nrm == 0.0 or an == 0.0:
+        return None
+    e1 = [x / an for x in a]
+    u = [x / nrm for x in n]
+    e2 = [u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0]]
+    b1, b2 = _dot(b, e1, 3), _dot(b, e2, 3)
+    r1, r2 = _dot(r, e1, 3), _dot(r, e2, 3)
+    if b2 == 0.0:
+        return None
+    beta = r2 / b2
+    clamped = min(max(beta, lo_b), hi_b)
+    if clamped != beta:
+        slack = 4.0 * 2.0**-52 * (math.sqrt(_dot(r, r, 3)) + abs(beta) * math.sqrt(_dot(b, b, 3)))
+        if abs((beta - clamped) * b2) > slack and (beta > hi_b + tol or beta < lo_b - tol):
+            return None
+        beta = clamped
+    alpha = (r1 - beta * b1) / an
+    if alpha > hi_a + tol or alpha < lo_a - tol:
+        return None
+    return min(max(alpha, lo_a), hi_a), beta
 
 
 def _plane_basis(a, n, m):
@@ -419,3 +485,238 @@ def warm_answer(cols, lo, hi, w, m: int, seed: tuple[int, ...]) -> Answer | None
             return None
         tau[i] = min(max(alpha, s * lo[i]), s * hi[i])
     return Answer("ok", s, tau, seed)
+
+
+def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):
+    """Certificate of one facet for three rows, on the rows of ``A`` (the per-cycle kernel).
+
+    The facet spanned by columns ``i`` and ``j`` (outward normal ``n = +-(a_i x a_j)``, the
+    sign facing ``w``): every joint in ``others`` at ``s`` times the limit on the side of
+    ``sign(n . a_k)``, ``s = n . w / h(n)``, and ``i``, ``j`` from ``r = alpha a_i + beta a_j``
+    (Cramer's rule through triple products). Primal feasible at ``s`` with ``s`` the dual
+    bound of ``n``: the optimum (zero gap). Same tests as :func:`warm_answer` with the range
+    tolerance :data:`FAST_RTOL`; a thin pair (``|a_i x a_j| <= THIN_SIN |a_i| |a_j|``) is left
+    to :func:`solve`, which computes its normal exactly.
+
+    Args:
+        r0, r1, r2: The rows of ``A`` (lists of ``n`` floats, moderate magnitudes).
+        lo, hi: Limits per joint (lists of ``n``).
+        w0, w1, w2: The wrench.
+        i, j: The spanning joints.
+        others: Every other joint that can carry torque (not ``i``, ``j``, not locked).
+        tau: List of ``n`` floats; on success the torques of ``others``, ``i`` and ``j``
+            are written into it (entries of other joints are left as they are).
+        big: The largest limit magnitude (the range check's tolerance is
+            ``FAST_RTOL * s * big``).
+
+    Returns:
+        The ratio ``s`` (> 0) when this facet certifies the optimum. Otherwise ``tau`` is
+        partly written and the result says why: :data:`EXIT_I` (``-1.0``) or :data:`EXIT_J`
+        (``-2.0``) when joint ``i`` (``j``) leaves its range, the larger relative excess
+        if both do (the ray of ``w`` leaves the facet across the ridge where that joint is
+        at its limit; see :func:`walk3`); ``0.0`` for anything else (a thin pair,
+        another non-zero column in the facet plane, ``h <= 0``).
+    """
+    a0, a1, a2 = r0[i], r1[i], r2[i]
+    b0, b1, b2 = r0[j], r1[j], r2[j]
+    n0 = a1 * b2 - a2 * b1
+    n1 = a2 * b0 - a0 * b2
+    n2 = a0 * b1 - a1 * b0
+    nw = n0 * w0 + n1 * w1 + n2 * w2
+    sgn = 1.0
+    if nw < 0.0:
+        n0, n1, n2, nw, sgn = -n0, -n1, -n2, -nw, -1.0
+    nn = n0 * n0 + n1 * n1 + n2 * n2
+    if nn <= _THIN2 * (a0 * a0 + a1 * a1 + a2 * a2) * (b0 * b0 + b1 * b1 + b2 * b2):
+        return 0.0  # a thin (or parallel) pair: solve() computes its normal exactly
+    cop = _COP2 * nn
+    h = q0 = q1 = q2 = 0.0
+    for k in others:
+        c0 = r0[k]
+        c1 = r1[k]
+        c2 = r2[k]
+        p = n0 * c0 + n1 * c1 + n2 * c2
+        lim = hi[k] if p > 0.0 else lo[k]
+        if p * p <= cop * (c0 * c0 + c1 * c1 + c2 * c2):
+            if c0 == 0.0 and c1 == 0.0 and c2 == 0.0:
+                tau[k] = 0.0  # a zero column carries nothing
+                continue
+            return 0.0  # another column in the facet plane: a degenerate facet
+        tau[k] = lim
+        h += lim * p
+        q0 += lim * c0
+        q1 += lim * c1
+        q2 += lim * c2
+    if not h > 0.0:
+        return 0.0
+    s = nw / h
+    x0 = w0 - s * q0
+    x1 = w1 - s * q1
+    x2 = w2 - s * q2
+    for k in others:
+        tau[k] *= s
+    # r = alpha a + beta b with sgn n = a x b
+    alpha = sgn * ((x1 * b2 - x2 * b1) * n0 + (x2 * b0 - x0 * b2) * n1 + (x0 * b1 - x1 * b0) * n2)
+    beta = sgn * ((a1 * x2 - a2 * x1) * n0 + (a2 * x0 - a0 * x2) * n1 + (a0 * x1 - a1 * x0) * n2)
+    alpha /= nn
+    beta /= nn
+    tol = FAST_RTOL * s * big
+    lo_i, hi_i, lo_j, hi_j = s * lo[i], s * hi[i], s * lo[j], s * hi[j]
+    if alpha > hi_i + tol or alpha < lo_i - tol or beta > hi_j + tol or beta < lo_j - tol:
+        ei = (alpha - hi_i) / (hi_i - lo_i) if alpha > hi_i else (lo_i - alpha) / (hi_i - lo_i)
+        ej = (beta - hi_j) / (hi_j - lo_j) if beta > hi_j else (lo_j - beta) / (hi_j - lo_j)
+        return EXIT_I if ei >= ej else EXIT_J
+    tau[i] = hi_i if alpha > hi_i else (lo_i if alpha < lo_i else alpha)
+    tau[j] = hi_j if beta > hi_j else (lo_j if beta < lo_j else beta)
+    return s
+
+
+_THIN2 = THIN_SIN * THIN_SIN
+_COP2 = COPLANAR_COS * COPLANAR_COS
+#: :func:`facet3`'s answers when the first (second) spanning joint leaves its range.
+EXIT_I = -1.0
+EXIT_J = -2.0
+
+
+def walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, cands, moving):
+    """The facet across a ridge: the spanning pair ``(keep, k)`` of best dual bound.
+
+    When a spanning joint of a facet leaves its range, the ray of ``w`` leaves the facet
+    across the ridge (an edge of the zonotope along ``a_keep``) where that joint is at its
+    limit. Every facet through that ridge is spanned by ``a_keep`` and one more column
+    ``a_k``; for each candidate ``k`` this returns the largest dual bound
+    ``|n . w| / h(n)`` with ``n = a_keep x a_k`` on the side facing ``w``, ``h`` the support
+    value over the other moving joints. Any ``n`` gives a lower bound of the optimum (weak
+    duality), so the largest one is the neighbour the ray enters (for a move within the
+    facet's neighbourhood); the caller certifies it with :func:`facet3`, exactly as any
+    other facet.
+
+    Args:
+        r0, r1, r2: The rows of ``A``.
+        lo, hi: Limits per joint.
+        w0, w1, w2: The wrench.
+        keep: The spanning joint that stays.
+        cands: The candidates ``k`` (the moving joints but ``keep`` and the one that left).
+        moving: Every joint that can carry torque.
+
+    Returns:
+        The best ``k``, or ``-1`` when no candidate has ``h > 0``.
+    """
+    a0, a1, a2 = r0[keep], r1[keep], r2[keep]
+    best, kbest = -1.0, -1
+    for k in cands:
+        b0, b1, b2 = r0[k], r1[k], r2[k]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        nw = n0 * w0 + n1 * w1 + n2 * w2
+        if nw < 0.0:
+            n0, n1, n2, nw = -n0, -n1, -n2, -nw
+        h = 0.0
+        for q in moving:
+            if q in (k, keep):
+                continue
+            p = n0 * r0[q] + n1 * r1[q] + n2 * r2[q]
+            h += hi[q] * p if p > 0.0 else lo[q] * p
+        if h > 0.0 and nw > best * h:
+            best, kbest = nw / h, k
+    return kbest
+
+
+def best3(r0, r1, r2, lo, hi, w0, w1, w2, pairs, others):
+    """The spanning pair of largest dual bound ``|n . w| / h(n)`` over every facet (3 rows).
+
+    ``n = a_i x a_j`` on the side facing ``w``, ``h`` its support value over ``others[(i, j)]``.
+    The optimum is the largest bound (the facet the ray of ``w`` meets); the caller
+    certifies the pair with :func:`facet3`. ``None`` when some pair has ``h <= 0`` with a
+    wrench not in its plane (a facet through the origin: outside the cone, or zero columns;
+    the general closed form decides) or no pair has a bound.
+    """
+    best, pbest = 0.0, None
+    for pair in pairs:
+        i, j = pair
+        a0, a1, a2 = r0[i], r1[i], r2[i]
+        b0, b1, b2 = r0[j], r1[j], r2[j]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        nw = n0 * w0 + n1 * w1 + n2 * w2
+        if nw < 0.0:
+            n0, n1, n2, nw = -n0, -n1, -n2, -nw
+        h = 0.0
+        for q in others[pair]:
+            p = n0 * r0[q] + n1 * r1[q] + n2 * r2[q]
+            h += hi[q] * p if p > 0.0 else lo[q] * p
+        if not h > 0.0:
+            return None
+        if nw > best * h:
+            best, pbest = nw / h, pair
+    return pbest
+
+
+def facet2(r0, r1, lo, hi, w0, w1, i, others, tau, big):
+    """Certificate of one edge for two rows (the per-cycle kernel; :func:`facet3`'s twin).
+
+    The edge spanned by column ``i`` (outward normal ``n = +-perp(a_i)``, the sign facing
+    ``w``): every joint in ``others`` at ``s`` times the limit on the side of
+    ``sign(n . a_k)``, ``s = n . w / h(n)``, joint ``i`` from ``r = alpha a_i``. Optimal
+    when ``alpha`` is within ``[s lo_i, s hi_i]`` (tolerance :data:`FAST_RTOL`).
+
+    Returns:
+        ``s`` (> 0) on success; :data:`EXIT_I` when joint ``i`` leaves its range; ``0.0``
+        when another non-zero column is parallel to ``a_i`` or ``h <= 0``.
+    """
+    a0, a1 = r0[i], r1[i]
+    n0, n1 = -a1, a0
+    nw = n0 * w0 + n1 * w1
+    if nw < 0.0:
+        n0, n1, nw = -n0, -n1, -nw
+    nn = n0 * n0 + n1 * n1
+    cop = _COP2 * nn
+    h = q0 = q1 = 0.0
+    for k in others:
+        c0 = r0[k]
+        c1 = r1[k]
+        p = n0 * c0 + n1 * c1
+        lim = hi[k] if p > 0.0 else lo[k]
+        if p * p <= cop * (c0 * c0 + c1 * c1):
+            if c0 == 0.0 and c1 == 0.0:
+                tau[k] = 0.0
+                continue
+            return 0.0  # a parallel column: a degenerate edge
+        tau[k] = lim
+        h += lim * p
+        q0 += lim * c0
+        q1 += lim * c1
+    if not h > 0.0:
+        return 0.0
+    s = nw / h
+    for k in others:
+        tau[k] *= s
+    alpha = (a0 * (w0 - s * q0) + a1 * (w1 - s * q1)) / nn
+    tol = FAST_RTOL * s * big
+    lo_i, hi_i = s * lo[i], s * hi[i]
+    if alpha > hi_i + tol or alpha < lo_i - tol:
+        return EXIT_I
+    tau[i] = hi_i if alpha > hi_i else (lo_i if alpha < lo_i else alpha)
+    return s
+
+
+def best2(r0, r1, lo, hi, w0, w1, spans, others):
+    """:func:`best3` for two rows: the column whose edge has the largest dual bound."""
+    best, sbest = 0.0, None
+    for span in spans:
+        (i,) = span
+        n0, n1 = -r1[i], r0[i]
+        nw = n0 * w0 + n1 * w1
+        if nw < 0.0:
+            n0, n1, nw = -n0, -n1, -nw
+        h = 0.0
+        for q in others[span]:
+            p = n0 * r0[q] + n1 * r1[q]
+            h += hi[q] * p if p > 0.0 else lo[q] * p
+        if not h > 0.0:
+            return None
+        if nw > best * h:
+            best, sbest = nw / h, span
+    return sbest
