@@ -87,6 +87,7 @@ def use_distribution(distribute, torque_limits, infeasible) -> None:
 
 __all__ = [
     "BEARINGS",
+    "CALIBRATED_FRICTION",
     "DRIVES",
     "ROTOR_INERTIA",
     "Body",
@@ -108,6 +109,16 @@ BEARINGS = ("s1", "e1", "w1", "s2", "e2", "w2", "s3", "e3", "w3")
 ROTOR_INERTIA = {"regular": 1.2e-6, "supra": 1.2e-6}
 #: Planetary gearhead ratio of every drive (thesis Chapter 2: 134:1).
 GEAR_RATIO = 134.0
+
+#: The friction :meth:`MassParams.calibrated` gives the lab machine (sources and procedure
+#: there and in docs/guide/simulated-machine.md): per drive at the output, Coulomb N m and
+#: viscous N m s/rad; per passive wrist and per passive shoulder or elbow, Coulomb N m.
+CALIBRATED_FRICTION = {
+    "gear_coulomb": 1.0,
+    "gear_viscous": 0.5,
+    "wrist_coulomb": 0.3,
+    "passive_coulomb": 0.005,
+}
 
 
 class Body:
@@ -314,10 +325,11 @@ class MassParams:
           gearhead 134:1 (thesis Chapter 2).
         - Gear efficiency 0.8: the simulator's former value, between the datasheet's motor
           efficiency (75-78 %) and above typical planetary heads (60-70 %); to be calibrated.
-        - Friction: drives 0.05 N m Coulomb and 0.02 N m s/rad viscous at the output, bearings
-          0.005 N m and 0.002 N m s/rad: the simulator's former values, assumptions well
-          below the datasheet's motor friction (0.27-0.54 N m at the output through 134:1,
-          reference section 8); the calibration against the thesis's runs replaces them.
+        - Friction: the ideal machine's light placeholder, not the lab's (that is
+          :meth:`calibrated`): drives 0.05 N m Coulomb and 0.02 N m s/rad viscous at the
+          output, passive shoulders and elbows 0.005 N m and 0.002 N m s/rad, wrists
+          frictionless; the simulator's former values, well below the datasheet's motor
+          friction (0.27-0.54 N m at the output through 134:1, reference section 8).
 
         Args:
             geometry: link lengths for the links' centres and inertias (thesis geometry).
@@ -334,6 +346,7 @@ class MassParams:
             rotor = [ROTOR_INERTIA[k] for k in kinds]
         except (KeyError, TypeError):
             raise MassParamsError(f"motors must be 'regular' or 'supra', got {motors!r}") from None
+        wrist = np.array([b.startswith("w") for b in BEARINGS])
         values = dict(
             link_mass=np.full((3, 2), mass),
             link_com=np.stack([0.5 * lengths, np.zeros((3, 2))], axis=-1),
@@ -350,8 +363,8 @@ class MassParams:
             gear_efficiency=0.8,
             gear_coulomb=0.05,
             gear_viscous=0.02,
-            bearing_coulomb=0.005,
-            bearing_viscous=0.002,
+            bearing_coulomb=np.where(wrist, 0.0, 0.005),
+            bearing_viscous=np.where(wrist, 0.0, 0.002),
             coulomb_velocity=0.01,
         )
         unknown = set(overrides) - {f.name for f in fields(cls)}
@@ -359,6 +372,62 @@ class MassParams:
             raise MassParamsError(f"unknown MassParams field(s): {sorted(unknown)}")
         values.update(overrides)
         return cls(**values)
+
+    @classmethod
+    def calibrated(
+        cls,
+        geometry: Geometry | None = None,
+        motors="regular",
+        *,
+        gear_coulomb: float | None = None,
+        gear_viscous: float | None = None,
+        wrist_coulomb: float | None = None,
+        passive_coulomb: float | None = None,
+        **overrides,
+    ) -> MassParams:
+        """The lab machine as the simulator reproduces it: :meth:`thesis`'s masses with the
+        friction of :data:`CALIBRATED_FRICTION`, found against the thesis's PID experiments.
+
+        This is the one source of the calibrated friction: ``rppm_opt.runtime.plant``'s
+        ``CALIBRATED`` and the default simulated machine read it from here.
+
+        - Drives (motor and gearhead referred to the output): Coulomb ``gear_coulomb``
+          (N m) and viscous ``gear_viscous`` (N m s/rad), fitted to the actuators-only PID
+          run (thesis 3.5.3: max joint error ~0.02 rad at ~34 s, max voltage ~4.4 V at ~8 s,
+          FDS of the sensed joints ~3 mm and ~0.025 rad at ~34 s). The datasheet's motor
+          friction alone is 0.27-0.54 N m at the output (reference section 8); the rest is
+          the planetary head's loss, which the datasheet does not give.
+        - Passive wrists: ``wrist_coulomb`` (N m) each. Searched over 0-0.1 N m against the
+          PID run on the 6-bar (docs/guide/simulated-machine.md); where that run does not
+          pin it, set from a rolling-bearing friction model.
+        - Passive shoulders and elbows: :meth:`thesis`'s bearings (not identifiable from the
+          PID runs, where only s1 is passive); the wrists carry the same viscous term.
+
+        The procedure is :func:`rppm_opt.runtime.calibrate.calibrate`; the backlash, the other
+        calibrated quantity, belongs to the simulated gear
+        (``rppm_opt.runtime.plant.PlantParams.backlash_rad``).
+
+        Args:
+            geometry, motors: as :meth:`thesis`.
+            gear_coulomb, gear_viscous, wrist_coulomb: other values of the three calibrated
+                quantities (the calibration's candidates); None: the calibrated value.
+            overrides: any field, replacing the calibrated or thesis value.
+        """
+        c = dict(CALIBRATED_FRICTION)
+        given = {"gear_coulomb": gear_coulomb, "gear_viscous": gear_viscous,
+                 "wrist_coulomb": wrist_coulomb, "passive_coulomb": passive_coulomb}  # fmt: skip
+        c.update({k: v for k, v in given.items() if v is not None})
+        base = cls.thesis(geometry, motors)
+        wrist = np.array([b.startswith("w") for b in BEARINGS])
+        shoulder = BEARINGS.index("s1")
+        values = dict(
+            gear_coulomb=c["gear_coulomb"],
+            gear_viscous=c["gear_viscous"],
+            bearing_coulomb=np.where(wrist, c["wrist_coulomb"], c["passive_coulomb"]),
+            bearing_viscous=np.where(wrist, base.bearing_viscous[shoulder], base.bearing_viscous),
+        )
+        values.update(overrides)
+        return base.replace(**values)
 
     def replace(self, **changes) -> MassParams:
         """A copy with some fields changed (validated again)."""

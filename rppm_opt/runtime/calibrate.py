@@ -34,21 +34,23 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
 
+from rppm_opt.models.dynamics import MassParams
 from rppm_opt.runtime.control import PIDController
 from rppm_opt.runtime.hybrid import HybridController, HybridGains
 from rppm_opt.runtime.loop import ControlLoop, Run
-from rppm_opt.runtime.plant import CALIBRATED, PlantParams, calibrated_mass
+from rppm_opt.runtime.plant import PlantParams
 from rppm_opt.runtime.sim import SensorParams, SimulatedMachine
 from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, start_pose
 
 __all__ = [
     "EXPERIMENTS",
     "FF_KEYS",
+    "QUANTITIES",
     "CalibrationResult",
     "ComparisonRow",
     "Experiment",
@@ -64,6 +66,7 @@ __all__ = [
     "measured_figures",
     "plot_kf_sweep",
     "run_experiment",
+    "thesis_maxima",
 ]
 
 
@@ -91,57 +94,53 @@ class Experiment:
     factor: float  # the agreement asked for: within [1/factor, factor] of the thesis
 
 
-def _f(q, v, t, w, u):
-    return ThesisFigure(q, v, t, w, u)
-
-
-EXPERIMENTS: dict[str, Experiment] = {
-    "actuators": Experiment(
-        "actuators",
-        ("e1", "s2", "e2"),
-        "pid",
-        False,
-        (
-            _f("joint_error", 0.02, 34.0, "e2", "rad"),
-            _f("voltage", 4.4, 8.0, "e1", "V"),
-        ),
-        "calibration",
-        1.5,
-    ),
-    "pid": Experiment(
-        "pid",
-        ("e1", "s2", "e2"),
-        "pid",
-        True,
-        (
-            _f("joint_error", 0.025, 34.0, "e2", "rad"),
-            _f("voltage", 4.0, 8.0, "e1", "V"),
-            _f("x_error", 0.0045, 34.0, "", "m"),
-            _f("y_error", 0.006, 58.0, "", "m"),
-            _f("orientation_error", 0.045, 57.0, "", "rad"),
-            _f("wrist_force", 4.0, 41.0, "w2 x", "N"),
-        ),
-        "calibration",
-        1.5,
-    ),
-    "hybrid": Experiment(
-        "hybrid",
-        ("s1", "e1", "s2", "e2"),
-        "hybrid",
-        True,
-        (
-            _f("joint_error", 0.035, 46.0, "e2", "rad"),
-            _f("voltage", 2.7, 59.0, "e1", "V"),
-            _f("x_error", 0.004, 50.0, "", "m"),
-            _f("y_error", 0.007, 58.0, "", "m"),
-            _f("orientation_error", 0.04, 45.0, "", "rad"),
-            _f("wrist_force", 3.0, 58.0, "w1 x", "N"),
-            _f("sensed_torque", 0.52, 13.0, "e2", "N m"),
-        ),
-        "validation",
-        2.0,
-    ),
+#: Each figure's unit and the key of the same maximum in a run's summary.
+QUANTITIES = {
+    "joint_error": ("rad", "max_joint_error_rad"),
+    "voltage": ("V", "max_voltage_v"),
+    "x_error": ("m", "max_x_error_m"),
+    "y_error": ("m", "max_y_error_m"),
+    "orientation_error": ("rad", "max_orientation_error_rad"),
+    "wrist_force": ("N", "max_wrist_force_n"),
+    "sensed_torque": ("N m", "max_sensed_torque_nm"),
 }
+
+
+def _experiment(name, actuated, controller, coupled, role, factor, figures) -> Experiment:
+    """An :class:`Experiment` from ``figures = {quantity: (value, at_s, where)}``."""
+    figs = tuple(ThesisFigure(q, v, t, w, QUANTITIES[q][0]) for q, (v, t, w) in figures.items())
+    return Experiment(name, tuple(actuated.split()), controller, coupled, figs, role, factor)
+
+
+#: The thesis's three experiments with every figure it reports (reference.md section 8):
+#: value, time of the maximum (s into the trajectory), joint or wrist.
+EXPERIMENTS: dict[str, Experiment] = {
+    e.name: e
+    for e in (
+        _experiment("actuators", "e1 s2 e2", "pid", False, "calibration", 1.5, {
+            "joint_error": (0.02, 34.0, "e2"), "voltage": (4.4, 8.0, "e1"),
+            "x_error": (0.003, 34.0, ""), "orientation_error": (0.025, 34.0, ""),
+        }),
+        _experiment("pid", "e1 s2 e2", "pid", True, "calibration", 1.5, {
+            "joint_error": (0.025, 34.0, "e2"), "voltage": (4.0, 8.0, "e1"),
+            "x_error": (0.0045, 34.0, ""), "y_error": (0.006, 58.0, ""),
+            "orientation_error": (0.045, 57.0, ""), "wrist_force": (4.0, 41.0, "w2 x"),
+        }),
+        _experiment("hybrid", "s1 e1 s2 e2", "hybrid", True, "validation", 2.0, {
+            "joint_error": (0.035, 46.0, "e2"), "voltage": (2.7, 59.0, "e1"),
+            "x_error": (0.004, 50.0, ""), "y_error": (0.007, 58.0, ""),
+            "orientation_error": (0.04, 45.0, ""), "wrist_force": (3.0, 58.0, "w1 x"),
+            "sensed_torque": (0.52, 13.0, "e2"),
+        }),
+    )
+}  # fmt: skip
+
+
+def thesis_maxima(name: str) -> dict[str, float]:
+    """The thesis's figures of experiment ``name`` keyed as a run's summary
+    (``max_joint_error_rad``, ...): what ``runtime.simulate.THESIS_PID`` and
+    ``runtime.hybrid.THESIS_HYBRID`` are."""
+    return {QUANTITIES[f.quantity][1]: f.value for f in EXPERIMENTS[name].figures}
 
 
 @dataclass(frozen=True)
@@ -284,9 +283,23 @@ def compare(name: str, figures: dict[str, Measured]) -> list[ComparisonRow]:
     return rows
 
 
+def _plain(value):
+    """``value`` as JSON-ready data: dataclasses field by field, arrays as lists."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, (np.ndarray, np.generic)):
+        return np.asarray(value).tolist()
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    return value
+
+
 def _key(name: str, plant: PlantParams, sensors: SensorParams, duration, seed, kf) -> str:
+    """Digest of everything a run depends on: every field of the plant (masses, friction,
+    backlash, motor) and of the sensors, the run's length, seed and force gain."""
     text = json.dumps(
-        [name, repr(plant), repr(sensors), float(duration), int(seed), float(kf)], sort_keys=True
+        [name, _plain(plant), _plain(sensors), float(duration), int(seed), float(kf)],
+        sort_keys=True,
     )
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -315,8 +328,8 @@ def cached_figures(
         path.parent.mkdir(parents=True, exist_ok=True)
         data = {
             "experiment": name,
-            "plant": repr(plant),
-            "sensors": repr(sensors),
+            "plant": _plain(plant),
+            "sensors": _plain(sensors),
             "duration": duration,
             "seed": seed,
             "kf": kf,
@@ -342,20 +355,45 @@ class CalibrationResult:
     candidates: list[tuple[dict, float]] = field(default_factory=list)
 
 
-#: The calibration's candidates, two stages: (gear_coulomb N m, gear_viscous N m s/rad) on
-#: the actuators alone, then (backlash_rad, wrist_coulomb N m) on the 6-bar with the best
-#: stage-1 friction. Small on purpose: one 59 s run costs 15-20 s on a quiet core.
+#: The calibration's candidates. Stage 1, the actuators alone: every (gear_coulomb N m,
+#: gear_viscous N m s/rad) of ``"friction"`` (a coarse grid, refined around its minimum).
+#: Stage 2, the 6-bar with stage 1's best: every (backlash_rad, wrist_coulomb N m,
+#: passive_coulomb N m) of ``"machine"``: backlash from rigid to the datasheet's 1 deg
+#: bound times wrist friction from none to 0.3 N m, with the passive shoulder (s1 in the PID
+#: run) a plain bearing; and, at rigid gears, a passive shoulder that drags 0.3 or 1 N m (its
+#: unpowered drive left in place) with light wrists. ``"start"``: the backlash stage 1
+#: holds on its first pass (the wrists are absent there). One 59 s run costs 15-25 s of a
+#: core.
 DEFAULT_GRID = {
-    "friction": ((0.8, 0.3), (1.5, 0.3), (1.5, 0.5)),
-    "machine": ((0.002, 0.1),),
-}
+    "friction": (
+        (0.5, 0.3), (0.5, 0.5), (0.5, 0.8), (0.75, 0.3), (0.75, 0.5), (0.75, 0.8),
+        (1.0, 0.15), (1.0, 0.3), (1.0, 0.5), (1.0, 0.8), (1.25, 0.15), (1.25, 0.3),
+        (1.25, 0.5), (1.5, 0.15), (1.5, 0.3), (1.5, 0.5), (2.0, 0.15), (2.0, 0.3), (2.0, 0.5),
+    ),
+    "machine": tuple(
+        (b, w, 0.005)
+        for b in (0.0, 0.002, 0.005, 0.01, 0.0175)
+        for w in (0.0, 0.005, 0.02, 0.1, 0.2, 0.3, 0.5)
+    ) + tuple((0.0, w, p) for w in (0.005, 0.02) for p in (0.3, 1.0)),
+    "start": {"backlash_rad": 0.002, "wrist_coulomb": 0.1},
+}  # fmt: skip
 
 
 def machine_params(
-    gear_coulomb: float, gear_viscous: float, backlash_rad: float, wrist_coulomb: float
+    gear_coulomb: float,
+    gear_viscous: float,
+    backlash_rad: float,
+    wrist_coulomb: float,
+    passive_coulomb: float | None = None,
+    gear_efficiency: float | None = None,
 ) -> PlantParams:
-    """The simulated machine with the four calibrated parameters set."""
-    mass = calibrated_mass(gear_coulomb, gear_viscous, wrist_coulomb)
+    """The simulated machine with the calibrated parameters set (the others as
+    :meth:`MassParams.calibrated`; None: its value)."""
+    extra = {} if gear_efficiency is None else {"gear_efficiency": gear_efficiency}
+    mass = MassParams.calibrated(
+        gear_coulomb=gear_coulomb, gear_viscous=gear_viscous, wrist_coulomb=wrist_coulomb,
+        passive_coulomb=passive_coulomb, **extra,
+    )  # fmt: skip
     return PlantParams(mass=mass, backlash_rad=backlash_rad)
 
 
@@ -365,55 +403,69 @@ def calibrate(
     cache_dir: Path | str | None = None,
     seed: int = 0,
     progress=None,
+    passes: int = 2,
 ) -> CalibrationResult:
     """Find the unstated machine parameters from the thesis's PID experiments.
 
-    Two stages over a small list of candidates (:data:`DEFAULT_GRID`):
+    Two stages over lists of candidates (:data:`DEFAULT_GRID`), the hybrid run never used:
 
     1. the drives' friction (``gear_coulomb``, ``gear_viscous``) from the actuators-only
-       run (its joint error and voltage), over its first 40 s (both figures occur before);
-       backlash and wrist friction at their calibrated values (the wrists are absent there);
-    2. with the best friction, ``backlash_rad`` and ``wrist_coulomb`` from the 6-bar PID
-       run (all six figures, full 59 s), scoring both runs' figures together.
+       run (its joint error, voltage and FDS x and orientation errors) over its first 40 s
+       (every figure occurs before), the backlash held (the wrists are absent there);
+    2. with the best friction, ``backlash_rad``, ``wrist_coulomb`` and ``passive_coulomb``
+       (passive shoulders and elbows) from the 6-bar PID run (all six figures, full 59 s),
+       scoring both runs' figures together.
+
+    When stage 2 moves the backlash, stage 1 is repeated at the new backlash (and stage 2
+    after it), up to ``passes`` times: a coordinate search that ends where neither stage
+    moves. Runs already made come from the cache.
 
     Args:
-        grid: ``{"friction": [(coulomb, viscous), ...], "machine": [(backlash, wrist), ...]}``.
+        grid: ``{"friction": [(coulomb, viscous), ...], "machine": [(backlash, wrist,
+            passive), ...], "start": {"backlash_rad": b, "wrist_coulomb": w}}``; missing
+            keys: the default.
         sensors: the sensors (default ``SensorParams()``).
         cache_dir: where every run's figures are cached (None: no cache).
         seed: the runs' seed.
         progress: ``callback(stage, params, cost)`` after each candidate.
+        passes: at most this many rounds of the two stages.
 
     Returns:
-        The best parameters, their cost and rows, and every candidate with its cost.
+        The best parameters, their cost and rows, and every candidate with its cost (a
+        candidate scored in two passes appears twice).
     """
     grid = {**DEFAULT_GRID, **(grid or {})}
     sensors = sensors or SensorParams()
     result = CalibrationResult({}, np.inf, [])
-    best1, cost1, rows1 = None, np.inf, []
-    bl0, wf0 = CALIBRATED["backlash_rad"], CALIBRATED["wrist_coulomb"]
-    for fr, damp in grid["friction"]:
-        p = machine_params(fr, damp, bl0, wf0)
-        figs = cached_figures("actuators", p, sensors, 40.0, seed, cache_dir=cache_dir)
-        rows = compare("actuators", figs)
-        cost = ratio_cost(rows)
-        cand = {"gear_coulomb": fr, "gear_viscous": damp}
-        result.candidates.append((cand, cost))
-        if progress is not None:
-            progress(1, cand, cost)
-        if cost < cost1:
-            best1, cost1, rows1 = cand, cost, rows
-    for bl, wf in grid["machine"]:
-        cand = {**best1, "backlash_rad": bl, "wrist_coulomb": wf}
-        figs = cached_figures(
-            "pid", machine_params(**cand), sensors, 59.0, seed, cache_dir=cache_dir
-        )
-        rows = rows1 + compare("pid", figs)
+    held = dict(grid["start"])
+
+    def score(stage, name, cand, duration, rows_before=()):
+        figs = cached_figures(name, machine_params(**cand), sensors, duration, seed,
+                              cache_dir=cache_dir)  # fmt: skip
+        rows = list(rows_before) + compare(name, figs)
         cost = ratio_cost(rows)
         result.candidates.append((cand, cost))
         if progress is not None:
-            progress(2, cand, cost)
-        if cost < result.cost:
-            result.best, result.cost, result.rows = cand, cost, rows
+            progress(stage, cand, cost)
+        return cost, rows
+
+    for _ in range(max(1, passes)):
+        best1, cost1, rows1 = None, np.inf, []
+        for fr, damp in grid["friction"]:
+            cand = {"gear_coulomb": fr, "gear_viscous": damp, **held}
+            cost, rows = score(1, "actuators", cand, 40.0)
+            if cost < cost1:
+                best1, cost1, rows1 = cand, cost, rows
+        best2, cost2, rows2 = None, np.inf, []
+        for bl, wf, pc in grid["machine"]:
+            cand = {**best1, "backlash_rad": bl, "wrist_coulomb": wf, "passive_coulomb": pc}
+            cost, rows = score(2, "pid", cand, 59.0, rows1)
+            if cost < cost2:
+                best2, cost2, rows2 = cand, cost, rows
+        result.best, result.cost, result.rows = best2, cost2, rows2
+        if best2["backlash_rad"] == held["backlash_rad"]:
+            break
+        held["backlash_rad"] = best2["backlash_rad"]
     return result
 
 

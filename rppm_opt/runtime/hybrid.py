@@ -75,7 +75,7 @@ __all__ = [
     "ALL_JOINTS",
     "FAULTS",
     "STATUS_CODES",
-    "THESIS_HYBRID",
+    "THESIS_HYBRID",  # noqa: F822 (module __getattr__)
     "FaultPolicy",
     "HybridController",
     "HybridGains",
@@ -92,16 +92,18 @@ STATUS_CODES = {s: k for k, s in enumerate(Status)}
 #: Fault codes logged in ``fault`` (0: none), in the order they are checked.
 FAULTS = ("load_cell_dropout", "distribution_failure", "wrench_beyond_capacity")
 
-# The thesis's hybrid results on the 6-bar (s1, e1, s2, e2), reference.md section 7.
-THESIS_HYBRID = {
-    "max_joint_error_rad": 0.035,
-    "max_x_error_m": 0.004,
-    "max_y_error_m": 0.007,
-    "max_orientation_error_rad": 0.04,
-    "max_wrist_force_n": 3.0,
-    "max_voltage_v": 2.7,
-    "max_sensed_torque_nm": 0.52,
-}
+
+def __getattr__(name: str):
+    """``THESIS_HYBRID``: the thesis's hybrid results on the 1-DOR 6-bar (s1, e1, s2, e2)
+    keyed as a run's summary, derived from their one source,
+    ``runtime.calibrate.EXPERIMENTS["hybrid"]`` (reference.md section 8; computed on first
+    use, calibrate imports this module)."""
+    if name == "THESIS_HYBRID":
+        from rppm_opt.runtime.calibrate import thesis_maxima
+
+        return thesis_maxima("hybrid")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 _SCALARS = (
     "dist_solve_us",

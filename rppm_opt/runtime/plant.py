@@ -65,47 +65,45 @@ import mujoco
 import numpy as np
 
 from rppm_opt.errors import MassParamsError, PlantParameterError
-from rppm_opt.models.dynamics import BEARINGS, DRIVES, MassParams, composite
+from rppm_opt.models.dynamics import (
+    BEARINGS,
+    CALIBRATED_FRICTION,
+    DRIVES,
+    MassParams,
+    composite,
+)
 from rppm_opt.runtime.motor import DCMotor
 
-__all__ = ["CALIBRATED", "Plant", "PlantParams", "calibrated_mass"]
+__all__ = ["CALIBRATED", "CALIBRATED_BACKLASH_RAD", "Plant", "PlantParams", "calibrated_mass"]
 
-#: The calibrated machine's friction and backlash (rppm_opt.runtime.calibrate; the values,
-#: the experiment each was fitted against and the procedure: docs/guide/simulated-machine.md).
-#: gear_coulomb, gear_viscous: Coulomb (N m) and viscous (N m s/rad) friction of every drive
-#: referred to the output, from the actuators-only PID run (thesis 3.5.3); wrist_coulomb:
-#: dry friction of each passive wrist (N m) and backlash_rad: the gearheads' effective dead
-#: zone (rad), from the PID run on the 6-bar.
-CALIBRATED = {
-    "gear_coulomb": 1.5,
-    "gear_viscous": 0.3,
-    "wrist_coulomb": 0.1,
-    "backlash_rad": 0.002,
-}
+#: Full width of the calibrated machine's gear dead zone at the output, rad: the best of
+#: rigid to the datasheet's 1 deg bound (1.75e-2 rad) on the PID run on the 6-bar, which
+#: resolves it only weakly (rppm_opt.runtime.calibrate; docs/guide/simulated-machine.md).
+#: 0: rigid gears, the encoders read the output.
+CALIBRATED_BACKLASH_RAD = 0.0
+
+#: The calibrated machine's four unstated parameters in one view: the friction of
+#: :meth:`MassParams.calibrated` (its one source, with the sources of each value) and the
+#: backlash above. gear_coulomb (N m), gear_viscous (N m s/rad): every drive at the output;
+#: wrist_coulomb (N m): each passive wrist; backlash_rad (rad).
+CALIBRATED = {**CALIBRATED_FRICTION, "backlash_rad": CALIBRATED_BACKLASH_RAD}
 
 
 def calibrated_mass(
-    gear_coulomb: float = CALIBRATED["gear_coulomb"],
-    gear_viscous: float = CALIBRATED["gear_viscous"],
-    wrist_coulomb: float = CALIBRATED["wrist_coulomb"],
-    base: MassParams | None = None,
+    gear_coulomb: float | None = None,
+    gear_viscous: float | None = None,
+    wrist_coulomb: float | None = None,
 ) -> MassParams:
-    """``MassParams.thesis()`` (or ``base``) with the calibrated friction.
+    """:meth:`MassParams.calibrated` with other values of the calibrated friction (the
+    calibration's candidates); None keeps the calibrated value.
 
     Args:
-        gear_coulomb: Coulomb friction of every drive at the output, N m; calibrated against
-            the thesis's actuators-only PID run (section 3.5.3: max joint error ~0.02 rad,
-            max voltage ~4.4 V).
-        gear_viscous: viscous friction of every drive at the output, N m s/rad; same run.
-        wrist_coulomb: Coulomb friction of each passive wrist, N m; calibrated against the
-            PID run on the 6-bar (its wrist force and orientation error).
-        base: the masses (and the shoulder and elbow bearings' friction, not calibrated).
+        gear_coulomb: Coulomb friction of every drive at the output, N m.
+        gear_viscous: viscous friction of every drive at the output, N m s/rad.
+        wrist_coulomb: Coulomb friction of each passive wrist, N m.
     """
-    base = base or MassParams.thesis()
-    bearing = np.array(base.bearing_coulomb, dtype=float)
-    bearing[[BEARINGS.index(w) for w in ("w1", "w2", "w3")]] = wrist_coulomb
-    return base.replace(
-        gear_coulomb=gear_coulomb, gear_viscous=gear_viscous, bearing_coulomb=bearing
+    return MassParams.calibrated(
+        gear_coulomb=gear_coulomb, gear_viscous=gear_viscous, wrist_coulomb=wrist_coulomb
     )
 
 
@@ -122,7 +120,7 @@ class PlantParams:
             motor of ``mass.motors`` with the gear ratio, efficiency and rotor inertia of
             ``mass``; a given motor must agree with ``mass`` on those three.
         mass: masses, inertias and friction (:class:`MassParams`): by default the thesis's
-            masses with the calibrated friction (:func:`calibrated_mass`).
+            masses with the calibrated friction (:meth:`MassParams.calibrated`).
         backlash_rad: full width of the gearheads' dead zone at the output, rad (0: rigid
             gears). The datasheet bounds it by 1 deg (1.75e-2 rad, thesis Chapter 2); the
             effective value is calibrated against the PID run on the 6-bar (its figures
@@ -139,8 +137,8 @@ class PlantParams:
     """
 
     motor: DCMotor | None = None
-    mass: MassParams = field(default_factory=calibrated_mass)
-    backlash_rad: float = CALIBRATED["backlash_rad"]
+    mass: MassParams = field(default_factory=MassParams.calibrated)
+    backlash_rad: float = CALIBRATED_BACKLASH_RAD
     gear_timeconst: float = 2e-3
     hub_inertia: float = 1e-4
     amplifier_limit_v: float = 12.0
@@ -189,16 +187,10 @@ class PlantParams:
 
     @classmethod
     def ideal(cls, **kwargs) -> PlantParams:
-        """The ideal machine: rigid gears, ``MassParams.thesis()``'s light friction
-        (0.05 N m, 0.02 N m s/rad per drive), frictionless wrists: the simulator as it was
+        """The ideal machine: rigid gears and ``MassParams.thesis()``'s light friction
+        (0.05 N m, 0.02 N m s/rad per drive, frictionless wrists): the simulator as it was
         before calibration. ``kwargs`` override fields."""
-        if "mass" not in kwargs:
-            thesis = MassParams.thesis()
-            wrist = np.array([b.startswith("w") for b in BEARINGS])
-            kwargs["mass"] = thesis.replace(
-                bearing_coulomb=np.where(wrist, 0.0, np.broadcast_to(thesis.bearing_coulomb, 9)),
-                bearing_viscous=np.where(wrist, 0.0, np.broadcast_to(thesis.bearing_viscous, 9)),
-            )
+        kwargs.setdefault("mass", MassParams.thesis())
         kwargs.setdefault("backlash_rad", 0.0)
         return cls(**kwargs)
 

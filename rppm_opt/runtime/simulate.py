@@ -23,22 +23,24 @@ from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, Trajectory, star
 __all__ = [
     "DEMO_LOAD",
     "DEMO_TAU_MAX",
-    "THESIS_PID",
+    "THESIS_PID",  # noqa: F822 (module __getattr__)
     "hybrid_demo",
     "make_controller",
     "make_trajectory",
     "simulate",
 ]
 
-# The thesis's PID results on the 6-bar (e1, s2, e2), reference.md section 7.
-THESIS_PID = {
-    "max_joint_error_rad": 0.025,
-    "max_x_error_m": 0.0045,
-    "max_y_error_m": 0.006,
-    "max_orientation_error_rad": 0.045,
-    "max_wrist_force_n": 4.0,
-    "max_voltage_v": 4.0,
-}
+
+def __getattr__(name: str):
+    """``THESIS_PID``: the thesis's PID results on the 6-bar (e1, s2, e2) keyed as a run's
+    summary, derived from their one source, ``runtime.calibrate.EXPERIMENTS["pid"]``
+    (reference.md section 8; computed on first use, calibrate imports this package)."""
+    if name == "THESIS_PID":
+        from rppm_opt.runtime.calibrate import thesis_maxima
+
+        return thesis_maxima("pid")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 _CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController, "hybrid": HybridController}
 

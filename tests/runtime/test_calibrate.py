@@ -122,7 +122,81 @@ def test_measured_figures_read_the_maxima_and_their_times():
     assert figs["joint_error"].where == ("e1", "s2", "e2")[j]
     assert np.isnan(log.x_true).all()  # bare actuators have no true pose
     rows = compare("actuators", figs)
-    assert [r.quantity for r in rows] == ["joint_error", "voltage"]
+    assert [r.quantity for r in rows] == ["joint_error", "voltage", "x_error", "orientation_error"]
+
+
+def test_thesis_figures_are_the_published_ones():
+    """THESIS_PID and THESIS_HYBRID (derived from EXPERIMENTS) are the thesis's results as
+    reference.md section 7 lists them, typed here from that page."""
+    from rppm_opt.runtime import THESIS_PID
+    from rppm_opt.runtime.hybrid import THESIS_HYBRID
+
+    assert THESIS_PID == {
+        "max_joint_error_rad": 0.025, "max_x_error_m": 0.0045, "max_y_error_m": 0.006,
+        "max_orientation_error_rad": 0.045, "max_wrist_force_n": 4.0, "max_voltage_v": 4.0,
+    }  # fmt: skip
+    assert THESIS_HYBRID == {
+        "max_joint_error_rad": 0.035, "max_x_error_m": 0.004, "max_y_error_m": 0.007,
+        "max_orientation_error_rad": 0.04, "max_wrist_force_n": 3.0, "max_voltage_v": 2.7,
+        "max_sensed_torque_nm": 0.52,
+    }  # fmt: skip
+
+
+def test_default_machine_simulates_the_calibrated_friction_and_backlash():
+    """The MuJoCo model of the default machine carries MassParams.calibrated()'s friction
+    (drive hinges, wrist tendons) and the calibrated dead zone, read back from MuJoCo; the
+    ideal machine has frictionless wrists (no wrist tendon) and rigid gears."""
+    from rppm_opt.models.dynamics import MassParams
+    from rppm_opt.runtime.plant import CALIBRATED
+
+    robot = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
+    cal = MassParams.calibrated()
+    assert PlantParams().mass.gear_coulomb.tolist() == cal.gear_coulomb.tolist()
+    for backlash in (CALIBRATED["backlash_rad"], 0.004):  # as calibrated, and with play
+        m = Plant(robot, PlantParams(backlash_rad=backlash), start_pose(robot)).model
+        for j in robot.actuated:
+            drive = m.jnt_dofadr[m.joint(f"m_{j}" if backlash > 0 else j).id]
+            assert m.dof_frictionloss[drive] == pytest.approx(CALIBRATED["gear_coulomb"])
+            assert m.dof_damping[drive] == pytest.approx(CALIBRATED["gear_viscous"])
+            if backlash > 0:
+                lo, hi = m.tendon_range[m.tendon(f"play_{j}").id]
+                assert hi - lo == pytest.approx(backlash)
+        for j in robot.branches:
+            assert m.tendon_frictionloss[m.tendon(f"wrist_{j}").id] == pytest.approx(
+                CALIBRATED["wrist_coulomb"]
+            )
+    passive = ro.RPPM(mechanism="6bar", actuated=("e1", "s2", "e2"))
+    m = Plant(passive, PlantParams(), start_pose(passive)).model
+    assert m.dof_frictionloss[m.jnt_dofadr[m.joint("s1").id]] == pytest.approx(
+        CALIBRATED["passive_coulomb"]
+    )
+    ideal = Plant(robot, PlantParams.ideal(), start_pose(robot))
+    assert '<fixed name="wrist_' not in ideal.xml and "m_e1" not in ideal.xml
+
+
+def test_run_cache_key_covers_every_machine_parameter():
+    """Changing any one friction, mass, backlash or sensor field changes the cache key, so a
+    cached run is never reused for another machine."""
+    from dataclasses import fields, replace
+
+    from rppm_opt.models.dynamics import MassParams
+    from rppm_opt.runtime.calibrate import _key
+
+    plant, sensors = PlantParams(), SensorParams()
+    base = _key("pid", plant, sensors, 59.0, 0, 0.875)
+    mass = plant.mass
+    for f in fields(MassParams):
+        value = getattr(mass, f.name)
+        if f.name == "motors":
+            continue  # a label; the rotor inertia it sets is a field of its own
+        changed = mass.replace(**{f.name: np.asarray(value) * 1.1 + 1e-3})
+        other = PlantParams(mass=changed, backlash_rad=plant.backlash_rad)  # motor from mass
+        assert _key("pid", other, sensors, 59.0, 0, 0.875) != base, f.name
+    for name in ("backlash_rad", "gear_timeconst", "hub_inertia", "timestep"):
+        other = replace(plant, **{name: getattr(plant, name) * 1.5 + 1e-4})
+        assert _key("pid", other, sensors, 59.0, 0, 0.875) != base, name
+    assert _key("pid", plant, replace(sensors, cell_lag_s=0.02), 59.0, 0, 0.875) != base
+    assert _key("pid", plant, sensors, 59.0, 1, 0.875) != base
 
 
 # -- the calibrated machine against the thesis (full runs) ---------------------------------

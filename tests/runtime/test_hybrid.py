@@ -376,7 +376,13 @@ def test_hybrid_demo_writes_its_figures(tmp_path):
     assert s["stop_reason"] == "completed"
     for name in ("hybrid_sensed_torques.png", "hybrid_distribution.png", "hybrid_wrench.png"):
         assert (tmp_path / name).stat().st_size > 10_000
-    assert np.allclose(s["mean_measured_wrench"], -np.array(DEMO_LOAD), atol=0.2)
+    measured, load = np.asarray(s["mean_measured_wrench"]), -np.array(DEMO_LOAD)
+    assert np.allclose(measured[:2], load[:2], atol=0.2)
+    # the cells see forces only: up to one dry-friction torque per wrist of the held moment
+    # passes through the wrist bearings of the (calibrated) demo machine instead
+    mass = PlantParams().mass
+    wrists = sum(mass.bearing_coulomb[BEARINGS.index(f"w{j}")] for j in (1, 2, 3))
+    assert abs(measured[2] - load[2]) <= 0.2 + wrists
     assert s["peak_tau_des_to_pinv_ratio"] < 1.0
 
 
