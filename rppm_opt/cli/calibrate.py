@@ -38,8 +38,19 @@ def calibrate(
         hybrid = cal.compare("hybrid", cal.cached_figures("hybrid", plant, cache_dir=cache))
     except (ValueError, RuntimeError) as exc:
         raise fail(exc) from None
-    console.print(f"best: {result.best} (cost {result.cost:.3f})", markup=False)
-    print_thesis_figures(result.rows + hybrid, console)
+    console.print(
+        f"best of {len(result.candidates)} candidates: {result.best} (cost {result.cost:.3f})",
+        markup=False,
+    )
+    for name, exp in cal.EXPERIMENTS.items():
+        rows = [r for r in result.rows + hybrid if r.experiment == name]
+        bad = [r.quantity for r in rows if not r.within]
+        console.print(
+            f"\n{name} ({exp.role}, asked within x{exp.factor:g}): "
+            + (f"outside: {', '.join(bad)}" if bad else "all within"),
+            markup=False,
+        )
+        print_thesis_figures(rows, console)
     if sweep:
         s = cal.kf_sweep(plant=plant)
         for kf, osc, reason in zip(s.kf, s.oscillation_nm, s.stop_reasons, strict=True):

@@ -53,7 +53,7 @@ other: link 1 carries the elbow drive's mass and housing inertia where the elbow
 (one composite body). Friction comes from the same ``MassParams`` (``gear_coulomb``,
 ``gear_viscous`` per drive, ``bearing_coulomb``, ``bearing_viscous`` per revolute, wrists
 included). The default machine's friction and backlash are calibrated against the thesis's
-PID experiments (:data:`CALIBRATED`, :func:`calibrated_mass`,
+PID experiments (:meth:`MassParams.calibrated`, :data:`CALIBRATED`,
 :mod:`rppm_opt.runtime.calibrate`).
 """
 
@@ -123,9 +123,8 @@ class PlantParams:
             masses with the calibrated friction (:meth:`MassParams.calibrated`).
         backlash_rad: full width of the gearheads' dead zone at the output, rad (0: rigid
             gears). The datasheet bounds it by 1 deg (1.75e-2 rad, thesis Chapter 2); the
-            effective value is calibrated against the PID run on the 6-bar (its figures
-            within x1.5) and the hybrid's K_F boundary (a 1e-2 rad play showed no
-            instability up to K_F = 3 at hold: the loop rests in the play at zero force).
+            default, :data:`CALIBRATED_BACKLASH_RAD`, is the best of rigid to that bound on
+            the PID run on the 6-bar, which resolves it only weakly.
         gear_timeconst: time constant of the gear contact once the play is taken up (MuJoCo
             ``solref`` of the backlash limit), s: a stiff gear, settled within a few ms.
         hub_inertia: output hub of a bare actuator (``coupled=False``), kg m^2: gearhead

@@ -202,9 +202,10 @@ def test_run_cache_key_covers_every_machine_parameter():
 # -- the calibrated machine against the thesis (full runs) ---------------------------------
 
 
-#: Hybrid figures the calibrated machine does not reproduce within x2 (measured x3.1 and
-#: x3.5): the zero-force integral also cancels the wrench that moves the platform, so the
-#: PD alone tracks it (docs/guide/simulated-machine.md, "What does not match").
+#: Hybrid figures the calibrated machine does not reproduce within x2 (measured x2.8 and
+#: x3.6): the zero-force integral winds up to its clamp on the sensed torques' bias, and the
+#: wrist drag the PID run needs turns the platform (docs/guide/simulated-machine.md, "What
+#: does not match").
 HYBRID_MISMATCH = ("x_error", "orientation_error")
 
 
