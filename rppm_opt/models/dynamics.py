@@ -397,11 +397,13 @@ class MassParams:
           FDS of the sensed joints ~3 mm and ~0.025 rad at ~34 s). The datasheet's motor
           friction alone is 0.27-0.54 N m at the output (reference section 8); the rest is
           the planetary head's loss, which the datasheet does not give.
-        - Passive wrists: ``wrist_coulomb`` (N m) each. Searched over 0-0.1 N m against the
-          PID run on the 6-bar (docs/guide/simulated-machine.md); where that run does not
-          pin it, set from a rolling-bearing friction model.
-        - Passive shoulders and elbows: :meth:`thesis`'s bearings (not identifiable from the
-          PID runs, where only s1 is passive); the wrists carry the same viscous term.
+        - Passive wrists: ``wrist_coulomb`` (N m) each, fitted to the PID run on the 6-bar
+          (searched 0-0.5 N m; below 0.1 N m that run's wrist force and orientation error
+          halve). Far above a ball bearing's ~1e-3 N m: the wrists also carry the load
+          cells' cables (reference section 6), the likely source of the drag.
+        - Passive shoulders and elbows: ``passive_coulomb`` (N m), a plain bearing; on the
+          same run a passive s1 that drags like an unpowered drive (0.3 or 1 N m) fits
+          worse. Viscous terms: :meth:`thesis`'s bearing value, the wrists included.
 
         The procedure is :func:`rppm_opt.runtime.calibrate.calibrate`; the backlash, the other
         calibrated quantity, belongs to the simulated gear
@@ -409,8 +411,9 @@ class MassParams:
 
         Args:
             geometry, motors: as :meth:`thesis`.
-            gear_coulomb, gear_viscous, wrist_coulomb: other values of the three calibrated
-                quantities (the calibration's candidates); None: the calibrated value.
+            gear_coulomb, gear_viscous, wrist_coulomb, passive_coulomb: other values of the
+                calibrated quantities (the calibration's candidates); None: the calibrated
+                value.
             overrides: any field, replacing the calibrated or thesis value.
         """
         c = dict(CALIBRATED_FRICTION)

@@ -93,6 +93,7 @@ def calibrated_mass(
     gear_coulomb: float | None = None,
     gear_viscous: float | None = None,
     wrist_coulomb: float | None = None,
+    passive_coulomb: float | None = None,
 ) -> MassParams:
     """:meth:`MassParams.calibrated` with other values of the calibrated friction (the
     calibration's candidates); None keeps the calibrated value.
@@ -101,10 +102,12 @@ def calibrated_mass(
         gear_coulomb: Coulomb friction of every drive at the output, N m.
         gear_viscous: viscous friction of every drive at the output, N m s/rad.
         wrist_coulomb: Coulomb friction of each passive wrist, N m.
+        passive_coulomb: Coulomb friction of each passive shoulder or elbow, N m.
     """
     return MassParams.calibrated(
-        gear_coulomb=gear_coulomb, gear_viscous=gear_viscous, wrist_coulomb=wrist_coulomb
-    )
+        gear_coulomb=gear_coulomb, gear_viscous=gear_viscous, wrist_coulomb=wrist_coulomb,
+        passive_coulomb=passive_coulomb,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
