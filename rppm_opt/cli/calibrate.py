@@ -38,8 +38,9 @@ def calibrate(
         hybrid = cal.compare("hybrid", cal.cached_figures("hybrid", plant, cache_dir=cache))
     except (ValueError, RuntimeError) as exc:
         raise fail(exc) from None
+    runs = {tuple(sorted(c.items())) for c, _ in result.candidates}  # a pass may repeat one
     console.print(
-        f"best of {len(result.candidates)} candidates: {result.best} (cost {result.cost:.3f})",
+        f"best of {len(runs)} candidate runs: {result.best} (cost {result.cost:.3f})",
         markup=False,
     )
     for name, exp in cal.EXPERIMENTS.items():
