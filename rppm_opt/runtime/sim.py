@@ -40,6 +40,7 @@ from rppm_opt.runtime.hardware import (
     LoadCellADC,
     Machine,
     MotorBoard,
+    Reading,
     SafetyInputs,
     SafetyIO,
 )
@@ -154,15 +155,31 @@ def _due(at: float | None, t: float) -> bool:
     return at is not None and t >= at - 1e-9
 
 
+_CLEAR = SafetyInputs()  # frozen: one instance serves every cycle without a fault
+
+
+def _first_due(*times: float | None) -> float:
+    """The earliest of the fault times (inf: none), with :func:`_due`'s tolerance."""
+    due = [at - 1e-9 for at in times if at is not None]
+    return min(due, default=np.inf)
+
+
 class _SimSafetyIO(SafetyIO):
     def __init__(self, sim: SimulatedMachine) -> None:
         self.sim = sim
         self.enable_output = False
         self.limit_latched = False
         self.resets = 0
+        self._faults: Faults | None = None
+        self._clear_until = -np.inf
 
     def inputs(self) -> SafetyInputs:
         t, f = self.sim.plant.time, self.sim.faults
+        if f is not self._faults:  # the earliest input fault of these faults
+            self._faults = f
+            self._clear_until = _first_due(f.estop_at, f.watchdog_at, f.amplifier_fault_at)
+        if t < self._clear_until and not self.limit_latched:
+            return _CLEAR
         return SafetyInputs(
             estop=_due(f.estop_at, t),
             watchdog=_due(f.watchdog_at, t),
@@ -287,19 +304,24 @@ class SimulatedMachine(Machine):
             realtime=False,
         )
         self._counts_buf = np.zeros(n)
+        self._rotate_cells = robot.mechanism != "5bar" and self.plant.coupled
+        self._cell_rot = np.zeros((2, 2))
+        self._wiring = (tuple(self.boards), self.axis_map, self.adc)
 
     # -- sensors -----------------------------------------------------------------------
     def encoder_counts(self) -> np.ndarray:
         """Raw counts of the actuated joints' encoders (float: NaN marks a corrupt read)."""
-        q = self.plant.motor_angles
+        q = self.plant.motor_angles  # a fresh array: worked on in place
         cpr = self.calibrations.encoders.counts_per_rev
-        self._counts_buf[:] = np.rint(q * cpr / (2.0 * np.pi)) + self._raw_offset
-        f = self.faults
-        if _due(f.encoder_jump_at, self.plant.time):
+        q *= cpr
+        q /= 2.0 * np.pi
+        np.add(np.rint(q, out=q), self._raw_offset, out=self._counts_buf)
+        f, t = self.faults, self.plant.time
+        if _due(f.encoder_jump_at, t):
             self._counts_buf[f.encoder_jump_joint] += np.rint(
                 f.encoder_jump_rad * cpr / (2 * np.pi)
             )
-        if _due(f.nan_joint_at, self.plant.time):
+        if _due(f.nan_joint_at, t):
             self._counts_buf[f.nan_joint] = np.nan
         return self._counts_buf
 
@@ -308,24 +330,63 @@ class SimulatedMachine(Machine):
         return np.abs(q - self.home_angles) <= self.home_width
 
     def cell_counts(self) -> np.ndarray:
-        """A/D counts of every load-cell channel (wrist k: 2k = platform x, 2k+1 = y)."""
-        forces = self.plant.sensed_wrist_forces
-        if self.robot.mechanism != "5bar" and self.plant.coupled:
-            phi = self.plant.pose[2]
+        """A/D counts of every load-cell channel (wrist k: 2k = platform x, 2k+1 = y).
+
+        The conditioner (:meth:`LoadCellCalibration.conditioner_volts`) and the A/D
+        (:meth:`LoadCellCalibration.to_counts`) are worked through in place, the same
+        operations in the same order.
+        """
+        cells, plant = self._cells, self.plant
+        forces = plant.sensed_wrist_forces
+        if self._rotate_cells:
+            phi = plant.pose[2]
             c, s = np.cos(phi), np.sin(phi)
-            forces = forces @ np.array([[c, -s], [s, c]])  # rows: R(phi)^T f
-        f = forces.ravel() * self.cell_gain + self.cell_offset
+            rot = self._cell_rot
+            rot[0, 0] = rot[1, 1] = c
+            rot[0, 1], rot[1, 0] = -s, s
+            forces = forces @ rot  # rows: R(phi)^T f
+        f = forces.ravel()  # a fresh array (a copy or a product): worked on in place
+        f *= self.cell_gain
+        f += self.cell_offset
         if self.sensors.cell_noise_n > 0:
-            f = f + self.rng.normal(0.0, self.sensors.cell_noise_n, size=f.size)
-        volts = self._cells.conditioner_volts(f)
-        t = self.plant.time
+            f += self.rng.normal(0.0, self.sensors.cell_noise_n, size=f.size)
+        f *= cells.volts_per_newton
+        lim = cells.conditioner_limit_v
+        np.minimum(np.maximum(f, -lim, out=f), lim, out=f)
+        t = plant.time
         if _due(self.faults.cell_saturate_at, t):
-            volts[self.faults.cell_channel] = self._cells.conditioner_limit_v
+            f[self.faults.cell_channel] = lim
         if _due(self.faults.cell_dropout_at, t):
-            volts[self.faults.cell_channel] = 0.0
-        return self._cells.to_counts(volts)
+            f[self.faults.cell_channel] = 0.0
+        top = 2 ** (cells.adc_bits - 1)
+        f /= cells.volts_per_count
+        np.minimum(np.maximum(np.rint(f, out=f), -top, out=f), top - 1, out=f)
+        return f.astype(np.int64)
 
     # -- machine -----------------------------------------------------------------------
+    def read(self) -> Reading:
+        """:meth:`Machine.read <rppm_opt.runtime.hardware.Machine.read>` of the simulated
+        boards in one pass: the same reading (value for value, the same random draws),
+        without going through the boards' per-axis buffers. Boards, axis map or A/D
+        replaced after construction take the general path."""
+        if (tuple(self.boards), self.axis_map, self.adc) != self._wiring:
+            return super().read()
+        counts = self.encoder_counts()
+        if self.sensors.latency_cycles:  # the last command takes effect at the latch
+            self.plant.volts[:] = self.pending_volts
+        self._counts[:] = counts
+        cal = self.calibrations
+        volts = cal.load_cells.to_volts(self.cell_counts())
+        return Reading(
+            t=self.plant.time,
+            q=cal.encoders.to_angle(self._counts),
+            cell_volts=volts,
+            cell_forces=cal.load_cells.to_newtons(volts).reshape(-1, 2),
+            home=self.home_sensor_states(),
+            safety=self._safety.inputs(),
+            truth=self.truth(),
+        )
+
     def update_amplifiers(self) -> None:
         """Amplifiers conduct when enabled and no hardware interlock is asserted."""
         interlock = self._safety.inputs().first_fault() is not None
