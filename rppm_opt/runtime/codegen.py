@@ -101,6 +101,16 @@ def load(functions: list[ca.Function]) -> list[ca.Function] | None:
     return [ca.external(f.name(), str(lib)) for f in functions]
 
 
+def _c_double(x: float) -> str:
+    """``x`` as a C double literal (an unset bound is infinite, a missing value NaN)."""
+    x = float(x)
+    if np.isnan(x):
+        return "NAN"
+    if np.isinf(x):
+        return "INFINITY" if x > 0 else "-INFINITY"
+    return repr(x)
+
+
 def write_harness(
     function: ca.Function, inputs: dict[str, np.ndarray], directory: Path | str
 ) -> Path:
@@ -119,6 +129,7 @@ def write_harness(
     generate([function], out, "cycle")
     lines = [
         "/* Input values of one cycle, written by rppm_opt.runtime.codegen.write_harness. */",
+        "#include <math.h>",
         f'#define CYCLE_NAME "{function.name()}"',
         f"#define CYCLE_FN {function.name()}",
         f"#define CYCLE_N_IN {function.n_in()}",
@@ -126,7 +137,7 @@ def write_harness(
     ]
     for k in range(function.n_in()):
         v = np.asarray(inputs[function.name_in(k)], dtype=float).ravel()
-        vals = ", ".join(repr(float(x)) for x in v) or "0.0"
+        vals = ", ".join(_c_double(x) for x in v) or "0.0"
         lines.append(f"static const double cycle_in_{k}[] = {{{vals}}};")
     lines.append(
         "static const double *cycle_inputs[CYCLE_N_IN] = {"

@@ -63,6 +63,18 @@ __all__ = ["CycleFunction", "FusedCycle", "build_cycle", "supports_fused"]
 _TWO_PI = 2.0 * math.pi
 _OPTIMAL = STATUS_CODES[Status.OPTIMAL]
 
+#: Tracking FDS steps inside the cycle function: one from the last pose and one that
+#: confirms it settled cover nearly every cycle; the rest of ``TrackingFDS.max_iter`` runs
+#: in a second function on the rare cycle that needs it (the same iteration, split).
+TRACK_STEPS = 2
+#: A travel margin below this (rad) sends the cycle to the exact joint check
+#: (``JointLimits.first_violation``), so rounding never hides a violation.
+MARGIN_FLAG = 1e-9
+#: The bounds the cycle function's flags are checked against (its ``params`` input).
+_LIMITS = ("saturation_v", "rate_step", "disagreement", "disagreement_step", "following")
+#: ``LoadCellCalibration.saturated``'s margin below the conditioner's limit, V.
+_SATURATION_MARGIN_V = 1e-3
+
 
 def _wrap(a):
     """Angle(s) wrapped to [-pi, pi) (symbolic :func:`~rppm_opt.models.geometry.wrap_angle`)."""
@@ -120,75 +132,180 @@ class _Names:
         self.__dict__.update(d)
 
 
+class _Layout:
+    """Named parts of one flat vector (the cycle's state, its desired values, ...)."""
+
+    def __init__(self) -> None:
+        self.slices: dict[str, slice] = {}
+        self.size = 0
+
+    def add(self, name: str, size: int) -> None:
+        self.slices[name] = slice(self.size, self.size + size)
+        self.size += size
+
+    def split(self, v) -> dict:
+        """The parts of the symbolic vector ``v``."""
+        return {k: v[s] for k, s in self.slices.items()}
+
+    def pack(self, parts: dict):
+        """The symbolic vector of ``parts`` (every name, in layout order)."""
+        return ca.vertcat(*[parts[k] for k in self.slices])
+
+    def views(self, a: np.ndarray) -> _Names:
+        """Views of the parts of the array ``a``, as attributes."""
+        return _Names({k: a[s] for k, s in self.slices.items()})
+
+
 @dataclass
 class _Built:
-    """The symbolic cycle of one robot and controller: the functions and their options."""
+    """The symbolic cycle of one robot and controller: its functions and layouts.
+
+    ``cycle`` is the whole cycle; ``law`` the hybrid's law alone (for the cycles whose
+    distribution the solver answers); ``track`` the tracking FDS's remaining steps (for
+    the rare cycle the steps inside ``cycle`` do not settle). ``log`` pairs a slice of the
+    log row with the output that fills it.
+    """
 
     cycle: ca.Function
     law: ca.Function | None
+    track: ca.Function | None
+    state: _Layout
+    desired: _Layout
+    params: _Layout
+    log: tuple[tuple[slice, str], ...]
 
 
 # --------------------------------------------------------------------------- building
+class _Geometry:
+    """The robot's functions the cycle is made of, and the tracking FDS's steps."""
+
+    def __init__(self, loop) -> None:
+        robot, fds = loop.robot, loop.fds
+        self.planar = robot.mechanism != "5bar"
+        self.dof = robot.dof
+        F = robot.functions
+        self.ik, self.wm = F.ik.function, F.wrench_matrix.function
+        self.tmap, self.points = F.torque_map.function, F.points.function
+        nb = len(robot.branches)
+        self.keep = [k for k in range(3 * nb) if self.planar or k % 3 != 2]  # no 5-bar wrists
+        self.act = [int(i) for i in fds.idx]
+        self.cols = list(robot._columns)
+        self.sing_tol = robot.singular_tol
+        self.fds = fds
+
+    def joints_at(self, p):
+        qa, c2 = self.ik(p)
+        return qa[self.keep], c2
+
+    @staticmethod
+    def reach_bad(c2):
+        return ca.mmax(ca.fabs(c2)) > 1.0 + 1e-12
+
+    def steps(self, q, p, count: int, gate, done, bad):
+        """``count`` Gauss-Newton steps of :class:`~rppm_opt.models.tracking.TrackingFDS`
+        from ``p``, each taken while the iteration is live (``gate``, not done, not failed)."""
+        fds, dof = self.fds, self.dof
+        for _ in range(count):
+            joints, c2 = self.joints_at(p)
+            a, rel, _ = self.wm(p)
+            r = _wrap(joints[self.act] - q)
+            dp = ca.solve(a @ a.T, a @ r)
+            size = ca.fabs(dp[0]) + ca.fabs(dp[1])
+            if dof == 3:
+                size = size + ca.fabs(dp[2]) * fds.scale
+            live = gate * (1 - done) * (1 - bad)
+            sing = 1 - (ca.mmin(ca.fabs(rel[self.cols])) >= self.sing_tol)
+            fail = _or(_or(self.reach_bad(c2), sing), 1 - (size <= fds.jump))
+            bad = _or(bad, live * fail)
+            take = live * (1 - fail)
+            p_next = ca.vertcat(p[:dof] - dp, p[dof:]) if dof < 3 else p - dp
+            p = ca.if_else(take, p_next, p)
+            done = _or(done, take * (size <= fds.step_tol))
+        return p, done, bad
+
+
+def _all_finite(v):
+    return ca.mmin(ca.fabs(v) < ca.inf)
+
+
+def _any_above(v, bound):
+    return ca.mmax(v > bound)
+
+
 def build_cycle(loop) -> _Built:
-    """The fused cycle function (and the hybrid's law-only function) of ``loop``.
+    """The fused cycle function (with the hybrid's law-only and the tracker's remaining
+    steps) of ``loop``.
 
     Args:
         loop: a :class:`~rppm_opt.runtime.loop.ControlLoop` whose controller is configured.
     """
     robot, ctrl, fds = loop.robot, loop.controller, loop.fds
-    n = len(robot.actuated)
-    nb = len(robot.branches)
-    planar = robot.mechanism != "5bar"
-    dof = robot.dof
+    geo = _Geometry(loop)
+    n, nb = len(robot.actuated), len(robot.branches)
+    nc = 2 * nb
+    planar = geo.planar
     period = float(loop.period)
-    F = robot.functions
-    ik, wm, tmap, points = (
-        F.ik.function,
-        F.wrench_matrix.function,
-        F.torque_map.function,
-        F.points.function,
-    )
-    keep = [k for k in range(3 * nb) if planar or k % 3 != 2]  # the 5-bar has no wrists
-    act = [int(i) for i in fds.idx]
-    cols = list(robot._columns)
-    sing_tol = robot.singular_tol
-
+    hybrid = isinstance(ctrl, HybridController)
+    model = ctrl.feedforward == "model"
     sym = ca.SX.sym
-    q, near, fixed = sym("q", n), sym("near", 3), sym("fixed")
-    q_prev, qdot = sym("q_prev", n), sym("qdot", n)
-    pose_d, qd_prev, first = sym("pose_d", 3), sym("qd_prev", n), sym("first")
-    cells, tau_ff = sym("cells", 2 * nb), sym("tau_ff", n)
 
-    def joints_at(p):
-        qa, c2 = ik(p)
-        return qa[keep], c2
+    # the layouts: state carried from cycle to cycle, desired values, parameters
+    state = _Layout()
+    for name, size in (("near", 3), ("q_prev", n), ("qdot", n), ("qd_prev", n), ("first", 1),
+                       ("residual", n), ("rate_d", n)):  # fmt: skip
+        state.add(name, size)
+    if hybrid:
+        for name, size in (("force_integral", n), ("start", 1), ("tau_des", n),
+                           ("cells_prev", nc), ("stale", nc)):  # fmt: skip
+            state.add(name, size)
+    else:
+        state.add("integral", n)
+    desired = _Layout()
+    desired.add("pose_d", 3)
+    desired.add("tau_ff", n)
+    if hybrid:
+        desired.add("wrench", ctrl.m)
+    params = _Layout()
+    params.add("limits", len(_LIMITS))
+    if hybrid:
+        params.add("cell_zero", nc)
 
-    def reach_bad(c2):
-        return ca.mmax(ca.fabs(c2)) > 1.0 + 1e-12
+    q, cells, cell_volts = sym("q", n), sym("cells", nc), sym("cell_volts", nc)
+    x_state, x_desired, x_params = (
+        sym("state", state.size), sym("desired", desired.size), sym("params", params.size)
+    )  # fmt: skip
+    fixed = sym("fixed")
+    S, D, P = state.split(x_state), desired.split(x_desired), params.split(x_params)
+    lim = dict(zip(_LIMITS, ca.vertsplit(P["limits"]), strict=True))
+    ins = {"q": q, "cells": cells, "cell_volts": cell_volts, "desired": x_desired,
+           "state": x_state, "params": x_params, "fixed": fixed}  # fmt: skip
 
-    # tracking FDS: the TrackingFDS iteration, unrolled, each step taken while live
-    p = near
-    done, bad, iters = ca.SX(0), ca.SX(0), ca.SX(0)
-    live_gate = 1 - fixed
-    for _ in range(fds.max_iter - 1):
-        joints, c2 = joints_at(p)
-        a, rel, _ = wm(p)
-        r = _wrap(joints[act] - q)
-        dp = ca.solve(a @ a.T, a @ r)
-        size = ca.fabs(dp[0]) + ca.fabs(dp[1])
-        if dof == 3:
-            size = size + ca.fabs(dp[2]) * fds.scale
-        live = live_gate * (1 - done) * (1 - bad)
-        sing = 1 - (ca.mmin(ca.fabs(rel[cols])) >= sing_tol)
-        fail = _or(_or(reach_bad(c2), sing), 1 - (size <= fds.jump))
-        bad = _or(bad, live * fail)
-        take = live * (1 - fail)
-        p_next = ca.vertcat(p[:dof] - dp, p[dof:]) if dof < 3 else p - dp
-        p = ca.if_else(take, p_next, p)
-        iters = iters + take
-        done = _or(done, take * (size <= fds.step_tol))
-    joints, c2 = joints_at(p)
-    reach_ok = 1 - reach_bad(c2)
+    # the reading's checks (SafetyMonitor.check_reading): flags, Python names the trip
+    reading_alarm = _or(
+        _or(1 - _all_finite(q), 1 - _all_finite(cell_volts)),
+        _or(
+            ca.mmax(ca.fabs(cell_volts) >= lim["saturation_v"]),
+            _any_above(ca.fabs(_wrap(q - S["q_prev"])), lim["rate_step"]),
+        ),
+    )
+
+    # tracking FDS: the first TRACK_STEPS steps here, the rest in `track` (rarely needed)
+    total = max(fds.max_iter - 1, 0)
+    here = min(TRACK_STEPS, total)
+    p, done, bad = geo.steps(q, S["near"], here, 1 - fixed, ca.SX(0), ca.SX(0))
+    live = (1 - fixed) * (1 - done) * (1 - bad)
+    track = None
+    if total > here:
+        q_t, p_t = sym("q", n), sym("p", 3)
+        p_end, done_t, bad_t = geo.steps(q_t, p_t, total - here, ca.SX(1), ca.SX(0), ca.SX(0))
+        _, c2_end = geo.joints_at(p_end)
+        track = ca.Function(
+            f"rppm_track_{ctrl.name}", [q_t, p_t],
+            [p_end, done_t * (1 - bad_t) * (1 - geo.reach_bad(c2_end))],
+            ["q", "p"], ["pose", "converged"],
+        )  # fmt: skip
+    joints, c2 = geo.joints_at(p)
+    reach_ok = 1 - geo.reach_bad(c2)
     converged = done * (1 - bad) * reach_ok
 
     # travel margins: |wrap(q - centre)| - half width, negative inside a blocked arc
@@ -200,63 +317,103 @@ def build_cycle(loop) -> _Built:
     margin_min = ca.mmin(margins) if margins.numel() else ca.SX(1.0)
 
     # joint rates, wrist forces on global axes, desired joints and rates
-    qdot_new = qdot + loop.alpha * ((q - q_prev) / period - qdot)
+    qdot_new = S["qdot"] + loop.alpha * ((q - S["q_prev"]) / period - S["qdot"])
     phi = p[2] if planar else ca.SX(0)
     cph, sph = ca.cos(phi), ca.sin(phi)
     cell_rows = ca.reshape(cells, 2, nb).T  # (nb, 2), rows (a, b)
     f = cell_rows @ ca.blockcat([[cph, sph], [-sph, cph]]) if planar else cell_rows
-    qd_raw, c2_d = joints_at(pose_d)
-    qd = qd_prev + _wrap(qd_raw[act] - qd_prev)
+    pose_d = D["pose_d"]
+    qd_raw, c2_d = geo.joints_at(pose_d)
+    qd_prev = S["qd_prev"]
+    qd = qd_prev + _wrap(qd_raw[geo.act] - qd_prev)
+    first = S["first"]
     qdotd = ca.if_else(first, ca.SX.zeros(n), (qd - qd_prev) / period)
-    model = ctrl.feedforward == "model"
-    rate_d = sym("rate_d", n)  # model feed-forward: the desired rate, low-passed as measured
-    rate_d_new = rate_d + ctrl._alpha * (qdotd - rate_d) if model else qdotd
+    rate_d_new = S["rate_d"] + ctrl._alpha * (qdotd - S["rate_d"]) if model else qdotd
     e, edot = qd - q, rate_d_new - qdot_new
-    tau_ff_used = tau_ff if model else ca.SX.zeros(n)  # it enters only under "model"
+    tau_ff = D["tau_ff"] if model else ca.SX.zeros(n)  # it enters only under "model"
+    residual = _wrap(joints[geo.act] - q)
+    reach_d_ok = 1 - geo.reach_bad(c2_d)
 
-    ins = {
-        "q": q, "near": near, "fixed": fixed, "q_prev": q_prev, "qdot": qdot,
-        "pose_d": pose_d, "qd_prev": qd_prev, "first": first, "cells": cells, "tau_ff": tau_ff,
-        "rate_d": rate_d,
-    }  # fmt: skip
+    # the checks after the FDS (joints, consistency, desired pose, following): flags
+    consistency_alarm = _or(
+        _any_above(ca.fabs(residual), lim["disagreement"]),
+        (1 - first) * _any_above(ca.fabs(residual - S["residual"]), lim["disagreement_step"]),
+    )
+    following_alarm = _any_above(ca.fabs(e), lim["following"])
+    pose_out = ca.vertcat(p[0], p[1], phi)
     outs = {
-        "pose": ca.vertcat(p[0], p[1], phi), "converged": converged, "reach_ok": reach_ok,
-        "iterations": iters, "joints": joints, "cos_t2": c2, "margin_min": margin_min,
-        "qdot_new": qdot_new, "f": ca.reshape(f.T, 2 * nb, 1), "qd": qd, "qdotd": qdotd,
-        "reach_d_ok": 1 - reach_bad(c2_d), "residual": _wrap(joints[act] - q), "following": e,
-        "rate_d_new": rate_d_new,
+        "pose": pose_out, "converged": converged, "live": live, "p_track": p,
+        "reach_ok": reach_ok, "joints": joints, "cos_t2": c2, "margin_min": margin_min,
+        "reach_d_ok": reach_d_ok, "residual": residual, "following": e,
+        "reading_alarm": reading_alarm, "consistency_alarm": consistency_alarm,
+        "following_alarm": following_alarm,
+    }  # fmt: skip
+    logged = {
+        "pose": pose_out, "pose_d": ca.vertcat(pose_d[0], pose_d[1], pose_d[2] if planar else 0),
+        "q": q, "qd": qd, "qdot": qdot_new, "qdotd": qdotd, "f": ca.reshape(f.T, nc, 1),
+        "cell": cells,
+    }  # fmt: skip
+    new_state = {
+        "near": pose_out, "q_prev": q, "qdot": qdot_new, "qd_prev": qd, "first": ca.SX(0),
+        "residual": residual, "rate_d": rate_d_new if model else S["rate_d"],
     }  # fmt: skip
     rate = qdot_new if ctrl.feedforward == "measured" else qdotd
     law_fn = None
-    if isinstance(ctrl, HybridController):
+    if hybrid:
         law_fn = _hybrid_symbols(
-            loop, ins, outs, p, f, e, edot, rate, tau_ff_used, tmap, points, wm
+            loop, geo, ins, S, D, P, outs, new_state, p, f, e, edot, rate, tau_ff, cells
         )
     else:
-        _pid_symbols(ctrl, ins, outs, e, edot, rate, tau_ff_used)
+        _pid_symbols(ctrl, S, outs, new_state, e, edot, rate, tau_ff)
+    outs["volts_ok"] = _all_finite(outs["volts"])
+    if hybrid:
+        outs["hybrid_ok"] = outs["hybrid_ok"] * outs["volts_ok"]
+    ok = (
+        (1 - reading_alarm) * converged * (margin_min >= MARGIN_FLAG) * (1 - consistency_alarm)
+        * reach_d_ok * (1 - following_alarm) * outs["volts_ok"]
+    )  # fmt: skip
+    outs["ok"] = ok * outs["hybrid_ok"] if hybrid else ok
+    outs["state_new"] = state.pack(new_state)
+    log = []
+    for slot, name in _log_groups(loop.log.fields, logged):
+        out = f"log_{name}"
+        outs[out] = ca.vertcat(*[logged[k] for k in name.split("+")])
+        log.append((slot, out))
     # one evaluation of each shared subexpression (the final pose's IDS, wrench matrix, ...)
     values = ca.cse([ca.densify(v) for v in outs.values()])
     cycle = ca.Function(
         f"rppm_cycle_{ctrl.name}", list(ins.values()), values, list(ins), list(outs)
     )
-    return _Built(cycle, law_fn)
+    return _Built(cycle, law_fn, track, state, desired, params, tuple(log))
 
 
-def _pid_symbols(ctrl: PIDController, ins, outs, e, edot, rate, tau_ff) -> None:
+def _log_groups(fields: dict[str, slice], logged: dict) -> list[tuple[slice, str]]:
+    """The logged fields in runs of adjacent log columns: ``(slice, "a+b+...")`` each."""
+    runs: list[list] = []
+    for name in sorted(logged, key=lambda k: fields[k].start):
+        sl = fields[name]
+        if runs and runs[-1][0].stop == sl.start:
+            runs[-1][0] = slice(runs[-1][0].start, sl.stop)
+            runs[-1][1].append(name)
+        else:
+            runs.append([sl, [name]])
+    return [(sl, "+".join(names)) for sl, names in runs]
+
+
+def _pid_symbols(ctrl: PIDController, S, outs, new_state, e, edot, rate, tau_ff) -> None:
     """The PID law (:meth:`PIDController.position_torque`) and the motor law, symbolic."""
     g, law = ctrl.gains, ctrl.law
-    n = e.numel()
-    integral = ca.SX.sym("integral", n)
-    ins["integral"] = integral
+    integral = S["integral"]
     integral_new = _clip(integral + e * ctrl.period, float(ctrl._ilim)) if g.ki else integral
     tau = g.kp * e + g.kv * edot + g.ki * integral_new + tau_ff
-    outs["integral_new"] = integral_new
+    new_state["integral"] = integral_new
     outs["tau"] = tau
     outs["volts"] = law.volts_per_rad_s * rate + law.volts_per_nm * tau
 
 
-def _hybrid_symbols(loop, ins, outs, p, f, e, edot, rate, tau_ff, tmap, points, wm):
-    """The hybrid's wrench matrix, sensed torques, warm facet check and law, symbolic.
+def _hybrid_symbols(loop, geo, ins, S, D, P, outs, new_state, p, f, e, edot, rate, tau_ff, cells):
+    """The hybrid's wrench matrix, sensed torques, stale cells, warm facet check, law and
+    logged extras, symbolic.
 
     Returns the law-only function (distribution torques in, command out) for the cycles
     whose distribution the solver answers in Python.
@@ -265,31 +422,40 @@ def _hybrid_symbols(loop, ins, outs, p, f, e, edot, rate, tau_ff, tmap, points, 
     robot = loop.robot
     n, m = len(robot.actuated), ctrl.m
     nb = len(robot.branches)
+    nc = 2 * nb
     planar = ctrl.planar
     sym = ca.SX.sym
-    wrench, cell_zero = sym("wrench", m), sym("cell_zero", 2 * nb)
-    e_i, e_j, has_pair = sym("e_i", n), sym("e_j", n), sym("has_pair")
-    force_integral, use_force, start = sym("force_integral", n), sym("use_force"), sym("start")
-    ins.update(
-        wrench=wrench, cell_zero=cell_zero, e_i=e_i, e_j=e_j, has_pair=has_pair,
-        force_integral=force_integral, use_force=use_force, start=start,
-    )  # fmt: skip
+    wrench = D["wrench"]
+    facet = sym("facet", 2 * n + 1)  # one-hot spanning joints of the warm facet, and a flag
+    ins["facet"] = facet
+    e_i, e_j, has_pair = facet[:n], facet[n : 2 * n], facet[2 * n]
     pose = ca.vertcat(p[0], p[1], p[2] if planar else 0.0)
-    A, rel, _ = wm(pose)
+    A, rel, _ = geo.wm(pose)
     pinv = A.T @ ca.inv(A @ A.T)
 
+    # a load-cell channel that stopped changing (HybridController._cells_stale_at)
+    policy = ctrl.policy
+    if policy.stale_cycles is None:
+        stale = ca.SX(0)
+        new_state["cells_prev"], new_state["stale"] = S["cells_prev"], S["stale"]
+    else:
+        moved = ca.fabs(cells - S["cells_prev"]) > policy.stale_tol_n
+        stale_new = (S["stale"] + 1) * (1 - moved)
+        stale = ca.mmax(stale_new >= policy.stale_cycles)
+        new_state["cells_prev"], new_state["stale"] = cells, stale_new
+
     # sensed torques from the tared cells (HybridController._tared, sensed_joint_torques)
-    zero_rows = ca.reshape(cell_zero, 2, nb).T
+    zero_rows = ca.reshape(P["cell_zero"], 2, nb).T
     if planar:
         c, s = ca.cos(pose[2]), ca.sin(pose[2])
         f_t = f - zero_rows @ ca.blockcat([[c, s], [-s, c]])
     else:
         f_t = f - zero_rows
-    M, _ = tmap(pose)
-    tau_sensed = (M @ ca.reshape(f_t.T, 2 * nb, 1))[list(robot._columns)]
+    M, _ = geo.tmap(pose)
+    tau_sensed = (M @ ca.reshape(f_t.T, nc, 1))[geo.cols]
     fsum = ca.sum1(f_t).T
     if planar:
-        w = points(pose)[1] - ca.repmat(pose[:2].T, nb, 1)
+        w = geo.points(pose)[1] - ca.repmat(pose[:2].T, nb, 1)
         wrench_m = ca.vertcat(fsum, ca.sum1(w[:, 0] * f_t[:, 1] - w[:, 1] * f_t[:, 0]))
     else:
         wrench_m = fsum
@@ -300,21 +466,44 @@ def _hybrid_symbols(loop, ins, outs, p, f, e, edot, rate, tau_ff, tmap, points, 
         w_zero = w_zero * (wrench[k] == 0)
     tau_dist = ca.if_else(w_zero, ca.SX.zeros(n), tau_facet)
     hit = _or(w_zero, has_pair * ok_facet)
+    A_ok = outs["reach_ok"] * (ca.mmin(ca.fabs(rel[geo.cols])) >= robot.singular_tol)
+    pinv_ok = A_ok * ca.mmin(ca.fabs(pinv) < ca.inf)
 
     law = _hybrid_law(ctrl, n, m)
-    law_out = law(
+    start = S["start"]
+    law_out = dict(zip(law.name_out(), law(
         tau_dist, ca.reshape(A, m * n, 1), ca.reshape(pinv, n * m, 1), e, edot, rate,
-        tau_sensed, force_integral, use_force, start, tau_ff, 1,
-    )  # fmt: skip
+        tau_sensed, S["force_integral"], 1 - stale, start, tau_ff, 1,
+    ), strict=True))  # fmt: skip
+    new_state.update(
+        force_integral=law_out["force_integral_new"], start=ca.SX(0), tau_des=law_out["tau_des"]
+    )
+    pinv_peak = ca.mmax(ca.fabs(pinv @ wrench))
+
+    # the logged extras of a warm hit (HybridController.compute's), NaN where unset
+    nan = ca.SX(np.nan)
+    x = [nan] * len(ctrl.log_fields)
+    x[X["dist_status"]], x[X["dist_ratio"]] = ca.SX(_OPTIMAL), ca.if_else(w_zero, 0.0, s_facet)
+    x[X["dist_scale"]], x[X["fault"]] = ca.SX(1.0), ca.SX(0.0)
+    if ctrl.method != "pinv":
+        x[X["pinv_peak_nm"]] = ca.if_else(pinv_ok, pinv_peak, nan)
+    for k in range(m):
+        x[X_WRENCH_D.start + k] = wrench[k]
+        x[X_WRENCH_M.start + k] = ca.if_else(stale, nan, wrench_m[k])
+    for name, value in (("tau_des", law_out["tau_des"]), ("tau_force", law_out["tau_force"]),
+                        ("tau_sensed", tau_sensed)):  # fmt: skip
+        for j, col in enumerate(ctrl._cols[name].tolist()):
+            x[col] = value[j] if name != "tau_sensed" else ca.if_else(stale, nan, value[j])
     outs.update(
         A=ca.reshape(A, m * n, 1), relative_arms=rel, pinv=ca.reshape(pinv, n * m, 1),
-        tau_sensed=tau_sensed, wrench_m=wrench_m, pinv_peak=ca.mmax(ca.fabs(pinv @ wrench)),
-        hit=hit, facet_ratio=ca.if_else(w_zero, 0.0, s_facet), e=e, edot=edot, rate=rate,
-        A_ok=outs["reach_ok"] * (ca.mmin(ca.fabs(rel[list(robot._columns)])) >= robot.singular_tol),
-        pinv_ok=ca.mmin(ca.fabs(pinv) < ca.inf),
+        tau_sensed=tau_sensed, wrench_m=wrench_m, pinv_peak=pinv_peak, hit=hit,
+        e=e, edot=edot, rate=rate, A_ok=A_ok, pinv_ok=pinv_ok, stale=stale,
+        w_nonzero=1 - w_zero, dist_hit=pinv_ok * hit, extras=ca.vertcat(*x),
+        tau=law_out["tau"], volts=law_out["volts"],
+        force_integral_new=law_out["force_integral_new"], tau_des=law_out["tau_des"],
+        tau_force=law_out["tau_force"],
     )  # fmt: skip
-    for name, value in zip(law.name_out(), law_out, strict=True):
-        outs[name] = value
+    outs["hybrid_ok"] = pinv_ok * hit * (1 - stale)
     return law
 
 
@@ -440,6 +629,11 @@ class FusedCycle:
         backend: ``"casadi"`` (the SX virtual machine, in-process), ``"c"`` (generated C,
             compiled and loaded; falls back to ``"casadi"`` without a C compiler) or
             ``"auto"`` (``"c"`` where a compiled library is cached or a compiler exists).
+
+    Counters: ``fallbacks`` (cycles that took the exact FDS, ``robot.fk_nearest``),
+    ``continued`` (cycles whose tracking needed the steps beyond the cycle function's),
+    ``slow`` (cycles on which a flag sent the cycle through the checks in Python),
+    ``untabled`` (cycles whose desired values were computed in the cycle, not looked up).
     """
 
     def __init__(self, loop, backend: str = "casadi") -> None:
@@ -451,50 +645,130 @@ class FusedCycle:
         built = _cached_build(loop)
         self.symbolic = built
         self.backend = "casadi"
-        cycle_fn, law_fn = built.cycle, built.law
+        functions = [fn for fn in (built.cycle, built.law, built.track) if fn is not None]
         if backend in ("c", "auto"):
-            loaded = codegen.load([f for f in (cycle_fn, law_fn) if f is not None])
+            loaded = codegen.load(functions)
             if loaded is not None:
-                cycle_fn = loaded[0]
-                law_fn = loaded[1] if law_fn is not None else None
+                functions = loaded
                 self.backend = "c"
         elif backend != "casadi":
             raise ValueError(f"backend must be 'casadi', 'c' or 'auto', not {backend!r}")
-        self.f = CycleFunction(cycle_fn)
-        self.law = CycleFunction(law_fn) if law_fn is not None else None
-        # attribute access to the buffers and the log's fields: the cycle looks nothing up
-        self._in = _Names(self.f.inputs)
-        self._out = _Names(self.f.outputs)
-        self._cols = _Names(loop.log.fields)
-        self._integral = getattr(ctrl, "integral", None)
+        functions = iter(functions)
+        self.f = CycleFunction(next(functions))
+        self.law = CycleFunction(next(functions)) if built.law is not None else None
+        self.track = CycleFunction(next(functions)) if built.track is not None else None
+        self.fallbacks = self.continued = self.slow = self.untabled = 0
+        # attribute access to the buffers and the state's parts: the cycle looks nothing up
         i = self.f.inputs
-        i["near"][:] = loop.last_pose
-        loop.last_pose = i["near"]  # the FDS seed lives in the buffer from now on
-        i["q_prev"][:] = loop.q_prev
-        i["qdot"][:] = loop.qdot
-        i["qd_prev"][:] = loop.qd_prev
-        self.model = ctrl.feedforward == "model"
-        i["rate_d"][:] = getattr(ctrl, "_rate_d", 0.0)
-        self.fallbacks = 0
-        if self.hybrid:
-            self._prepare_hybrid(ctrl)
-        else:
-            i["integral"][:] = ctrl.integral
+        self._in, self._out = _Names(i), _Names(self.f.outputs)
+        self._state = built.state.views(i["state"])
+        self._desired = built.desired.views(i["desired"])
+        self._log = tuple((sl, self.f.outputs[name]) for sl, name in built.log)
+        self._prime(loop, ctrl, built)
+        self._table = self._desired_table(loop)
 
-    def _prepare_hybrid(self, ctrl: HybridController) -> None:
-        i = self.f.inputs
-        i["cell_zero"][:] = ctrl.cell_zero.ravel()
-        i["force_integral"][:] = ctrl.force_integral
+    def _prime(self, loop, ctrl, built: _Built) -> None:
+        """The state, parameters and the controller's memory, from the prepared loop."""
+        st, i = self._state, self.f.inputs
+        st.near[:] = loop.last_pose
+        loop.last_pose = st.near  # the FDS seed lives in the buffer from now on
+        st.q_prev[:] = loop.q_prev
+        st.qdot[:] = loop.qdot
+        st.qd_prev[:] = loop.qd_prev
+        st.first[0] = 1.0
+        self.model = ctrl.feedforward == "model"
+        self._missed = False
+        if self.model:
+            st.rate_d[:] = ctrl._rate_d
+            ctrl._rate_d = st.rate_d
+        params = built.params.views(i["params"])
+        safety = loop.safety
+        sat = safety.load_cells.conditioner_limit_v - _SATURATION_MARGIN_V
+        bounds = {
+            "saturation_v": sat,
+            "rate_step": safety.max_step,
+            "disagreement": safety.max_disagreement if loop.redundant_sensing else None,
+            "disagreement_step": safety.max_residual_step if loop.redundant_sensing else None,
+            "following": safety.max_following_error,
+        }
+        if bounds["rate_step"] is not None:  # the fused wrap rounds apart from numpy's
+            bounds["rate_step"] *= 1.0 - 1e-6
+        params.limits[:] = [np.inf if bounds[k] is None else bounds[k] for k in _LIMITS]
+        fields = loop.log.fields
+        self._f_q, self._f_cell = fields["q"], fields["cell"]
+        self._f_tau, self._f_v = fields["tau"], fields["v"]
+        self._f_truth = (fields["pose_true"], fields["q_true"], fields["f_true"])
+        ix = loop.log.index
+        self._i_t, self._i_cycle, self._i_read = ix["t"], ix["cycle_us"], ix["read_us"]
+        self._i_write, self._i_compute = ix["write_us"], ix["compute_us"]
+        if not self.hybrid:
+            st.integral[:] = ctrl.integral
+            ctrl.integral = st.integral  # the controller's memory is the state's
+            return
+        params.cell_zero[:] = ctrl.cell_zero.ravel()
+        st.force_integral[:] = ctrl.force_integral
+        st.start[0] = 0.0 if ctrl._started else 1.0
+        st.tau_des[:] = ctrl._tau_des
+        st.cells_prev[:] = ctrl._cells_prev
+        st.stale[:] = ctrl._stale
+        ctrl.force_integral, ctrl._tau_des = st.force_integral, st.tau_des
+        ctrl._cells_prev, ctrl._stale = st.cells_prev, st.stale
         self._solver_facet = (
             isinstance(ctrl.solver, DistributionSolver)
             and ctrl.solver.backend == "zonotope"
             and ctrl.method == "minmax"
         )
-        self._pair_seen = None
+        self._pair_seen = ()
+        self._set_pair()
         self._law_out = _Names(self.law.outputs)
-        self._x_sensed = ctrl._cols["tau_sensed"]
-        self._x_des = ctrl._cols["tau_des"]
-        self._x_force = ctrl._cols["tau_force"]
+        self._f_extras = fields["extras"]
+        x0 = fields["extras"].start
+        self._i_dist_us, self._i_hybrid_us = x0 + X["dist_solve_us"], x0 + X["hybrid_us"]
+        self._faults_live = False
+
+    # -- the desired values --------------------------------------------------------------
+    def _desired_into(self, t: float, out: _Names) -> None:
+        """This cycle's desired pose, feed-forward torque and (hybrid) wrench into ``out``."""
+        loop = self.loop
+        traj = loop.trajectory
+        pose = traj.pose(t)
+        pd = out.pose_d
+        pd[0], pd[1], pd[2] = pose.x, pose.y, pose.phi
+        ff = traj.feedforward(t) if self.model else None
+        if self.model:
+            if ff is None:
+                raise ValueError(
+                    "feedforward='model' needs Desired.tau_ff from the trajectory: use "
+                    "simulate(..., feedforward='model') or a ModelFeedforward trajectory"
+                )
+            out.tau_ff[:] = ff[0]
+        if self.hybrid:
+            ctrl = loop.controller
+            wrench = ctrl._profile.sample(t, ctrl._wrench)
+            if ff is not None and ff[1] is not None:
+                wrench = wrench + ff[1]  # the platform's own inertia, felt by the cells
+            out.wrench[:] = wrench
+
+    def _desired_table(self, loop) -> tuple[np.ndarray, list[float]] | None:
+        """The desired values of every cycle, computed now: the machine's latch times
+        (a simulator's clock is known in advance) with the trajectory's values at them.
+
+        A cycle looks its row up only when its reading's time is exactly the row's, so the
+        values are those the cycle would compute; None where the machine cannot say
+        (hardware) or the trajectory has no feed-forward where one is needed.
+        """
+        latch_times = getattr(loop.machine, "latch_times", None)
+        if latch_times is None or (self.model and loop.trajectory.feedforward(0.0) is None):
+            return None
+        times = latch_times(loop.period, loop.cycles)
+        if times is None:
+            return None
+        times = (np.asarray(times, dtype=float) - loop.t0).tolist()
+        layout = self.symbolic.desired
+        table = np.zeros((len(times), layout.size))
+        for row, t in zip(table, times, strict=True):
+            self._desired_into(t, layout.views(row))
+        return table, times
 
     # -- per cycle ---------------------------------------------------------------------
     def step(self, k: int) -> None:
@@ -503,85 +777,125 @@ class FusedCycle:
         timer = loop.timer
         t_start = timer()
         m, log = loop.machine, loop.log
-        row = log.data[k]
         r = m.read()
         t_read = timer()
         t = r.t - loop.t0
-        loop._log_reading(row, t, r)
-        log.rows = k + 1
-        loop.safety.check_reading(r)
-
+        row = log.data[k]
+        row[self._i_t] = t
+        log.rows = k + 1  # counted once it has its time: a stop during read() leaves none
+        truth = r.truth
+        if truth is not None:
+            self._log_truth(row, truth)
+        s = r.safety
+        if s.estop or s.watchdog or s.amplifier_fault or s.limit_latched:
+            self._check_reading(row, r)  # raises the named trip
         i, o = self._in, self._out
         i.q[:] = r.q
-        i.cells[:] = r.cell_forces.ravel()
-        pose_d = loop.trajectory.pose(t)
-        pd_in = i.pose_d
-        pd_in[0], pd_in[1], pd_in[2] = pose_d.x, pose_d.y, pose_d.phi
-        i.first[0] = 1.0 if k == 0 else 0.0
-        ff = loop.trajectory.feedforward(t) if self.model else None
-        if self.model:
-            if ff is None:
-                raise ValueError(
-                    "feedforward='model' needs Desired.tau_ff from the trajectory: use "
-                    "simulate(..., feedforward='model') or a ModelFeedforward trajectory"
-                )
-            i.tau_ff[:] = ff[0]
-        if self.hybrid:
-            t_ctrl = time.perf_counter()
-            self._hybrid_inputs(t, r.cell_forces, None if ff is None else ff[1])
-        i.fixed[0] = 0.0
+        i.cells[:] = r.cell_forces.reshape(-1)
+        i.cell_volts[:] = r.cell_volts
+        table = self._table
+        if table is not None and k < len(table[1]) and t == table[1][k]:
+            i.desired[:] = table[0][k]
+        else:
+            self.untabled += 1
+            self._desired_into(t, self._desired)
+        t_ctrl = time.perf_counter()
         self.f()
-        if o.converged[0] == 0.0:
-            self._fallback(r.q)
-        c = self._cols  # logged before the checks: a trip leaves this cycle's values
-        row[c.pose] = o.pose
-        row[c.f] = o.f
-        row[c.qdot] = o.qdot_new
-        row[c.pose_d] = pd_in
-        if not loop.planar:
-            row[c.pose_d.stop - 1] = 0.0
-        row[c.qd] = o.qd
-        row[c.qdotd] = o.qdotd
-        if o.reach_d_ok[0] == 0.0:
-            loop._desired_joints(pose_d)  # raises the named trip
-        if o.margin_min[0] < 0.0:
-            joints = dict(zip(loop.joint_names, o.joints.tolist(), strict=True))
-            loop.safety.check_joints(joints)
-        if loop.redundant_sensing:
-            loop.safety.check_consistency(o.residual, t)
-        loop.safety.check_following(o.following, t)
-
+        if o.ok[0] != 1.0:
+            self._checks(r, t, row)  # raises a trip, or the cycle goes on as computed
+        for sl, out in self._log:
+            row[sl] = out
         if self.hybrid:
-            self._hybrid_finish(t, row, t_ctrl)
-            tau, volts = self._tau, self._volts
+            tau, volts = self._hybrid_step(t, row, t_ctrl)
         else:
             tau, volts = o.tau, o.volts
-            i.integral[:] = o.integral_new
-            self._integral[:] = o.integral_new
-        if not np.isfinite(volts).all():
-            raise SafetyTripError("nonfinite_command", f"controller voltages {volts}")
         t_write = timer()
         sent = m.write(volts)
         t_written = timer()
+        i.state[:] = o.state_new  # the state for the next cycle
+        if self.hybrid and self._missed:
+            self._state.force_integral[:] = self._law_out.force_integral_new
+            self._state.tau_des[:] = self._law_out.tau_des
+        row[self._f_tau] = tau
+        row[self._f_v] = sent
+        end = timer()
+        row[self._i_cycle] = (end - t_start) * 1e6
+        row[self._i_read] = (t_read - t_start) * 1e6
+        row[self._i_write] = (t_written - t_write) * 1e6
+        row[self._i_compute] = ((end - t_start) - (t_read - t_start) - (t_written - t_write)) * 1e6
+        loop.safety.check_timing(end - t_start, k)
 
-        # state for the next cycle, then the log
-        i.near[:] = o.pose
-        i.q_prev[:] = r.q
-        i.qdot[:] = o.qdot_new
-        i.qd_prev[:] = o.qd
-        if self.model:
-            i.rate_d[:] = o.rate_d_new
-            loop.controller._rate_d[:] = o.rate_d_new
-        c = self._cols
-        row[c.tau] = tau
-        row[c.v] = sent
-        if self.hybrid:
-            row[c.extras] = self.extras
-        loop._log_times(row, k, t_start, t_read, t_write, t_written)
+    def _log_truth(self, row: np.ndarray, truth: dict) -> None:
+        """The simulator's truth: pose (the 5-bar's orientation 0), joints, wrist forces."""
+        f_pose, f_q, f_f = self._f_truth
+        tp = truth["pose"]
+        if tp.size == 3:
+            row[f_pose] = tp
+        else:
+            pose_true = row[f_pose]
+            pose_true[: tp.size] = tp
+            pose_true[tp.size :] = 0.0
+        row[f_q] = truth["q"]
+        row[f_f] = truth["wrist_forces"].reshape(-1)
+
+    def _check_reading(self, row: np.ndarray, r) -> None:
+        """A flagged reading: logged, then SafetyMonitor.check_reading names the trip (or
+        lets it pass, a flag being a hair more cautious than the check)."""
+        row[self._f_q] = r.q
+        row[self._f_cell] = r.cell_forces.reshape(-1)
+        safety = self.loop.safety
+        safety._q_last = self._state.q_prev.copy()  # the last reading, kept in the state
+        safety.check_reading(r)
+
+    def _checks(self, r, t: float, row: np.ndarray) -> None:
+        """A flagged cycle: each check the flags point to, in the Python cycle's order."""
+        self.slow += 1
+        loop, o, st = self.loop, self._out, self._state
+        safety = loop.safety
+        if o.reading_alarm[0] != 0.0:
+            self._check_reading(row, r)
+        if o.converged[0] == 0.0:
+            self._track_on(r.q)
+        for sl, out in self._log:  # logged before the checks: a trip leaves these values
+            row[sl] = out
+        if o.margin_min[0] < MARGIN_FLAG:
+            safety.check_joints(dict(zip(loop.joint_names, o.joints.tolist(), strict=True)))
+        if loop.redundant_sensing and o.consistency_alarm[0] != 0.0:
+            safety._residual_last = None if st.first[0] else st.residual.copy()
+            safety.check_consistency(o.residual, t)
+        if o.reach_d_ok[0] == 0.0:
+            loop._desired_joints(loop.trajectory.pose(t))  # raises the named trip
+        if o.following_alarm[0] != 0.0:
+            safety.check_following(o.following, t)
+        if not self.hybrid and o.volts_ok[0] == 0.0:
+            raise SafetyTripError("nonfinite_command", f"controller voltages {o.volts}")
+
+    def _track_on(self, q: np.ndarray) -> None:
+        """The tracker has not settled in the cycle function's steps: its remaining steps,
+        and where they fail too, the exact nearest solution; then the cycle at that pose."""
+        o = self._out
+        if self.track is not None and o.live[0] == 1.0:
+            self.continued += 1
+            ti, to = self.track.inputs, self.track.outputs
+            ti["q"][:] = q
+            ti["p"][:] = o.p_track
+            self.track()
+            if to["converged"][0] == 1.0:
+                self._at_pose(to["pose"])
+                return
+        self._fallback(q)
+
+    def _at_pose(self, pose) -> None:
+        """The cycle again with the FDS pose given (no tracking steps)."""
+        i = self.f.inputs
+        self._state.near[:] = pose
+        i["fixed"][0] = 1.0
+        self.f()
+        i["fixed"][0] = 0.0
 
     def _fallback(self, q: np.ndarray) -> None:
         """The tracker missed: the exact nearest solution, then the cycle at that pose."""
-        loop, i, o = self.loop, self.f.inputs, self.f.outputs
+        loop, near, o = self.loop, self._state.near, self.f.outputs
         self.fallbacks += 1
         loop.fds.fallbacks += 1
         robot = loop.robot
@@ -589,88 +903,80 @@ class FusedCycle:
         from rppm_opt.models import Pose
 
         try:
-            pose = robot.fk_nearest(sensed, Pose(*i["near"]), tol=loop.fds.fallback_tol)
+            pose = robot.fk_nearest(sensed, Pose(*near), tol=loop.fds.fallback_tol)
         except RPPMError as exc:
             raise SafetyTripError(
-                "fds_failure", f"no forward solution near {tuple(i['near'])}: {exc}"
+                "fds_failure", f"no forward solution near {tuple(near)}: {exc}"
             ) from exc
-        i["near"][:] = (pose.x, pose.y, pose.phi)
-        i["fixed"][0] = 1.0
-        self.f()
+        self._at_pose((pose.x, pose.y, pose.phi))
         if o["reach_ok"][0] == 0.0:
             try:
-                robot.ik_array(i["near"])
+                robot.ik_array(near)
             except RPPMError as exc:
                 raise SafetyTripError("fds_failure", str(exc)) from exc
 
     # -- the hybrid's Python part --------------------------------------------------------
-    def _hybrid_inputs(self, t: float, cells: np.ndarray, wrench_ff) -> None:
-        ctrl: HybridController = self.loop.controller
-        i = self._in
-        x = ctrl._extras
-        x[:] = np.nan
-        wrench = ctrl._profile.sample(t, ctrl._wrench)
-        if wrench_ff is not None:
-            wrench = wrench + wrench_ff  # the platform's own inertia, felt by the cells
-        x[X_WRENCH_D][: ctrl.m] = wrench
-        i.wrench[:] = wrench
-        stale = ctrl._cells_stale_at(cells.ravel())
-        self._stale = stale
-        i.use_force[0] = 0.0 if stale else 1.0
-        i.start[0] = 0.0 if ctrl._started else 1.0
+    def _set_pair(self) -> None:
+        """The solver's warm facet (its spanning joints) as the cycle function's input."""
+        ctrl = self.loop.controller
         pair = _warm_span(ctrl.solver) if self._solver_facet else None
-        if pair != self._pair_seen:
-            i.e_i[:] = 0.0
-            i.e_j[:] = 0.0
-            if pair is not None:
-                i.e_i[pair[0]] = 1.0
-                if len(pair) > 1:
-                    i.e_j[pair[1]] = 1.0
-            i.has_pair[0] = 1.0 if pair is not None else 0.0
-            self._pair_seen = pair
+        if pair == self._pair_seen:
+            return
+        n = len(self.loop.robot.actuated)
+        facet = self._in.facet
+        facet[:] = 0.0
+        if pair is not None:
+            facet[pair[0]] = 1.0
+            if len(pair) > 1:
+                facet[n + pair[1]] = 1.0
+            facet[2 * n] = 1.0
+        self._pair_seen = pair
 
-    def _hybrid_finish(self, t: float, row: np.ndarray, t_ctrl: float) -> None:
-        """Distribution (warm hit or the solver), faults, state and the extras."""
+    def _hybrid_step(self, t: float, row: np.ndarray, t_ctrl: float):
+        """The logged extras, faults and command of the hybrid: a warm hit needs no more than
+        its extras; otherwise the solver, the law alone and the fault policy."""
         ctrl: HybridController = self.loop.controller
-        i, o = self._in, self._out
-        x = ctrl._extras
-        faults = set()
-        A_ok = o.A_ok[0] == 1.0
-        pinv_ok = A_ok and o.pinv_ok[0] == 1.0
+        o = self._out
+        self._missed = False
+        if o.hybrid_ok[0] == 1.0 and not self._faults_live:
+            row[self._f_extras] = o.extras
+            ctrl._pinv = None
+            ctrl._started = True
+            if self._solver_facet and o.w_nonzero[0] != 0.0:
+                ctrl.solver.warm_hits += 1
+            row[self._i_dist_us] = (time.perf_counter() - t_ctrl) * 1e6
+            row[self._i_hybrid_us] = (time.perf_counter() - t_ctrl) * 1e6
+            return o.tau, o.volts
+        x = ctrl._extras  # logged once the cycle has its command, as the Python cycle does
+        x[:] = o.extras
+        faults: set[str] = set()
         out = o
-        if pinv_ok and o.hit[0] == 1.0:
-            ctrl._pinv = None  # set on the cycles that need it (the solver's fallback)
+        if o.dist_hit[0] == 1.0:
+            ctrl._pinv = None
             x[X["dist_solve_us"]] = (time.perf_counter() - t_ctrl) * 1e6
-            x[X["dist_status"]] = _OPTIMAL
-            x[X["dist_ratio"]] = o.facet_ratio[0]
-            x[X["dist_scale"]] = 1.0
-            if self._solver_facet and i.wrench.any():
+            if self._solver_facet and o.w_nonzero[0] != 0.0:
                 ctrl.solver.warm_hits += 1
         else:
-            out = self._miss(ctrl, A_ok, pinv_ok, faults)
-        ctrl._tau_des[:] = out.tau_des
-        if pinv_ok and ctrl.method != "pinv":
-            x[X["pinv_peak_nm"]] = o.pinv_peak[0]
-        if self._stale:
+            out = self._miss(ctrl, x, faults)
+        if o.stale[0] != 0.0:
             faults.add("load_cell_dropout")
             ctrl._last_error = "a load-cell channel has stopped changing (dropout)"
-        else:
-            x[self._x_sensed] = o.tau_sensed
-            x[X_WRENCH_M][: ctrl.m] = o.wrench_m
         ctrl._started = True
-        i.force_integral[:] = out.force_integral_new
-        ctrl.force_integral[:] = out.force_integral_new
-        x[self._x_des] = out.tau_des
-        x[self._x_force] = out.tau_force
         ctrl._record_faults(faults, t)
-        self._tau, self._volts = out.tau, out.volts
+        self._faults_live = any(ctrl._fault_run.values())
         x[X["hybrid_us"]] = (time.perf_counter() - t_ctrl) * 1e6
-        self.extras = x
+        if not np.isfinite(out.volts).all():
+            raise SafetyTripError("nonfinite_command", f"controller voltages {out.volts}")
+        row[self._f_extras] = x
+        return out.tau, out.volts
 
-    def _miss(self, ctrl: HybridController, A_ok: bool, pinv_ok: bool, faults: set) -> _Names:
+    def _miss(self, ctrl: HybridController, x: np.ndarray, faults: set) -> _Names:
         """The cycles the fused check does not answer: the solver, then the law alone."""
         robot, o = self.loop.robot, self._out
         n, m = len(robot.actuated), ctrl.m
+        A_ok, pinv_ok = o.A_ok[0] == 1.0, o.pinv_ok[0] == 1.0
+        for name in ("dist_solve_us", "dist_status", "dist_ratio", "dist_scale"):
+            x[X[name]] = np.nan  # the solver's figures, where it gives them
         if not A_ok:  # the reason, as the Python cycle gives it
             try:
                 robot._check_reach(o.pose, o.cos_t2)
@@ -679,20 +985,26 @@ class FusedCycle:
                 ctrl._last_error = f"no wrench matrix at {tuple(o.pose)}: {exc}"
         ctrl._pinv = o.pinv.reshape(n, m, order="F").copy() if pinv_ok else None
         A = o.A.reshape(m, n, order="F").copy() if A_ok else None
-        fault = ctrl._distribute(A, self._in.wrench.copy(), ctrl._extras)
+        fault = ctrl._distribute(A, self._desired.wrench.copy(), x)
         if fault is not None:
             faults.add(fault)
-        return self._law(ctrl, pinv_ok)
+        self._set_pair()
+        out = self._law(ctrl, pinv_ok)
+        x[ctrl._cols["tau_des"]] = out.tau_des
+        x[ctrl._cols["tau_force"]] = out.tau_force
+        self._missed = True
+        return out
 
     def _law(self, ctrl: HybridController, internal_on: bool) -> _Names:
         """The law alone, for a cycle whose distribution the solver answered."""
-        li, o = self.law.inputs, self.f.outputs
+        li, o, st = self.law.inputs, self.f.outputs, self._state
         li["tau_dist"][:] = ctrl._tau_des
         for name in ("A", "pinv", "e", "edot", "rate", "tau_sensed"):
             li[name][:] = o[name]
-        i = self.f.inputs
-        for name in ("force_integral", "use_force", "start", "tau_ff"):
-            li[name][:] = i[name]
+        li["force_integral"][:] = st.force_integral
+        li["use_force"][0] = 1.0 - o["stale"][0]
+        li["start"][0] = st.start[0]
+        li["tau_ff"][:] = self._desired.tau_ff
         li["internal_on"][0] = 1.0 if internal_on else 0.0
         self.law()
         return self._law_out
@@ -705,17 +1017,19 @@ _BUILT: dict[tuple, _Built] = {}
 def _cache_key(loop) -> tuple:
     robot, ctrl, lim, fds = loop.robot, loop.controller, loop.limits, loop.fds
     g = robot.geometry
+    fields = loop.log.fields
     common = (
         repr(robot), robot.singular_tol, g.bases.tobytes(), g.links.tobytes(),
         g.wrist_offsets.tobytes(), loop.period, loop.alpha, ctrl.name, ctrl.feedforward,
         repr(ctrl.law), repr(lim.blocked), fds.max_iter, fds.step_tol, fds.jump, fds.scale,
-        float(ctrl._alpha),
+        float(ctrl._alpha), tuple((k, s.start, s.stop) for k, s in fields.items()),
     )  # fmt: skip
     if isinstance(ctrl, HybridController):
         return (
             *common, repr(ctrl.hybrid_gains), ctrl.method, ctrl.force_space,
             None if ctrl.internal is None else tuple(ctrl.internal.tolist()),
             tuple(ctrl.torque_limits.lo.tolist()), tuple(ctrl.torque_limits.hi.tolist()),
+            ctrl.policy.stale_cycles, ctrl.policy.stale_tol_n,
         )  # fmt: skip
     return (*common, repr(ctrl.gains), ctrl.period, float(ctrl._ilim))
 

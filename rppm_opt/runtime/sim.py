@@ -395,6 +395,24 @@ class SimulatedMachine(Machine):
     def time(self) -> float:
         return self.plant.time
 
+    def latch_times(self, period: float, cycles: int) -> np.ndarray:
+        """Machine time at this read and the next ``cycles - 1``, one :meth:`advance` of
+        ``period`` apart: the plant's clock step by step, as it will add up.
+
+        A free-running simulator knows its clock in advance, so the loop can compute the
+        trajectory's values of a run before it starts (it uses them only where a
+        reading's time is exactly the one given here).
+        """
+        dt = float(self.plant.model.opt.timestep)
+        steps = max(1, round(period / dt))
+        t = self.plant.time
+        out = np.empty(cycles)
+        for k in range(cycles):
+            out[k] = t
+            for _ in range(steps):
+                t += dt
+        return out
+
     def truth(self) -> dict:
         return {
             "pose": self.plant.pose,
