@@ -1,12 +1,20 @@
 """Benchmark of the paced loop: 60 s at 1 kHz on the wall clock, missed ticks counted.
 
 ``run()`` runs the thesis PID (6-bar, e1 s2 e2) on the simulated machine paced as hardware
-is (:class:`rppm_opt.runtime.loop.PacedClock`: each cycle, the physics step, then a sleep to
-the next 1 ms tick), for ``duration`` seconds of wall time, and reports the ticks missed
-(cycles that began after their tick had passed), the overruns, and the compute and whole
-cycle p50 / p99 / max. The simulator's physics step runs inside the period here, as the
-plant would run beside real hardware, so this is stricter than the free-running runs. On an
-idle machine no tick should be missed.
+is (:class:`rppm_opt.runtime.loop.PacedClock`: each cycle, the physics step, then a sleep
+to 0.2 ms before the next 1 ms tick and a spin on the clock to the tick), for ``duration``
+seconds of wall time, and reports:
+
+- ``missed_ticks`` of ``ticks``: ticks that had already passed when the wait for them began
+  (the cycle and the physics step overran the period); the loop then waits for the next;
+- ``tick_lateness_*_us``: how long after its tick each wait returned (the pacing clock's own
+  accuracy: sleep slack the spin did not absorb, preemption), p50 / p99 / max;
+- ``overruns`` (cycles over the period), the compute and whole-cycle p50 / p99 / max, the
+  simulator's physics step per period (p50 / max, us) and the fused cycle's counters.
+
+The simulator's physics step runs inside the period here, as the plant would run beside
+real hardware, so this is stricter than the free-running runs. On an idle machine no tick
+should be missed; on a loaded one the figures show how far it is from that.
 
 It takes ``duration`` seconds, so ``rppm-opt bench`` runs it only when asked
 (``--only paced``). Run it directly: ``python benchmarks/bench_paced.py [seconds]``.
@@ -16,6 +24,9 @@ from __future__ import annotations
 
 import json
 import sys
+import time
+
+import numpy as np
 
 import rppm_opt as ro
 from rppm_opt.runtime.control import PIDController
@@ -24,23 +35,46 @@ from rppm_opt.runtime.sim import SimulatedMachine
 from rppm_opt.runtime.trajectory import ThesisTrajectory, start_pose
 
 
-def run(duration: float = 60.0, fused: bool = True) -> dict:
+class _TimedMachine(SimulatedMachine):
+    """The simulated machine with its physics step timed (it runs inside the period)."""
+
+    def __init__(self, *args, capacity: int = 0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.advance_s = np.zeros(capacity)
+        self.advances = 0
+
+    def advance(self, period: float) -> None:
+        t0 = time.perf_counter()
+        super().advance(period)
+        if self.advances < self.advance_s.size:
+            self.advance_s[self.advances] = time.perf_counter() - t0
+        self.advances += 1
+
+
+def run(duration: float = 60.0, fused: bool = True, cycle_backend: str = "casadi") -> dict:
     """Missed ticks and cycle times of a paced run (see the module docstring)."""
     robot = ro.RPPM.preset("6bar")
     start = start_pose(robot)
-    machine = SimulatedMachine(robot, start, seed=0)
+    cycles = round(duration / 1e-3) + 1
+    machine = _TimedMachine(robot, start, seed=0, capacity=cycles)
     machine.realtime = True  # pace against the wall clock, as on hardware
     loop = ControlLoop(
         robot, machine, PIDController(), ThesisTrajectory(start), duration=duration,
-        overrun_burst=None, start_guess=start, fused=fused,
+        overrun_burst=None, start_guess=start, fused=fused, cycle_backend=cycle_backend,
     )  # fmt: skip
     s = loop.run().summary
-    c, tot = s["cycle_compute_us"], s["cycle_total_us"]
+    c, tot, late = s["cycle_compute_us"], s["cycle_total_us"], s["tick_lateness_us"]
+    adv = machine.advance_s[: min(machine.advances, cycles)] * 1e6
+    cyc = loop.cycle
     return {
         "cycle_kind": s["cycle"],
         "stop_reason": s["stop_reason"],
         "cycles": s["cycles"],
+        "ticks": s["paced_waits"] + s["missed_ticks"],
         "missed_ticks": s["missed_ticks"],
+        "tick_lateness_p50_us": late["p50"],
+        "tick_lateness_p99_us": late["p99"],
+        "tick_lateness_max_us": late["max"],
         "overruns": s["overruns"],
         "compute_p50_us": c["p50"],
         "compute_p99_us": c["p99"],
@@ -48,6 +82,9 @@ def run(duration: float = 60.0, fused: bool = True) -> dict:
         "cycle_p50_us": tot["p50"],
         "cycle_p99_us": tot["p99"],
         "cycle_max_us": tot["max"],
+        "physics_step_p50_us": float(np.percentile(adv, 50)) if adv.size else float("nan"),
+        "physics_step_max_us": float(adv.max()) if adv.size else float("nan"),
+        "flagged_cycles": None if cyc is None else cyc.slow,
     }
 
 

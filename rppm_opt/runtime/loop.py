@@ -115,24 +115,78 @@ class _SignalGuard:
 
 
 class PacedClock:
-    """Wall-clock pacing for hardware: sleeps to the next tick, counts missed ticks."""
+    """Wall-clock pacing for hardware: waits for the next tick of the period, counts misses.
 
-    def __init__(self, period: float) -> None:
+    The ticks are ``start + k period``. A sleep alone wakes late by the scheduler's slack
+    (from tens of microseconds on an idle machine to milliseconds on a loaded or virtual
+    one), so :meth:`wait` sleeps to ``spin_s`` before the tick and spins on the clock for
+    the rest. A tick that has already passed when the wait begins (the cycle and whatever
+    ran after it overran it) is *missed*: counted, and the clock waits for the next tick
+    still ahead, so cycles stay on the grid instead of running late back to back.
+
+    Attributes:
+        missed: ticks missed so far.
+        waits: waits so far (each ends at one tick).
+        lateness_s: per wait, how long after its tick the wait returned, s (the first
+            ``waits`` entries; ``capacity`` long).
+        slack_s: time left to the tick when the last wait began, s (negative: missed).
+
+    Args:
+        period: the tick period, s.
+        spin_s: how long before the tick the sleep ends and the spin begins, s.
+        capacity: waits to keep the lateness of (the run's cycles).
+        clock: the wall clock, s.
+        sleep: the sleep (``time.sleep``; tests give their own).
+    """
+
+    def __init__(
+        self,
+        period: float,
+        spin_s: float = 2e-4,
+        capacity: int = 0,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period must be a positive number of seconds, not {period!r}")
         self.period = period
-        self.next_tick = time.perf_counter() + period
+        self.spin_s = max(float(spin_s), 0.0)
+        self._clock, self._sleep = clock, sleep
+        self.next_tick = clock() + period
         self.missed = 0
+        self.waits = 0
         self.slack_s = 0.0
+        self.lateness_s = np.zeros(max(int(capacity), 0))
 
     def wait(self) -> None:
-        now = time.perf_counter()
+        """Return at the next tick still ahead (see the class docstring)."""
+        clock, period = self._clock, self.period
+        now = clock()
         self.slack_s = self.next_tick - now
-        if self.slack_s > 0:
-            time.sleep(self.slack_s)
-            self.next_tick += self.period
-        else:
-            skipped = int(-self.slack_s // self.period) + 1
-            self.missed += skipped
-            self.next_tick += self.period * (skipped + 1)
+        if self.slack_s <= 0.0:  # the tick went by during the cycle: missed
+            passed = int(-self.slack_s // period) + 1
+            self.missed += passed
+            self.next_tick += passed * period
+        tick = self.next_tick
+        ahead = tick - clock() - self.spin_s
+        if ahead > 0.0:
+            self._sleep(ahead)
+        now = clock()
+        while now < tick:
+            now = clock()
+        if self.waits < self.lateness_s.size:
+            self.lateness_s[self.waits] = now - tick
+        self.waits += 1
+        self.next_tick = tick + period
+
+    def summary(self) -> dict:
+        """Missed ticks, waits and the lateness percentiles (us) for the run's summary."""
+        late = self.lateness_s[: min(self.waits, self.lateness_s.size)] * 1e6
+        return {
+            "missed_ticks": self.missed,
+            "paced_waits": self.waits,
+            "tick_lateness_us": percentiles(late),
+        }
 
 
 @dataclass
@@ -190,6 +244,8 @@ class ControlLoop:
         max_following_error: largest |q_d - q| of an actuated joint, rad, before
             ``following_error`` trips (None: no check).
         stream_every: cycles per block streamed to ``out_dir`` during the run.
+        paced_spin_s: hardware pacing: the sleep to the next tick ends this long before it
+            and the loop spins on the clock for the rest (:class:`PacedClock`).
     """
 
     def __init__(
@@ -215,6 +271,7 @@ class ControlLoop:
         max_disagreement_rate: float | None = 5.0,
         max_following_error: float | None = 0.3,
         stream_every: int = 250,
+        paced_spin_s: float = 2e-4,
     ) -> None:
         self.robot = robot
         self.machine = machine
@@ -260,6 +317,7 @@ class ControlLoop:
         self.cycle_backend = cycle_backend
         self.cycle: FusedCycle | None = None
         self.clock: PacedClock | None = None
+        self.paced_spin_s = paced_spin_s
 
     # -- helpers -----------------------------------------------------------------------
     def _fds(self, q: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -302,7 +360,9 @@ class ControlLoop:
                 m.configure()
                 m.activate()
                 self._prepare()
-                self.clock = clock = PacedClock(period) if m.realtime else None
+                self.clock = clock = (
+                    PacedClock(period, self.paced_spin_s, self.cycles) if m.realtime else None
+                )
                 for k in range(self.cycles):
                     self._cycle(k)
                     if stream is not None and stream.due():
@@ -348,7 +408,7 @@ class ControlLoop:
             amplifiers_enabled_at_end=m.amplifiers_enabled,
             stop_path_errors=list(getattr(m, "stop_errors", [])),
             cycle="python" if self.cycle is None else f"fused-{self.cycle.backend}",
-            missed_ticks=None if self.clock is None else self.clock.missed,
+            **({"missed_ticks": None} if self.clock is None else self.clock.summary()),
         )
         try:  # the controller's own figures (the hybrid's distribution timings, ...)
             summary.update(self.controller.run_summary(log))

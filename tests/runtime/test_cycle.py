@@ -288,3 +288,112 @@ def test_fused_cycle_gives_the_same_commands_over_a_whole_thesis_run(controller)
     make = PIDController if controller == "pid" else HybridController
     (a, b), _ = _pair(robot, make, "thesis", 59.0)
     _assert_same(a, b)
+
+
+def test_fused_tracking_beyond_the_functions_steps_continues_like_the_python_tracker():
+    """A step tolerance that takes the tracker a third Gauss-Newton step, one more than the
+    cycle function holds: those cycles continue in the second function, no cycle takes the
+    exact fallback, and the commands equal the Python tracker's."""
+    robot = ro.RPPM.preset("6bar")
+    logs, loops = [], []
+    for fused in (False, True):
+        machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+        loop = ControlLoop(
+            robot, machine, PIDController(), _move(robot, t=0.3), duration=0.3,
+            overrun_burst=None, start_guess=start_pose(robot), fused=fused,
+        )  # fmt: skip
+        loop.fds.step_tol = 1e-13
+        run = loop.run()
+        assert run.summary["stop_reason"] == "completed"
+        logs.append(run.log)
+        loops.append(loop)
+    assert loops[0].fds.fallbacks == loops[1].fds.fallbacks == 0
+    assert loops[1].cycle.continued > 100
+    _assert_same(*logs)
+
+
+def test_simulated_runs_look_every_desired_value_up():
+    """The simulator's latch times, given before the run, are the times its readings carry,
+    so every cycle of a simulated run finds its desired values in the table."""
+    robot = ro.RPPM.preset("6bar")
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    predicted = machine.latch_times(1e-3, 400)
+    seen = []
+    for _ in range(400):
+        seen.append(machine.read().t)
+        machine.advance(1e-3)
+    assert predicted.tolist() == seen
+    captured = {}
+
+    class Spy(ControlLoop):
+        def _prepare(self):
+            super()._prepare()
+            captured["cycle"] = self.cycle
+
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    Spy(robot, machine, PIDController(), _move(robot), duration=0.5, overrun_burst=None).run()
+    assert captured["cycle"].untabled == 0 and captured["cycle"].slow == 0
+
+
+def _spied_cycle(robot, ctrl):
+    captured = {}
+
+    class Spy(ControlLoop):
+        def _prepare(self):
+            super()._prepare()
+            captured["loop"] = self
+
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    Spy(robot, machine, ctrl, _move(robot), duration=0.01, overrun_burst=None).run()
+    return captured["loop"]
+
+
+def test_reading_flags_are_set_whenever_the_safety_monitor_trips():
+    """Readings around every bound of SafetyMonitor.check_reading (rate, saturation, NaN,
+    infinity): wherever the monitor trips, the cycle function's flag is set (so the trip is
+    never missed), and at the rate bound the flag is set at most a hair early."""
+    from rppm_opt.errors import SafetyTripError
+    from rppm_opt.runtime.hardware import Reading, SafetyInputs
+
+    robot = ro.RPPM.preset("6bar")
+    loop = _spied_cycle(robot, PIDController())
+    cyc, safety = loop.cycle, loop.safety
+    i, o = cyc.f.inputs, cyc.f.outputs
+    rng = np.random.default_rng(5)
+    limit = safety.load_cells.conditioner_limit_v - 1e-3
+    n, nc = i["q"].size, i["cell_volts"].size
+    trips = flags = early = 0
+    for _ in range(3000):
+        q_prev = rng.uniform(-np.pi, np.pi, n)
+        step = safety.max_step * (1.0 + rng.choice([-1, 1]) * 10.0 ** rng.uniform(-16, -5))
+        q = q_prev.copy()
+        k = rng.integers(n)
+        q[k] = q_prev[k] + rng.choice([-1, 1]) * step + rng.choice([0, 2 * np.pi, -2 * np.pi])
+        volts = rng.uniform(-1, 1, nc)
+        kind = rng.integers(4)
+        if kind == 1:
+            volts[rng.integers(nc)] = rng.choice([-1, 1]) * np.nextafter(limit, rng.choice([0, 9]))
+        elif kind == 2:
+            q[rng.integers(n)] = np.nan
+        elif kind == 3:
+            volts[rng.integers(nc)] = rng.choice([np.inf, -np.inf, np.nan])
+        cyc._state.q_prev[:] = q_prev
+        i["q"][:] = q
+        i["cell_volts"][:] = volts
+        cyc.f()
+        flag = o["reading_alarm"][0] != 0.0
+        safety._q_last = q_prev.copy()
+        reading = Reading(0.0, q, volts, np.zeros((nc // 2, 2)), np.zeros(n, bool), SafetyInputs())
+        try:
+            safety.check_reading(reading)
+            tripped = False
+        except SafetyTripError:
+            tripped = True
+        trips += tripped
+        flags += flag
+        assert flag or not tripped
+        if flag and not tripped:
+            early += 1
+            moved = np.abs(np.remainder(q - q_prev + np.pi, 2 * np.pi) - np.pi).max()
+            assert moved >= safety.max_step * (1 - 2e-6)  # only at the rate bound
+    assert trips > 1000 and flags - early == trips

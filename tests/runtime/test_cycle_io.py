@@ -8,6 +8,7 @@ import pytest
 import rppm_opt as ro
 from rppm_opt.runtime.calibration import LoadCellCalibration
 from rppm_opt.runtime.hardware import Machine
+from rppm_opt.runtime.loop import PacedClock
 from rppm_opt.runtime.sim import Faults, SimulatedMachine
 from rppm_opt.runtime.trajectory import start_pose
 
@@ -91,3 +92,53 @@ def test_simulated_read_equals_the_boards_general_read(preset, faults):
                 m.write(volts)
             m.advance(1e-3)
     assert a.safety.first_fault() is not None  # the faults were reached
+
+
+class _FakeWall:
+    """A wall clock that advances 1 us per reading, and a sleep that overshoots."""
+
+    def __init__(self, overshoot_s: float) -> None:
+        self.now = 0.0
+        self.overshoot_s = overshoot_s
+        self.slept: list[float] = []
+
+    def clock(self) -> float:
+        self.now += 1e-6
+        return self.now
+
+    def sleep(self, s: float) -> None:
+        self.slept.append(s)
+        self.now += s + self.overshoot_s
+
+
+@pytest.mark.parametrize(("spin_s", "overshoot_s"), [(2e-4, 1.5e-4), (0.0, 1.5e-4), (2e-4, 0.0)])
+def test_paced_clock_counts_passed_ticks_and_the_spin_absorbs_sleep_slack(spin_s, overshoot_s):
+    """Cycles of known lengths against a 1 ms grid: every tick that went by during a cycle
+    is counted missed (ticks counted in the interval, by hand), the next wait ends on the
+    grid, and a sleep that wakes 150 us late is absorbed by a 200 us spin, not without it."""
+    wall = _FakeWall(overshoot_s)
+    clock = PacedClock(1e-3, spin_s=spin_s, capacity=10, clock=wall.clock, sleep=wall.sleep)
+    start = clock.next_tick - 1e-3
+    work = [3e-4, 2.5e-3, 1e-4, 1.2e-3, 9e-4, 0.0]
+    expected_missed, tick = 0, start + 1e-3
+    for w in work:
+        began = wall.now
+        wall.now += w  # the cycle and the physics step
+        passed = 0
+        while tick <= wall.now:  # ticks that went by before the wait began
+            passed, tick = passed + 1, tick + 1e-3
+        expected_missed += passed
+        clock.wait()
+        assert wall.now >= tick > began
+        # on the grid: returned at the tick, or one oversleep late without a spin
+        late = overshoot_s if spin_s < overshoot_s else 0.0
+        assert wall.now - tick <= late + 5e-6
+        tick += 1e-3
+    assert clock.missed == expected_missed
+    if spin_s >= overshoot_s:  # on the grid: 2 in the 2.5 ms cycle, 1 in the 1.2 ms one
+        assert expected_missed == 3
+    assert clock.waits == len(work)
+    late = clock.summary()["tick_lateness_us"]
+    assert late["max"] <= (150.0 if spin_s < overshoot_s else 0.0) + 5.0
+    if spin_s < overshoot_s:
+        assert late["p50"] >= 140.0
