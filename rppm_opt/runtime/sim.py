@@ -33,10 +33,15 @@ import numpy as np
 
 from rppm_opt.errors import PlantParameterError
 from rppm_opt.models.limits import JointLimits
-from rppm_opt.runtime.calibration import EncoderCalibration, LoadCellCalibration
+from rppm_opt.runtime.calibration import (
+    EncoderCalibration,
+    LoadCellCalibration,
+    VoltageSaturation,
+)
 from rppm_opt.runtime.hardware import (
     AxisMap,
     Calibrations,
+    Lifecycle,
     LoadCellADC,
     Machine,
     MotorBoard,
@@ -386,6 +391,25 @@ class SimulatedMachine(Machine):
             safety=self._safety.inputs(),
             truth=self.truth(),
         )
+
+    def write(self, volts: np.ndarray) -> np.ndarray:
+        """:meth:`Machine.write <rppm_opt.runtime.hardware.Machine.write>` to the simulated
+        boards in one pass: the same saturation, the same voltages latched (boards, axis
+        map or saturation replaced after construction take the general path)."""
+        sat = self.calibrations.voltage
+        if (
+            (tuple(self.boards), self.axis_map, self.adc) != self._wiring
+            or type(sat) is not VoltageSaturation
+            or self.state is not Lifecycle.ACTIVE
+        ):
+            return super().write(volts)
+        lim = sat.limit_v
+        sent = np.minimum(np.maximum(volts, -lim, out=self._last_volts), lim, out=self._last_volts)
+        if self.sensors.latency_cycles:  # applied at the next latch
+            self.pending_volts[:] = sent
+        else:
+            self.plant.volts[:] = sent
+        return sent
 
     def update_amplifiers(self) -> None:
         """Amplifiers conduct when enabled and no hardware interlock is asserted."""

@@ -62,9 +62,10 @@ def _same(a, b) -> None:
     ],
 )
 def test_simulated_read_equals_the_boards_general_read(preset, faults):
-    """SimulatedMachine.read gives, cycle after cycle, exactly Machine.read's reading of the
-    same simulated boards (two machines, one seed), injected faults and noise included,
-    where the second machine's sensors are the calibrations' own formulas."""
+    """SimulatedMachine.read and write give, cycle after cycle, exactly Machine.read's
+    reading and Machine.write's saturated voltages of the same simulated boards (two
+    machines, one seed), injected faults and noise included, where the second machine's
+    sensors are the calibrations' own formulas."""
     robot = ro.RPPM.preset(preset)
     start = start_pose(robot)
     load = (5.0, -2.0, 0.1)[: 2 if preset == "5bar" else 3]
@@ -86,10 +87,12 @@ def test_simulated_read_equals_the_boards_general_read(preset, faults):
         assert a.truth.keys() == b.truth.keys()
         for key in a.truth:
             _same(a.truth[key], b.truth[key])
-        volts = rng.uniform(-3, 3, size=len(robot.actuated))
+        volts = rng.uniform(-15, 15, size=len(robot.actuated))  # past the +-12 V range too
+        if fast.amplifiers_enabled:
+            _same(fast.write(volts), Machine.write(general, volts))
+            _same(fast.pending_volts, general.pending_volts)
+            _same(fast.plant.volts, general.plant.volts)
         for m in (fast, general):
-            if m.amplifiers_enabled:
-                m.write(volts)
             m.advance(1e-3)
     assert a.safety.first_fault() is not None  # the faults were reached
 
