@@ -13,30 +13,51 @@ and reads the answers out. Optionally the function is generated as C, compiled a
 
 What the fused function computes, for readings ``q`` and the previous pose ``p_0``:
 
-- the tracking FDS as a fixed number of Gauss-Newton steps
-  ``[$'*] [$'*]^T dp = [$'*] r`` (``r`` the wrapped residual of the actuated joints), each
-  step taken only while the iteration is live, with a ``converged`` flag that reproduces
-  :class:`~rppm_opt.models.tracking.TrackingFDS` exactly (a step below ``step_tol`` ends it;
-  out of reach, singular, a jump or a non-finite step fails it). On a miss the loop calls
-  the exact fallback (``robot.fk_nearest``) and evaluates again with the pose fixed;
+- the reading's checks of :meth:`~rppm_opt.runtime.safety.SafetyMonitor.check_reading`
+  (finite angles and cell volts, no saturated channel, no joint faster than the rate
+  bound) as a flag;
+- the tracking FDS as Gauss-Newton steps ``[$'*] [$'*]^T dp = [$'*] r`` (``r`` the
+  wrapped residual of the actuated joints), each step taken only while the iteration is
+  live, with a ``converged`` flag that reproduces
+  :class:`~rppm_opt.models.tracking.TrackingFDS` exactly (a step below ``step_tol`` ends
+  it; out of reach, singular, a jump or a non-finite step fails it). The function holds
+  the first :data:`TRACK_STEPS` steps (a cycle's motion needs one, and one more shows it
+  settled); the rare cycle still iterating after them continues in a second function
+  (``track``, the remaining steps of ``max_iter``), and a cycle that fails there too takes
+  the exact fallback (``robot.fk_nearest``); either way the cycle is then evaluated again
+  with the pose given;
 - every joint at that pose (IDS), the margins of the joint-travel check, the filtered joint
-  rates, the wrist forces on global axes;
+  rates, the wrist forces on global axes, the residual of redundant sensing;
 - the desired joints (IDS of the desired pose, kept continuous with the previous ones) and
   their finite-difference rates;
 - the controller law, with the model's feed-forward torque ``tau_ff`` and the low-passed
-  desired rate under ``feedforward="model"`` (the trajectory's table supplies tau_ff per
-  cycle, an input of the function): PID
+  desired rate under ``feedforward="model"``: PID
   (:class:`~rppm_opt.runtime.control.PIDController`), or the hybrid law
   (:class:`~rppm_opt.runtime.hybrid.HybridController`): the wrench matrix, its
-  pseudo-inverse, the sensed joint torques from the cells (the torque map), the warm facet
-  check of the min-max distribution (the previous cycle's spanning joints, given as one-hot
-  vectors; see :mod:`rppm_opt.problems.solver`), the force integral and the motor law.
+  pseudo-inverse, the load-cell dropout counter, the sensed joint torques from the cells
+  (the torque map), the warm facet check of the min-max distribution (the previous
+  cycle's spanning joints, given as one-hot vectors; see :mod:`rppm_opt.problems.solver`),
+  the force integral, the motor law and the controller's logged extras;
+- flags for every check after the FDS (travel, sensor consistency, reach of the desired
+  pose, following error, finite command) and one ``ok`` flag that is set when nothing
+  needs Python; the state for the next cycle as one vector (``state_new``), and the logged
+  values in runs of adjacent log columns, so that a few slice assignments log them.
 
-What stays in Python: the machine's read and write, the safety checks (the fused function
-gives their inputs: the travel margins, the reach of the desired pose), the log, the FDS
-fallback, and for the hybrid the wrench profile, the load-cell dropout counter, the
-fault policy and the distribution solver on a warm-facet miss (about one cycle in a
-hundred), after which a second, small function (the law alone) finishes the cycle.
+A flag is set wherever the check it stands for would trip (exactly the same comparison,
+or a hair earlier where the fused arithmetic rounds apart from numpy's: the rate bound and
+the travel margins); only then does the cycle call the check itself, which raises the
+same named trip with the same message as the Python cycle (or lets the cycle go on).
+
+The desired values (pose, feed-forward torque, the hybrid's desired wrench) of a run on
+a simulator are computed before its first cycle, at the times the machine's clock will
+show (:meth:`~rppm_opt.runtime.sim.SimulatedMachine.latch_times`); a cycle looks its row
+up only when its reading carries exactly that time, and computes the values otherwise
+(hardware, whose clock is the wall's).
+
+What stays in Python: the machine's read and write, the trips named when a flag is set,
+the log's slice assignments, the FDS fallback, and for the hybrid the fault policy and the
+distribution solver on a warm-facet miss (about one cycle in a hundred), after which a
+second, small function (the law alone) finishes the cycle.
 
 The fused cycle gives the same commands as the step-by-step cycle (``fused=False``) to
 rounding (``tests/runtime/test_cycle.py`` compares them over a run).

@@ -18,9 +18,10 @@ Steps 2-4 run by default as one fused CasADi function built before the first cyc
 reference the fused cycle is tested against). Every cycle logs its times with
 ``time.perf_counter``: the whole cycle, the machine's read and write, and the compute
 (everything else), which is the controller's own cost.
-Hardware (``machine.realtime``) is paced against the wall clock; a simulator is
-free-running: after each cycle ``machine.advance(period)`` integrates the plant for one
-period. Nothing is built inside the cycle: the robot's CasADi functions and the controller's
+Hardware (``machine.realtime``) is paced against the wall clock (:class:`PacedClock`:
+a sleep to just before each 1 ms tick, then a spin on the clock; missed ticks and the
+lateness of each wake-up go into the summary); a simulator is free-running: after each
+cycle ``machine.advance(period)`` integrates the plant for one period. Nothing is built inside the cycle: the robot's CasADi functions and the controller's
 solvers exist before the first cycle.
 
 Every way out of :meth:`ControlLoop.run` goes through a stop: normal end
