@@ -78,6 +78,7 @@ from rppm_opt.problems.distribution import CHECK_RTOL, Status
 from rppm_opt.problems.solver import DistributionSolver
 from rppm_opt.runtime.control import PIDController
 from rppm_opt.runtime.hybrid import STATUS_CODES, X_WRENCH_D, X_WRENCH_M, HybridController, X
+from rppm_opt.runtime.trajectory import Trajectory
 
 __all__ = ["CycleFunction", "FusedCycle", "build_cycle", "supports_fused"]
 
@@ -750,12 +751,15 @@ class FusedCycle:
     # -- the desired values --------------------------------------------------------------
     def _desired_into(self, t: float, out: _Names) -> None:
         """This cycle's desired pose, feed-forward torque and (hybrid) wrench into ``out``."""
-        loop = self.loop
-        traj = loop.trajectory
-        pose = traj.pose(t)
+        pose = self.loop.trajectory.pose(t)
         pd = out.pose_d
         pd[0], pd[1], pd[2] = pose.x, pose.y, pose.phi
-        ff = traj.feedforward(t) if self.model else None
+        self._desired_rest(t, out)
+
+    def _desired_rest(self, t: float, out: _Names) -> None:
+        """The feed-forward torque and the hybrid's desired wrench at ``t`` into ``out``."""
+        loop = self.loop
+        ff = loop.trajectory.feedforward(t) if self.model else None
         if self.model:
             if ff is None:
                 raise ValueError(
@@ -785,10 +789,18 @@ class FusedCycle:
         if times is None:
             return None
         times = (np.asarray(times, dtype=float) - loop.t0).tolist()
-        layout = self.symbolic.desired
+        layout, traj = self.symbolic.desired, loop.trajectory
         table = np.zeros((len(times), layout.size))
-        for row, t in zip(table, times, strict=True):
-            self._desired_into(t, layout.views(row))
+        if type(traj).pose is Trajectory.pose:  # pose(t) is sample(t) as floats
+            sample = traj.sample
+            table[:, layout.slices["pose_d"]] = [sample(t) for t in times]
+        else:
+            table[:, layout.slices["pose_d"]] = [
+                (pose.x, pose.y, pose.phi) for pose in map(traj.pose, times)
+            ]
+        if self.model or self.hybrid:
+            for row, t in zip(table, times, strict=True):
+                self._desired_rest(t, layout.views(row))
         return table, times
 
     # -- per cycle ---------------------------------------------------------------------
