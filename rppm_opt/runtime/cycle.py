@@ -686,8 +686,12 @@ class FusedCycle:
         self._state = built.state.views(i["state"])
         self._desired = built.desired.views(i["desired"])
         self._log = tuple((sl, self.f.outputs[name]) for sl, name in built.log)
+        self._eval = self.f._eval
         self._prime(loop, ctrl, built)
-        self._table = self._desired_table(loop)
+        table = self._desired_table(loop)
+        self._table, self._times = (None, []) if table is None else table
+        self._n_table = len(self._times)
+        self._period = loop.period
 
     def _prime(self, loop, ctrl, built: _Built) -> None:
         """The state, parameters and the controller's memory, from the prepared loop."""
@@ -826,14 +830,13 @@ class FusedCycle:
         i.q[:] = r.q
         i.cells[:] = r.cell_forces.reshape(-1)
         i.cell_volts[:] = r.cell_volts
-        table = self._table
-        if table is not None and k < len(table[1]) and t == table[1][k]:
-            i.desired[:] = table[0][k]
+        if k < self._n_table and t == self._times[k]:
+            i.desired[:] = self._table[k]
         else:
             self.untabled += 1
             self._desired_into(t, self._desired)
         t_ctrl = time.perf_counter()
-        self.f()
+        self._eval()
         if o.ok[0] != 1.0:
             self._checks(r, t, row)  # raises a trip, or the cycle goes on as computed
         for sl, out in self._log:
@@ -856,13 +859,15 @@ class FusedCycle:
         row[self._i_read] = (t_read - t_start) * 1e6
         row[self._i_write] = (t_written - t_write) * 1e6
         row[self._i_compute] = ((end - t_start) - (t_read - t_start) - (t_written - t_write)) * 1e6
-        loop.safety.check_timing(end - t_start, k)
+        safety = loop.safety
+        if end - t_start > self._period or safety._consecutive:  # else check_timing is a no-op
+            safety.check_timing(end - t_start, k)
 
     def _log_truth(self, row: np.ndarray, truth: dict) -> None:
         """The simulator's truth: pose (the 5-bar's orientation 0), joints, wrist forces."""
         f_pose, f_q, f_f = self._f_truth
         tp = truth["pose"]
-        if tp.size == 3:
+        if len(tp) == 3:
             row[f_pose] = tp
         else:
             pose_true = row[f_pose]

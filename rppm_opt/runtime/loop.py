@@ -21,8 +21,9 @@ reference the fused cycle is tested against). Every cycle logs its times with
 Hardware (``machine.realtime``) is paced against the wall clock (:class:`PacedClock`:
 a sleep to just before each 1 ms tick, then a spin on the clock; missed ticks and the
 lateness of each wake-up go into the summary); a simulator is free-running: after each
-cycle ``machine.advance(period)`` integrates the plant for one period. Nothing is built inside the cycle: the robot's CasADi functions and the controller's
-solvers exist before the first cycle.
+cycle ``machine.advance(period)`` integrates the plant for one period. Nothing is built
+inside the cycle: the robot's CasADi functions and the controller's solvers exist before
+the first cycle.
 
 Every way out of :meth:`ControlLoop.run` goes through a stop: normal end
 (``machine.deactivate()``), a safety trip, an exception, Ctrl-C or a termination signal
