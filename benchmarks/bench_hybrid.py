@@ -14,8 +14,10 @@ the cycle's compute time (everything but the machine's own read and write; p50, 
 p99.9, max), the whole cycle's p99 and the overruns of the 1 ms period, the peak joint
 torque and the min-max / pseudo-inverse peak ratio, and the largest per-cycle change of
 the distribution's torques. The min-max and the thesis hybrid also run with the Python
-cycle (``fused=False``, suffix ``_python``): the before/after ratio of the compute p99 is
-``*_python_to_fused_compute_p99``.
+cycle (``fused=False``, suffix ``_python``), and the min-max with the fused cycle as
+generated C (suffix ``_c``; in-process without a C compiler): the before/after ratios of
+the compute p50 / p99 / p99.9 and the whole cycle's p99 are ``*_python_to_fused_*`` and
+``8bar_load_minmax_python_to_fused_c_*``.
 
 Run it directly: ``python benchmarks/bench_hybrid.py [--quick]``.
 """
@@ -51,7 +53,10 @@ def _one(robot, ctrl, duration, **kw) -> dict:
         "compute_p99_us": s["cycle_compute_us"]["p99"],
         "compute_p99.9_us": s["cycle_compute_us"]["p99.9"],
         "compute_max_us": s["cycle_compute_us"]["max"],
+        "cycle_p50_us": s["cycle_total_us"]["p50"],
         "cycle_p99_us": s["cycle_total_us"]["p99"],
+        "cycle_p99.9_us": s["cycle_total_us"]["p99.9"],
+        "cycle_max_us": s["cycle_total_us"]["max"],
         "overruns": s["overruns"],
         "cycles": s["cycles"],
         "peak_joint_torque_nm": s["max_torque_nm"],
@@ -79,6 +84,7 @@ def run(duration: float = 10.0) -> dict:
     load = {"external_wrench": LOAD}
     configs = {f"8bar_load_{m}": (eight, loaded(m), load) for m in ("minmax", "qp", "pinv")}
     configs["8bar_load_minmax_python"] = (eight, loaded("minmax"), {**load, "fused": False})
+    configs["8bar_load_minmax_c"] = (eight, loaded("minmax"), {**load, "cycle_backend": "c"})
     configs["6bar_thesis_hybrid"] = (six, HybridController, {})
     configs["6bar_thesis_hybrid_python"] = (six, HybridController, {"fused": False})
     out: dict = {}
@@ -90,8 +96,14 @@ def run(duration: float = 10.0) -> dict:
     )
     out["minmax_to_pinv_peak_tau_des"] = mm["peak_tau_des_nm"] / pv["peak_tau_des_nm"]
     for name in ("8bar_load_minmax", "6bar_thesis_hybrid"):
-        out[f"{name}_python_to_fused_compute_p99"] = (
-            out[f"{name}_python"]["compute_p99_us"] / out[name]["compute_p99_us"]
+        for fig in ("compute_p50_us", "compute_p99_us", "compute_p99.9_us", "cycle_p99_us"):
+            key = fig.removesuffix("_us")
+            out[f"{name}_python_to_fused_{key}"] = out[f"{name}_python"][fig] / out[name][fig]
+    mc = out["8bar_load_minmax_c"]
+    for fig in ("compute_p50_us", "compute_p99_us", "compute_p99.9_us", "cycle_p99_us"):
+        key = fig.removesuffix("_us")
+        out[f"8bar_load_minmax_python_to_fused_c_{key}"] = (
+            out["8bar_load_minmax_python"][fig] / mc[fig]
         )
     return out
 

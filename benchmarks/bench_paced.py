@@ -17,12 +17,15 @@ real hardware, so this is stricter than the free-running runs. On an idle machin
 should be missed; on a loaded one the figures show how far it is from that.
 
 It takes ``duration`` seconds, so ``rppm-opt bench`` runs it only when asked
-(``--only paced``). Run it directly: ``python benchmarks/bench_paced.py [seconds]``.
+(``--only paced``). Run it directly: ``python benchmarks/bench_paced.py [seconds] [--c]
+[--fifo]`` (``--c``: the cycle as generated C; ``--fifo``: SCHED_FIFO priority 50 where
+the OS allows it, as a lab machine runs its loop).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 
@@ -51,8 +54,31 @@ class _TimedMachine(SimulatedMachine):
         self.advances += 1
 
 
-def run(duration: float = 60.0, fused: bool = True, cycle_backend: str = "casadi") -> dict:
-    """Missed ticks and cycle times of a paced run (see the module docstring)."""
+def _fifo(priority: int):
+    """Real-time scheduling (SCHED_FIFO at ``priority``) for this process, as a lab runs
+    its loop; returns the previous policy to restore, or None where the OS refuses."""
+    try:
+        previous = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError):
+        return None
+    return previous
+
+
+def run(
+    duration: float = 60.0,
+    fused: bool = True,
+    cycle_backend: str = "casadi",
+    fifo_priority: int | None = None,
+) -> dict:
+    """Missed ticks and cycle times of a paced run (see the module docstring).
+
+    Args:
+        duration: wall-clock seconds at 1 kHz.
+        fused, cycle_backend: the loop's cycle (:class:`~rppm_opt.runtime.loop.ControlLoop`).
+        fifo_priority: run under SCHED_FIFO at this priority where the OS allows it
+            (``scheduling`` in the figures says what was used); None: the default policy.
+    """
     robot = ro.RPPM.preset("6bar")
     start = start_pose(robot)
     cycles = round(duration / 1e-3) + 1
@@ -62,12 +88,18 @@ def run(duration: float = 60.0, fused: bool = True, cycle_backend: str = "casadi
         robot, machine, PIDController(), ThesisTrajectory(start), duration=duration,
         overrun_burst=None, start_guess=start, fused=fused, cycle_backend=cycle_backend,
     )  # fmt: skip
-    s = loop.run().summary
+    previous = None if fifo_priority is None else _fifo(fifo_priority)
+    try:
+        s = loop.run().summary
+    finally:
+        if previous is not None:
+            os.sched_setscheduler(0, previous[0], previous[1])
     c, tot, late = s["cycle_compute_us"], s["cycle_total_us"], s["tick_lateness_us"]
     adv = machine.advance_s[: min(machine.advances, cycles)] * 1e6
     cyc = loop.cycle
     return {
         "cycle_kind": s["cycle"],
+        "scheduling": "default" if previous is None else f"SCHED_FIFO {fifo_priority}",
         "stop_reason": s["stop_reason"],
         "cycles": s["cycles"],
         "ticks": s["paced_waits"] + s["missed_ticks"],
@@ -89,4 +121,8 @@ def run(duration: float = 60.0, fused: bool = True, cycle_backend: str = "casadi
 
 
 if __name__ == "__main__":
-    print(json.dumps(run(float(sys.argv[1]) if len(sys.argv) > 1 else 60.0), indent=2))
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    fifo = 50 if "--fifo" in sys.argv else None
+    c = "c" if "--c" in sys.argv else "casadi"
+    seconds = float(args[0]) if args else 60.0
+    print(json.dumps(run(seconds, cycle_backend=c, fifo_priority=fifo), indent=2))

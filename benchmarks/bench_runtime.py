@@ -15,8 +15,10 @@ C; skipped without a C compiler). Each is one run (no best-of), reporting per cy
 - ``compute``: everything but the machine's own read and write (FDS, IDS, controller,
   distribution, safety checks, logging), p50 / p99 / p99.9 / max, us;
 - ``cycle``: the whole cycle including the simulated machine's read and write (its sensor
-  emulation), p50 / p99 / max, us; ``read`` and ``write`` p50 / p99;
-- the overruns of the 1 ms period;
+  emulation), p50 / p99 / p99.9 / max, us; ``read`` and ``write`` p50 / p99;
+- the overruns of the 1 ms period; for the fused cycles the cycles a flag sent through the
+  checks in Python, that continued the tracker, took the exact FDS fallback, or computed
+  their desired values instead of looking them up (``fused_*_cycles``);
 
 then the before/after ratios side by side, and the generated cycle timed alone by the
 stand-alone C harness (``rppm_opt.runtime.codegen.write_harness``) over 10^5 evaluations.
@@ -80,6 +82,7 @@ def _one(robot, ctrl, duration: float, **kw) -> dict:
         "compute_max_us": c["max"],
         "cycle_p50_us": tot["p50"],
         "cycle_p99_us": tot["p99"],
+        "cycle_p99.9_us": tot["p99.9"],
         "cycle_max_us": tot["max"],
         "read_p50_us": r["p50"],
         "read_p99_us": r["p99"],
@@ -87,6 +90,7 @@ def _one(robot, ctrl, duration: float, **kw) -> dict:
         "write_p99_us": w["p99"],
         "overruns": s["overruns"],
         "cycles": s["cycles"],
+        **{f"fused_{k}_cycles": v for k, v in s.get("fused_cycle", {}).items()},
         "wall_s_per_sim_s": wall / duration,
     }
 
@@ -136,7 +140,10 @@ def run(duration: float = 12.0) -> dict:
                 continue
             for k, v in _one(robot, make(), duration, **opts, **kw).items():
                 out[f"{name}.{variant}.{k}"] = v
-        for fig in ("compute_p50_us", "compute_p99_us", "compute_p99.9_us", "cycle_p99_us"):
+        for fig in (
+            "compute_p50_us", "compute_p99_us", "compute_p99.9_us", "compute_max_us",
+            "cycle_p50_us", "cycle_p99_us",
+        ):  # fmt: skip
             before = out[f"{name}.python.{fig}"]
             out[f"{name}.python_to_fused.{fig}"] = before / out[f"{name}.fused.{fig}"]
             if have_cc:

@@ -693,6 +693,13 @@ class FusedCycle:
         self._n_table = len(self._times)
         self._period = loop.period
 
+    def counters(self) -> dict[str, int]:
+        """The counters (see the class docstring), for the run's summary."""
+        return {
+            "flagged": self.slow, "continued": self.continued, "fallbacks": self.fallbacks,
+            "untabled": self.untabled,
+        }  # fmt: skip
+
     def _prime(self, loop, ctrl, built: _Built) -> None:
         """The state, parameters and the controller's memory, from the prepared loop."""
         st, i = self._state, self.f.inputs

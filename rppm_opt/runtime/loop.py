@@ -411,6 +411,7 @@ class ControlLoop:
             stop_path_errors=list(getattr(m, "stop_errors", [])),
             cycle="python" if self.cycle is None else f"fused-{self.cycle.backend}",
             **({"missed_ticks": None} if self.clock is None else self.clock.summary()),
+            **({} if self.cycle is None else {"fused_cycle": self.cycle.counters()}),
         )
         try:  # the controller's own figures (the hybrid's distribution timings, ...)
             summary.update(self.controller.run_summary(log))
