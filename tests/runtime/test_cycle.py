@@ -233,19 +233,32 @@ def _compiler_or_skip():
         pytest.skip("no C compiler")
 
 
-def test_generated_c_gives_identical_commands(tmp_path, monkeypatch):
-    """The cycle as compiled C (cached on disk) gives the in-process cycle's commands."""
+@pytest.mark.parametrize("controller", ["pid", "hybrid"])
+def test_generated_c_gives_identical_commands(tmp_path, monkeypatch, controller):
+    """The cycle as compiled C (cached on disk) gives the in-process cycle's commands and
+    logged values (the hybrid: min-max under a load; its first cycle is the solver's)."""
     _compiler_or_skip()
     monkeypatch.setenv("RPPM_OPT_CACHE", str(tmp_path))
-    robot = ro.RPPM.preset("6bar")
+    if controller == "pid":
+        robot, make, kw = ro.RPPM.preset("6bar"), PIDController, {}
+    else:
+        robot, kw = ro.RPPM.thesis(), {"external_wrench": LOAD}
+
+        def make():
+            return HybridController(wrench=WrenchProfile.hold(LOAD), force_space="internal")
+
+    traj = _move(robot, t=0.2)
     runs = [
-        simulate(robot, "pid", _move(robot), duration=0.4, overrun_burst=None, cycle_backend=b)
+        simulate(robot, make(), traj, duration=0.4, overrun_burst=None, cycle_backend=b, **kw)
         for b in ("casadi", "c")
     ]
     assert [r.summary["cycle"] for r in runs] == ["fused-casadi", "fused-c"]
     assert len(list(tmp_path.glob("*/*.so"))) == 1  # the library is cached
-    volts = [c for c in runs[0].log.columns if c.startswith("v_")]
-    np.testing.assert_allclose(runs[1].log[volts], runs[0].log[volts], rtol=0, atol=1e-12)
+    a, b = (r.log for r in runs)
+    volts = [c for c in a.columns if c.startswith("v_")]
+    np.testing.assert_allclose(b[volts], a[volts], rtol=0, atol=1e-12)
+    cols = [c for c in a.columns if c not in TIMINGS]
+    np.testing.assert_allclose(b[cols].to_numpy(), a[cols].to_numpy(), rtol=1e-12, atol=1e-12)
 
 
 def test_c_harness_runs_the_cycle_without_python(tmp_path):
