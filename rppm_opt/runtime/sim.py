@@ -160,6 +160,9 @@ def _due(at: float | None, t: float) -> bool:
     return at is not None and t >= at - 1e-9
 
 
+#: The sensor methods read() works through (a subclass or an instance may replace them).
+_SENSOR_METHODS = frozenset(("encoder_counts", "cell_counts", "home_sensor_states", "truth"))
+
 _CLEAR = SafetyInputs()  # frozen: one instance serves every cycle without a fault
 
 
@@ -312,6 +315,9 @@ class SimulatedMachine(Machine):
         self._rotate_cells = robot.mechanism != "5bar" and self.plant.coupled
         self._cell_rot = np.zeros((2, 2))
         self._wiring = (tuple(self.boards), self.axis_map, self.adc)
+        self._plain_sensors = all(
+            getattr(type(self), name) is getattr(SimulatedMachine, name) for name in _SENSOR_METHODS
+        )
 
     # -- sensors -----------------------------------------------------------------------
     def encoder_counts(self) -> np.ndarray:
@@ -341,10 +347,14 @@ class SimulatedMachine(Machine):
         (:meth:`LoadCellCalibration.to_counts`) are worked through in place, the same
         operations in the same order.
         """
+        return self._cell_counts(self.plant.pose if self._rotate_cells else None)
+
+    def _cell_counts(self, pose: np.ndarray | None) -> np.ndarray:
+        """:meth:`cell_counts` with the plant's true pose given (read once per reading)."""
         cells, plant = self._cells, self.plant
         forces = plant.sensed_wrist_forces
         if self._rotate_cells:
-            phi = plant.pose[2]
+            phi = pose[2]
             c, s = np.cos(phi), np.sin(phi)
             rot = self._cell_rot
             rot[0, 0] = rot[1, 1] = c
@@ -374,22 +384,35 @@ class SimulatedMachine(Machine):
         boards in one pass: the same reading (value for value, the same random draws),
         without going through the boards' per-axis buffers. Boards, axis map or A/D
         replaced after construction take the general path."""
-        if (tuple(self.boards), self.axis_map, self.adc) != self._wiring:
+        if (tuple(self.boards), self.axis_map, self.adc) != self._wiring or (
+            self.__dict__.keys() & _SENSOR_METHODS  # a sensor replaced on this machine
+        ):
             return super().read()
+        plant = self.plant
         counts = self.encoder_counts()
         if self.sensors.latency_cycles:  # the last command takes effect at the latch
-            self.plant.volts[:] = self.pending_volts
+            plant.volts[:] = self.pending_volts
         self._counts[:] = counts
         cal = self.calibrations
-        volts = cal.load_cells.to_volts(self.cell_counts())
+        if self._plain_sensors:  # the true pose and joints read once, for all that use them
+            pose, q = plant.pose, plant.actuated_angles
+            cell_counts = self._cell_counts(pose if self._rotate_cells else None)
+            home = np.abs(q - self.home_angles) <= self.home_width
+            truth = {
+                "pose": pose, "q": q, "wrist_forces": plant.wrist_forces,
+                "torques": plant.motor_torques,
+            }  # fmt: skip
+        else:
+            cell_counts, home, truth = self.cell_counts(), self.home_sensor_states(), self.truth()
+        volts = cal.load_cells.to_volts(cell_counts)
         return Reading(
-            t=self.plant.time,
+            t=plant.time,
             q=cal.encoders.to_angle(self._counts),
             cell_volts=volts,
             cell_forces=cal.load_cells.to_newtons(volts).reshape(-1, 2),
-            home=self.home_sensor_states(),
+            home=home,
             safety=self._safety.inputs(),
-            truth=self.truth(),
+            truth=truth,
         )
 
     def write(self, volts: np.ndarray) -> np.ndarray:
