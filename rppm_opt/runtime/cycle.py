@@ -77,7 +77,14 @@ from rppm_opt.problems._minmax import COPLANAR_COS, RANGE_RTOL
 from rppm_opt.problems.distribution import CHECK_RTOL, Status
 from rppm_opt.problems.solver import DistributionSolver
 from rppm_opt.runtime.control import PIDController
-from rppm_opt.runtime.hybrid import STATUS_CODES, X_WRENCH_D, X_WRENCH_M, HybridController, X
+from rppm_opt.runtime.hybrid import (
+    STATUS_CODES,
+    X_WRENCH_D,
+    X_WRENCH_M,
+    HybridController,
+    PinvSolver,
+    X,
+)
 from rppm_opt.runtime.trajectory import Trajectory
 
 __all__ = ["CycleFunction", "FusedCycle", "build_cycle", "supports_fused"]
@@ -482,14 +489,19 @@ def _hybrid_symbols(loop, geo, ins, S, D, P, outs, new_state, p, f, e, edot, rat
     else:
         wrench_m = fsum
 
-    tau_facet, s_facet, ok_facet = _facet_symbols(ctrl, A, wrench, e_i, e_j)
     w_zero = 1
     for k in range(m):
         w_zero = w_zero * (wrench[k] == 0)
-    tau_dist = ca.if_else(w_zero, ca.SX.zeros(n), tau_facet)
-    hit = _or(w_zero, has_pair * ok_facet)
     A_ok = outs["reach_ok"] * (ca.mmin(ca.fabs(rel[geo.cols])) >= robot.singular_tol)
     pinv_ok = A_ok * ca.mmin(ca.fabs(pinv) < ca.inf)
+    if ctrl.method == "pinv" and type(ctrl.solver) is PinvSolver:
+        tau_dist = pinv @ wrench  # PinvSolver's answer where it is OPTIMAL
+        ratio = _ratio_symbols(ctrl, tau_dist)
+        hit, ratio_out = ratio <= 1.0 + 1e-9, ratio
+    else:
+        tau_facet, s_facet, ok_facet = _facet_symbols(ctrl, A, wrench, e_i, e_j)
+        tau_dist = ca.if_else(w_zero, ca.SX.zeros(n), tau_facet)
+        hit, ratio_out = _or(w_zero, has_pair * ok_facet), ca.if_else(w_zero, 0.0, s_facet)
 
     law = _hybrid_law(ctrl, n, m)
     start = S["start"]
@@ -505,7 +517,7 @@ def _hybrid_symbols(loop, geo, ins, S, D, P, outs, new_state, p, f, e, edot, rat
     # the logged extras of a warm hit (HybridController.compute's), NaN where unset
     nan = ca.SX(np.nan)
     x = [nan] * len(ctrl.log_fields)
-    x[X["dist_status"]], x[X["dist_ratio"]] = ca.SX(_OPTIMAL), ca.if_else(w_zero, 0.0, s_facet)
+    x[X["dist_status"]], x[X["dist_ratio"]] = ca.SX(_OPTIMAL), ratio_out
     x[X["dist_scale"]], x[X["fault"]] = ca.SX(1.0), ca.SX(0.0)
     if ctrl.method != "pinv":
         x[X["pinv_peak_nm"]] = ca.if_else(pinv_ok, pinv_peak, nan)
@@ -569,6 +581,20 @@ def _hybrid_law(ctrl: HybridController, n: int, m: int) -> ca.Function:
          "use_force", "start", "tau_ff", "internal_on"],
         ["tau_des", "force_integral_new", "tau_force", "tau", "volts"],
     )  # fmt: skip
+
+
+def _ratio_symbols(ctrl: HybridController, tau):
+    """The limits' gauge at ``tau`` (:meth:`~rppm_opt.problems.limits.TorqueLimits.ratio`):
+    ``max |tau_i| / limit_i``, the limit ``hi_i`` for a positive torque and ``-lo_i`` for a
+    negative one, infinite on the side of a zero limit, 0 for a zero torque."""
+    lim = ctrl.torque_limits
+    ratio = ca.SX(0.0)
+    for k, (lo, hi) in enumerate(zip(lim.lo.tolist(), lim.hi.tolist(), strict=True)):
+        t = tau[k]
+        up = ca.fabs(t) / hi if hi > 0.0 else ca.SX(np.inf)
+        down = ca.fabs(t) / -lo if -lo > 0.0 else ca.SX(np.inf)
+        ratio = ca.fmax(ratio, ca.if_else(t == 0, 0.0, ca.if_else(t > 0, up, down)))
+    return ratio
 
 
 def _facet_symbols(ctrl: HybridController, A, w, e_i, e_j):
@@ -1074,7 +1100,7 @@ def _cache_key(loop) -> tuple:
             *common, repr(ctrl.hybrid_gains), ctrl.method, ctrl.force_space,
             None if ctrl.internal is None else tuple(ctrl.internal.tolist()),
             tuple(ctrl.torque_limits.lo.tolist()), tuple(ctrl.torque_limits.hi.tolist()),
-            ctrl.policy.stale_cycles, ctrl.policy.stale_tol_n,
+            ctrl.policy.stale_cycles, ctrl.policy.stale_tol_n, type(ctrl.solver).__qualname__,
         )  # fmt: skip
     return (*common, repr(ctrl.gains), ctrl.period, float(ctrl._ilim))
 

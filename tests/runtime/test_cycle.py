@@ -14,13 +14,19 @@ import rppm_opt as ro
 from rppm_opt.runtime import codegen, simulate
 from rppm_opt.runtime.control import PIDController
 from rppm_opt.runtime.cycle import _facet_symbols, supports_fused
-from rppm_opt.runtime.hybrid import HybridController
+from rppm_opt.runtime.hybrid import FaultPolicy, HybridController
 from rppm_opt.runtime.loop import ControlLoop
 from rppm_opt.runtime.sim import SimulatedMachine
 from rppm_opt.runtime.trajectory import WaypointTrajectory, start_pose
 from rppm_opt.runtime.wrench_profile import WrenchProfile
 
 LOAD = np.array([20.0, 0.0, 0.5])
+#: pinv beyond the limits (scaled into them), the fault held off for the comparison
+BEYOND = {
+    "wrench": WrenchProfile.hold(4 * LOAD),
+    "method": "pinv",
+    "policy": FaultPolicy(grace_cycles=10**6),
+}
 TIMINGS = ("cycle_us", "compute_us", "read_us", "write_us", "dist_solve_us", "hybrid_us")
 
 
@@ -81,11 +87,14 @@ def test_fused_hybrid_with_a_load_gives_the_python_cycles_commands():
         ("6bar-1dor", {}),  # the thesis hybrid: zero desired wrench, joint-space integral
         ("5bar-2dor", {"wrench": WrenchProfile.hold(np.array([5.0, -3.0]))}),
         ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "method": "qp"}),
+        ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "method": "pinv"}),
+        ("8bar-3dor", BEYOND),  # beyond the limits: scaled into them
         ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "internal": np.full(6, 0.3)}),
     ],
 )
 def test_fused_hybrid_variants_give_the_python_cycles_commands(preset, kw):
-    """The hybrid variants (2-row facets, the QP through the solver, internal torques)."""
+    """The hybrid variants (2-row facets, the QP through the solver, the pseudo-inverse in
+    the cycle function and, beyond the limits, scaled by its solver; internal torques)."""
     robot = ro.RPPM.preset(preset)
     (a, b), _ = _pair(robot, lambda: HybridController(**kw), _move(robot, t=0.25), 0.5)
     _assert_same(a, b)
