@@ -116,7 +116,7 @@ def run(
         "cycle_max_us": tot["max"],
         "physics_step_p50_us": float(np.percentile(adv, 50)) if adv.size else float("nan"),
         "physics_step_max_us": float(adv.max()) if adv.size else float("nan"),
-        "flagged_cycles": None if cyc is None else cyc.slow,
+        "flagged_cycles": None if cyc is None else cyc.flagged,
     }
 
 

@@ -680,7 +680,7 @@ class FusedCycle:
 
     Counters: ``fallbacks`` (cycles that took the exact FDS, ``robot.fk_nearest``),
     ``continued`` (cycles whose tracking needed the steps beyond the cycle function's),
-    ``slow`` (cycles on which a flag sent the cycle through the checks in Python),
+    ``flagged`` (cycles on which a flag sent the cycle through the checks in Python),
     ``untabled`` (cycles whose desired values were computed in the cycle, not looked up).
     """
 
@@ -705,7 +705,7 @@ class FusedCycle:
         self.f = CycleFunction(next(functions))
         self.law = CycleFunction(next(functions)) if built.law is not None else None
         self.track = CycleFunction(next(functions)) if built.track is not None else None
-        self.fallbacks = self.continued = self.slow = self.untabled = 0
+        self.fallbacks = self.continued = self.flagged = self.untabled = 0
         # attribute access to the buffers and the state's parts: the cycle looks nothing up
         i = self.f.inputs
         self._in, self._out = _Names(i), _Names(self.f.outputs)
@@ -722,7 +722,7 @@ class FusedCycle:
     def counters(self) -> dict[str, int]:
         """The counters (see the class docstring), for the run's summary."""
         return {
-            "flagged": self.slow, "continued": self.continued, "fallbacks": self.fallbacks,
+            "flagged": self.flagged, "continued": self.continued, "fallbacks": self.fallbacks,
             "untabled": self.untabled,
         }  # fmt: skip
 
@@ -920,7 +920,7 @@ class FusedCycle:
 
     def _checks(self, r, t: float, row: np.ndarray) -> None:
         """A flagged cycle: each check the flags point to, in the Python cycle's order."""
-        self.slow += 1
+        self.flagged += 1
         loop, o, st = self.loop, self._out, self._state
         safety = loop.safety
         if o.reading_alarm[0] != 0.0:

@@ -354,7 +354,7 @@ def test_simulated_runs_look_every_desired_value_up():
 
     machine = SimulatedMachine(robot, start_pose(robot), seed=0)
     Spy(robot, machine, PIDController(), _move(robot), duration=0.5, overrun_burst=None).run()
-    assert captured["cycle"].untabled == 0 and captured["cycle"].slow == 0
+    assert captured["cycle"].untabled == 0 and captured["cycle"].flagged == 0
 
 
 def _spied_cycle(robot, ctrl):
