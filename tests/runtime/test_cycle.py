@@ -14,13 +14,19 @@ import rppm_opt as ro
 from rppm_opt.runtime import codegen, simulate
 from rppm_opt.runtime.control import PIDController
 from rppm_opt.runtime.cycle import _facet_symbols, supports_fused
-from rppm_opt.runtime.hybrid import HybridController
+from rppm_opt.runtime.hybrid import FaultPolicy, HybridController
 from rppm_opt.runtime.loop import ControlLoop
 from rppm_opt.runtime.sim import SimulatedMachine
 from rppm_opt.runtime.trajectory import WaypointTrajectory, start_pose
 from rppm_opt.runtime.wrench_profile import WrenchProfile
 
 LOAD = np.array([20.0, 0.0, 0.5])
+#: pinv beyond the limits (scaled into them), the fault held off for the comparison
+BEYOND = {
+    "wrench": WrenchProfile.hold(4 * LOAD),
+    "method": "pinv",
+    "policy": FaultPolicy(grace_cycles=10**6),
+}
 TIMINGS = ("cycle_us", "compute_us", "read_us", "write_us", "dist_solve_us", "hybrid_us")
 
 
@@ -81,11 +87,14 @@ def test_fused_hybrid_with_a_load_gives_the_python_cycles_commands():
         ("6bar-1dor", {}),  # the thesis hybrid: zero desired wrench, joint-space integral
         ("5bar-2dor", {"wrench": WrenchProfile.hold(np.array([5.0, -3.0]))}),
         ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "method": "qp"}),
+        ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "method": "pinv"}),
+        ("8bar-3dor", BEYOND),  # beyond the limits: scaled into them
         ("8bar-3dor", {"wrench": WrenchProfile.hold(LOAD), "internal": np.full(6, 0.3)}),
     ],
 )
 def test_fused_hybrid_variants_give_the_python_cycles_commands(preset, kw):
-    """The hybrid variants (2-row facets, the QP through the solver, internal torques)."""
+    """The hybrid variants (2-row facets, the QP through the solver, the pseudo-inverse in
+    the cycle function and, beyond the limits, scaled by its solver; internal torques)."""
     robot = ro.RPPM.preset(preset)
     (a, b), _ = _pair(robot, lambda: HybridController(**kw), _move(robot, t=0.25), 0.5)
     _assert_same(a, b)
@@ -233,19 +242,32 @@ def _compiler_or_skip():
         pytest.skip("no C compiler")
 
 
-def test_generated_c_gives_identical_commands(tmp_path, monkeypatch):
-    """The cycle as compiled C (cached on disk) gives the in-process cycle's commands."""
+@pytest.mark.parametrize("controller", ["pid", "hybrid"])
+def test_generated_c_gives_identical_commands(tmp_path, monkeypatch, controller):
+    """The cycle as compiled C (cached on disk) gives the in-process cycle's commands and
+    logged values (the hybrid: min-max under a load; its first cycle is the solver's)."""
     _compiler_or_skip()
     monkeypatch.setenv("RPPM_OPT_CACHE", str(tmp_path))
-    robot = ro.RPPM.preset("6bar")
+    if controller == "pid":
+        robot, make, kw = ro.RPPM.preset("6bar"), PIDController, {}
+    else:
+        robot, kw = ro.RPPM.thesis(), {"external_wrench": LOAD}
+
+        def make():
+            return HybridController(wrench=WrenchProfile.hold(LOAD), force_space="internal")
+
+    traj = _move(robot, t=0.2)
     runs = [
-        simulate(robot, "pid", _move(robot), duration=0.4, overrun_burst=None, cycle_backend=b)
+        simulate(robot, make(), traj, duration=0.4, overrun_burst=None, cycle_backend=b, **kw)
         for b in ("casadi", "c")
     ]
     assert [r.summary["cycle"] for r in runs] == ["fused-casadi", "fused-c"]
     assert len(list(tmp_path.glob("*/*.so"))) == 1  # the library is cached
-    volts = [c for c in runs[0].log.columns if c.startswith("v_")]
-    np.testing.assert_allclose(runs[1].log[volts], runs[0].log[volts], rtol=0, atol=1e-12)
+    a, b = (r.log for r in runs)
+    volts = [c for c in a.columns if c.startswith("v_")]
+    np.testing.assert_allclose(b[volts], a[volts], rtol=0, atol=1e-12)
+    cols = [c for c in a.columns if c not in TIMINGS]
+    np.testing.assert_allclose(b[cols].to_numpy(), a[cols].to_numpy(), rtol=1e-12, atol=1e-12)
 
 
 def test_c_harness_runs_the_cycle_without_python(tmp_path):
@@ -288,3 +310,112 @@ def test_fused_cycle_gives_the_same_commands_over_a_whole_thesis_run(controller)
     make = PIDController if controller == "pid" else HybridController
     (a, b), _ = _pair(robot, make, "thesis", 59.0)
     _assert_same(a, b)
+
+
+def test_fused_tracking_beyond_the_functions_steps_continues_like_the_python_tracker():
+    """A step tolerance that takes the tracker a third Gauss-Newton step, one more than the
+    cycle function holds: those cycles continue in the second function, no cycle takes the
+    exact fallback, and the commands equal the Python tracker's."""
+    robot = ro.RPPM.preset("6bar")
+    logs, loops = [], []
+    for fused in (False, True):
+        machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+        loop = ControlLoop(
+            robot, machine, PIDController(), _move(robot, t=0.3), duration=0.3,
+            overrun_burst=None, start_guess=start_pose(robot), fused=fused,
+        )  # fmt: skip
+        loop.fds.step_tol = 1e-13
+        run = loop.run()
+        assert run.summary["stop_reason"] == "completed"
+        logs.append(run.log)
+        loops.append(loop)
+    assert loops[0].fds.fallbacks == loops[1].fds.fallbacks == 0
+    assert loops[1].cycle.continued > 100
+    _assert_same(*logs)
+
+
+def test_simulated_runs_look_every_desired_value_up():
+    """The simulator's latch times, given before the run, are the times its readings carry,
+    so every cycle of a simulated run finds its desired values in the table."""
+    robot = ro.RPPM.preset("6bar")
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    predicted = machine.latch_times(1e-3, 400)
+    seen = []
+    for _ in range(400):
+        seen.append(machine.read().t)
+        machine.advance(1e-3)
+    assert predicted.tolist() == seen
+    captured = {}
+
+    class Spy(ControlLoop):
+        def _prepare(self):
+            super()._prepare()
+            captured["cycle"] = self.cycle
+
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    Spy(robot, machine, PIDController(), _move(robot), duration=0.5, overrun_burst=None).run()
+    assert captured["cycle"].untabled == 0 and captured["cycle"].flagged == 0
+
+
+def _spied_cycle(robot, ctrl):
+    captured = {}
+
+    class Spy(ControlLoop):
+        def _prepare(self):
+            super()._prepare()
+            captured["loop"] = self
+
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    Spy(robot, machine, ctrl, _move(robot), duration=0.01, overrun_burst=None).run()
+    return captured["loop"]
+
+
+def test_reading_flags_are_set_whenever_the_safety_monitor_trips():
+    """Readings around every bound of SafetyMonitor.check_reading (rate, saturation, NaN,
+    infinity): wherever the monitor trips, the cycle function's flag is set (so the trip is
+    never missed), and at the rate bound the flag is set at most a hair early."""
+    from rppm_opt.errors import SafetyTripError
+    from rppm_opt.runtime.hardware import Reading, SafetyInputs
+
+    robot = ro.RPPM.preset("6bar")
+    loop = _spied_cycle(robot, PIDController())
+    cyc, safety = loop.cycle, loop.safety
+    i, o = cyc.f.inputs, cyc.f.outputs
+    rng = np.random.default_rng(5)
+    limit = safety.load_cells.conditioner_limit_v - 1e-3
+    n, nc = i["q"].size, i["cell_volts"].size
+    trips = flags = early = 0
+    for _ in range(3000):
+        q_prev = rng.uniform(-np.pi, np.pi, n)
+        step = safety.max_step * (1.0 + rng.choice([-1, 1]) * 10.0 ** rng.uniform(-16, -5))
+        q = q_prev.copy()
+        k = rng.integers(n)
+        q[k] = q_prev[k] + rng.choice([-1, 1]) * step + rng.choice([0, 2 * np.pi, -2 * np.pi])
+        volts = rng.uniform(-1, 1, nc)
+        kind = rng.integers(4)
+        if kind == 1:
+            volts[rng.integers(nc)] = rng.choice([-1, 1]) * np.nextafter(limit, rng.choice([0, 9]))
+        elif kind == 2:
+            q[rng.integers(n)] = np.nan
+        elif kind == 3:
+            volts[rng.integers(nc)] = rng.choice([np.inf, -np.inf, np.nan])
+        cyc._state.q_prev[:] = q_prev
+        i["q"][:] = q
+        i["cell_volts"][:] = volts
+        cyc.f()
+        flag = o["reading_alarm"][0] != 0.0
+        safety._q_last = q_prev.copy()
+        reading = Reading(0.0, q, volts, np.zeros((nc // 2, 2)), np.zeros(n, bool), SafetyInputs())
+        try:
+            safety.check_reading(reading)
+            tripped = False
+        except SafetyTripError:
+            tripped = True
+        trips += tripped
+        flags += flag
+        assert flag or not tripped
+        if flag and not tripped:
+            early += 1
+            moved = np.abs(np.remainder(q - q_prev + np.pi, 2 * np.pi) - np.pi).max()
+            assert moved >= safety.max_step * (1 - 2e-6)  # only at the rate bound
+    assert trips > 1000 and flags - early == trips
