@@ -202,6 +202,13 @@ class PinvSolver:
             tau, ratio, status, scale, (), None, time.perf_counter() - t0, "pinv", None
         )
 
+    def solve_into(self, A: np.ndarray, wrench: np.ndarray, tau: np.ndarray) -> tuple:
+        """:meth:`solve`'s torques into ``tau``; ``(status, max_ratio, scale)`` (the
+        per-cycle call of :meth:`DistributionSolver.solve_into`)."""
+        d = self.solve(A, wrench)
+        tau[:] = d.tau
+        return d.status, d.max_ratio, d.scale
+
 
 class HybridController(PIDController):
     """The thesis's hybrid position/force controller (see the module docstring).
@@ -307,6 +314,7 @@ class HybridController(PIDController):
         self._flim = self.hybrid_gains.force_limit_nm / max(self.hybrid_gains.kf, 1e-300)
         self._wrench = np.zeros(self.m)
         self._tau_des = np.zeros(n)
+        self._tau_solved = np.zeros(n)  # the solver's answer, before it becomes tau_des
         self._extras = np.full(len(self.log_fields), np.nan)
         slot = {j: k for k, j in enumerate(ALL_JOINTS)}
         base = len(_SCALARS)
@@ -383,27 +391,29 @@ class HybridController(PIDController):
         """``tau_des`` for this cycle into ``self._tau_des``; the fault it met, if any."""
         if A is None:
             return "distribution_failure"  # no wrench matrix at this pose: hold tau_des
-        try:
-            d = self.solver.solve(A, wrench)
+        tau = self._tau_solved
+        t0 = time.perf_counter()
+        try:  # the per-cycle path: no result object (DistributionSolver.solve_into)
+            status, ratio, scale = self.solver.solve_into(A, wrench, tau)
         except Exception as exc:  # any solver failure takes the fallback, never the cycle
             x[X["dist_status"]] = STATUS_CODES[Status.SOLVER_FAILURE]
             self._last_error = f"{type(exc).__name__}: {exc}"
-            d = None
-        if d is not None:
-            x[X["dist_solve_us"]] = d.solve_time * 1e6
-            x[X["dist_status"]] = STATUS_CODES[d.status]
-            x[X["dist_ratio"]] = d.max_ratio
-            x[X["dist_scale"]] = d.scale
-            if d.status is Status.OPTIMAL:
-                self._tau_des[:] = d.tau
+            status = None
+        if status is not None:
+            x[X["dist_solve_us"]] = (time.perf_counter() - t0) * 1e6
+            x[X["dist_status"]] = STATUS_CODES[status]
+            x[X["dist_ratio"]] = ratio
+            x[X["dist_scale"]] = scale
+            if status is Status.OPTIMAL:
+                self._tau_des[:] = tau
                 return None
-            if d.status is Status.INFEASIBLE:
-                self._tau_des[:] = d.tau  # the largest reachable fraction, within limits
+            if status is Status.INFEASIBLE:
+                self._tau_des[:] = tau  # the largest reachable fraction, within limits
                 self._last_error = (
-                    f"wrench {wrench.tolist()} beyond capacity: reachable scale {d.scale:.3g}"
+                    f"wrench {wrench.tolist()} beyond capacity: reachable scale {scale:.3g}"
                 )
                 return "wrench_beyond_capacity"
-            self._last_error = f"distribution status {d.status.value}"
+            self._last_error = f"distribution status {status.value}"
         if self._pinv is not None:  # fallback: A^+ F (singular A: keep the last tau_des)
             self._tau_des[:] = self._pinv @ wrench
         return "distribution_failure"

@@ -326,6 +326,11 @@ class _FailingSolver:
                                 0.0, (), None, 0.0, "minmax", "injected")  # fmt: skip
         return self.inner.solve(A, w)
 
+    def solve_into(self, A, w, tau) -> tuple:
+        d = self.solve(A, w)  # the same injected failures on the per-cycle call
+        tau[:] = d.tau
+        return d.status, d.max_ratio, d.scale
+
 
 class _FailingHybrid(HybridController):
     def __init__(self, start: int, stop: int, **kw) -> None:
