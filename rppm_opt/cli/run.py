@@ -150,10 +150,6 @@ def run_command(
         if machine not in ("sim", "canopen-virtual", "canopen"):
             raise OptionValueError("--machine", machine, "choose sim, canopen-virtual or canopen")
         positive("--speed", speed)
-        if machine != "sim" and (feedforward != "none" or speed != 1.0):
-            raise OptionValueError(
-                "--machine", machine, "--feedforward and --speed run on the simulated machine"
-            )
         if plant not in ("calibrated", "ideal"):
             raise OptionValueError("--plant", plant, "choose calibrated or ideal")
         kw = {}
@@ -175,35 +171,23 @@ def run_command(
         if out is not None:
             out = output_path("--out", out, folder=True)
         label = "simulating" if machine == "sim" else f"running on {machine}"
-        with progress_bar(label, "cycles") as progress:
-            if machine == "sim":
-                result = simulate(
-                    robot,
-                    controller=ctrl,
-                    trajectory=traj,
-                    duration=duration,
-                    seed=seed,
-                    out_dir=out,
-                    progress=progress,
-                    feedforward=ff,
-                    speed=speed,
-                    **kw,
-                )
-            else:
-                from rppm_opt.runtime.bus import run_on_bus
+        if machine != "sim":
+            from rppm_opt.runtime.bus import run_on_bus
 
-                result = run_on_bus(
-                    robot,
-                    controller=ctrl,
-                    trajectory=traj,
-                    duration=duration,
-                    seed=seed,
-                    machine=machine,
-                    config=config,
-                    out_dir=out,
-                    progress=progress,
-                    **kw,
-                )
+            kw.update(machine=machine, config=config)
+        with progress_bar(label, "cycles") as progress:
+            result = (simulate if machine == "sim" else run_on_bus)(
+                robot,
+                controller=ctrl,
+                trajectory=traj,
+                duration=duration,
+                seed=seed,
+                out_dir=out,
+                progress=progress,
+                feedforward=ff,
+                speed=speed,
+                **kw,
+            )
         if machine != "sim":
             console.print(f"bus: {result.summary['bus']}", markup=False)
         paths = []

@@ -248,6 +248,9 @@ class ControlLoop:
         stream_every: cycles per block streamed to ``out_dir`` during the run.
         paced_spin_s: hardware pacing: the sleep to the next tick ends this long before it
             and the loop spins on the clock for the rest (:class:`PacedClock`).
+        annotate: ``callback(loop) -> dict`` of the caller's own entries for the run's
+            summary (the seed, the machine, ...), merged in before the summary is written,
+            so ``summary.json`` has them too.
     """
 
     def __init__(
@@ -274,7 +277,9 @@ class ControlLoop:
         max_following_error: float | None = 0.3,
         stream_every: int = 250,
         paced_spin_s: float = 2e-4,
+        annotate: Callable[[ControlLoop], dict] | None = None,
     ) -> None:
+        self.annotate = annotate
         self.robot = robot
         self.machine = machine
         self.controller = controller
@@ -417,6 +422,11 @@ class ControlLoop:
             summary.update(self.controller.run_summary(log))
         except Exception as exc:  # a summary must never cost the log
             summary["controller_summary_error"] = repr(exc)
+        if self.annotate is not None:
+            try:
+                summary.update(self.annotate(self))
+            except Exception as exc:
+                summary["annotate_error"] = repr(exc)
         if guard.held:  # in summary.json too
             summary["signals_held_during_stop"] = [signal.Signals(s).name for s in guard.held]
         run = Run(summary, log, error=error, machine=m)

@@ -42,6 +42,9 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+#: Where :func:`simulate` runs: the simulated machine, or over CANopen.
+MACHINES = ("sim", "canopen-virtual", "canopen")
+
 _CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController, "hybrid": HybridController}
 
 
@@ -110,8 +113,15 @@ def simulate(
     feedforward_limits=4.2,
     fused: bool | None = None,
     cycle_backend: str = "casadi",
+    machine: str = "sim",
+    config=None,
+    bus_faults=None,
 ) -> Run:
     """Run ``controller`` on the simulated ``robot`` along ``trajectory``.
+
+    The same run goes over CANopen with ``machine="canopen-virtual"`` (simulated CiA 402
+    drives on a virtual bus over the same plant) or ``"canopen"`` (a real bus described by
+    ``config``); :func:`rppm_opt.runtime.bus.run_on_bus` is this call with its defaults.
 
     Args:
         robot: any :class:`rppm_opt.RPPM` (mechanism and actuation layout).
@@ -138,21 +148,34 @@ def simulate(
             (:class:`~rppm_opt.runtime.loop.ControlLoop`): fused into one CasADi
             function (default where the controller allows it) or step by step, the fused
             function in-process (``"casadi"``) or as generated C (``"c"``).
+        machine: ``"sim"`` (the simulated machine), ``"canopen-virtual"`` or ``"canopen"``
+            (:func:`rppm_opt.runtime.bus.make_bus_machine`; the period is the bus's).
+        config: the bus configuration (a :class:`~rppm_opt.runtime.bus.BusConfig` or a
+            TOML path; ``"canopen"`` needs one).
+        bus_faults: bus-side faults injected on the virtual bus.
 
     Returns:
         The run; ``run.summary`` holds the figures of merit, ``run.log`` the cycles.
     """
     start = start if start is not None else start_pose(robot)
     plant = plant or PlantParams()
-    machine = SimulatedMachine(
-        robot,
-        start,
-        seed=seed,
-        plant=plant,
-        sensors=sensors,
-        faults=faults,
-        external_wrench=None if external_wrench is None else _wrench(external_wrench),
-    )
+    wrench = None if external_wrench is None else _wrench(external_wrench)
+    if machine not in MACHINES:
+        raise ValueError(f"unknown machine {machine!r}: choose one of {list(MACHINES)}")
+    if machine == "sim":
+        m = SimulatedMachine(
+            robot, start, seed=seed, plant=plant, sensors=sensors, faults=faults,
+            external_wrench=wrench,
+        )  # fmt: skip
+        motor = plant.motor
+    else:
+        from rppm_opt.runtime.bus import make_bus_machine
+
+        m = make_bus_machine(
+            robot, machine, config, start=start, seed=seed, plant=plant, sensors=sensors,
+            faults=faults, bus_faults=bus_faults, external_wrench=wrench,
+        )  # fmt: skip
+        period, motor = m.period, m.motor
     ctrl = make_controller(controller, feedforward)
     traj = make_trajectory(robot, trajectory, start, speed)
     if duration is not None and speed != 1.0:
@@ -162,32 +185,37 @@ def simulate(
         traj = ModelFeedforward(
             traj, robot.dynamics(plant.mass), period, limits=feedforward_limits, horizon=horizon
         )
+
+    def annotate(loop: ControlLoop) -> dict:
+        extra = {"seed": seed, "start_pose": [start.x, start.y, start.phi], "speed": speed,
+                 "machine": machine}  # fmt: skip
+        if machine != "sim":
+            extra["bus"] = m.budget.describe() if m.budget is not None else None
+        table = getattr(loop.trajectory, "table", None)
+        if table is not None:
+            extra["feedforward_status"] = table.status
+            extra["feedforward_exceeded_at_s"] = table.exceeded_at
+            extra["feedforward_exceeded_joint"] = table.exceeded_joint
+            extra["feedforward_max_ratio"] = table.max_ratio
+        return extra
+
     loop = ControlLoop(
         robot,
-        machine,
+        m,
         ctrl,
         traj,
         duration=duration,
         period=period,
-        motor=plant.motor,
+        motor=motor,
         limits=limits,
         overrun_burst=overrun_burst,
         start_guess=start,
         out_dir=out_dir,
         fused=fused,
         cycle_backend=cycle_backend,
+        annotate=annotate,
     )
-    run = loop.run(progress)
-    run.summary["seed"] = seed
-    run.summary["start_pose"] = [start.x, start.y, start.phi]
-    run.summary["speed"] = speed
-    table = getattr(loop.trajectory, "table", None)
-    if table is not None:
-        run.summary["feedforward_status"] = table.status
-        run.summary["feedforward_exceeded_at_s"] = table.exceeded_at
-        run.summary["feedforward_exceeded_joint"] = table.exceeded_joint
-        run.summary["feedforward_max_ratio"] = table.max_ratio
-    return run
+    return loop.run(progress)
 
 
 def _wrench(w):

@@ -129,3 +129,16 @@ def test_thesis_pid_experiment_full_run():
     assert s["max_y_error_m"] <= THESIS_PID["max_y_error_m"]
     assert s["max_orientation_error_rad"] <= THESIS_PID["max_orientation_error_rad"]
     assert s["max_voltage_v"] <= THESIS_PID["max_voltage_v"]
+
+
+def test_the_written_summary_has_the_runs_settings(tmp_path):
+    """summary.json on disk carries what simulate() adds to the summary (seed, start pose,
+    speed, machine, the feed-forward table's status), not only the loop's own figures."""
+    robot = ro.RPPM.preset("6bar")
+    run = simulate(robot, duration=0.05, seed=5, speed=2.0, feedforward="model", out_dir=tmp_path)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["seed"] == 5 and on_disk["speed"] == 2.0 and on_disk["machine"] == "sim"
+    assert on_disk["feedforward_status"] == "ok"
+    start = start_pose(robot)
+    assert on_disk["start_pose"] == pytest.approx([start.x, start.y, start.phi])
+    assert run.summary["seed"] == 5

@@ -113,68 +113,23 @@ def run_on_bus(
     *,
     machine: str = "canopen-virtual",
     config: BusConfig | Path | str | None = None,
-    start=None,
-    plant=None,
-    sensors=None,
-    faults=None,
-    bus_faults: BusFaults | None = None,
-    external_wrench=None,
-    limits=None,
     overrun_burst: int | None = None,
-    out_dir: Path | str | None = None,
-    progress=None,
+    **kw,
 ):
-    """Run ``controller`` on the machine over CANopen; the arguments of ``simulate``.
+    """Run ``controller`` on the machine over CANopen: :func:`rppm_opt.runtime.simulate`
+    with ``machine`` (the other arguments are its own).
 
     ``overrun_burst`` defaults to None on the virtual bus (its cycles include the simulated
-    nodes' work in the same process, so they are not held to the period).
+    nodes' work in the same process, so they are not held to the period) and to 20 on a
+    real bus.
 
     Returns:
         The :class:`rppm_opt.runtime.loop.Run`; ``run.machine`` is the
         :class:`CanOpenMachine` (its ``bench`` on the virtual bus).
     """
-    import numpy as np
+    from rppm_opt.runtime.simulate import simulate
 
-    from rppm_opt.runtime.loop import ControlLoop
-    from rppm_opt.runtime.plant import PlantParams
-    from rppm_opt.runtime.simulate import make_controller, make_trajectory
-    from rppm_opt.runtime.trajectory import start_pose
-
-    start = start if start is not None else start_pose(robot)
-    plant = plant or PlantParams()
-    if external_wrench is not None and not callable(external_wrench):
-        external_wrench = np.asarray(external_wrench, dtype=float)
-    m = make_bus_machine(
-        robot,
-        machine,
-        config,
-        start=start,
-        seed=seed,
-        plant=plant,
-        sensors=sensors,
-        faults=faults,
-        bus_faults=bus_faults,
-        external_wrench=external_wrench,
-    )
     if machine == "canopen" and overrun_burst is None:
         overrun_burst = 20
-    loop = ControlLoop(
-        robot,
-        m,
-        make_controller(controller),
-        make_trajectory(robot, trajectory, start),
-        duration=duration,
-        period=m.period,
-        motor=m.motor,
-        limits=limits,
-        overrun_burst=overrun_burst,
-        start_guess=start,
-        out_dir=out_dir,
-    )
-    run = loop.run(progress)
-    run.summary["seed"] = seed
-    run.summary["machine"] = machine
-    run.summary["bus"] = m.budget.describe() if m.budget is not None else None
-    if out_dir is not None:  # the written summary carries the bus too
-        run.paths = run.log_table.write(out_dir, run.summary)
-    return run
+    return simulate(robot, controller, trajectory, duration, seed, machine=machine,
+                    config=config, overrun_burst=overrun_burst, **kw)  # fmt: skip

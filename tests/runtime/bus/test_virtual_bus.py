@@ -5,6 +5,7 @@ drives, PDO maps, NMT heartbeats) independently of the host's transport.
 """
 
 import itertools
+import json
 import threading
 
 import can
@@ -263,6 +264,22 @@ def test_on_the_calibrated_machine_the_bus_delay_replaces_the_boards_latch():
     direct = simulate(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3)
     assert direct.machine.sensors.latency_cycles == 1  # the calibrated boards latch a cycle late
     _assert_same_figures(bus, direct)
+
+
+def test_the_models_feedforward_reaches_the_drives_over_the_bus(tmp_path):
+    """simulate()'s feed-forward runs over the bus too: the model's torques cut the move's
+    joint error (0.0167 -> 0.0101 rad measured), and summary.json names the machine and bus."""
+    robot = ro.RPPM.preset("6bar")
+    runs = {
+        ff: run_on_bus(robot, trajectory=_out_and_back(robot), duration=0.8, seed=3,
+                       feedforward=ff, config=_config(robot), out_dir=tmp_path / str(ff))
+        for ff in (None, "model")
+    }  # fmt: skip
+    errors = {ff: r.summary["max_joint_error_rad"] for ff, r in runs.items()}
+    assert errors["model"] < 0.8 * errors[None]
+    on_disk = json.loads((tmp_path / "model" / "summary.json").read_text())
+    assert on_disk["machine"] == "canopen-virtual" and on_disk["feedforward_status"] == "ok"
+    assert "against a 1000 us period" in on_disk["bus"]  # the bus budget of the run
 
 
 # -- faults ----------------------------------------------------------------------------------
