@@ -409,6 +409,15 @@ class Plan(Trajectory):
         self._require_ok()
         return _full_pose(self.state(t)[2])[0]
 
+    def samples(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pose, twist and acceleration at every time of ``t``, ``(K, 3)`` each (exact).
+
+        What :meth:`sample`, :meth:`velocity` and :meth:`acceleration` give per instant, on
+        a whole grid at once (the feed-forward table calls it).
+        """
+        self._require_ok()
+        return tuple(_full_pose(z) for z in self.state(t))
+
     def trajectory(self) -> Plan:
         """The plan as a runtime trajectory (itself; raises unless it is optimal)."""
         self._require_ok()

@@ -29,8 +29,10 @@ Lagrange's equations with the actuator torques ``tau`` (output shaft) as general
     h = \\frac{\\partial (M \\dot x)}{\\partial x} \\dot x - \\frac{\\partial T}{\\partial x}^T,
 
 with ``h`` quadratic in ``xdot`` (Coriolis and centrifugal terms; no gravity, the machine lies
-flat). Both derivatives are taken by CasADi (``jtimes`` and ``gradient`` of the symbolic
-``T``), never by hand.
+flat). The model evaluates ``M xddot + h`` body by body (:meth:`Dynamics._rigid_wrench`: each
+body's acceleration projected through the joint Jacobians, by CasADi's ``jacobian`` and
+``jtimes``), which equals the Lagrange form above at an eighth of its symbolic size; ``M`` is
+its Jacobian in ``xddot``. Nothing is differentiated by hand.
 
 Friction (a design choice, kept consistent with the simulator):
 
@@ -516,11 +518,12 @@ class Dynamics:
         self.dof = robot.dof
         self.n = len(robot.actuated)
         self.functions = self._build()
+        self._motion: ca.Function | None = None
         self._num = {f.name: getattr(self.functions, f.name) for f in fields(DynamicsFunctions)}
 
     # -- the symbolic model ------------------------------------------------------------
     def _build(self) -> DynamicsFunctions:
-        robot, p, g = self.robot, self.params, self.robot.geometry
+        robot, p = self.robot, self.params
         m = self.dof
         five = robot.mechanism == "5bar"
         x = ca.SX.sym("pose", m)
@@ -528,23 +531,10 @@ class Dynamics:
         xdd = ca.SX.sym("accel", m)
         pose3 = ca.vertcat(x, 0.0) if five else x
         q_all = robot.functions.ik.function(pose3)[0]  # s_j, e_j, w_j per present branch
-        # kinetic energy, body by body: (mass, centre-of-mass position, angle, inertia)
-        bodies = []
         angles = {}
         for k, j in enumerate(robot.branches):
-            t1, t2 = q_all[3 * k], q_all[3 * k + 1]
-            angles[f"s{j}"], angles[f"e{j}"] = t1, t2
-            base = ca.DM(g.bases[j - 1])
-            l1 = float(g.links[j - 1, 0])
-            e = base + l1 * ca.vertcat(ca.cos(t1), ca.sin(t1))
-            b1, b2 = p.link_body(j, 1), p.link_body(j, 2)
-            bodies.append((b1.mass, base + rot(t1) @ ca.DM(b1.com), t1, b1.inertia))
-            bodies.append((b2.mass, e + rot(t1 + t2) @ ca.DM(b2.com), t1 + t2, b2.inertia))
-            if f"e{j}" in robot.actuated:
-                d = p.drive_body(j, l1)
-                bodies.append((d.mass, base + rot(t1) @ ca.DM(d.com), t1, d.inertia))
+            angles[f"s{j}"], angles[f"e{j}"] = q_all[3 * k], q_all[3 * k + 1]
         if five:
-            bodies.append((p.end_point_mass, x, None, 0.0))
             a, b = robot.branches
             locked = robot.layout.locked or a
             other = b if locked == a else a
@@ -553,32 +543,22 @@ class Dynamics:
             angles[f"w{other}"] = (q_all[3 * ka] + q_all[3 * ka + 1]) - (
                 q_all[3 * kb] + q_all[3 * kb + 1]
             )
+            M_p = p.end_point_mass * ca.DM.eye(m)  # the end point alone
         else:
-            com = x[:2] + rot(x[2]) @ ca.DM(p.platform_com)
-            bodies.append((p.platform_mass, com, x[2], p.platform_inertia))
             for k, j in enumerate(robot.branches):
                 angles[f"w{j}"] = x[2] - q_all[3 * k] - q_all[3 * k + 1]
-
-        def body_mass_matrix(parts):
-            out = ca.SX.zeros(m, m)
-            for mass, c, angle, inertia in parts:
-                jc = ca.jacobian(c, x)
-                out += mass * (jc.T @ jc)
-                if angle is not None and inertia > 0.0:
-                    jw = ca.jacobian(angle, x)
-                    out += inertia * (jw.T @ jw)
-            return out
-
-        M = body_mass_matrix(bodies)
-        M_p = body_mass_matrix(bodies[-1:])  # the platform (5-bar: end point) alone
+            jc = ca.jacobian(x[:2] + rot(x[2]) @ ca.DM(p.platform_com), x)
+            M_p = p.platform_mass * (jc.T @ jc) + p.platform_inertia * ca.diag(ca.DM([0, 0, 1]))
         T_p = 0.5 * ca.dot(xd, M_p @ xd)
         w_plat = M_p @ xdd + ca.jtimes(M_p @ xd, x, xd) - ca.gradient(T_p, x)
         q_act = ca.vertcat(*[angles[q] for q in robot.actuated])
         ja = ca.jacobian(q_act, x)
-        for i, q in enumerate(robot.actuated):
-            M += p.reflected_inertia(q) * (ja[i, :].T @ ja[i, :])
+        w_rigid = self._rigid_wrench(q_all, x, xd, xdd)
+        # w_rigid = M xdd + h is affine in xdd: M is its Jacobian, h its value at xdd = 0
+        M = ca.substitute(ca.jacobian(w_rigid, xdd), xd, ca.DM.zeros(m))
+        M = 0.5 * (M + M.T)  # symmetric to the last bit
+        h = ca.substitute(w_rigid, xdd, ca.DM.zeros(m))
         T = 0.5 * ca.dot(xd, M @ xd)
-        h = ca.jtimes(M @ xd, x, xd) - ca.gradient(T, x)
         # friction
         passive = [q for q in angles if q not in robot.actuated]
         q_pas = ca.vertcat(*[angles[q] for q in passive])
@@ -600,10 +580,10 @@ class Dynamics:
         rhs = a_mat @ (tau - f_a) - h - w_f
         accel = ca.solve(M, rhs)
         dx, ddx = ca.SX.sym("dpose", m), ca.SX.sym("ddpose", m)
-        h_s = ca.substitute(h, xd, dx)
         M_fn = ca.Function("mass_matrix", [x], [M], ["pose"], ["M"])
-        pt_a = M @ dx
-        pt_b = M @ ddx + h_s
+        zero = ca.DM.zeros(m)
+        pt_a = ca.substitute([w_rigid], [xd, xdd], [zero, dx])[0]  # M x'
+        pt_b = ca.substitute([w_rigid], [xd, xdd], [dx, ddx])[0]  # M x'' + h(x, x')
 
         def fn(name, ins, outs, nin, nout):
             return ca.Function(name, ins, [ca.densify(o) for o in outs], nin, nout)
@@ -614,11 +594,11 @@ class Dynamics:
             velocity_terms=fn("velocity_terms", [x, xd], [h], ["pose", "twist"], ["h"]),
             friction_wrench=fn("friction_wrench", [x, xd], [w_f], ["pose", "twist"], ["w_f"]),
             required_wrench=fn(
-                "required_wrench", [x, xd, xdd], [M @ xdd + h + w_f],
+                "required_wrench", [x, xd, xdd], [w_rigid + w_f],
                 ["pose", "twist", "accel"], ["w"],
             ),
             rigid_wrench=fn(
-                "rigid_wrench", [x, xd, xdd], [M @ xdd + h], ["pose", "twist", "accel"], ["w"]
+                "rigid_wrench", [x, xd, xdd], [w_rigid], ["pose", "twist", "accel"], ["w"]
             ),
             platform_wrench=fn(
                 "platform_wrench", [x, xd, xdd], [w_plat], ["pose", "twist", "accel"], ["w_p"]
@@ -637,6 +617,82 @@ class Dynamics:
                 "path_terms", [x, dx, ddx], [pt_a, pt_b], ["pose", "dpose", "ddpose"], ["a", "b"]
             ),
         )  # fmt: skip
+
+    def _rigid_wrench(self, q_all, x, xd, xdd):
+        """``M(x) xdd + h(x, xd)`` body by body: each body's acceleration, projected.
+
+        The branches form a tree in joint space (shoulder and relative elbow angle ``q`` per
+        branch, the platform in ``x``): a body of mass ``m_b`` with centre ``c_b(q)`` and
+        angle ``theta_b(q)`` needs the generalised force ``m_b J_c^T c'' + I_b J_th^T
+        theta''`` (``c'' = J_c q'' + Jdot_c q'``), rotors ``N^2 J_m q_i''``; the closed
+        chain's task-space wrench is its projection ``J_q^T (.)`` through ``J_q = dq/dx``,
+        with ``q' = J_q xd`` and ``q'' = J_q xdd + Jdot_q xd``. This is Lagrange's ``M xdd
+        + h`` (d'Alembert: ``J^T`` times the acceleration, whose ``Jdot`` terms make ``h``)
+        at about an eighth of the symbolic instructions of differentiating ``T`` twice.
+        """
+        robot, p, g = self.robot, self.params, self.robot.geometry
+        nb = len(robot.branches)
+        q = ca.SX.sym("q", 2 * nb)
+        qd = ca.SX.sym("qd", 2 * nb)
+        qdd = ca.SX.sym("qdd", 2 * nb)
+        gen = ca.SX.zeros(2 * nb)
+        names = []
+        for k, j in enumerate(robot.branches):
+            names += [f"s{j}", f"e{j}"]
+            t1, t2 = q[2 * k], q[2 * k + 1]
+            base = ca.DM(g.bases[j - 1])
+            l1 = float(g.links[j - 1, 0])
+            elbow = base + l1 * ca.vertcat(ca.cos(t1), ca.sin(t1))
+            b1, b2 = p.link_body(j, 1), p.link_body(j, 2)
+            parts = [
+                (b1.mass, base + rot(t1) @ ca.DM(b1.com), t1, b1.inertia),
+                (b2.mass, elbow + rot(t1 + t2) @ ca.DM(b2.com), t1 + t2, b2.inertia),
+            ]
+            if f"e{j}" in robot.actuated:
+                d = p.drive_body(j, l1)
+                parts.append((d.mass, base + rot(t1) @ ca.DM(d.com), t1, d.inertia))
+            for mass, c, angle, inertia in parts:
+                jc = ca.jacobian(c, q)
+                gen += mass * (jc.T @ (jc @ qdd + ca.jtimes(jc @ qd, q, qd)))
+                if inertia > 0.0:
+                    jw = ca.jacobian(angle, q)  # constant: the angle is linear in q
+                    gen += inertia * (jw.T @ (jw @ qdd))
+        for name in robot.actuated:
+            i = names.index(name)
+            gen[i] += p.reflected_inertia(name) * qdd[i]
+        q_x = ca.vertcat(*[q_all[3 * k + i] for k in range(nb) for i in (0, 1)])
+        jq = ca.jacobian(q_x, x)
+        qd_x = jq @ xd
+        qdd_x = jq @ xdd + ca.jtimes(qd_x, x, xd)
+        w = jq.T @ ca.substitute([gen], [q, qd, qdd], [q_x, qd_x, qdd_x])[0]
+        if robot.mechanism == "5bar":
+            return w + p.end_point_mass * xdd
+        com = x[:2] + rot(x[2]) @ ca.DM(p.platform_com)
+        jc = ca.jacobian(com, x)
+        w += p.platform_mass * (jc.T @ (jc @ xdd + ca.jtimes(jc @ xd, x, xd)))
+        return w + ca.vertcat(0.0, 0.0, p.platform_inertia * xdd[2])
+
+    def motion_terms(self) -> ca.Function:
+        """One function for everything a feed-forward table needs at a sample (cached).
+
+        ``(pose, twist, accel) -> (w, w_p, A, qdot_a, tau_f)``: the required wrench, the
+        platform's share, the wrench matrix, the actuated joint rates and the drives'
+        friction at those rates; the same values as the separate
+        :class:`DynamicsFunctions`, with their common subexpressions (IK, Jacobians)
+        computed once (``casadi.cse``). Map it over a whole trajectory:
+        ``motion_terms().map(K)``.
+        """
+        if self._motion is None:
+            f, m = self.functions, self.dof
+            x, v, a = ca.SX.sym("pose", m), ca.SX.sym("twist", m), ca.SX.sym("accel", m)
+            rates = f.actuated_rates(x, v)
+            outs = [f.required_wrench(x, v, a), f.platform_wrench(x, v, a),
+                    f.wrench_matrix(x), rates, f.actuated_friction(rates)]  # fmt: skip
+            self._motion = ca.Function(
+                "motion_terms", [x, v, a], ca.cse(outs), ["pose", "twist", "accel"],
+                ["w", "w_p", "A", "qdot", "tau_f"],
+            )  # fmt: skip
+        return self._motion
 
     # -- numeric checks ----------------------------------------------------------------
     def _pose(self, pose) -> np.ndarray:

@@ -27,14 +27,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from rppm_opt.errors import NonFiniteInputError
 from rppm_opt.problems import DistributionSolver, torque_limits
-from rppm_opt.runtime.trajectory import Trajectory
+from rppm_opt.runtime.trajectory import (
+    Hold,
+    ThesisTrajectory,
+    TimeScaled,
+    Trajectory,
+    WaypointTrajectory,
+)
 
-__all__ = ["FeedforwardTable", "ModelFeedforward", "feedforward_table"]
+__all__ = ["FeedforwardTable", "ModelFeedforward", "feedforward_table", "trajectory_samples"]
 
 #: Status of a table whose every cycle is within the torque limits.
 OK = "ok"
@@ -84,10 +89,76 @@ class FeedforwardTable:
         return float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
 
 
+def trajectory_samples(trajectory: Trajectory, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose, twist and acceleration of ``trajectory`` at every time of ``t``, ``(K, 3)`` each.
+
+    The same numbers as ``sample``, ``velocity`` and ``acceleration`` called per instant,
+    evaluated on the whole grid at once where the trajectory allows it: a trajectory with
+    a ``samples(t) -> (x, v, a)`` method (a :class:`~rppm_opt.planning.Plan`), the thesis
+    trajectory, minimum-jerk waypoints, a hold and a time-scaled one of these; any other
+    is called per instant.
+    """
+    t = np.asarray(t, dtype=float)
+    fn = getattr(trajectory, "samples", None)
+    if callable(fn):
+        return fn(t)
+    kind = type(trajectory)
+    if kind is TimeScaled:
+        x, v, a = trajectory_samples(trajectory.inner, trajectory.speed * t)
+        return x, trajectory.speed * v, trajectory.speed**2 * a
+    if kind is ThesisTrajectory:
+        return _thesis_samples(trajectory, t)
+    if kind is WaypointTrajectory:
+        return _waypoint_samples(trajectory, t)
+    if kind is Hold and trajectory.p is not None:
+        x = np.tile(trajectory.p, (t.size, 1))
+        return x, np.zeros_like(x), np.zeros_like(x)
+    x = np.array([trajectory.sample(tk) for tk in t]).reshape(t.size, -1)
+    v = np.array([trajectory.velocity(tk) for tk in t]).reshape(t.size, -1)
+    a = np.array([trajectory.acceleration(tk) for tk in t]).reshape(t.size, -1)
+    return x, v, a
+
+
+def _thesis_samples(traj: ThesisTrajectory, t: np.ndarray):
+    # Segment.displacement and Segment.rate on the grid, the same operations per sample
+    x = np.tile(traj.start, (t.size, 1))
+    v = np.zeros((t.size, 3))
+    a = np.zeros((t.size, 3))
+    for seg in traj.segments:
+        inside = (t > seg.t0) & (t < seg.t1)
+        if not inside.any():
+            continue
+        ti = t[inside]
+        d = np.asarray(seg.direction)
+        tau = (ti - seg.t0) % seg.period
+        s = seg.peak * seg.period / (2 * np.pi) * (1 - np.cos(2 * np.pi * tau / seg.period))
+        w = 2 * np.pi / seg.period
+        arg = w * ((ti - seg.t0) % seg.period)
+        x[inside] += s[:, None] * d
+        v[inside] += (seg.peak * np.sin(arg))[:, None] * d
+        a[inside] += (seg.peak * (w * np.cos(arg)))[:, None] * d
+    return x, v, a
+
+
+def _waypoint_samples(traj: WaypointTrajectory, t: np.ndarray):
+    times, pts = traj.times, traj.points
+    x = np.where((t <= times[0])[:, None], pts[0], pts[-1])
+    v = np.zeros((t.size, 3))
+    a = np.zeros((t.size, 3))
+    inside = (t > times[0]) & (t < times[-1])
+    ti = t[inside]
+    k = np.searchsorted(times, ti, side="right") - 1
+    dt = times[k + 1] - times[k]
+    s = (ti - times[k]) / dt
+    step = pts[k + 1] - pts[k]
+    x[inside] = pts[k] + step * (s**3 * (10 - 15 * s + 6 * s * s))[:, None]
+    v[inside] = step * (30 * s * s * (1 - s) ** 2 / dt)[:, None]
+    a[inside] = step * (60 * s * (1 - s) * (1 - 2 * s) / dt**2)[:, None]
+    return x, v, a
+
+
 def _samples(trajectory: Trajectory, t: np.ndarray, m: int):
-    x = np.array([trajectory.sample(tk) for tk in t])[:, :m]
-    v = np.array([trajectory.velocity(tk) for tk in t])[:, :m]
-    a = np.array([trajectory.acceleration(tk) for tk in t])[:, :m]
+    x, v, a = (np.asarray(z, dtype=float)[:, :m] for z in trajectory_samples(trajectory, t))
     for name, arr in (("pose", x), ("twist", v), ("acceleration", a)):
         if not np.all(np.isfinite(arr)):
             k = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
@@ -128,13 +199,11 @@ def feedforward_table(
     x, v, a = _samples(trajectory, t, m)
     for k in np.unique(np.linspace(0, t.size - 1, min(t.size, 200)).astype(int)):
         dynamics._pose(x[k])  # named error for an unreachable desired pose
-    f = dynamics.functions
     K = t.size
-    wrench = np.array(f.required_wrench.map(K)(x.T, v.T, a.T)).T
-    w_plat = np.array(f.platform_wrench.map(K)(x.T, v.T, a.T)).T
-    A_all = np.array(f.wrench_matrix.map(K)(x.T))  # (m, n K)
-    rates = np.array(f.actuated_rates.map(K)(x.T, v.T)).T
-    tau_f = np.array(f.actuated_friction.map(K)(ca.DM(rates.T))).T
+    out = dynamics.motion_terms().map(K)(x.T, v.T, a.T)  # one call over the whole grid
+    wrench, w_plat = np.array(out[0]).T, np.array(out[1]).T
+    A_all = np.array(out[2])  # (m, n K)
+    tau_f = np.array(out[4]).T
     if not (np.all(np.isfinite(wrench)) and np.all(np.isfinite(A_all))):
         k = (
             int(np.flatnonzero(~np.isfinite(wrench).all(axis=1))[0])

@@ -203,6 +203,29 @@ def test_velocity_terms_quadratic_in_twist():
         assert np.all(dyn.velocity_terms(pose, np.zeros(3)) == 0)
 
 
+@pytest.mark.parametrize("mech, act", [LAYOUTS[0], LAYOUTS[5], LAYOUTS[7]])
+def test_rigid_wrench_equals_lagrange_equations_of_the_energy(mech, act):
+    """M a + h (a body-by-body projection of accelerations) equals Lagrange's equations
+    applied to the kinetic energy, d/dt(dT/dxdot) - dT/dx, differentiated by CasADi."""
+    import casadi as ca
+
+    robot = _robot(mech, act)
+    dyn = robot.dynamics()
+    f, m = dyn.functions, dyn.dof
+    x, v, a = ca.SX.sym("x", m), ca.SX.sym("v", m), ca.SX.sym("a", m)
+    T = f.kinetic_energy(x, v)
+    p = ca.gradient(T, v)
+    lagrange = ca.Function("L", [x, v, a], [ca.jacobian(p, v) @ a + ca.jtimes(p, x, v)
+                                            - ca.gradient(T, x)])  # fmt: skip
+    rng = np.random.default_rng(9)
+    for pose in random_poses(robot, 40, seed=9):
+        s = pose.as_array()[:m]
+        vv, aa = rng.normal(size=m) * 0.5, rng.normal(size=m)
+        ref = np.array(lagrange(s, vv, aa)).ravel()
+        got = dyn.required_wrench(s, vv, aa, friction=False)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * max(1.0, abs(ref).max()))
+
+
 def test_path_terms_match_time_parametrisation():
     """w = M x' sdd + (M x'' + h(x, x')) sd^2 equals the rigid wrench of the timed motion."""
     robot = ro.RPPM(mechanism="6bar", actuated=("e1", "s2", "e2"))

@@ -194,3 +194,71 @@ def test_table_rows_match_single_instant_inverse_dynamics():
     for k in (850, 1234, 2345):
         A = eight.wrench_matrix(traj8.pose(tab8.t[k]))
         np.testing.assert_allclose(A @ tab8.tau_dynamic[k], tab8.wrench[k], atol=1e-9)
+
+
+def _lagrange_wrench(dyn):
+    """``M a + h + w_f`` with h by Lagrange's equations from the kinetic energy T alone:
+    ``h = d/dx(dT/dxdot) xdot - dT/dx`` (the model's former formula, independent of the
+    body-by-body projection the model now uses)."""
+    import casadi as ca
+
+    f, m = dyn.functions, dyn.dof
+    x, v, a = ca.SX.sym("x", m), ca.SX.sym("v", m), ca.SX.sym("a", m)
+    T = f.kinetic_energy(x, v)
+    p = ca.gradient(T, v)  # M v
+    M = ca.jacobian(p, v)
+    h = ca.jtimes(p, x, v) - ca.gradient(T, x)
+    return ca.Function("w_lagrange", [x, v, a], [M @ a + h + f.friction_wrench(x, v)])
+
+
+@pytest.mark.parametrize("actuated", [SIX, ("s1", "e1", "s2", "e2")])
+def test_table_equals_per_sample_lagrange_reference(actuated):
+    """The batch table (vectorised trajectory sampling, one mapped call, body-by-body
+    dynamics) equals a per-sample evaluation with h from Lagrange's equations, the
+    trajectory called instant by instant and the distribution solved cycle by cycle, to
+    1e-12 (relative to the wrench's size, N m for the torques)."""
+    from rppm_opt.problems import DistributionSolver, torque_limits
+
+    robot = ro.RPPM(mechanism="6bar", actuated=actuated)
+    dyn = robot.dynamics(PlantParams().mass)  # the calibrated machine's friction
+    traj = ThesisTrajectory(start_pose(robot)).scaled(2.0)
+    tab = feedforward_table(dyn, traj, 2e-3, duration=29.5, efficiency=False)
+    w_ref = _lagrange_wrench(dyn)
+    solver = DistributionSolver(dyn.n, torque_limits(4.2, dyn.n), "minmax", n_rows=3)
+    ks = range(0, tab.t.size, 7)
+    for k in ks:
+        t = tab.t[k]
+        x, v, a = traj.sample(t), traj.velocity(t), traj.acceleration(t)
+        w = np.array(w_ref(x, v, a)).ravel()
+        np.testing.assert_allclose(tab.wrench[k], w, rtol=0, atol=1e-12 * max(1, abs(w).max()))
+        A = robot.wrench_matrix(traj.pose(t))
+        tau = np.linalg.solve(A, w) if dyn.n == 3 else solver.solve(A, w).tau
+        tau = tau + dyn.actuated_friction(dyn.actuated_rates(x, v))
+        np.testing.assert_allclose(tab.tau[k], tau, rtol=0, atol=1e-12)
+    assert np.abs(tab.wrench).max() > 0.05  # the comparison saw a real motion
+
+
+def test_vectorised_trajectory_samples_equal_per_instant_calls():
+    """trajectory_samples on a grid equals sample/velocity/acceleration per instant, for the
+    thesis trajectory (plain and time-scaled), waypoints, a hold and a generic trajectory."""
+    from rppm_opt.runtime.feedforward import trajectory_samples
+    from rppm_opt.runtime.trajectory import Hold
+
+    robot = _six()
+    s = start_pose(robot)
+
+    class Generic(Trajectory):
+        duration = 2.0
+
+        def sample(self, t):
+            return np.array([0.3 + 0.01 * np.sin(t), 0.22, 0.0])
+
+    trajs = [ThesisTrajectory(s), ThesisTrajectory(s).scaled(3.0), _move(robot),
+             _move(robot).scaled(1.7), Hold(s), Generic()]  # fmt: skip
+    for traj in trajs:
+        end = min(traj.duration, 60.0)
+        t = np.concatenate([np.linspace(-0.5, end + 0.5, 4001), [0.1, 8.0, 20.0, 56.0]])
+        x, v, a = trajectory_samples(traj, t)
+        for got, call, tol in ((x, traj.sample, 1e-15), (v, traj.velocity, 1e-15),
+                               (a, traj.acceleration, 1e-13)):  # fmt: skip
+            np.testing.assert_allclose(got, [call(tk) for tk in t], rtol=0, atol=tol)
