@@ -501,6 +501,8 @@ FF_KEYS = (
     "max_orientation_error_rad",
     "max_voltage_v",
 )
+#: Further summary keys each :func:`feedforward_comparison` row carries when the run has them.
+FF_EXTRA = ("max_wrist_force_n", "feedforward_max_ratio", "feedforward_status")
 
 
 def feedforward_comparison(
@@ -511,6 +513,8 @@ def feedforward_comparison(
     plant: PlantParams | None = None,
     sensors: SensorParams | None = None,
     seed: int = 0,
+    cache_dir: Path | str | None = None,
+    progress=None,
 ) -> list[dict]:
     """Max joint and pose errors of a thesis experiment with and without the model's
     feed-forward, along the thesis trajectory run ``speed`` times faster.
@@ -522,27 +526,59 @@ def feedforward_comparison(
         duration: how much of the trajectory, in its own time (59 s: all of it).
         plant, sensors: the machine (default: the calibrated one).
         seed: the sensors' seed.
+        cache_dir: where each row is cached as JSON (``feedforward-<key>.json``, keyed by
+            every setting and the machine's parameters; None: no cache).
+        progress: ``callback(row)`` called as each row is ready.
 
     Returns:
-        One dict per (speed, feed-forward): the settings, the stop reason and :data:`FF_KEYS`.
+        One dict per (speed, feed-forward): the settings, the stop reason, :data:`FF_KEYS`
+        and :data:`FF_EXTRA`, the run's simulated and wall time.
     """
+    import time
+
     from rppm_opt.models import RPPM
     from rppm_opt.runtime.simulate import simulate
 
-    exp = EXPERIMENTS["pid" if controller == "pid" else "hybrid"]
+    if controller not in ("pid", "hybrid"):
+        raise ValueError(f"controller must be 'pid' or 'hybrid', not {controller!r}")
+    plant = plant or PlantParams()
+    sensors = sensors or SensorParams()
+    exp = EXPERIMENTS[controller]
     robot = RPPM(mechanism="6bar", actuated=exp.actuated)
     rows = []
     for speed in speeds:
         for ff in feedforwards:
+            key = json.dumps(["feedforward", controller, float(speed), ff, float(duration),
+                              repr(plant), repr(sensors), int(seed)])  # fmt: skip
+            path = None
+            if cache_dir is not None:
+                digest = hashlib.sha256(key.encode()).hexdigest()[:20]
+                path = Path(cache_dir) / f"feedforward-{digest}.json"
+                if path.exists():
+                    row = json.loads(path.read_text())["row"]
+                    rows.append(row)
+                    if progress is not None:
+                        progress(row)
+                    continue
             if controller == "hybrid":
                 ctrl, kw = HybridController(feedforward=ff or "desired"), {}
             else:
                 ctrl, kw = "pid", {"feedforward": ff}
+            t0 = time.perf_counter()
             run = simulate(robot, ctrl, "thesis", duration=duration, seed=seed, speed=speed,
                            plant=plant, sensors=sensors, overrun_burst=None, **kw)  # fmt: skip
             s = run.summary
             row = {"controller": controller, "speed": float(speed), "feedforward": ff or "none",
-                   "stop": s["stop_reason"]}  # fmt: skip
+                   "duration_trajectory_s": float(duration), "stop": s["stop_reason"]}  # fmt: skip
             row.update({k: s[k] for k in FF_KEYS})
+            row.update({k: s[k] for k in FF_EXTRA if k in s})
+            row["wall_s"] = time.perf_counter() - t0
             rows.append(row)
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                data = {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
+                        "seed": seed, "row": row}  # fmt: skip
+                path.write_text(json.dumps(data, indent=1))
+            if progress is not None:
+                progress(row)
     return rows

@@ -262,3 +262,21 @@ def test_vectorised_trajectory_samples_equal_per_instant_calls():
         for got, call, tol in ((x, traj.sample, 1e-15), (v, traj.velocity, 1e-15),
                                (a, traj.acceleration, 1e-13)):  # fmt: skip
             np.testing.assert_allclose(got, [call(tk) for tk in t], rtol=0, atol=tol)
+
+
+def test_feedforward_comparison_rows_are_the_runs_and_cached(tmp_path):
+    """A comparison row holds the figures of the same simulate() run, and a second call
+    reads the row back from its JSON file without running (the file is what it returns)."""
+    from rppm_opt.runtime.calibrate import FF_KEYS, feedforward_comparison
+
+    kw = dict(speeds=(3.0,), feedforwards=("model",), duration=8.6, cache_dir=tmp_path)
+    (row,) = feedforward_comparison("pid", **kw)
+    run = simulate(ro.RPPM(mechanism="6bar", actuated=SIX), "pid", "thesis", duration=8.6,
+                   speed=3.0, feedforward="model", overrun_burst=None)  # fmt: skip
+    for k in FF_KEYS:
+        assert row[k] == pytest.approx(run.summary[k], rel=1e-12)
+    (path,) = tmp_path.glob("feedforward-*.json")
+    import json
+
+    path.write_text(json.dumps({**json.loads(path.read_text()), "row": {**row, "stop": "x"}}))
+    assert feedforward_comparison("pid", **kw)[0]["stop"] == "x"
