@@ -19,10 +19,15 @@ A :class:`Plan` is a runtime trajectory with exact twists and accelerations, so
 ``simulate(robot, trajectory=plan, feedforward="model")`` runs it on the simulated machine
 with the model's feed-forward torques.
 
-Friction: the drives' Coulomb friction is taken off the torque limits (and its voltage off
-the voltage range), so the feed-forward can compensate it; viscous friction and the
-bearings' friction are left to the margin a user plans with (plan at 90 % of the limits
-for a run).
+Torque convention and friction: a torque limit bounds what a drive is commanded,
+``(tau + tau_f(qdot)) / eta`` (:meth:`~rppm_opt.models.dynamics.Dynamics.drive_torque`, the
+same convention as the model's feed-forward): the distributed torques ``tau`` plus the drive's
+Coulomb and viscous friction, through its gear efficiency ``eta``. The planners keep
+``eta lo + F_c <= tau + b qdot <= eta hi - F_c`` (Coulomb at its worst sign): viscous friction
+exactly in the IPOPT problems (``solve_topp_nlp``, the move OCP), conservatively in the
+convex TOPP (tangent bounds on ``sdot``, :func:`~rppm_opt.problems.topp.solve_topp`); its
+voltage is part of the motor law's rate term. The bearings' friction is left to the margin
+(plan at 90 % of the limits for a run).
 """
 
 from __future__ import annotations
@@ -347,6 +352,7 @@ class Plan(Trajectory):
     energy: float = float("nan")
     path: Path | None = field(repr=False, default=None)
     params: Any = field(repr=False, default=None)
+    viscous: np.ndarray | None = field(repr=False, default=None)
 
     @property
     def ok(self) -> bool:
@@ -462,20 +468,38 @@ def voltage_range(robot, voltage, motor: DCMotor | None = None) -> VoltageRange 
 
 
 def _plan_limits(robot, limits, dyn, friction: bool) -> tuple[TorqueLimits, np.ndarray]:
+    """Limits on the distributed torques: the drive convention of the dynamics.
+
+    ``Dynamics.drive_limits``: the command ``(tau + tau_f) / eta`` within ``limits`` with
+    the Coulomb friction at its worst sign (viscous friction enters the solvers, which know
+    the rates); without ``friction`` an ideal drive (``tau`` within ``limits``).
+    """
     lim = torque_limits(limits, len(robot.actuated))
     if not friction:
         return lim, np.zeros(lim.n)
-    from rppm_opt.models.dynamics import DRIVES
-
-    fc = np.array([dyn.params.gear_coulomb[DRIVES.index(q)] for q in robot.actuated])
-    lo, hi = lim.lo + fc, lim.hi - fc
+    fc = dyn.drive_coulomb
+    lo, hi = dyn.drive_limits(lim.lo, lim.hi)
     if np.any(lo > 0) or np.any(hi < 0):
         i = int(np.flatnonzero((lo > 0) | (hi < 0))[0])
         raise PlanningError(
-            f"the torque limits of {robot.actuated[i]} ({lim.lo[i]}, {lim.hi[i]}) N m do not "
-            f"exceed its drive's Coulomb friction {fc[i]} N m"
+            f"the torque limits of {robot.actuated[i]} ({lim.lo[i]}, {lim.hi[i]}) N m, times "
+            f"the gear efficiency {dyn.efficiency[i]:g}, do not exceed its drive's Coulomb "
+            f"friction {fc[i]} N m"
         )
     return TorqueLimits(lo, hi), fc
+
+
+def _drive_voltage(vr: VoltageRange | None, dyn, friction: bool) -> VoltageRange | None:
+    """The voltage range on the distributed torques under the drive convention.
+
+    ``V = k_v qdot + k_t (tau + F_c sgn(qdot) + b qdot) / eta``: the viscous share is
+    linear in the rate (folded into ``k_v``), the Coulomb share is taken off the range.
+    """
+    if vr is None or not friction:
+        return vr
+    eta, fc, bv = dyn.efficiency, dyn.drive_coulomb, dyn.drive_viscous
+    kt = vr.volts_per_nm / eta
+    return VoltageRange(vr.volts_per_rad_s + kt * bv, kt, vr.limit - float(np.max(kt * fc)))
 
 
 def _scale(lim: TorqueLimits, f: float) -> TorqueLimits:
@@ -646,7 +670,8 @@ def plan_path(
         load: constant wrench the platform exerts on a payload, ``(fx, fy, mz)``.
         params: :class:`~rppm_opt.models.dynamics.MassParams` (the thesis's by default).
         motor: the DC motor of the voltage range (the regular 3557 by default).
-        friction: take the drives' Coulomb friction off the limits.
+        friction: plan with the drives' friction and gear efficiency (the drive convention,
+            module docstring); False: ideal drives, ``tau`` within ``limits``.
         min_branch_sine: every branch's ``|sin t2|`` must stay above this along the path.
         check: re-check the plan between grid points (:func:`check_plan`) and, where the
             discretisation oversteps a limit, re-solve with the limits scaled down.
@@ -673,20 +698,17 @@ def plan_path(
         _check_path_pose(robot, p, si, min_branch_sine)
     pd = path_dynamics(robot, path, s, load, params)
     lim, fc = _plan_limits(robot, limits, dyn_model, friction)
-    vr = voltage_range(robot, voltage, motor)
-    if vr is not None and friction:
-        vr = VoltageRange(
-            vr.volts_per_rad_s, vr.volts_per_nm, vr.limit - float(np.max(vr.volts_per_nm * fc))
-        )
+    vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn_model, friction)
+    bv = dyn_model.drive_viscous if friction else None
     scale, vscale = 1.0, 1.0
     plan = None
     for _ in range(margin_iterations + 1):
         lim_k = _scale(lim, scale)
         vr_k = vr.scaled(vscale) if vr is not None else None
-        res = solve_topp(pd, lim_k, sdot_start, sdot_end)
+        res = solve_topp(pd, lim_k, sdot_start, sdot_end, viscous=bv)
         if vr_k is not None and res.ok:
-            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res)
-        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k)
+            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res, viscous=bv)
+        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k, bv)
         if not plan.ok or not check:
             break
         chk = check_plan(plan)
@@ -763,7 +785,7 @@ def _check_path_pose(robot, p, s, min_sine):
 
 
 def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, params, fc,
-               solved) -> Plan:  # fmt: skip
+               solved, viscous=None) -> Plan:  # fmt: skip
     k = robot.dof
     curve = limit_curve(pd, lim)
     if not res.ok:
@@ -779,20 +801,25 @@ def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, pa
     sd = res.sdot
     a_pt = np.append(res.a, res.a[-1])
     W = pd.wrench(a_pt, res.b)
-    ratios, _ = _saturation(robot, pd.A, W, lim)
-    _, sat = _saturation(robot, pd.A, W, solved)  # at the limits the solver saw
+    rates = pd.rate * sd[:, None]
+    # viscous torques tau_v at the planned rates: tau within lim - tau_v is the shifted
+    # problem A (tau + tau_v) = W + A tau_v with tau + tau_v within lim
+    tau_v = np.zeros_like(rates) if viscous is None else viscous * rates
+    W_v = W + np.einsum("nkj,nj->nk", pd.A, tau_v)
+    ratios, _ = _saturation(robot, pd.A, W_v, lim)
+    _, sat = _saturation(robot, pd.A, W_v, solved)  # at the limits the solver saw
     if vr is None:
-        tau = np.array([distribute(pd.A[i], W[i], lim).tau for i in range(pd.size)])
+        tau = np.array([distribute(pd.A[i], W_v[i], lim).tau for i in range(pd.size)]) - tau_v
     else:
         tau = res.tau
-    rates = pd.rate * sd[:, None]
-    law_v = vr or voltage_range(robot, True)
+    law_v = vr or _drive_voltage(voltage_range(robot, True), _dynamics(robot, params),
+                                 viscous is not None)  # fmt: skip
     volts = law_v.voltage(rates, tau + fc * np.sign(rates))
     return Plan(
         "optimal", "", "path", res.duration, res.t, x, dx * sd[:, None],
         dx * a_pt[:, None] + ddx * res.b[:, None], tau, volts, lim, vr, sat, ratios, robot,
         None if load is None else np.asarray(load, float)[:k], pd.s, sd, res.a,
-        curve.sdot_max, None, res.stats, path=path, params=params,
+        curve.sdot_max, None, res.stats, path=path, params=params, viscous=viscous,
     )  # fmt: skip
 
 
@@ -822,13 +849,19 @@ def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None)
     if plan.load is not None:
         W = W + plan.load
     A = stacked(f.wrench_matrix.map(N)(x.T), N)
+    rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
+    vr = plan.voltage
+    if plan.viscous is not None:  # the drives' viscous torques, shifted into the wrench
+        W = W + np.einsum("nkj,nj->nk", A, plan.viscous * rates)
+        if vr is not None:  # the range then acts on tau + tau_v: unfold its viscous share
+            vr = VoltageRange(vr.volts_per_rad_s - vr.volts_per_nm * plan.viscous,
+                              vr.volts_per_nm, vr.limit)  # fmt: skip
     ratios, _, Z = min_max_ratio(A, W, plan.limits)
     worst = int(np.argmax(ratios))
     v_ratio = 0.0
-    if plan.voltage is not None:
-        rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
-        need = required_voltage(Z, W, plan.limits, plan.voltage, rates, ratios)
-        v_ratio = float(np.max(need) / plan.voltage.limit)
+    if vr is not None:
+        need = required_voltage(Z, W, plan.limits, vr, rates, ratios)
+        v_ratio = float(np.max(need) / vr.limit)
     v_ok = v_ratio <= 1 + CHECK_TOL
     k = robot.dof
     x0 = plan.poses[0] if start is None else _pose3(start, "start")[:k]
@@ -877,11 +910,9 @@ class MovePlanner:
         self.params = params
         dyn = _dynamics(robot, params)
         self.limits, self.fc = _plan_limits(robot, limits, dyn, friction)
-        vr = voltage_range(robot, voltage, motor)
-        if vr is not None and friction:
-            vr = VoltageRange(vr.volts_per_rad_s, vr.volts_per_nm,
-                              vr.limit - float(np.max(vr.volts_per_nm * self.fc)))  # fmt: skip
+        vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn, friction)
         self.voltage = vr
+        self.viscous = dyn.drive_viscous if friction and np.any(dyn.drive_viscous) else None
         self.travel = JointLimits.for_robot(robot) if travel == "default" else travel
         self.min_branch_sine = float(min_branch_sine)
         law = MotorLaw.of(motor or DCMotor.regular())
@@ -894,7 +925,7 @@ class MovePlanner:
         )  # fmt: skip
         self._settings = dict(
             intervals=intervals, objective=objective, weight=weight, voltage=vr,
-            copper_loss=copper,
+            copper_loss=copper, viscous=self.viscous,
         )  # fmt: skip
         self._problem: PointToPoint | None = None
 
@@ -1000,15 +1031,16 @@ class MovePlanner:
         dyn = _dynamics(robot, self.params)
         N1 = res.t.size
         A = stacked(dyn.functions.wrench_matrix.map(N1)(res.x.T), N1)
-        W = np.einsum("nij,nj->ni", A, res.tau)
+        rates = np.asarray(dyn.functions.actuated_rates.map(N1)(res.x.T, res.v.T)).T
+        tau_v = 0.0 if self.viscous is None else self.viscous * rates
+        W = np.einsum("nij,nj->ni", A, res.tau + tau_v)  # shifted by the viscous torques
         ratios, _ = _saturation(robot, A, W, lim)
         _, sat = _saturation(robot, A, W, solved)
-        rates = np.asarray(dyn.functions.actuated_rates.map(N1)(res.x.T, res.v.T)).T
-        law_v = vr or voltage_range(robot, True)
+        law_v = vr or _drive_voltage(voltage_range(robot, True), dyn, self.viscous is not None)
         volts = law_v.voltage(rates, res.tau + self.fc * np.sign(rates))
         return Plan("optimal", "", "move", res.duration, res.t, res.x, res.v, res.u, res.tau,
                     volts, lim, vr, sat, ratios, robot, w, stats=res.stats, energy=res.energy,
-                    params=self.params)  # fmt: skip
+                    params=self.params, viscous=self.viscous)  # fmt: skip
 
 
 _PLANNERS: dict = {}

@@ -474,7 +474,9 @@ class InverseDynamics:
         wrench: the required wrench ``M accel + h + w_f``.
         status: the distribution's status (``Status.OPTIMAL`` within the limits).
         scale: fraction of the wrench reached within the limits (1 when OPTIMAL).
-        max_ratio: largest ``|tau| / limit`` of ``tau``.
+        max_ratio: largest ``|command| / limit``.
+        command: what each drive must be commanded, :meth:`Dynamics.drive_torque`
+            (``tau / eta``; ``tau`` itself with ``friction=False``).
     """
 
     tau: np.ndarray
@@ -484,6 +486,7 @@ class InverseDynamics:
     status: Any
     scale: float
     max_ratio: float
+    command: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -672,6 +675,61 @@ class Dynamics:
         w += p.platform_mass * (jc.T @ (jc @ xdd + ca.jtimes(jc @ xd, x, xd)))
         return w + ca.vertcat(0.0, 0.0, p.platform_inertia * xdd[2])
 
+    # -- the torque a drive must deliver -------------------------------------------------
+    @property
+    def efficiency(self) -> np.ndarray:
+        """``(n,)`` gear efficiency of each actuated drive (``robot.actuated`` order)."""
+        return self.params.gear_efficiency[[DRIVES.index(q) for q in self.robot.actuated]]
+
+    @property
+    def drive_coulomb(self) -> np.ndarray:
+        """``(n,)`` Coulomb friction of each actuated drive at the output, N m."""
+        return self.params.gear_coulomb[[DRIVES.index(q) for q in self.robot.actuated]]
+
+    @property
+    def drive_viscous(self) -> np.ndarray:
+        """``(n,)`` viscous friction of each actuated drive at the output, N m s/rad."""
+        return self.params.gear_viscous[[DRIVES.index(q) for q in self.robot.actuated]]
+
+    def drive_torque(self, tau, qdot, smooth: bool = True) -> np.ndarray:
+        """The torque each drive must be commanded: ``(tau + tau_f(qdot)) / eta``.
+
+        The toolkit's one convention for what a torque limit bounds (the feed-forward, the
+        planners and :meth:`inverse_dynamics` all use it): the command at the output shaft
+        through a lossless gearhead, which is what the motor law turns into current and
+        voltage. ``tau`` are the distributed torques (``A tau = w``) that must reach the
+        links, ``tau_f = F_c sgn(qdot) + b qdot`` the drive's own friction, ``eta`` its gear
+        efficiency (the motor's torque reaches the output as ``eta`` of it).
+
+        Args:
+            tau: ``(..., n)`` torques delivered to the links, N m.
+            qdot: ``(..., n)`` actuated joint rates, rad/s.
+            smooth: the model's ``tanh(qdot / v_c)`` for ``sgn`` (as in the feed-forward),
+                else the exact sign.
+        """
+        tau = np.asarray(tau, dtype=float)
+        qdot = np.asarray(qdot, dtype=float)
+        sgn = np.tanh(qdot / self.params.coulomb_velocity) if smooth else np.sign(qdot)
+        return (tau + self.drive_coulomb * sgn + self.drive_viscous * qdot) / self.efficiency
+
+    def drive_limits(self, lo, hi, qdot=None) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the distributed torques that keep :meth:`drive_torque` within ``[lo, hi]``.
+
+        ``eta lo - tau_f <= tau <= eta hi - tau_f``. With ``qdot=None`` (a planner that does
+        not know the rates' signs yet) the Coulomb term is taken at its worst for either
+        sign and viscous friction is left out: ``eta lo + F_c <= tau <= eta hi - F_c``; a
+        planner adds ``-b qdot`` itself where it knows ``qdot``.
+        """
+        eta = self.efficiency
+        lo = eta * np.asarray(lo, dtype=float)
+        hi = eta * np.asarray(hi, dtype=float)
+        if qdot is None:
+            return lo + self.drive_coulomb, hi - self.drive_coulomb
+        qdot = np.asarray(qdot, dtype=float)
+        sgn = np.tanh(qdot / self.params.coulomb_velocity)
+        tau_f = self.drive_coulomb * sgn + self.drive_viscous * qdot
+        return lo - tau_f, hi - tau_f
+
     def motion_terms(self) -> ca.Function:
         """One function for everything a feed-forward table needs at a sample (cached).
 
@@ -783,15 +841,16 @@ class Dynamics:
         distribution, :func:`rppm_opt.problems.distribute` (``"minmax"``, ``"qp"`` or
         ``"pinv"``; in a non-redundant layout every method gives ``A^-1 w``); the drives'
         friction is added.
-        The distribution's limits are the torque limits less the friction torque, so that
-        the total stays within ``limits``.
+        The distribution's limits are :meth:`drive_limits` at the motion's joint rates, so
+        that the drive's command (:meth:`drive_torque`, friction and gear efficiency
+        included) stays within ``limits``.
 
         Args:
             pose, twist, accel: the motion at this instant.
             method: distribution method.
             limits: torque limits (scalar, per joint or (lower, upper)), N m; the thesis's
                 4.2 N m by default.
-            friction: include the bearings' and drives' friction.
+            friction: include the bearings' and drives' friction and the gear efficiency.
             options: passed on to :func:`~rppm_opt.problems.distribute`.
         """
         dist = DISTRIBUTION
@@ -805,10 +864,12 @@ class Dynamics:
         A = self.robot.wrench_matrix(p if self.dof == 3 else np.append(p, 0.0))
         lim = dist.torque_limits(limits, self.n)
         if friction:
-            tau_f = self._finite("joint rate", self.actuated_friction(self.actuated_rates(p, v)), p)
+            qd = self._finite("joint rate", self.actuated_rates(p, v), p)
+            tau_f = self.actuated_friction(qd)
+            lo, hi = self.drive_limits(lim.lo, lim.hi, qd)
         else:
-            tau_f = np.zeros(self.n)
-        lo, hi = lim.lo - tau_f, lim.hi - tau_f
+            qd, tau_f = None, np.zeros(self.n)
+            lo, hi = lim.lo, lim.hi
         if np.any(lo > 0) or np.any(hi < 0):  # friction alone beyond a limit
             tau_d = np.zeros(self.n)
             status, scale = dist.infeasible, 0.0
@@ -816,7 +877,9 @@ class Dynamics:
             d = dist.distribute(A, w, (lo, hi), method, **options)
             tau_d, status, scale = d.tau, d.status, d.scale
         tau = tau_d + tau_f
-        return InverseDynamics(tau, tau_d, tau_f, w, status, float(scale), lim.ratio(tau))
+        command = self.drive_torque(tau_d, qd) if friction else tau
+        return InverseDynamics(tau, tau_d, tau_f, w, status, float(scale),
+                               lim.ratio(command), command)  # fmt: skip
 
     def forward_dynamics(self, pose, twist, tau, friction: bool = True) -> np.ndarray:
         """The platform's acceleration under drive torques ``tau`` (output shaft), (m,).

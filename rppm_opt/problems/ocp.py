@@ -132,6 +132,9 @@ class PointToPoint:
         copper_loss: ``r_j`` per joint, W/(N m)^2 (``R / (N K_T)^2``; 1 by default).
         duration_bounds: bounds of ``T``, s.
         options: extra IPOPT/CasADi options.
+        viscous: ``(n,)`` viscous friction of the drives, N m s/rad: the bounds then hold
+            ``lo <= tau + b qdot <= hi`` (exact: ``qdot`` is the model's joint rates of the
+            state). None: none.
     """
 
     def __init__(
@@ -145,11 +148,19 @@ class PointToPoint:
         copper_loss: Any = None,
         duration_bounds: tuple[float, float] = (0.02, 30.0),
         options: dict | None = None,
+        viscous: Any = None,
     ) -> None:
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
         if voltage is not None and model.joint_rates is None:
             raise ShapeError("a voltage range needs the model's joint_rates function")
+        visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float),
+                                                               (model.n,)).copy()  # fmt: skip
+        if visc is not None and not np.any(visc):
+            visc = None
+        if visc is not None and model.joint_rates is None:
+            raise ShapeError("viscous friction needs the model's joint_rates function")
+        self.viscous = visc
         self.model = model
         self.objective = objective
         self.intervals = int(intervals)
@@ -187,8 +198,12 @@ class PointToPoint:
             Mi = Mm[:, i * k : (i + 1) * k]
             Ai = Am[:, i * n : (i + 1) * n]
             opti.subject_to(Mi @ U[:, i] + Hm[:, i] + p["w"] == Ai @ TAU[:, i])
+        drive = TAU
+        if visc is not None:
+            Qv = model.joint_rates.map(N + 1)(X, V)
+            drive = TAU + ca.repmat(ca.DM(visc), 1, N + 1) * Qv
         opti.subject_to(
-            opti.bounded(ca.repmat(p["lo"], 1, N + 1), TAU, ca.repmat(p["hi"], 1, N + 1))
+            opti.bounded(ca.repmat(p["lo"], 1, N + 1), drive, ca.repmat(p["hi"], 1, N + 1))
         )
         if voltage is not None:
             Q = model.joint_rates.map(N + 1)(X, V)
@@ -351,7 +366,10 @@ class PointToPoint:
         H = np.asarray(m.velocity_terms.map(N1)(X, V))
         dyn = np.einsum("nij,jn->in", M, U) + H + w[:, None] - np.einsum("nij,jn->in", A, TAU)
         viol["dynamics (torque limits too small)"] = np.abs(dyn).max(axis=0)
-        viol["torque limits"] = np.maximum(TAU - hi[:, None], lo[:, None] - TAU).max(axis=0)
+        drive = TAU
+        if self.viscous is not None:
+            drive = TAU + self.viscous[:, None] * np.asarray(m.joint_rates.map(N1)(X, V))
+        viol["torque limits"] = np.maximum(drive - hi[:, None], lo[:, None] - drive).max(axis=0)
         if self.voltage is not None:
             q = np.asarray(m.joint_rates.map(N1)(X, V))
             volts = self.voltage.voltage(q.T, TAU.T).T

@@ -416,18 +416,50 @@ def solve_topp(
     sdot_start: float = 0.0,
     sdot_end: float = 0.0,
     sdot_max: float | None = None,
+    viscous=None,
+    sdot_ref=None,
+    passes: int = 3,
 ) -> TOPPResult:
     """Minimum-time parametrisation under torque limits: the SOCP, solved by Clarabel.
 
+    Viscous friction (``viscous``, the drives' ``b`` in N m s/rad) adds ``b qdot = b
+    (dq/ds) sdot`` to each joint's torque: linear in ``sdot``, not in the problem's ``b =
+    sdot^2``, so not convex as it stands. It enters conservatively through the tangent of
+    the concave ``sqrt``: ``sdot = sqrt(b) <= (u + b / u) / 2`` for any ``u > 0``, exact at
+    ``b = u^2``. A joint's viscous torque is bounded by that line on the side of the limit
+    it pushes towards (and dropped on the other, where ``sdot >= 0`` only helps), so every
+    solution keeps ``lo <= tau + b qdot <= hi`` exactly. The tangents are taken at
+    ``sdot_ref``, or (by default) at the solution of the previous of ``passes`` solves,
+    the first without viscous friction; the bound tightens to the exact one as they agree.
+    :func:`solve_topp_nlp` takes viscous friction exactly.
+
     Args:
-        dyn: the path's dynamics on its grid.
+        dyn: the path's dynamics on its grid (``dyn.rate`` needed with ``viscous``).
         limits: torque limits (scalar, per joint or ``(lower, upper)``).
         sdot_start, sdot_end: boundary path speeds (non-zero allowed).
         sdot_max: optional cap on the path speed.
+        viscous: ``(n,)`` viscous friction of each joint, N m s/rad (None: none).
+        sdot_ref: ``(N + 1,)`` speeds at which to take the tangents (None: iterate).
+        passes: solves when iterating the tangents (the first without viscous friction).
 
     Returns:
         A :class:`TOPPResult`; infeasible problems carry where and why.
     """
+    visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float), (dyn.n,))
+    if visc is not None and np.any(visc != 0) and sdot_ref is None:
+        if dyn.rate is None:
+            raise ShapeError("viscous friction needs the joint rates dq/ds (PathDynamics.rate)")
+        res = solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max)
+        for _ in range(max(passes, 2) - 1):
+            if not res.ok:
+                return res
+            res = solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc,
+                             np.sqrt(res.b))  # fmt: skip
+        return res
+    return _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref)
+
+
+def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> TOPPResult:
     import clarabel
 
     lim = torque_limits(limits, dyn.n)
@@ -474,13 +506,23 @@ def solve_topp(
         row += N * k
     n_zero = row
     # nonnegative cone: tau <= hi, -tau <= -lo, -b <= 0, -e <= 0, optional b <= bmax
-    for it in (it0, it1):
-        add(row + np.arange(N * n), it, 1.0)
-        rhs.append(np.tile(lim.hi, N))
-        row += N * n
-        add(row + np.arange(N * n), it, -1.0)
-        rhs.append(np.tile(-lim.lo, N))
-        row += N * n
+    if visc is not None and sdot_ref is not None:
+        u = np.asarray(sdot_ref, dtype=float)
+        u = np.maximum(u, 1e-3 * max(float(u.max()), 1e-3))  # any u > 0 bounds sqrt(b)
+        cv = visc[None, :] * dyn.rate  # viscous torque per unit sdot, (N + 1, n)
+    else:
+        u = cv = None
+    for it, pts in ((it0, np.arange(N)), (it1, np.arange(1, N + 1))):
+        for sign, bound in ((1.0, lim.hi), (-1.0, -lim.lo)):
+            r = row + np.arange(N * n).reshape(N, n)
+            add(r, it, sign)
+            rhs_k = np.tile(bound, (N, 1))
+            if cv is not None:  # sign * c sdot <= sign * c (u + b / u) / 2 where sign * c > 0
+                c = np.maximum(sign * cv[pts], 0.0)
+                add(r, np.broadcast_to(ib[pts][:, None], (N, n)), c / (2 * u[pts][:, None]))
+                rhs_k = rhs_k - c * u[pts][:, None] / 2
+            rhs.append(rhs_k.ravel())
+            row += N * n
     add(row + np.arange(N + 1), ib, -1.0)
     rhs.append(np.zeros(N + 1))
     row += N + 1
@@ -579,6 +621,7 @@ def _topp_nlp(N: int, k: int, n: int, voltage: bool):
         "vN": opti.parameter(),
         "lo": opti.parameter(n),
         "hi": opti.parameter(n),
+        "bv": opti.parameter(n),
     }
     for end in (0, 1):
         for name in ("m", "c", "g"):
@@ -600,7 +643,8 @@ def _topp_nlp(N: int, k: int, n: int, voltage: bool):
         for j in range(n):
             Aw = Aw + P[f"A{end}"][j * k : (j + 1) * k, :] * ca.repmat(tau[end][j, :], k, 1)
         opti.subject_to(ca.vec(Aw - w) == 0)
-        opti.subject_to(opti.bounded(ca.repmat(P["lo"], 1, N), tau[end], ca.repmat(P["hi"], 1, N)))
+        drive = tau[end] + ca.repmat(P["bv"], 1, N) * P[f"rate{end}"] * ca.repmat(vv[end].T, n, 1)
+        opti.subject_to(opti.bounded(ca.repmat(P["lo"], 1, N), drive, ca.repmat(P["hi"], 1, N)))
         if voltage:
             volts = ca.repmat(P["kv"], 1, N) * P[f"rate{end}"] * ca.repmat(vv[end].T, n, 1)
             volts = volts + ca.repmat(P["kt"], 1, N) * tau[end]
@@ -631,8 +675,13 @@ def solve_topp_nlp(
     sdot_start: float = 0.0,
     sdot_end: float = 0.0,
     initial: TOPPResult | None = None,
+    viscous=None,
 ) -> TOPPResult:
     """Minimum-time parametrisation with torque limits and the voltage range (IPOPT).
+
+    Viscous friction (``viscous``) is exact here: ``lo <= tau + b (dq/ds) sdot <= hi``
+    with ``sdot`` a variable. (Its share of the voltage is linear in the rate; a caller
+    folds it into ``voltage.volts_per_rad_s``.)
 
     The variables are the path speed ``sdot`` at the grid points (so the voltages are
     linear in them), ``a`` per interval and the torques at both ends of each interval;
@@ -645,16 +694,21 @@ def solve_topp_nlp(
         voltage: the amplifiers' range (``None``: torque limits only).
         sdot_start, sdot_end: boundary path speeds.
         initial: a starting point (a :class:`TOPPResult` on the same grid).
+        viscous: ``(n,)`` viscous friction of each joint, N m s/rad (None: none).
 
     Returns:
         A :class:`TOPPResult` with the voltages when ``voltage`` is given.
     """
     lim = torque_limits(limits, dyn.n)
+    visc = np.zeros(dyn.n) if viscous is None else np.broadcast_to(np.asarray(viscous, float),
+                                                                      (dyn.n,))  # fmt: skip
+    if np.any(visc != 0) and dyn.rate is None:
+        raise ShapeError("viscous friction needs the joint rates dq/ds (PathDynamics.rate)")
     v0, vN = _boundary(sdot_start, "start"), _boundary(sdot_end, "end")
     if voltage is not None and dyn.rate is None:
         raise ShapeError("a voltage range needs the joint rates dq/ds (PathDynamics.rate)")
     if initial is None:
-        initial = solve_topp(dyn, lim, v0, vN)
+        initial = solve_topp(dyn, lim, v0, vN, viscous=visc)
     if not initial.ok:
         return initial
     t_build = time.perf_counter()
@@ -668,6 +722,7 @@ def solve_topp_nlp(
     opti.set_value(P["vN"], vN)
     opti.set_value(P["lo"], lim.lo)
     opti.set_value(P["hi"], lim.hi)
+    opti.set_value(P["bv"], visc)
     rate = dyn.rate if dyn.rate is not None else np.zeros((N + 1, n))
     for end, pts in ((0, slice(0, N)), (1, slice(1, N + 1))):
         for name, val in zip("mcg", dyn.coefficients(end, pts), strict=True):

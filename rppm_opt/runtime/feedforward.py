@@ -13,7 +13,9 @@ redundant (``A^{-1} w`` where it is not), plus the drives' friction at the desir
 rates, ``tau_f(J_a xdot_k)``. The motor law (:class:`~rppm_opt.runtime.motor.MotorLaw`)
 assumes a lossless gearhead, so the table holds ``tau_ff = (tau_k + tau_f) / eta``: the
 command at the output shaft that delivers ``tau_k + tau_f`` through a gearhead of
-efficiency ``eta``. The platform's own share ``w_p`` of the wrench (what the wrist cells
+efficiency ``eta`` (:meth:`~rppm_opt.models.dynamics.Dynamics.drive_torque`). The torque limits
+bound that command, the toolkit's one convention, which the planners use too. The platform's
+own share ``w_p`` of the wrench (what the wrist cells
 feel from the motion) is tabulated too, for the hybrid controller's force loop.
 
 The table is built when the loop rebases the trajectory at activation
@@ -184,7 +186,8 @@ def feedforward_table(
         duration: how long to tabulate, s (the trajectory's duration by default).
         method: ``"minmax"`` or ``"qp"`` where the layout is redundant.
         limits: torque limits of the drives, N m (scalar, per joint or (lower, upper)).
-        efficiency: divide by the gear efficiency (the motor law assumes a lossless head).
+        efficiency: tabulate the drive command ``(tau + tau_f) / eta`` and check it against
+            the limits (the motor law assumes a lossless head); False: ``tau + tau_f``.
 
     Raises:
         UnreachablePoseError, SingularPoseError: a desired pose the model cannot evaluate.
@@ -224,7 +227,9 @@ def feedforward_table(
             d = solver.solve(A_all[:, k * n : (k + 1) * n], wrench[k])
             tau_d[k] = d.tau
             scale[k] = d.scale
-    total = tau_d + tau_f
+    rates = np.array(out[3]).T
+    # efficiency: the command each drive must get (the toolkit's torque convention)
+    total = dynamics.drive_torque(tau_d, rates) if efficiency else tau_d + tau_f
     tol = 1e-9 * np.maximum(np.abs(lim.lo), np.abs(lim.hi))
     over = (total > lim.hi + tol) | (total < lim.lo - tol) | (scale < 1 - 1e-9)[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -235,20 +240,9 @@ def feedforward_table(
     if over.any():
         k, i = np.argwhere(over)[0]
         status, at, joint = EXCEEDED, float(t[k]), robot.actuated[i]
-    if efficiency:
-        eff = dynamics.params.gear_efficiency[[_drive(q) for q in robot.actuated]]
-        tau = total / eff
-    else:
-        tau = total
     return FeedforwardTable(
-        t, tau, tau_d, tau_f, wrench, w_plat, status, at, joint, float(max_ratio)
+        t, total, tau_d, tau_f, wrench, w_plat, status, at, joint, float(max_ratio)
     )
-
-
-def _drive(name: str) -> int:
-    from rppm_opt.models.dynamics import DRIVES
-
-    return DRIVES.index(name)
 
 
 class ModelFeedforward(Trajectory):
