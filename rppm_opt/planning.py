@@ -654,7 +654,7 @@ def plan_path(
     friction: bool = True,
     min_branch_sine: float = 0.05,
     check: bool = True,
-    margin_iterations: int = 4,
+    margin_iterations: int = 6,
 ) -> Plan:
     """The fastest motion along ``path`` within the torque limits (and voltage range).
 

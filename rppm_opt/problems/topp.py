@@ -427,8 +427,9 @@ def solve_topp(
     sdot^2``, so not convex as it stands. It enters conservatively through the tangent of
     the concave ``sqrt``: ``sdot = sqrt(b) <= (u + b / u) / 2`` for any ``u > 0``, exact at
     ``b = u^2``. A joint's viscous torque is bounded by that line on the side of the limit
-    it pushes towards (and dropped on the other, where ``sdot >= 0`` only helps), so every
-    solution keeps ``lo <= tau + b qdot <= hi`` exactly. The tangents are taken at
+    it pushes towards, and on the other side (where the friction helps, braking) by the
+    cone variable ``e <= sqrt(b)`` that the time objective already uses, so every solution
+    keeps ``lo <= tau + b qdot <= hi`` exactly. The tangents are taken at
     ``sdot_ref``, or (by default) at the solution of the previous of ``passes`` solves,
     the first without viscous friction; the bound tightens to the exact one as they agree.
     :func:`solve_topp_nlp` takes viscous friction exactly.
@@ -517,10 +518,14 @@ def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> 
             r = row + np.arange(N * n).reshape(N, n)
             add(r, it, sign)
             rhs_k = np.tile(bound, (N, 1))
-            if cv is not None:  # sign * c sdot <= sign * c (u + b / u) / 2 where sign * c > 0
-                c = np.maximum(sign * cv[pts], 0.0)
+            if cv is not None:
+                sc = sign * cv[pts]
+                # pushing towards this limit: sdot <= (u + b / u) / 2 (tangent of sqrt)
+                c = np.maximum(sc, 0.0)
                 add(r, np.broadcast_to(ib[pts][:, None], (N, n)), c / (2 * u[pts][:, None]))
                 rhs_k = rhs_k - c * u[pts][:, None] / 2
+                # away from it (the friction helps): sdot >= e, the objective's cone variable
+                add(r, np.broadcast_to(ie[pts][:, None], (N, n)), np.minimum(sc, 0.0))
             rhs.append(rhs_k.ravel())
             row += N * n
     add(row + np.arange(N + 1), ib, -1.0)

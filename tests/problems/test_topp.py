@@ -201,3 +201,52 @@ def test_energy_objective_against_the_calculus_of_variations():
     a = res.u[:, 0]
     peak = 6 * LENGTH / T**2
     assert a == pytest.approx(peak * (1 - 2 * res.t / T), abs=0.02 * peak)
+
+
+def _viscous_phase_plane(b_visc: float, tau_max: float = 1.0, n: int = 20001) -> float:
+    """Reference: phase-plane integral of the line with viscous drives; each x actuator
+    pushes with at most tau_max - b v (its viscous torque eats into the limit) and brakes
+    with up to tau_max + b v (there the friction helps)."""
+    x = np.linspace(0.0, LENGTH, n)
+    dx = x[1] - x[0]
+    fwd = np.zeros(n)
+    for i in range(n - 1):
+        fwd[i + 1] = np.sqrt(fwd[i] ** 2 + 2 * 2 * (tau_max - b_visc * fwd[i]) / MASS * dx)
+    bwd = np.zeros(n)
+    for i in range(n - 1, 0, -1):
+        bwd[i - 1] = np.sqrt(bwd[i] ** 2 + 2 * 2 * (tau_max + b_visc * bwd[i]) / MASS * dx)
+    v = np.minimum(fwd, bwd)
+    return float(np.sum(2 * dx / (v[1:] + v[:-1])))
+
+
+def test_viscous_friction_exact_in_ipopt_conservative_in_the_socp():
+    """Viscous drives (b = 1.5 N m s/m on a line): IPOPT's exact formulation converges to a
+    phase-plane integral from above as the grid is refined (the torques at both interval
+    ends make the discretisation conservative, error ~ 1/N); the SOCP's tangent bounds keep
+    tau + b qdot within the limits at every grid point (checked at the solved speeds) and,
+    iterated, reach IPOPT's time to 1e-5."""
+    b = 1.5
+    visc = np.array([b, 0.0, b])
+    ref = _viscous_phase_plane(b)
+    free = _viscous_phase_plane(0.0)
+    assert ref > 1.05 * free  # the friction matters here
+    errors = []
+    for N in (200, 400):
+        nlp = solve_topp_nlp(line_dynamics(N), 1.0, viscous=visc)
+        assert nlp.ok
+        errors.append(nlp.duration / ref - 1)
+    assert 0 < errors[1] < errors[0] < 1e-2
+    assert errors[1] == pytest.approx(errors[0] / 2, rel=0.2)  # first order in 1 / N
+    dyn = line_dynamics(400)
+    one = solve_topp(dyn, 1.0, viscous=visc, passes=2)
+    socp = solve_topp(dyn, 1.0, viscous=visc)
+    for res in (one, socp):
+        assert res.ok
+        drive0 = res.tau[:-1] + visc * dyn.rate[:-1] * res.sdot[:-1, None]
+        drive1 = res.extras["tau_end"] + visc * dyn.rate[1:] * res.sdot[1:, None]
+        # to the solver's tolerance: e <= sqrt(b) holds to ~1e-10 in b, which is ~1e-5 in
+        # sdot where the path stops (b -> 0)
+        assert np.all(np.abs(np.vstack([drive0, drive1])) <= 1.0 + 5e-5)
+        assert res.duration >= nlp.duration * (1 - 1e-6)
+    assert socp.duration <= one.duration + 1e-9
+    assert socp.duration == pytest.approx(nlp.duration, rel=1e-5)
