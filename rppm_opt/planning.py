@@ -111,12 +111,45 @@ class Path:
         the dynamics are imposed on both sides of it only if it is a grid point.
         """
         s = np.linspace(0.0, 1.0, int(intervals) + 1)
-        if not self.breakpoints:
+        points = [*self.breakpoints, *self.reversals()]
+        if not points:
             return s
-        b = np.asarray(self.breakpoints)
+        b = np.asarray(points)
         near = np.min(np.abs(s[:, None] - b[None, :]), axis=1) < 0.5 / intervals
         near[[0, -1]] = False
         return np.unique(np.concatenate([s[~near], b]))
+
+    def reversals(self, samples: int = 4001) -> tuple[float, ...]:
+        """Where the path stops and turns back inside a segment (``x'(s)`` passes zero).
+
+        There the passive bearings' (and the drives') friction changes sign with the
+        direction of motion, so the planners put a grid point on each (:meth:`grid`);
+        breakpoints are left out (they are grid points already).
+        Found on ``samples`` points (``x'`` of consecutive points pointing apart) and
+        refined by bisection to 1e-12 in ``s``.
+        """
+        cached = getattr(self, "_reversals", None)
+        if cached is not None:
+            return cached
+        s = np.linspace(0.0, 1.0, samples)
+        _, dx, _ = self(s)
+        turn = np.flatnonzero(np.einsum("ij,ij->i", dx[:-1], dx[1:]) < 0)
+        out = []
+        for i in turn:
+            lo, hi, ref = s[i], s[i + 1], dx[i]
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if float(self(mid)[1][0] @ ref) > 0:
+                    lo = mid
+                else:
+                    hi = mid
+                if hi - lo < 1e-12:
+                    break
+            out.append(0.5 * (lo + hi))
+        known = np.asarray([0.0, 1.0, *self.breakpoints])
+        out = tuple(float(q) for q in out if np.min(np.abs(known - q)) > 1e-9)
+        object.__setattr__(self, "_reversals", out)
+        return out
 
     def __call__(self, s, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Poses and their first and second derivatives at ``s``, each ``(N, 3)``.
@@ -353,6 +386,7 @@ class Plan(Trajectory):
     path: Path | None = field(repr=False, default=None)
     params: Any = field(repr=False, default=None)
     viscous: np.ndarray | None = field(repr=False, default=None)
+    friction: bool = False
 
     @property
     def ok(self) -> bool:
@@ -607,8 +641,14 @@ def _saturation(robot, A: np.ndarray, W: np.ndarray, lim: TorqueLimits):
 
 
 # ----------------------------------------------------------------------------- paths
-def path_dynamics(robot, path: Path, grid, load=None, params=None) -> PathDynamics:
+def path_dynamics(robot, path: Path, grid, load=None, params=None,
+                  friction: bool = False) -> PathDynamics:  # fmt: skip
     """The path's dynamics on ``grid`` (see :class:`~rppm_opt.problems.topp.PathDynamics`).
+
+    With ``friction`` the passive bearings' Coulomb friction is in the constant term ``g``:
+    along a path travelled forwards (``sdot >= 0``) each bearing turns with the sign of its
+    ``dq/ds``, so that wrench (:meth:`~rppm_opt.models.dynamics.Dynamics.
+    bearing_coulomb_wrench` along ``x'``) does not depend on the speed.
 
     Raises:
         UnreachablePoseError, SingularPoseError: the path leaves the workspace or passes a
@@ -629,13 +669,21 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None) -> PathDynami
     m, c = f.path_terms.map(N1)(x[:, :k].T, dx[:, :k].T, ddx[:, :k].T)
     J = stacked(f.actuated_jacobian.map(N1)(x[:, :k].T), N1)
     rate = np.einsum("njk,nk->nj", J, dx[:, :k])
-    g = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k], (N1, 1))
+    base = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k],
+                                                             (N1, 1))  # fmt: skip
+    g = g_left = base
+    if friction:  # at a reversal (x' = 0) the direction on either side is -+ x''
+        g_left = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx - 1e-6 * ddx)[:, :k])
+        g = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx + 1e-6 * ddx)[:, :k])
     m_left = c_left = None
     if path.breakpoints:
         xl, dxl, ddxl = path(s, side="left")
         ml, cl = f.path_terms.map(N1)(xl[:, :k].T, dxl[:, :k].T, ddxl[:, :k].T)
         m_left, c_left = np.asarray(ml).T, np.asarray(cl).T
-    return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left)
+        if friction:  # the direction from below at a breakpoint
+            g_left = base + dyn.bearing_coulomb_wrench(xl[:, :k], (dxl - 1e-6 * ddxl)[:, :k])
+    return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left,
+                        g_left)  # fmt: skip
 
 
 def plan_path(
@@ -696,7 +744,7 @@ def plan_path(
     x = path.poses(np.linspace(0, 1, 4 * int(grid) + 1))
     for si, p in zip(np.linspace(0, 1, 4 * int(grid) + 1), x, strict=True):
         _check_path_pose(robot, p, si, min_branch_sine)
-    pd = path_dynamics(robot, path, s, load, params)
+    pd = path_dynamics(robot, path, s, load, params, friction)
     lim, fc = _plan_limits(robot, limits, dyn_model, friction)
     vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn_model, friction)
     bv = dyn_model.drive_viscous if friction else None
@@ -820,6 +868,7 @@ def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, pa
         dx * a_pt[:, None] + ddx * res.b[:, None], tau, volts, lim, vr, sat, ratios, robot,
         None if load is None else np.asarray(load, float)[:k], pd.s, sd, res.a,
         curve.sdot_max, None, res.stats, path=path, params=params, viscous=viscous,
+        friction=viscous is not None,
     )  # fmt: skip
 
 
@@ -851,6 +900,8 @@ def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None)
     A = stacked(f.wrench_matrix.map(N)(x.T), N)
     rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
     vr = plan.voltage
+    if plan.friction:  # the bearings' Coulomb friction, at the sampled motion's signs
+        W = W + dyn.bearing_coulomb_wrench(x, v)
     if plan.viscous is not None:  # the drives' viscous torques, shifted into the wrench
         W = W + np.einsum("nkj,nj->nk", A, plan.viscous * rates)
         if vr is not None:  # the range then acts on tau + tau_v: unfold its viscous share
@@ -913,6 +964,7 @@ class MovePlanner:
         vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn, friction)
         self.voltage = vr
         self.viscous = dyn.drive_viscous if friction and np.any(dyn.drive_viscous) else None
+        self.friction = bool(friction)
         self.travel = JointLimits.for_robot(robot) if travel == "default" else travel
         self.min_branch_sine = float(min_branch_sine)
         law = MotorLaw.of(motor or DCMotor.regular())
@@ -921,7 +973,7 @@ class MovePlanner:
         f = dyn.functions
         self._model = MotionModel(
             f.mass_matrix, f.velocity_terms, f.wrench_matrix, f.actuated_rates,
-            *self._path_constraints(),
+            *self._path_constraints(), friction_wrench=f.friction_wrench if friction else None,
         )  # fmt: skip
         self._settings = dict(
             intervals=intervals, objective=objective, weight=weight, voltage=vr,
@@ -1040,7 +1092,8 @@ class MovePlanner:
         volts = law_v.voltage(rates, res.tau + self.fc * np.sign(rates))
         return Plan("optimal", "", "move", res.duration, res.t, res.x, res.v, res.u, res.tau,
                     volts, lim, vr, sat, ratios, robot, w, stats=res.stats, energy=res.energy,
-                    params=self.params, viscous=self.viscous)  # fmt: skip
+                    params=self.params, viscous=self.viscous,
+                    friction=self.friction)  # fmt: skip
 
 
 _PLANNERS: dict = {}

@@ -136,7 +136,8 @@ def test_plan_runs_on_the_simulated_machine(six):
     """A plan at 90 % of the limits, run with model feed-forward and PID, completes untripped:
     on the machine whose masses the plan used (the ideal one, MassParams.thesis()) with the
     feed-forward inside the limits, and on the calibrated machine (planned with its own
-    masses and friction) within the thesis's joint-error budget."""
+    masses and friction) within the thesis's joint-error budget, its feed-forward within
+    the 90 % the plan was made for."""
     from rppm_opt.runtime import simulate
     from rppm_opt.runtime.plant import PlantParams
 
@@ -161,9 +162,10 @@ def test_plan_runs_on_the_simulated_machine(six):
     s = run.summary
     assert s["stop_reason"] == "completed"
     assert s["max_joint_error_rad"] < 0.03
-    # known gap: here the feed-forward asks for up to 1.17x the limit near the start (s2,
-    # 0.09 s) and the amplifiers saturate; the plan leaves the calibrated drives' viscous
-    # friction and the feed-forward's efficiency correction to its 10 % margin
+    # the plan and the feed-forward share the drive convention (friction and efficiency
+    # included): the feed-forward stays within the limits the plan was made for
+    assert s["feedforward_status"] == "ok"
+    assert s["feedforward_max_ratio"] <= 0.9
 
 
 @pytest.mark.slow
@@ -189,3 +191,35 @@ def test_move_load_beyond_limits_is_a_status(six):
     assert plan.status == "infeasible"
     assert plan.infeasible_at == 0.0
     assert "cannot hold the load" in plan.message
+
+
+def test_plan_and_feedforward_ask_the_same_drive_torques():
+    """One torque convention (Dynamics.drive_torque): a 90 % plan on the calibrated
+    machine's masses and friction asks, at its grid points, the drive commands the model's
+    feed-forward asks there (inverse_dynamics per instant), to 1e-6 N m wherever every joint
+    turns faster than 10 v_c (bearings' viscous friction off: the planners leave it to the
+    margin); and the feed-forward table of the whole plan stays within the limits."""
+    from rppm_opt.runtime.feedforward import feedforward_table
+    from rppm_opt.runtime.plant import PlantParams
+
+    six = ro.RPPM.preset("6bar")
+    mass = PlantParams().mass.replace(bearing_viscous=0.0)
+    dyn = six.dynamics(mass)
+    plan = plan_path(six, Path.thesis(six), grid=100, limits=0.9 * 4.2, params=mass)
+    assert plan.ok and plan.check.ok
+    N = plan.t.size
+    rates = np.array(dyn.functions.actuated_rates.map(N)(plan.poses.T, plan.twists.T)).T
+    jp = np.asarray(dyn.functions.passive_jacobian.map(N)(plan.poses.T))
+    jp = jp.reshape(len(dyn.passive), 3, N, order="F").transpose(2, 0, 1)
+    passive_rates = np.einsum("npm,nm->np", jp, plan.twists)
+    fast = (np.abs(rates).min(axis=1) > 10 * mass.coulomb_velocity) & (
+        np.abs(passive_rates).min(axis=1) > 10 * mass.coulomb_velocity
+    )
+    assert fast.sum() > N / 2
+    planned = dyn.drive_torque(plan.torques, rates)
+    asked = np.array([dyn.inverse_dynamics(plan.poses[i], plan.twists[i], plan.accels[i],
+                                           limits=4.2).command for i in range(N)])  # fmt: skip
+    np.testing.assert_allclose(planned[fast], asked[fast], rtol=0, atol=1e-6)
+    assert np.abs(planned).max() <= 0.9 * 4.2 + 1e-6
+    table = feedforward_table(dyn, plan, 1e-3, plan.duration, limits=0.9 * 4.2)
+    assert table.ok and table.max_ratio <= 1.0

@@ -444,6 +444,8 @@ class DynamicsFunctions:
             friction.
         path_terms: ``(pose, dpose, ddpose) -> (a, b)``: the frictionless wrench along a path
             ``x(s)`` is ``a sdd + b sd^2`` with ``a = M x'`` and ``b = M x'' + h(x, x')``.
+        passive_jacobian: ``pose -> J_p = dq_p/dx`` of the passive revolutes
+            (:attr:`Dynamics.passive` order), so ``w_f = J_p^T f_p``.
     """
 
     mass_matrix: ca.Function
@@ -460,6 +462,7 @@ class DynamicsFunctions:
     actuated_friction: ca.Function
     forward_dynamics: ca.Function
     path_terms: ca.Function
+    passive_jacobian: ca.Function
 
 
 @dataclass(frozen=True)
@@ -564,6 +567,7 @@ class Dynamics:
         T = 0.5 * ca.dot(xd, M @ xd)
         # friction
         passive = [q for q in angles if q not in robot.actuated]
+        self.passive = tuple(passive)
         q_pas = ca.vertcat(*[angles[q] for q in passive])
         jp = ca.jacobian(q_pas, x)
         qd_p = jp @ xd
@@ -619,6 +623,7 @@ class Dynamics:
             path_terms=fn(
                 "path_terms", [x, dx, ddx], [pt_a, pt_b], ["pose", "dpose", "ddpose"], ["a", "b"]
             ),
+            passive_jacobian=fn("passive_jacobian", [x], [jp], ["pose"], ["J_p"]),
         )  # fmt: skip
 
     def _rigid_wrench(self, q_all, x, xd, xdd):
@@ -690,6 +695,23 @@ class Dynamics:
     def drive_viscous(self) -> np.ndarray:
         """``(n,)`` viscous friction of each actuated drive at the output, N m s/rad."""
         return self.params.gear_viscous[[DRIVES.index(q) for q in self.robot.actuated]]
+
+    def bearing_coulomb_wrench(self, poses, directions) -> np.ndarray:
+        """The passive bearings' Coulomb friction as a wrench, for motion along a direction.
+
+        ``J_p^T (F_p sgn(J_p d))``, ``(N, m)`` for ``(N, m)`` poses and directions ``d`` (a
+        twist, or ``dx/ds`` along a path travelled forwards): the exact sign, which the
+        model's smooth ``tanh`` approaches once a bearing turns faster than
+        ``coulomb_velocity``. The bearings' viscous share is left out (about 1e-3 N m here).
+        """
+        x = np.atleast_2d(np.asarray(poses, dtype=float))[:, : self.dof]
+        d = np.atleast_2d(np.asarray(directions, dtype=float))[:, : self.dof]
+        fc = self.params.bearing_coulomb[[BEARINGS.index(q) for q in self.passive]]
+        N = x.shape[0]
+        jp = np.asarray(self.functions.passive_jacobian.map(N)(x.T))  # (p, m N)
+        jp = jp.reshape(len(self.passive), self.dof, N, order="F").transpose(2, 0, 1)
+        rates = np.einsum("npm,nm->np", jp, d)
+        return np.einsum("npm,np->nm", jp, fc * np.sign(rates))
 
     def drive_torque(self, tau, qdot, smooth: bool = True) -> np.ndarray:
         """The torque each drive must be commanded: ``(tau + tau_f(qdot)) / eta``.

@@ -64,6 +64,8 @@ class MotionModel:
         joint_rates: ``(x, v) -> qdot`` of the actuated joints (for the voltage range).
         path_constraints: ``x -> c`` that must stay ``>= 0`` (``None``: none).
         constraint_names: one name per component of ``c``.
+        friction_wrench: ``(x, v) -> w_f`` (``k``), the passive joints' friction the drives
+            must overcome (``None``: frictionless).
     """
 
     mass_matrix: ca.Function
@@ -72,6 +74,7 @@ class MotionModel:
     joint_rates: ca.Function | None = None
     path_constraints: ca.Function | None = None
     constraint_names: tuple[str, ...] = ()
+    friction_wrench: ca.Function | None = None
 
     @property
     def k(self) -> int:
@@ -194,6 +197,8 @@ class PointToPoint:
         Mm = model.mass_matrix.map(N + 1)(X)
         Hm = model.velocity_terms.map(N + 1)(X, V)
         Am = model.wrench_matrix.map(N + 1)(X)
+        if model.friction_wrench is not None:
+            Hm = Hm + model.friction_wrench.map(N + 1)(X, V)
         for i in range(N + 1):
             Mi = Mm[:, i * k : (i + 1) * k]
             Ai = Am[:, i * n : (i + 1) * n]
@@ -364,6 +369,8 @@ class PointToPoint:
         M = _stacked(m.mass_matrix.map(N1)(X), N1)
         A = _stacked(m.wrench_matrix.map(N1)(X), N1)
         H = np.asarray(m.velocity_terms.map(N1)(X, V))
+        if m.friction_wrench is not None:
+            H = H + np.asarray(m.friction_wrench.map(N1)(X, V))
         dyn = np.einsum("nij,jn->in", M, U) + H + w[:, None] - np.einsum("nij,jn->in", A, TAU)
         viol["dynamics (torque limits too small)"] = np.abs(dyn).max(axis=0)
         drive = TAU

@@ -160,6 +160,8 @@ class PathDynamics:
         m_left, c_left: the coefficients as limits from below (``None``: the same as
             ``m``, ``c``); they differ at a path's breakpoints, where its curvature jumps.
             The end of each interval uses them.
+        g_left: the constant term as a limit from below (``None``: ``g``); it differs where
+            a bearing's friction changes sign with the path's direction (a reversal).
     """
 
     s: np.ndarray
@@ -170,6 +172,7 @@ class PathDynamics:
     rate: np.ndarray | None = None
     m_left: np.ndarray | None = None
     c_left: np.ndarray | None = None
+    g_left: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         s = np.asarray(self.s, dtype=float)
@@ -183,7 +186,7 @@ class PathDynamics:
             raise ShapeError(f"A must have shape ({s.size}, 2 or 3, n), got {A.shape}")
         k = A.shape[1]
         out = {"s": s, "A": A}
-        for name in ("m", "c", "g", "m_left", "c_left"):
+        for name in ("m", "c", "g", "m_left", "c_left", "g_left"):
             if getattr(self, name) is None:
                 out[name] = out[name[0]]
                 continue
@@ -222,7 +225,7 @@ class PathDynamics:
         """``(m, c, g)`` at grid points ``pts`` for the start (0) or end (1) of an interval."""
         if end == 0:
             return self.m[pts], self.c[pts], self.g[pts]
-        return self.m_left[pts], self.c_left[pts], self.g[pts]
+        return self.m_left[pts], self.c_left[pts], self.g_left[pts]
 
     def wrench(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``(N + 1, k)`` required wrenches for accelerations ``a`` and ``b = sdot^2``."""
