@@ -749,6 +749,7 @@ def plan_path(
     vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn_model, friction)
     bv = dyn_model.drive_viscous if friction else None
     scale, vscale = 1.0, 1.0
+    previous = None
     plan = None
     for _ in range(margin_iterations + 1):
         lim_k = _scale(lim, scale)
@@ -764,7 +765,9 @@ def plan_path(
         if chk.ok:
             break
         try:
-            scale, vscale = _rescale(chk, scale, vscale)
+            before = (vscale, chk.max_voltage_ratio)
+            scale, vscale = _rescale(chk, scale, vscale, previous)
+            previous = before
         except _Singular:
             break
     return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
@@ -804,8 +807,13 @@ def _unchecked(plan: Plan) -> Plan:
     )
 
 
-def _rescale(chk: PlanCheck, scale: float, vscale: float) -> tuple[float, float]:
+def _rescale(chk: PlanCheck, scale: float, vscale: float,
+             previous: tuple[float, float] | None = None) -> tuple[float, float]:  # fmt: skip
     """Scale the torque limits and the voltage range by what the check found overstepped.
+
+    ``previous``: the voltage scale and voltage ratio of the re-solve before; the ratio's
+    response to the scale measured between the two (scaling ``V_max`` takes off only part
+    of the check's ratio, the back-EMF and Coulomb shares stay) sets the next step.
 
     Raises:
         _Singular: the check found a rank-deficient wrench matrix (no scale helps).
@@ -814,8 +822,12 @@ def _rescale(chk: PlanCheck, scale: float, vscale: float) -> tuple[float, float]
         raise _Singular
     if chk.max_torque_ratio > 1 + CHECK_TOL:
         scale /= chk.max_torque_ratio * (1 + 1e-4)
-    if chk.max_voltage_ratio > 1 + CHECK_TOL:
-        vscale /= chk.max_voltage_ratio * (1 + 1e-4)
+    r = chk.max_voltage_ratio
+    if r > 1 + CHECK_TOL:
+        k = 1.0  # d ln(ratio) / d ln(scale)
+        if previous is not None and previous[0] > vscale and previous[1] > r:
+            k = float(np.clip(np.log(previous[1] / r) / np.log(previous[0] / vscale), 0.2, 1.0))
+        vscale *= float(np.exp(-np.log(r * (1 + 1e-4)) / k))
     return scale, vscale
 
 
