@@ -647,8 +647,8 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
 
     With ``friction`` the passive bearings' Coulomb friction is in the constant term ``g``:
     along a path travelled forwards (``sdot >= 0``) each bearing turns with the sign of its
-    ``dq/ds``, so that wrench (:meth:`~rppm_opt.models.dynamics.Dynamics.
-    bearing_coulomb_wrench` along ``x'``) does not depend on the speed.
+    ``dq/ds``, so that wrench (``Dynamics.bearing_coulomb_wrench`` along ``x'``) does not
+    depend on the speed.
 
     Raises:
         UnreachablePoseError, SingularPoseError: the path leaves the workspace or passes a

@@ -704,8 +704,15 @@ class Dynamics:
         model's smooth ``tanh`` approaches once a bearing turns faster than
         ``coulomb_velocity``. The bearings' viscous share is left out (about 1e-3 N m here).
         """
-        x = np.atleast_2d(np.asarray(poses, dtype=float))[:, : self.dof]
-        d = np.atleast_2d(np.asarray(directions, dtype=float))[:, : self.dof]
+        x = np.atleast_2d(np.asarray(poses, dtype=float))
+        d = np.atleast_2d(np.asarray(directions, dtype=float))
+        if x.shape != d.shape or x.ndim != 2 or x.shape[1] < self.dof:
+            raise ShapeError(
+                f"poses and directions must both be (N, {self.dof}), got {x.shape} and {d.shape}"
+            )
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(d))):
+            raise NonFiniteInputError("poses or directions have non-finite values")
+        x, d = x[:, : self.dof], d[:, : self.dof]
         fc = self.params.bearing_coulomb[[BEARINGS.index(q) for q in self.passive]]
         N = x.shape[0]
         jp = np.asarray(self.functions.passive_jacobian.map(N)(x.T))  # (p, m N)

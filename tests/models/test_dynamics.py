@@ -301,3 +301,28 @@ def test_torque_limit_beyond_reach_is_a_status():
     assert not res.ok and res.status.value == "infeasible"
     assert 0 < res.scale < 1
     assert res.max_ratio <= 1 + 1e-9
+
+
+def test_drive_convention_and_bearing_wrench_against_the_smooth_model():
+    """drive_torque inverts drive_limits (a command at a limit maps to that bound), the
+    bearings' Coulomb wrench equals the model's smooth friction wrench at high rates
+    (bearings' viscous friction off), and misshapen input is a ShapeError."""
+    robot = _robot("6bar", ("e1", "s2", "e2"))
+    params = MassParams.thesis(gear_coulomb=1.5, gear_viscous=0.3, bearing_viscous=0.0,
+                               bearing_coulomb=0.1, gear_efficiency=0.7)  # fmt: skip
+    dyn = robot.dynamics(params)
+    rng = np.random.default_rng(12)
+    qd = rng.normal(size=(20, 3))
+    lo, hi = dyn.drive_limits(-4.2, 4.2, qd)
+    np.testing.assert_allclose(dyn.drive_torque(hi, qd), 4.2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dyn.drive_torque(lo, qd), -4.2, rtol=0, atol=1e-12)
+    # by hand for one joint: (tau + F_c tanh(qd / v_c) + b qd) / eta
+    t = (0.5 + 1.5 * np.tanh(qd[0, 0] / 0.01) + 0.3 * qd[0, 0]) / 0.7
+    assert dyn.drive_torque(np.full(3, 0.5), qd[0])[0] == pytest.approx(t, rel=1e-14)
+    poses = np.array([p.as_array() for p in random_poses(robot, 10, seed=12)])
+    d = rng.normal(size=(10, 3)) * 0.2
+    smooth = np.array([np.array(dyn.functions.friction_wrench(x, 1e4 * v)).ravel()
+                       for x, v in zip(poses, d, strict=True)])  # fmt: skip
+    np.testing.assert_allclose(dyn.bearing_coulomb_wrench(poses, d), smooth, atol=1e-9)
+    with pytest.raises(ShapeError):
+        dyn.bearing_coulomb_wrench(poses, d[:3])
