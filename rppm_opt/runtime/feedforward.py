@@ -222,9 +222,14 @@ def feedforward_table(
         stack = A_all.reshape(m, K, n).transpose(1, 0, 2)
         tau_d[:] = np.linalg.solve(stack, wrench[:, :, None])[:, :, 0]
     else:
+        stack = A_all.reshape(m, K, n).transpose(1, 0, 2)
+        todo = np.ones(K, dtype=bool)
+        if method == "minmax" and n == m + 1:  # one redundant drive: every cycle at once
+            tau_b, scale_b, done = _minmax_one_redundancy(stack, wrench, lim.lo, lim.hi)
+            tau_d[done], scale[done], todo = tau_b[done], scale_b[done], ~done
         solver = DistributionSolver(n, lim, method, n_rows=m)
-        for k in range(K):
-            d = solver.solve(A_all[:, k * n : (k + 1) * n], wrench[k])
+        for k in np.flatnonzero(todo):
+            d = solver.solve(stack[k], wrench[k])
             tau_d[k] = d.tau
             scale[k] = d.scale
     rates = np.array(out[3]).T
@@ -243,6 +248,58 @@ def feedforward_table(
     return FeedforwardTable(
         t, total, tau_d, tau_f, wrench, w_plat, status, at, joint, float(max_ratio)
     )
+
+
+def _minmax_one_redundancy(A: np.ndarray, W: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """The min-max distribution of every ``W[k]`` on ``A[k]`` (``m x (m + 1)``) at once.
+
+    With one redundant drive the torques are ``tau(l) = tau_p + l z`` (``z`` spans the null
+    space of ``A``) and the ratio to the limits, ``g(l) = max_i max(tau_i / hi_i, tau_i /
+    lo_i)``, is the upper envelope of ``2 (m + 1)`` lines in ``l``: its minimum lies where
+    two of them cross, so every crossing is a candidate and the best one is the optimum of
+    the min-max LP. Beyond the limits (``g > 1``) the torques are scaled by ``1 / g``, the
+    reachable fraction, as :class:`~rppm_opt.problems.DistributionSolver` does.
+
+    Returns:
+        ``(tau, scale, done)``; ``done`` is False where the answer is not unique or not
+        safe here (a zero-width limit, a rank-deficient ``A``, a zero of ``z`` at the top,
+        a flat minimum): those cycles go to the per-cycle solver.
+    """
+    K, m, n = A.shape
+    tau = np.zeros((K, n))
+    scale = np.ones(K)
+    if not (np.all(lo < 0) and np.all(hi > 0)):
+        return tau, scale, np.zeros(K, dtype=bool)
+    # null vector by cofactors: z_i = (-1)^i det(A without column i), A z = 0
+    z = np.stack([(-1) ** i * np.linalg.det(np.delete(A, i, axis=2)) for i in range(n)], axis=1)
+    with np.errstate(all="ignore"):
+        AAt = A @ A.transpose(0, 2, 1)
+        tau_p = (A.transpose(0, 2, 1) @ np.linalg.solve(AAt, W[:, :, None]))[:, :, 0]
+        # lines a + b l: tau_i / hi_i and tau_i / lo_i
+        a = np.concatenate([tau_p / hi, tau_p / lo], axis=1)  # (K, 2n)
+        b = np.concatenate([z / hi, z / lo], axis=1)
+        i, j = np.triu_indices(2 * n, 1)
+        lam = (a[:, j] - a[:, i]) / (b[:, i] - b[:, j])  # (K, pairs)
+        lam = np.where(np.isfinite(lam), lam, 0.0)
+        g = np.max(a[:, :, None] + b[:, :, None] * lam[:, None, :], axis=1)  # (K, pairs)
+        best = np.argmin(g, axis=1)
+        lstar = lam[np.arange(K), best]
+        gstar = g[np.arange(K), best]
+        tau = tau_p + lstar[:, None] * z
+        vals = a + b * lstar[:, None]
+        top = vals >= gstar[:, None] - 1e-12 * np.maximum(np.abs(gstar[:, None]), 1e-300)
+        # unique minimum: the active lines include a rising and a falling one
+        rising = np.any(top & (b > 0), axis=1)
+        falling = np.any(top & (b < 0), axis=1)
+        zscale = np.max(np.abs(z), axis=1)
+    done = (np.all(np.isfinite(tau), axis=1) & np.isfinite(gstar) & rising & falling
+            & (zscale > 1e-9 * np.max(np.abs(A), axis=(1, 2)) ** m))  # fmt: skip
+    zero = ~np.any(W != 0, axis=1)  # free motion: zero torques, as the solver answers
+    tau[zero], gstar[zero], done[zero] = 0.0, 0.0, True
+    over = gstar > 1.0 + 1e-9
+    scale = np.where(over, 1.0 / np.where(over, gstar, 1.0), 1.0)
+    tau = np.where(over[:, None], tau * scale[:, None], tau)
+    return tau, scale, done
 
 
 class ModelFeedforward(Trajectory):

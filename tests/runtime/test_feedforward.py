@@ -280,3 +280,24 @@ def test_feedforward_comparison_rows_are_the_runs_and_cached(tmp_path):
 
     path.write_text(json.dumps({**json.loads(path.read_text()), "row": {**row, "stop": "x"}}))
     assert feedforward_comparison("pid", **kw)[0]["stop"] == "x"
+
+
+def test_one_redundancy_batch_equals_the_solver_beyond_the_limits():
+    """Where the 1-DOR layout's feed-forward exceeds tight limits, the batched min-max
+    (crossings of the ratio lines) gives the per-cycle solver's reachable fraction and
+    torques, to 1e-12, and the table reports the first time."""
+    from rppm_opt.problems import DistributionSolver, torque_limits
+
+    robot = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
+    dyn = robot.dynamics()
+    traj = ThesisTrajectory(start_pose(robot)).scaled(3.0)
+    lim = (np.array([-0.02, -0.03, -0.02, -0.05]), np.array([0.03, 0.02, 0.04, 0.02]))
+    tab = feedforward_table(dyn, traj, 5e-3, duration=10.0, limits=lim, efficiency=False)
+    assert not tab.ok and 8.0 / 3 < tab.exceeded_at < 16.0 / 3
+    solver = DistributionSolver(4, torque_limits(lim, 4), "minmax", n_rows=3)
+    beyond = 0
+    for k in range(0, tab.t.size, 3):
+        d = solver.solve(robot.wrench_matrix(traj.pose(tab.t[k])), tab.wrench[k])
+        np.testing.assert_allclose(tab.tau_dynamic[k], d.tau, rtol=0, atol=1e-12)
+        beyond += d.scale < 1
+    assert beyond > 10
