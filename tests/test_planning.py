@@ -153,12 +153,15 @@ def test_plan_runs_on_the_simulated_machine(six):
     assert s["max_voltage_v"] <= 12.0 + 1e-9
 
     machine = PlantParams()
+    # 5 N m: the calibrated friction needs more than 4.2 N m of s2 just after the path's
+    # second reversal (see test_plan_and_feedforward_ask_the_same_drive_torques)
     plan = plan_path(
-        six, Path.thesis(six), grid=200, limits=0.9 * 4.2, voltage=0.9 * 12.0,
+        six, Path.thesis(six), grid=200, limits=0.9 * 5.0, voltage=0.9 * 12.0,
         params=machine.mass,
     )  # fmt: skip
+    assert plan.ok and plan.check.ok
     run = simulate(six, controller="pid", trajectory=plan, feedforward="model",
-                   duration=plan.duration + 0.3, plant=machine)  # fmt: skip
+                   duration=plan.duration + 0.3, plant=machine, feedforward_limits=5.0)  # fmt: skip
     s = run.summary
     assert s["stop_reason"] == "completed"
     assert s["max_joint_error_rad"] < 0.03
@@ -205,7 +208,11 @@ def test_plan_and_feedforward_ask_the_same_drive_torques():
     six = ro.RPPM.preset("6bar")
     mass = PlantParams().mass.replace(bearing_viscous=0.0)
     dyn = six.dynamics(mass)
-    plan = plan_path(six, Path.thesis(six), grid=100, limits=0.9 * 4.2, params=mass)
+    # 5 N m: at the thesis's 4.2 N m the calibrated friction alone (wrists 0.3 N m, drives
+    # 1 N m, through the efficiency 0.8) needs 3.42 of the 3.36 N m s2 can deliver just
+    # after the path's second reversal (s = 0.2875): no plan exists there
+    limit = 5.0
+    plan = plan_path(six, Path.thesis(six), grid=200, limits=0.9 * limit, params=mass)
     assert plan.ok and plan.check.ok
     N = plan.t.size
     rates = np.array(dyn.functions.actuated_rates.map(N)(plan.poses.T, plan.twists.T)).T
@@ -218,8 +225,8 @@ def test_plan_and_feedforward_ask_the_same_drive_torques():
     assert fast.sum() > N / 2
     planned = dyn.drive_torque(plan.torques, rates)
     asked = np.array([dyn.inverse_dynamics(plan.poses[i], plan.twists[i], plan.accels[i],
-                                           limits=4.2).command for i in range(N)])  # fmt: skip
+                                           limits=limit).command for i in range(N)])  # fmt: skip
     np.testing.assert_allclose(planned[fast], asked[fast], rtol=0, atol=1e-6)
-    assert np.abs(planned).max() <= 0.9 * 4.2 + 1e-6
-    table = feedforward_table(dyn, plan, 1e-3, plan.duration, limits=0.9 * 4.2)
+    assert np.abs(planned).max() <= 0.9 * limit + 1e-6
+    table = feedforward_table(dyn, plan, 1e-3, plan.duration, limits=0.9 * limit)
     assert table.ok and table.max_ratio <= 1.0

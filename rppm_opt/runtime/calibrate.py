@@ -601,7 +601,7 @@ def feedforward_comparison(
     for speed in speeds:
         for ff in feedforwards:
             key = json.dumps(["feedforward", controller, float(speed), ff, float(duration),
-                              repr(plant), repr(sensors), int(seed)])  # fmt: skip
+                              _plain(plant), _plain(sensors), int(seed)], sort_keys=True)  # fmt: skip
             path = None
             if cache_dir is not None:
                 digest = hashlib.sha256(key.encode()).hexdigest()[:20]
