@@ -600,8 +600,9 @@ def feedforward_comparison(
     rows = []
     for speed in speeds:
         for ff in feedforwards:
-            key = json.dumps(["feedforward", controller, float(speed), ff, float(duration),
-                              _plain(plant), _plain(sensors), int(seed)], sort_keys=True)  # fmt: skip
+            settings = ["feedforward", controller, float(speed), ff, float(duration),
+                        _plain(plant), _plain(sensors), int(seed)]  # fmt: skip
+            key = json.dumps(settings, sort_keys=True)
             path = None
             if cache_dir is not None:
                 digest = hashlib.sha256(key.encode()).hexdigest()[:20]
