@@ -584,7 +584,13 @@ def feedforward_comparison(
 
     Returns:
         One dict per (speed, feed-forward): the settings, the stop reason, :data:`FF_KEYS`
-        and :data:`FF_EXTRA`, the run's simulated and wall time.
+        and :data:`FF_EXTRA`, the run's wall time.
+
+    Example (a notebook; the rows of the default machine are cached in the repository, so
+    this returns at once)::
+
+        rows = feedforward_comparison("pid", cache_dir="../benchmarks/calibration")
+        rows += feedforward_comparison("hybrid", cache_dir="../benchmarks/calibration")
     """
     import time
 
