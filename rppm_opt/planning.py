@@ -19,10 +19,15 @@ A :class:`Plan` is a runtime trajectory with exact twists and accelerations, so
 ``simulate(robot, trajectory=plan, feedforward="model")`` runs it on the simulated machine
 with the model's feed-forward torques.
 
-Friction: the drives' Coulomb friction is taken off the torque limits (and its voltage off
-the voltage range), so the feed-forward can compensate it; viscous friction and the
-bearings' friction are left to the margin a user plans with (plan at 90 % of the limits
-for a run).
+Torque convention and friction: a torque limit bounds what a drive is commanded,
+``(tau + tau_f(qdot)) / eta`` (:meth:`~rppm_opt.models.dynamics.Dynamics.drive_torque`, the
+same convention as the model's feed-forward): the distributed torques ``tau`` plus the drive's
+Coulomb and viscous friction, through its gear efficiency ``eta``. The planners keep
+``eta lo + F_c <= tau + b qdot <= eta hi - F_c`` (Coulomb at its worst sign): viscous friction
+exactly in the IPOPT problems (``solve_topp_nlp``, the move OCP), conservatively in the
+convex TOPP (tangent bounds on ``sdot``, :func:`~rppm_opt.problems.topp.solve_topp`); its
+voltage is part of the motor law's rate term. The bearings' friction is left to the margin
+(plan at 90 % of the limits for a run).
 """
 
 from __future__ import annotations
@@ -106,12 +111,45 @@ class Path:
         the dynamics are imposed on both sides of it only if it is a grid point.
         """
         s = np.linspace(0.0, 1.0, int(intervals) + 1)
-        if not self.breakpoints:
+        points = [*self.breakpoints, *self.reversals()]
+        if not points:
             return s
-        b = np.asarray(self.breakpoints)
+        b = np.asarray(points)
         near = np.min(np.abs(s[:, None] - b[None, :]), axis=1) < 0.5 / intervals
         near[[0, -1]] = False
         return np.unique(np.concatenate([s[~near], b]))
+
+    def reversals(self, samples: int = 4001) -> tuple[float, ...]:
+        """Where the path stops and turns back inside a segment (``x'(s)`` passes zero).
+
+        There the passive bearings' (and the drives') friction changes sign with the
+        direction of motion, so the planners put a grid point on each (:meth:`grid`);
+        breakpoints are left out (they are grid points already).
+        Found on ``samples`` points (``x'`` of consecutive points pointing apart) and
+        refined by bisection to 1e-12 in ``s``.
+        """
+        cached = getattr(self, "_reversals", None)
+        if cached is not None:
+            return cached
+        s = np.linspace(0.0, 1.0, samples)
+        _, dx, _ = self(s)
+        turn = np.flatnonzero(np.einsum("ij,ij->i", dx[:-1], dx[1:]) < 0)
+        out = []
+        for i in turn:
+            lo, hi, ref = s[i], s[i + 1], dx[i]
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if float(self(mid)[1][0] @ ref) > 0:
+                    lo = mid
+                else:
+                    hi = mid
+                if hi - lo < 1e-12:
+                    break
+            out.append(0.5 * (lo + hi))
+        known = np.asarray([0.0, 1.0, *self.breakpoints])
+        out = tuple(float(q) for q in out if np.min(np.abs(known - q)) > 1e-9)
+        object.__setattr__(self, "_reversals", out)
+        return out
 
     def __call__(self, s, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Poses and their first and second derivatives at ``s``, each ``(N, 3)``.
@@ -347,6 +385,8 @@ class Plan(Trajectory):
     energy: float = float("nan")
     path: Path | None = field(repr=False, default=None)
     params: Any = field(repr=False, default=None)
+    viscous: np.ndarray | None = field(repr=False, default=None)
+    friction: bool = False
 
     @property
     def ok(self) -> bool:
@@ -409,6 +449,15 @@ class Plan(Trajectory):
         self._require_ok()
         return _full_pose(self.state(t)[2])[0]
 
+    def samples(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pose, twist and acceleration at every time of ``t``, ``(K, 3)`` each (exact).
+
+        What :meth:`sample`, :meth:`velocity` and :meth:`acceleration` give per instant, on
+        a whole grid at once (the feed-forward table calls it).
+        """
+        self._require_ok()
+        return tuple(_full_pose(z) for z in self.state(t))
+
     def trajectory(self) -> Plan:
         """The plan as a runtime trajectory (itself; raises unless it is optimal)."""
         self._require_ok()
@@ -453,20 +502,38 @@ def voltage_range(robot, voltage, motor: DCMotor | None = None) -> VoltageRange 
 
 
 def _plan_limits(robot, limits, dyn, friction: bool) -> tuple[TorqueLimits, np.ndarray]:
+    """Limits on the distributed torques: the drive convention of the dynamics.
+
+    ``Dynamics.drive_limits``: the command ``(tau + tau_f) / eta`` within ``limits`` with
+    the Coulomb friction at its worst sign (viscous friction enters the solvers, which know
+    the rates); without ``friction`` an ideal drive (``tau`` within ``limits``).
+    """
     lim = torque_limits(limits, len(robot.actuated))
     if not friction:
         return lim, np.zeros(lim.n)
-    from rppm_opt.models.dynamics import DRIVES
-
-    fc = np.array([dyn.params.gear_coulomb[DRIVES.index(q)] for q in robot.actuated])
-    lo, hi = lim.lo + fc, lim.hi - fc
+    fc = dyn.drive_coulomb
+    lo, hi = dyn.drive_limits(lim.lo, lim.hi)
     if np.any(lo > 0) or np.any(hi < 0):
         i = int(np.flatnonzero((lo > 0) | (hi < 0))[0])
         raise PlanningError(
-            f"the torque limits of {robot.actuated[i]} ({lim.lo[i]}, {lim.hi[i]}) N m do not "
-            f"exceed its drive's Coulomb friction {fc[i]} N m"
+            f"the torque limits of {robot.actuated[i]} ({lim.lo[i]}, {lim.hi[i]}) N m, times "
+            f"the gear efficiency {dyn.efficiency[i]:g}, do not exceed its drive's Coulomb "
+            f"friction {fc[i]} N m"
         )
     return TorqueLimits(lo, hi), fc
+
+
+def _drive_voltage(vr: VoltageRange | None, dyn, friction: bool) -> VoltageRange | None:
+    """The voltage range on the distributed torques under the drive convention.
+
+    ``V = k_v qdot + k_t (tau + F_c sgn(qdot) + b qdot) / eta``: the viscous share is
+    linear in the rate (folded into ``k_v``), the Coulomb share is taken off the range.
+    """
+    if vr is None or not friction:
+        return vr
+    eta, fc, bv = dyn.efficiency, dyn.drive_coulomb, dyn.drive_viscous
+    kt = vr.volts_per_nm / eta
+    return VoltageRange(vr.volts_per_rad_s + kt * bv, kt, vr.limit - float(np.max(kt * fc)))
 
 
 def _scale(lim: TorqueLimits, f: float) -> TorqueLimits:
@@ -574,8 +641,14 @@ def _saturation(robot, A: np.ndarray, W: np.ndarray, lim: TorqueLimits):
 
 
 # ----------------------------------------------------------------------------- paths
-def path_dynamics(robot, path: Path, grid, load=None, params=None) -> PathDynamics:
+def path_dynamics(robot, path: Path, grid, load=None, params=None,
+                  friction: bool = False) -> PathDynamics:  # fmt: skip
     """The path's dynamics on ``grid`` (see :class:`~rppm_opt.problems.topp.PathDynamics`).
+
+    With ``friction`` the passive bearings' Coulomb friction is in the constant term ``g``:
+    along a path travelled forwards (``sdot >= 0``) each bearing turns with the sign of its
+    ``dq/ds``, so that wrench (``Dynamics.bearing_coulomb_wrench`` along ``x'``) does not
+    depend on the speed.
 
     Raises:
         UnreachablePoseError, SingularPoseError: the path leaves the workspace or passes a
@@ -596,13 +669,21 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None) -> PathDynami
     m, c = f.path_terms.map(N1)(x[:, :k].T, dx[:, :k].T, ddx[:, :k].T)
     J = stacked(f.actuated_jacobian.map(N1)(x[:, :k].T), N1)
     rate = np.einsum("njk,nk->nj", J, dx[:, :k])
-    g = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k], (N1, 1))
+    base = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k],
+                                                             (N1, 1))  # fmt: skip
+    g = g_left = base
+    if friction:  # at a reversal (x' = 0) the direction on either side is -+ x''
+        g_left = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx - 1e-6 * ddx)[:, :k])
+        g = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx + 1e-6 * ddx)[:, :k])
     m_left = c_left = None
     if path.breakpoints:
         xl, dxl, ddxl = path(s, side="left")
         ml, cl = f.path_terms.map(N1)(xl[:, :k].T, dxl[:, :k].T, ddxl[:, :k].T)
         m_left, c_left = np.asarray(ml).T, np.asarray(cl).T
-    return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left)
+        if friction:  # the direction from below at a breakpoint
+            g_left = base + dyn.bearing_coulomb_wrench(xl[:, :k], (dxl - 1e-6 * ddxl)[:, :k])
+    return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left,
+                        g_left)  # fmt: skip
 
 
 def plan_path(
@@ -621,7 +702,7 @@ def plan_path(
     friction: bool = True,
     min_branch_sine: float = 0.05,
     check: bool = True,
-    margin_iterations: int = 4,
+    margin_iterations: int = 6,
 ) -> Plan:
     """The fastest motion along ``path`` within the torque limits (and voltage range).
 
@@ -637,7 +718,8 @@ def plan_path(
         load: constant wrench the platform exerts on a payload, ``(fx, fy, mz)``.
         params: :class:`~rppm_opt.models.dynamics.MassParams` (the thesis's by default).
         motor: the DC motor of the voltage range (the regular 3557 by default).
-        friction: take the drives' Coulomb friction off the limits.
+        friction: plan with the drives' friction and gear efficiency (the drive convention,
+            module docstring); False: ideal drives, ``tau`` within ``limits``.
         min_branch_sine: every branch's ``|sin t2|`` must stay above this along the path.
         check: re-check the plan between grid points (:func:`check_plan`) and, where the
             discretisation oversteps a limit, re-solve with the limits scaled down.
@@ -662,22 +744,20 @@ def plan_path(
     x = path.poses(np.linspace(0, 1, 4 * int(grid) + 1))
     for si, p in zip(np.linspace(0, 1, 4 * int(grid) + 1), x, strict=True):
         _check_path_pose(robot, p, si, min_branch_sine)
-    pd = path_dynamics(robot, path, s, load, params)
+    pd = path_dynamics(robot, path, s, load, params, friction)
     lim, fc = _plan_limits(robot, limits, dyn_model, friction)
-    vr = voltage_range(robot, voltage, motor)
-    if vr is not None and friction:
-        vr = VoltageRange(
-            vr.volts_per_rad_s, vr.volts_per_nm, vr.limit - float(np.max(vr.volts_per_nm * fc))
-        )
+    vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn_model, friction)
+    bv = dyn_model.drive_viscous if friction else None
     scale, vscale = 1.0, 1.0
+    previous = None
     plan = None
     for _ in range(margin_iterations + 1):
         lim_k = _scale(lim, scale)
         vr_k = vr.scaled(vscale) if vr is not None else None
-        res = solve_topp(pd, lim_k, sdot_start, sdot_end)
+        res = solve_topp(pd, lim_k, sdot_start, sdot_end, viscous=bv)
         if vr_k is not None and res.ok:
-            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res)
-        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k)
+            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res, viscous=bv)
+        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k, bv)
         if not plan.ok or not check:
             break
         chk = check_plan(plan)
@@ -685,7 +765,9 @@ def plan_path(
         if chk.ok:
             break
         try:
-            scale, vscale = _rescale(chk, scale, vscale)
+            before = (vscale, chk.max_voltage_ratio)
+            scale, vscale = _rescale(chk, scale, vscale, previous)
+            previous = before
         except _Singular:
             break
     return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
@@ -725,8 +807,13 @@ def _unchecked(plan: Plan) -> Plan:
     )
 
 
-def _rescale(chk: PlanCheck, scale: float, vscale: float) -> tuple[float, float]:
+def _rescale(chk: PlanCheck, scale: float, vscale: float,
+             previous: tuple[float, float] | None = None) -> tuple[float, float]:  # fmt: skip
     """Scale the torque limits and the voltage range by what the check found overstepped.
+
+    ``previous``: the voltage scale and voltage ratio of the re-solve before; the ratio's
+    response to the scale measured between the two (scaling ``V_max`` takes off only part
+    of the check's ratio, the back-EMF and Coulomb shares stay) sets the next step.
 
     Raises:
         _Singular: the check found a rank-deficient wrench matrix (no scale helps).
@@ -735,8 +822,12 @@ def _rescale(chk: PlanCheck, scale: float, vscale: float) -> tuple[float, float]
         raise _Singular
     if chk.max_torque_ratio > 1 + CHECK_TOL:
         scale /= chk.max_torque_ratio * (1 + 1e-4)
-    if chk.max_voltage_ratio > 1 + CHECK_TOL:
-        vscale /= chk.max_voltage_ratio * (1 + 1e-4)
+    r = chk.max_voltage_ratio
+    if r > 1 + CHECK_TOL:
+        k = 1.0  # d ln(ratio) / d ln(scale)
+        if previous is not None and previous[0] > vscale and previous[1] > r:
+            k = float(np.clip(np.log(previous[1] / r) / np.log(previous[0] / vscale), 0.2, 1.0))
+        vscale *= float(np.exp(-np.log(r * (1 + 1e-4)) / k))
     return scale, vscale
 
 
@@ -754,7 +845,7 @@ def _check_path_pose(robot, p, s, min_sine):
 
 
 def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, params, fc,
-               solved) -> Plan:  # fmt: skip
+               solved, viscous=None) -> Plan:  # fmt: skip
     k = robot.dof
     curve = limit_curve(pd, lim)
     if not res.ok:
@@ -770,20 +861,26 @@ def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, pa
     sd = res.sdot
     a_pt = np.append(res.a, res.a[-1])
     W = pd.wrench(a_pt, res.b)
-    ratios, _ = _saturation(robot, pd.A, W, lim)
-    _, sat = _saturation(robot, pd.A, W, solved)  # at the limits the solver saw
+    rates = pd.rate * sd[:, None]
+    # viscous torques tau_v at the planned rates: tau within lim - tau_v is the shifted
+    # problem A (tau + tau_v) = W + A tau_v with tau + tau_v within lim
+    tau_v = np.zeros_like(rates) if viscous is None else viscous * rates
+    W_v = W + np.einsum("nkj,nj->nk", pd.A, tau_v)
+    ratios, _ = _saturation(robot, pd.A, W_v, lim)
+    _, sat = _saturation(robot, pd.A, W_v, solved)  # at the limits the solver saw
     if vr is None:
-        tau = np.array([distribute(pd.A[i], W[i], lim).tau for i in range(pd.size)])
+        tau = np.array([distribute(pd.A[i], W_v[i], lim).tau for i in range(pd.size)]) - tau_v
     else:
         tau = res.tau
-    rates = pd.rate * sd[:, None]
-    law_v = vr or voltage_range(robot, True)
+    law_v = vr or _drive_voltage(voltage_range(robot, True), _dynamics(robot, params),
+                                 viscous is not None)  # fmt: skip
     volts = law_v.voltage(rates, tau + fc * np.sign(rates))
     return Plan(
         "optimal", "", "path", res.duration, res.t, x, dx * sd[:, None],
         dx * a_pt[:, None] + ddx * res.b[:, None], tau, volts, lim, vr, sat, ratios, robot,
         None if load is None else np.asarray(load, float)[:k], pd.s, sd, res.a,
-        curve.sdot_max, None, res.stats, path=path, params=params,
+        curve.sdot_max, None, res.stats, path=path, params=params, viscous=viscous,
+        friction=viscous is not None,
     )  # fmt: skip
 
 
@@ -813,13 +910,21 @@ def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None)
     if plan.load is not None:
         W = W + plan.load
     A = stacked(f.wrench_matrix.map(N)(x.T), N)
+    rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
+    vr = plan.voltage
+    if plan.friction:  # the bearings' Coulomb friction, at the sampled motion's signs
+        W = W + dyn.bearing_coulomb_wrench(x, v)
+    if plan.viscous is not None:  # the drives' viscous torques, shifted into the wrench
+        W = W + np.einsum("nkj,nj->nk", A, plan.viscous * rates)
+        if vr is not None:  # the range then acts on tau + tau_v: unfold its viscous share
+            vr = VoltageRange(vr.volts_per_rad_s - vr.volts_per_nm * plan.viscous,
+                              vr.volts_per_nm, vr.limit)  # fmt: skip
     ratios, _, Z = min_max_ratio(A, W, plan.limits)
     worst = int(np.argmax(ratios))
     v_ratio = 0.0
-    if plan.voltage is not None:
-        rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
-        need = required_voltage(Z, W, plan.limits, plan.voltage, rates, ratios)
-        v_ratio = float(np.max(need) / plan.voltage.limit)
+    if vr is not None:
+        need = required_voltage(Z, W, plan.limits, vr, rates, ratios)
+        v_ratio = float(np.max(need) / vr.limit)
     v_ok = v_ratio <= 1 + CHECK_TOL
     k = robot.dof
     x0 = plan.poses[0] if start is None else _pose3(start, "start")[:k]
@@ -868,11 +973,10 @@ class MovePlanner:
         self.params = params
         dyn = _dynamics(robot, params)
         self.limits, self.fc = _plan_limits(robot, limits, dyn, friction)
-        vr = voltage_range(robot, voltage, motor)
-        if vr is not None and friction:
-            vr = VoltageRange(vr.volts_per_rad_s, vr.volts_per_nm,
-                              vr.limit - float(np.max(vr.volts_per_nm * self.fc)))  # fmt: skip
+        vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn, friction)
         self.voltage = vr
+        self.viscous = dyn.drive_viscous if friction and np.any(dyn.drive_viscous) else None
+        self.friction = bool(friction)
         self.travel = JointLimits.for_robot(robot) if travel == "default" else travel
         self.min_branch_sine = float(min_branch_sine)
         law = MotorLaw.of(motor or DCMotor.regular())
@@ -881,11 +985,11 @@ class MovePlanner:
         f = dyn.functions
         self._model = MotionModel(
             f.mass_matrix, f.velocity_terms, f.wrench_matrix, f.actuated_rates,
-            *self._path_constraints(),
+            *self._path_constraints(), friction_wrench=f.friction_wrench if friction else None,
         )  # fmt: skip
         self._settings = dict(
             intervals=intervals, objective=objective, weight=weight, voltage=vr,
-            copper_loss=copper,
+            copper_loss=copper, viscous=self.viscous,
         )  # fmt: skip
         self._problem: PointToPoint | None = None
 
@@ -991,15 +1095,17 @@ class MovePlanner:
         dyn = _dynamics(robot, self.params)
         N1 = res.t.size
         A = stacked(dyn.functions.wrench_matrix.map(N1)(res.x.T), N1)
-        W = np.einsum("nij,nj->ni", A, res.tau)
+        rates = np.asarray(dyn.functions.actuated_rates.map(N1)(res.x.T, res.v.T)).T
+        tau_v = 0.0 if self.viscous is None else self.viscous * rates
+        W = np.einsum("nij,nj->ni", A, res.tau + tau_v)  # shifted by the viscous torques
         ratios, _ = _saturation(robot, A, W, lim)
         _, sat = _saturation(robot, A, W, solved)
-        rates = np.asarray(dyn.functions.actuated_rates.map(N1)(res.x.T, res.v.T)).T
-        law_v = vr or voltage_range(robot, True)
+        law_v = vr or _drive_voltage(voltage_range(robot, True), dyn, self.viscous is not None)
         volts = law_v.voltage(rates, res.tau + self.fc * np.sign(rates))
         return Plan("optimal", "", "move", res.duration, res.t, res.x, res.v, res.u, res.tau,
                     volts, lim, vr, sat, ratios, robot, w, stats=res.stats, energy=res.energy,
-                    params=self.params)  # fmt: skip
+                    params=self.params, viscous=self.viscous,
+                    friction=self.friction)  # fmt: skip
 
 
 _PLANNERS: dict = {}

@@ -64,6 +64,8 @@ class MotionModel:
         joint_rates: ``(x, v) -> qdot`` of the actuated joints (for the voltage range).
         path_constraints: ``x -> c`` that must stay ``>= 0`` (``None``: none).
         constraint_names: one name per component of ``c``.
+        friction_wrench: ``(x, v) -> w_f`` (``k``), the passive joints' friction the drives
+            must overcome (``None``: frictionless).
     """
 
     mass_matrix: ca.Function
@@ -72,6 +74,7 @@ class MotionModel:
     joint_rates: ca.Function | None = None
     path_constraints: ca.Function | None = None
     constraint_names: tuple[str, ...] = ()
+    friction_wrench: ca.Function | None = None
 
     @property
     def k(self) -> int:
@@ -132,6 +135,9 @@ class PointToPoint:
         copper_loss: ``r_j`` per joint, W/(N m)^2 (``R / (N K_T)^2``; 1 by default).
         duration_bounds: bounds of ``T``, s.
         options: extra IPOPT/CasADi options.
+        viscous: ``(n,)`` viscous friction of the drives, N m s/rad: the bounds then hold
+            ``lo <= tau + b qdot <= hi`` (exact: ``qdot`` is the model's joint rates of the
+            state). None: none.
     """
 
     def __init__(
@@ -145,11 +151,19 @@ class PointToPoint:
         copper_loss: Any = None,
         duration_bounds: tuple[float, float] = (0.02, 30.0),
         options: dict | None = None,
+        viscous: Any = None,
     ) -> None:
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
         if voltage is not None and model.joint_rates is None:
             raise ShapeError("a voltage range needs the model's joint_rates function")
+        visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float),
+                                                               (model.n,)).copy()  # fmt: skip
+        if visc is not None and not np.any(visc):
+            visc = None
+        if visc is not None and model.joint_rates is None:
+            raise ShapeError("viscous friction needs the model's joint_rates function")
+        self.viscous = visc
         self.model = model
         self.objective = objective
         self.intervals = int(intervals)
@@ -183,12 +197,18 @@ class PointToPoint:
         Mm = model.mass_matrix.map(N + 1)(X)
         Hm = model.velocity_terms.map(N + 1)(X, V)
         Am = model.wrench_matrix.map(N + 1)(X)
+        if model.friction_wrench is not None:
+            Hm = Hm + model.friction_wrench.map(N + 1)(X, V)
         for i in range(N + 1):
             Mi = Mm[:, i * k : (i + 1) * k]
             Ai = Am[:, i * n : (i + 1) * n]
             opti.subject_to(Mi @ U[:, i] + Hm[:, i] + p["w"] == Ai @ TAU[:, i])
+        drive = TAU
+        if visc is not None:
+            Qv = model.joint_rates.map(N + 1)(X, V)
+            drive = TAU + ca.repmat(ca.DM(visc), 1, N + 1) * Qv
         opti.subject_to(
-            opti.bounded(ca.repmat(p["lo"], 1, N + 1), TAU, ca.repmat(p["hi"], 1, N + 1))
+            opti.bounded(ca.repmat(p["lo"], 1, N + 1), drive, ca.repmat(p["hi"], 1, N + 1))
         )
         if voltage is not None:
             Q = model.joint_rates.map(N + 1)(X, V)
@@ -349,9 +369,14 @@ class PointToPoint:
         M = _stacked(m.mass_matrix.map(N1)(X), N1)
         A = _stacked(m.wrench_matrix.map(N1)(X), N1)
         H = np.asarray(m.velocity_terms.map(N1)(X, V))
+        if m.friction_wrench is not None:
+            H = H + np.asarray(m.friction_wrench.map(N1)(X, V))
         dyn = np.einsum("nij,jn->in", M, U) + H + w[:, None] - np.einsum("nij,jn->in", A, TAU)
         viol["dynamics (torque limits too small)"] = np.abs(dyn).max(axis=0)
-        viol["torque limits"] = np.maximum(TAU - hi[:, None], lo[:, None] - TAU).max(axis=0)
+        drive = TAU
+        if self.viscous is not None:
+            drive = TAU + self.viscous[:, None] * np.asarray(m.joint_rates.map(N1)(X, V))
+        viol["torque limits"] = np.maximum(drive - hi[:, None], lo[:, None] - drive).max(axis=0)
         if self.voltage is not None:
             q = np.asarray(m.joint_rates.map(N1)(X, V))
             volts = self.voltage.voltage(q.T, TAU.T).T

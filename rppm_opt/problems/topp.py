@@ -160,6 +160,8 @@ class PathDynamics:
         m_left, c_left: the coefficients as limits from below (``None``: the same as
             ``m``, ``c``); they differ at a path's breakpoints, where its curvature jumps.
             The end of each interval uses them.
+        g_left: the constant term as a limit from below (``None``: ``g``); it differs where
+            a bearing's friction changes sign with the path's direction (a reversal).
     """
 
     s: np.ndarray
@@ -170,6 +172,7 @@ class PathDynamics:
     rate: np.ndarray | None = None
     m_left: np.ndarray | None = None
     c_left: np.ndarray | None = None
+    g_left: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         s = np.asarray(self.s, dtype=float)
@@ -183,7 +186,7 @@ class PathDynamics:
             raise ShapeError(f"A must have shape ({s.size}, 2 or 3, n), got {A.shape}")
         k = A.shape[1]
         out = {"s": s, "A": A}
-        for name in ("m", "c", "g", "m_left", "c_left"):
+        for name in ("m", "c", "g", "m_left", "c_left", "g_left"):
             if getattr(self, name) is None:
                 out[name] = out[name[0]]
                 continue
@@ -222,7 +225,7 @@ class PathDynamics:
         """``(m, c, g)`` at grid points ``pts`` for the start (0) or end (1) of an interval."""
         if end == 0:
             return self.m[pts], self.c[pts], self.g[pts]
-        return self.m_left[pts], self.c_left[pts], self.g[pts]
+        return self.m_left[pts], self.c_left[pts], self.g_left[pts]
 
     def wrench(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``(N + 1, k)`` required wrenches for accelerations ``a`` and ``b = sdot^2``."""
@@ -416,18 +419,51 @@ def solve_topp(
     sdot_start: float = 0.0,
     sdot_end: float = 0.0,
     sdot_max: float | None = None,
+    viscous=None,
+    sdot_ref=None,
+    passes: int = 3,
 ) -> TOPPResult:
     """Minimum-time parametrisation under torque limits: the SOCP, solved by Clarabel.
 
+    Viscous friction (``viscous``, the drives' ``b`` in N m s/rad) adds ``b qdot = b
+    (dq/ds) sdot`` to each joint's torque: linear in ``sdot``, not in the problem's ``b =
+    sdot^2``, so not convex as it stands. It enters conservatively through the tangent of
+    the concave ``sqrt``: ``sdot = sqrt(b) <= (u + b / u) / 2`` for any ``u > 0``, exact at
+    ``b = u^2``. A joint's viscous torque is bounded by that line on the side of the limit
+    it pushes towards, and on the other side (where the friction helps, braking) by the
+    cone variable ``e <= sqrt(b)`` that the time objective already uses, so every solution
+    keeps ``lo <= tau + b qdot <= hi`` exactly. The tangents are taken at
+    ``sdot_ref``, or (by default) at the solution of the previous of ``passes`` solves,
+    the first without viscous friction; the bound tightens to the exact one as they agree.
+    :func:`solve_topp_nlp` takes viscous friction exactly.
+
     Args:
-        dyn: the path's dynamics on its grid.
+        dyn: the path's dynamics on its grid (``dyn.rate`` needed with ``viscous``).
         limits: torque limits (scalar, per joint or ``(lower, upper)``).
         sdot_start, sdot_end: boundary path speeds (non-zero allowed).
         sdot_max: optional cap on the path speed.
+        viscous: ``(n,)`` viscous friction of each joint, N m s/rad (None: none).
+        sdot_ref: ``(N + 1,)`` speeds at which to take the tangents (None: iterate).
+        passes: solves when iterating the tangents (the first without viscous friction).
 
     Returns:
         A :class:`TOPPResult`; infeasible problems carry where and why.
     """
+    visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float), (dyn.n,))
+    if visc is not None and np.any(visc != 0) and sdot_ref is None:
+        if dyn.rate is None:
+            raise ShapeError("viscous friction needs the joint rates dq/ds (PathDynamics.rate)")
+        res = solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max)
+        for _ in range(max(passes, 2) - 1):
+            if not res.ok:
+                return res
+            res = solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc,
+                             np.sqrt(res.b))  # fmt: skip
+        return res
+    return _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref)
+
+
+def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> TOPPResult:
     import clarabel
 
     lim = torque_limits(limits, dyn.n)
@@ -474,13 +510,27 @@ def solve_topp(
         row += N * k
     n_zero = row
     # nonnegative cone: tau <= hi, -tau <= -lo, -b <= 0, -e <= 0, optional b <= bmax
-    for it in (it0, it1):
-        add(row + np.arange(N * n), it, 1.0)
-        rhs.append(np.tile(lim.hi, N))
-        row += N * n
-        add(row + np.arange(N * n), it, -1.0)
-        rhs.append(np.tile(-lim.lo, N))
-        row += N * n
+    if visc is not None and sdot_ref is not None:
+        u = np.asarray(sdot_ref, dtype=float)
+        u = np.maximum(u, 1e-3 * max(float(u.max()), 1e-3))  # any u > 0 bounds sqrt(b)
+        cv = visc[None, :] * dyn.rate  # viscous torque per unit sdot, (N + 1, n)
+    else:
+        u = cv = None
+    for it, pts in ((it0, np.arange(N)), (it1, np.arange(1, N + 1))):
+        for sign, bound in ((1.0, lim.hi), (-1.0, -lim.lo)):
+            r = row + np.arange(N * n).reshape(N, n)
+            add(r, it, sign)
+            rhs_k = np.tile(bound, (N, 1))
+            if cv is not None:
+                sc = sign * cv[pts]
+                # pushing towards this limit: sdot <= (u + b / u) / 2 (tangent of sqrt)
+                c = np.maximum(sc, 0.0)
+                add(r, np.broadcast_to(ib[pts][:, None], (N, n)), c / (2 * u[pts][:, None]))
+                rhs_k = rhs_k - c * u[pts][:, None] / 2
+                # away from it (the friction helps): sdot >= e, the objective's cone variable
+                add(r, np.broadcast_to(ie[pts][:, None], (N, n)), np.minimum(sc, 0.0))
+            rhs.append(rhs_k.ravel())
+            row += N * n
     add(row + np.arange(N + 1), ib, -1.0)
     rhs.append(np.zeros(N + 1))
     row += N + 1
@@ -579,6 +629,7 @@ def _topp_nlp(N: int, k: int, n: int, voltage: bool):
         "vN": opti.parameter(),
         "lo": opti.parameter(n),
         "hi": opti.parameter(n),
+        "bv": opti.parameter(n),
     }
     for end in (0, 1):
         for name in ("m", "c", "g"):
@@ -600,7 +651,8 @@ def _topp_nlp(N: int, k: int, n: int, voltage: bool):
         for j in range(n):
             Aw = Aw + P[f"A{end}"][j * k : (j + 1) * k, :] * ca.repmat(tau[end][j, :], k, 1)
         opti.subject_to(ca.vec(Aw - w) == 0)
-        opti.subject_to(opti.bounded(ca.repmat(P["lo"], 1, N), tau[end], ca.repmat(P["hi"], 1, N)))
+        drive = tau[end] + ca.repmat(P["bv"], 1, N) * P[f"rate{end}"] * ca.repmat(vv[end].T, n, 1)
+        opti.subject_to(opti.bounded(ca.repmat(P["lo"], 1, N), drive, ca.repmat(P["hi"], 1, N)))
         if voltage:
             volts = ca.repmat(P["kv"], 1, N) * P[f"rate{end}"] * ca.repmat(vv[end].T, n, 1)
             volts = volts + ca.repmat(P["kt"], 1, N) * tau[end]
@@ -631,8 +683,13 @@ def solve_topp_nlp(
     sdot_start: float = 0.0,
     sdot_end: float = 0.0,
     initial: TOPPResult | None = None,
+    viscous=None,
 ) -> TOPPResult:
     """Minimum-time parametrisation with torque limits and the voltage range (IPOPT).
+
+    Viscous friction (``viscous``) is exact here: ``lo <= tau + b (dq/ds) sdot <= hi``
+    with ``sdot`` a variable. (Its share of the voltage is linear in the rate; a caller
+    folds it into ``voltage.volts_per_rad_s``.)
 
     The variables are the path speed ``sdot`` at the grid points (so the voltages are
     linear in them), ``a`` per interval and the torques at both ends of each interval;
@@ -645,16 +702,21 @@ def solve_topp_nlp(
         voltage: the amplifiers' range (``None``: torque limits only).
         sdot_start, sdot_end: boundary path speeds.
         initial: a starting point (a :class:`TOPPResult` on the same grid).
+        viscous: ``(n,)`` viscous friction of each joint, N m s/rad (None: none).
 
     Returns:
         A :class:`TOPPResult` with the voltages when ``voltage`` is given.
     """
     lim = torque_limits(limits, dyn.n)
+    visc = np.zeros(dyn.n) if viscous is None else np.broadcast_to(np.asarray(viscous, float),
+                                                                      (dyn.n,))  # fmt: skip
+    if np.any(visc != 0) and dyn.rate is None:
+        raise ShapeError("viscous friction needs the joint rates dq/ds (PathDynamics.rate)")
     v0, vN = _boundary(sdot_start, "start"), _boundary(sdot_end, "end")
     if voltage is not None and dyn.rate is None:
         raise ShapeError("a voltage range needs the joint rates dq/ds (PathDynamics.rate)")
     if initial is None:
-        initial = solve_topp(dyn, lim, v0, vN)
+        initial = solve_topp(dyn, lim, v0, vN, viscous=visc)
     if not initial.ok:
         return initial
     t_build = time.perf_counter()
@@ -668,6 +730,7 @@ def solve_topp_nlp(
     opti.set_value(P["vN"], vN)
     opti.set_value(P["lo"], lim.lo)
     opti.set_value(P["hi"], lim.hi)
+    opti.set_value(P["bv"], visc)
     rate = dyn.rate if dyn.rate is not None else np.zeros((N + 1, n))
     for end, pts in ((0, slice(0, N)), (1, slice(1, N + 1))):
         for name, val in zip("mcg", dyn.coefficients(end, pts), strict=True):

@@ -13,7 +13,9 @@ redundant (``A^{-1} w`` where it is not), plus the drives' friction at the desir
 rates, ``tau_f(J_a xdot_k)``. The motor law (:class:`~rppm_opt.runtime.motor.MotorLaw`)
 assumes a lossless gearhead, so the table holds ``tau_ff = (tau_k + tau_f) / eta``: the
 command at the output shaft that delivers ``tau_k + tau_f`` through a gearhead of
-efficiency ``eta``. The platform's own share ``w_p`` of the wrench (what the wrist cells
+efficiency ``eta`` (:meth:`~rppm_opt.models.dynamics.Dynamics.drive_torque`). The torque limits
+bound that command, the toolkit's one convention, which the planners use too. The platform's
+own share ``w_p`` of the wrench (what the wrist cells
 feel from the motion) is tabulated too, for the hybrid controller's force loop.
 
 The table is built when the loop rebases the trajectory at activation
@@ -27,14 +29,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from rppm_opt.errors import NonFiniteInputError
 from rppm_opt.problems import DistributionSolver, torque_limits
-from rppm_opt.runtime.trajectory import Trajectory
+from rppm_opt.runtime.trajectory import (
+    Hold,
+    ThesisTrajectory,
+    TimeScaled,
+    Trajectory,
+    WaypointTrajectory,
+)
 
-__all__ = ["FeedforwardTable", "ModelFeedforward", "feedforward_table"]
+__all__ = ["FeedforwardTable", "ModelFeedforward", "feedforward_table", "trajectory_samples"]
 
 #: Status of a table whose every cycle is within the torque limits.
 OK = "ok"
@@ -84,10 +91,76 @@ class FeedforwardTable:
         return float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
 
 
+def trajectory_samples(trajectory: Trajectory, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose, twist and acceleration of ``trajectory`` at every time of ``t``, ``(K, 3)`` each.
+
+    The same numbers as ``sample``, ``velocity`` and ``acceleration`` called per instant,
+    evaluated on the whole grid at once where the trajectory allows it: a trajectory with
+    a ``samples(t) -> (x, v, a)`` method (a :class:`~rppm_opt.planning.Plan`), the thesis
+    trajectory, minimum-jerk waypoints, a hold and a time-scaled one of these; any other
+    is called per instant.
+    """
+    t = np.asarray(t, dtype=float)
+    fn = getattr(trajectory, "samples", None)
+    if callable(fn):
+        return fn(t)
+    kind = type(trajectory)
+    if kind is TimeScaled:
+        x, v, a = trajectory_samples(trajectory.inner, trajectory.speed * t)
+        return x, trajectory.speed * v, trajectory.speed**2 * a
+    if kind is ThesisTrajectory:
+        return _thesis_samples(trajectory, t)
+    if kind is WaypointTrajectory:
+        return _waypoint_samples(trajectory, t)
+    if kind is Hold and trajectory.p is not None:
+        x = np.tile(trajectory.p, (t.size, 1))
+        return x, np.zeros_like(x), np.zeros_like(x)
+    x = np.array([trajectory.sample(tk) for tk in t]).reshape(t.size, -1)
+    v = np.array([trajectory.velocity(tk) for tk in t]).reshape(t.size, -1)
+    a = np.array([trajectory.acceleration(tk) for tk in t]).reshape(t.size, -1)
+    return x, v, a
+
+
+def _thesis_samples(traj: ThesisTrajectory, t: np.ndarray):
+    # Segment.displacement and Segment.rate on the grid, the same operations per sample
+    x = np.tile(traj.start, (t.size, 1))
+    v = np.zeros((t.size, 3))
+    a = np.zeros((t.size, 3))
+    for seg in traj.segments:
+        inside = (t > seg.t0) & (t < seg.t1)
+        if not inside.any():
+            continue
+        ti = t[inside]
+        d = np.asarray(seg.direction)
+        tau = (ti - seg.t0) % seg.period
+        s = seg.peak * seg.period / (2 * np.pi) * (1 - np.cos(2 * np.pi * tau / seg.period))
+        w = 2 * np.pi / seg.period
+        arg = w * ((ti - seg.t0) % seg.period)
+        x[inside] += s[:, None] * d
+        v[inside] += (seg.peak * np.sin(arg))[:, None] * d
+        a[inside] += (seg.peak * (w * np.cos(arg)))[:, None] * d
+    return x, v, a
+
+
+def _waypoint_samples(traj: WaypointTrajectory, t: np.ndarray):
+    times, pts = traj.times, traj.points
+    x = np.where((t <= times[0])[:, None], pts[0], pts[-1])
+    v = np.zeros((t.size, 3))
+    a = np.zeros((t.size, 3))
+    inside = (t > times[0]) & (t < times[-1])
+    ti = t[inside]
+    k = np.searchsorted(times, ti, side="right") - 1
+    dt = times[k + 1] - times[k]
+    s = (ti - times[k]) / dt
+    step = pts[k + 1] - pts[k]
+    x[inside] = pts[k] + step * (s**3 * (10 - 15 * s + 6 * s * s))[:, None]
+    v[inside] = step * (30 * s * s * (1 - s) ** 2 / dt)[:, None]
+    a[inside] = step * (60 * s * (1 - s) * (1 - 2 * s) / dt**2)[:, None]
+    return x, v, a
+
+
 def _samples(trajectory: Trajectory, t: np.ndarray, m: int):
-    x = np.array([trajectory.sample(tk) for tk in t])[:, :m]
-    v = np.array([trajectory.velocity(tk) for tk in t])[:, :m]
-    a = np.array([trajectory.acceleration(tk) for tk in t])[:, :m]
+    x, v, a = (np.asarray(z, dtype=float)[:, :m] for z in trajectory_samples(trajectory, t))
     for name, arr in (("pose", x), ("twist", v), ("acceleration", a)):
         if not np.all(np.isfinite(arr)):
             k = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
@@ -113,7 +186,8 @@ def feedforward_table(
         duration: how long to tabulate, s (the trajectory's duration by default).
         method: ``"minmax"`` or ``"qp"`` where the layout is redundant.
         limits: torque limits of the drives, N m (scalar, per joint or (lower, upper)).
-        efficiency: divide by the gear efficiency (the motor law assumes a lossless head).
+        efficiency: tabulate the drive command ``(tau + tau_f) / eta`` and check it against
+            the limits (the motor law assumes a lossless head); False: ``tau + tau_f``.
 
     Raises:
         UnreachablePoseError, SingularPoseError: a desired pose the model cannot evaluate.
@@ -128,13 +202,11 @@ def feedforward_table(
     x, v, a = _samples(trajectory, t, m)
     for k in np.unique(np.linspace(0, t.size - 1, min(t.size, 200)).astype(int)):
         dynamics._pose(x[k])  # named error for an unreachable desired pose
-    f = dynamics.functions
     K = t.size
-    wrench = np.array(f.required_wrench.map(K)(x.T, v.T, a.T)).T
-    w_plat = np.array(f.platform_wrench.map(K)(x.T, v.T, a.T)).T
-    A_all = np.array(f.wrench_matrix.map(K)(x.T))  # (m, n K)
-    rates = np.array(f.actuated_rates.map(K)(x.T, v.T)).T
-    tau_f = np.array(f.actuated_friction.map(K)(ca.DM(rates.T))).T
+    out = dynamics.motion_terms().map(K)(x.T, v.T, a.T)  # one call over the whole grid
+    wrench, w_plat = np.array(out[0]).T, np.array(out[1]).T
+    A_all = np.array(out[2])  # (m, n K)
+    tau_f = np.array(out[4]).T
     if not (np.all(np.isfinite(wrench)) and np.all(np.isfinite(A_all))):
         k = (
             int(np.flatnonzero(~np.isfinite(wrench).all(axis=1))[0])
@@ -150,12 +222,19 @@ def feedforward_table(
         stack = A_all.reshape(m, K, n).transpose(1, 0, 2)
         tau_d[:] = np.linalg.solve(stack, wrench[:, :, None])[:, :, 0]
     else:
+        stack = A_all.reshape(m, K, n).transpose(1, 0, 2)
+        todo = np.ones(K, dtype=bool)
+        if method == "minmax" and n == m + 1:  # one redundant drive: every cycle at once
+            tau_b, scale_b, done = _minmax_one_redundancy(stack, wrench, lim.lo, lim.hi)
+            tau_d[done], scale[done], todo = tau_b[done], scale_b[done], ~done
         solver = DistributionSolver(n, lim, method, n_rows=m)
-        for k in range(K):
-            d = solver.solve(A_all[:, k * n : (k + 1) * n], wrench[k])
+        for k in np.flatnonzero(todo):
+            d = solver.solve(stack[k], wrench[k])
             tau_d[k] = d.tau
             scale[k] = d.scale
-    total = tau_d + tau_f
+    rates = np.array(out[3]).T
+    # efficiency: the command each drive must get (the toolkit's torque convention)
+    total = dynamics.drive_torque(tau_d, rates) if efficiency else tau_d + tau_f
     tol = 1e-9 * np.maximum(np.abs(lim.lo), np.abs(lim.hi))
     over = (total > lim.hi + tol) | (total < lim.lo - tol) | (scale < 1 - 1e-9)[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -166,20 +245,61 @@ def feedforward_table(
     if over.any():
         k, i = np.argwhere(over)[0]
         status, at, joint = EXCEEDED, float(t[k]), robot.actuated[i]
-    if efficiency:
-        eff = dynamics.params.gear_efficiency[[_drive(q) for q in robot.actuated]]
-        tau = total / eff
-    else:
-        tau = total
     return FeedforwardTable(
-        t, tau, tau_d, tau_f, wrench, w_plat, status, at, joint, float(max_ratio)
+        t, total, tau_d, tau_f, wrench, w_plat, status, at, joint, float(max_ratio)
     )
 
 
-def _drive(name: str) -> int:
-    from rppm_opt.models.dynamics import DRIVES
+def _minmax_one_redundancy(A: np.ndarray, W: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """The min-max distribution of every ``W[k]`` on ``A[k]`` (``m x (m + 1)``) at once.
 
-    return DRIVES.index(name)
+    With one redundant drive the torques are ``tau(l) = tau_p + l z`` (``z`` spans the null
+    space of ``A``) and the ratio to the limits, ``g(l) = max_i max(tau_i / hi_i, tau_i /
+    lo_i)``, is the upper envelope of ``2 (m + 1)`` lines in ``l``: its minimum lies where
+    two of them cross, so every crossing is a candidate and the best one is the optimum of
+    the min-max LP. Beyond the limits (``g > 1``) the torques are scaled by ``1 / g``, the
+    reachable fraction, as :class:`~rppm_opt.problems.DistributionSolver` does.
+
+    Returns:
+        ``(tau, scale, done)``; ``done`` is False where the answer is not unique or not
+        safe here (a zero-width limit, a rank-deficient ``A``, a zero of ``z`` at the top,
+        a flat minimum): those cycles go to the per-cycle solver.
+    """
+    K, m, n = A.shape
+    tau = np.zeros((K, n))
+    scale = np.ones(K)
+    if not (np.all(lo < 0) and np.all(hi > 0)):
+        return tau, scale, np.zeros(K, dtype=bool)
+    # null vector by cofactors: z_i = (-1)^i det(A without column i), A z = 0
+    z = np.stack([(-1) ** i * np.linalg.det(np.delete(A, i, axis=2)) for i in range(n)], axis=1)
+    with np.errstate(all="ignore"):
+        AAt = A @ A.transpose(0, 2, 1)
+        tau_p = (A.transpose(0, 2, 1) @ np.linalg.solve(AAt, W[:, :, None]))[:, :, 0]
+        # lines a + b l: tau_i / hi_i and tau_i / lo_i
+        a = np.concatenate([tau_p / hi, tau_p / lo], axis=1)  # (K, 2n)
+        b = np.concatenate([z / hi, z / lo], axis=1)
+        i, j = np.triu_indices(2 * n, 1)
+        lam = (a[:, j] - a[:, i]) / (b[:, i] - b[:, j])  # (K, pairs)
+        lam = np.where(np.isfinite(lam), lam, 0.0)
+        g = np.max(a[:, :, None] + b[:, :, None] * lam[:, None, :], axis=1)  # (K, pairs)
+        best = np.argmin(g, axis=1)
+        lstar = lam[np.arange(K), best]
+        gstar = g[np.arange(K), best]
+        tau = tau_p + lstar[:, None] * z
+        vals = a + b * lstar[:, None]
+        top = vals >= gstar[:, None] - 1e-12 * np.maximum(np.abs(gstar[:, None]), 1e-300)
+        # unique minimum: the active lines include a rising and a falling one
+        rising = np.any(top & (b > 0), axis=1)
+        falling = np.any(top & (b < 0), axis=1)
+        zscale = np.max(np.abs(z), axis=1)
+    done = (np.all(np.isfinite(tau), axis=1) & np.isfinite(gstar) & rising & falling
+            & (zscale > 1e-9 * np.max(np.abs(A), axis=(1, 2)) ** m))  # fmt: skip
+    zero = ~np.any(W != 0, axis=1)  # free motion: zero torques, as the solver answers
+    tau[zero], gstar[zero], done[zero] = 0.0, 0.0, True
+    over = gstar > 1.0 + 1e-9
+    scale = np.where(over, 1.0 / np.where(over, gstar, 1.0), 1.0)
+    tau = np.where(over[:, None], tau * scale[:, None], tau)
+    return tau, scale, done
 
 
 class ModelFeedforward(Trajectory):

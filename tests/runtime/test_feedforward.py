@@ -99,14 +99,18 @@ def test_feedforward_cuts_tracking_error_on_a_fast_move():
 @pytest.mark.slow
 @pytest.mark.parametrize("speed", [1.0, 2.0, 3.0])
 def test_feedforward_thesis_trajectory_at_speed(speed):
-    """The thesis trajectory's first line and rotation at 1x-3x: feed-forward lowers the max
-    joint and orientation errors of the PID on the 6-bar."""
+    """The thesis trajectory's first line and rotation at 1x-3x on the calibrated machine:
+    feed-forward lowers the PID's max joint error; at 2x and 3x its orientation error too.
+    At 1x the orientation is set by the wrists' friction at the reversals, which the
+    compensation (flipping with the desired rate) does not lower (0.057 -> 0.060 rad over
+    the whole run, docs/guide/dynamics.md)."""
     robot = _six()
     kw = dict(duration=28.0, speed=speed, seed=0)
     plain = simulate(robot, "pid", "thesis", **kw).summary
     model = simulate(robot, "pid", "thesis", feedforward="model", **kw).summary
     assert model["max_joint_error_rad"] < plain["max_joint_error_rad"]
-    assert model["max_orientation_error_rad"] < plain["max_orientation_error_rad"]
+    if speed > 1.0:
+        assert model["max_orientation_error_rad"] < plain["max_orientation_error_rad"]
 
 
 def test_hybrid_with_model_feedforward():
@@ -194,3 +198,110 @@ def test_table_rows_match_single_instant_inverse_dynamics():
     for k in (850, 1234, 2345):
         A = eight.wrench_matrix(traj8.pose(tab8.t[k]))
         np.testing.assert_allclose(A @ tab8.tau_dynamic[k], tab8.wrench[k], atol=1e-9)
+
+
+def _lagrange_wrench(dyn):
+    """``M a + h + w_f`` with h by Lagrange's equations from the kinetic energy T alone:
+    ``h = d/dx(dT/dxdot) xdot - dT/dx`` (the model's former formula, independent of the
+    body-by-body projection the model now uses)."""
+    import casadi as ca
+
+    f, m = dyn.functions, dyn.dof
+    x, v, a = ca.SX.sym("x", m), ca.SX.sym("v", m), ca.SX.sym("a", m)
+    T = f.kinetic_energy(x, v)
+    p = ca.gradient(T, v)  # M v
+    M = ca.jacobian(p, v)
+    h = ca.jtimes(p, x, v) - ca.gradient(T, x)
+    return ca.Function("w_lagrange", [x, v, a], [M @ a + h + f.friction_wrench(x, v)])
+
+
+@pytest.mark.parametrize("actuated", [SIX, ("s1", "e1", "s2", "e2")])
+def test_table_equals_per_sample_lagrange_reference(actuated):
+    """The batch table (vectorised trajectory sampling, one mapped call, body-by-body
+    dynamics) equals a per-sample evaluation with h from Lagrange's equations, the
+    trajectory called instant by instant and the distribution solved cycle by cycle, to
+    1e-12 (relative to the wrench's size, N m for the torques)."""
+    from rppm_opt.problems import DistributionSolver, torque_limits
+
+    robot = ro.RPPM(mechanism="6bar", actuated=actuated)
+    dyn = robot.dynamics(PlantParams().mass)  # the calibrated machine's friction
+    traj = ThesisTrajectory(start_pose(robot)).scaled(2.0)
+    tab = feedforward_table(dyn, traj, 2e-3, duration=29.5, efficiency=False)
+    w_ref = _lagrange_wrench(dyn)
+    solver = DistributionSolver(dyn.n, torque_limits(4.2, dyn.n), "minmax", n_rows=3)
+    ks = range(0, tab.t.size, 7)
+    for k in ks:
+        t = tab.t[k]
+        x, v, a = traj.sample(t), traj.velocity(t), traj.acceleration(t)
+        w = np.array(w_ref(x, v, a)).ravel()
+        np.testing.assert_allclose(tab.wrench[k], w, rtol=0, atol=1e-12 * max(1, abs(w).max()))
+        A = robot.wrench_matrix(traj.pose(t))
+        tau = np.linalg.solve(A, w) if dyn.n == 3 else solver.solve(A, w).tau
+        tau = tau + dyn.actuated_friction(dyn.actuated_rates(x, v))
+        np.testing.assert_allclose(tab.tau[k], tau, rtol=0, atol=1e-12)
+    assert np.abs(tab.wrench).max() > 0.05  # the comparison saw a real motion
+
+
+def test_vectorised_trajectory_samples_equal_per_instant_calls():
+    """trajectory_samples on a grid equals sample/velocity/acceleration per instant, for the
+    thesis trajectory (plain and time-scaled), waypoints, a hold and a generic trajectory."""
+    from rppm_opt.runtime.feedforward import trajectory_samples
+    from rppm_opt.runtime.trajectory import Hold
+
+    robot = _six()
+    s = start_pose(robot)
+
+    class Generic(Trajectory):
+        duration = 2.0
+
+        def sample(self, t):
+            return np.array([0.3 + 0.01 * np.sin(t), 0.22, 0.0])
+
+    trajs = [ThesisTrajectory(s), ThesisTrajectory(s).scaled(3.0), _move(robot),
+             _move(robot).scaled(1.7), Hold(s), Generic()]  # fmt: skip
+    for traj in trajs:
+        end = min(traj.duration, 60.0)
+        t = np.concatenate([np.linspace(-0.5, end + 0.5, 4001), [0.1, 8.0, 20.0, 56.0]])
+        x, v, a = trajectory_samples(traj, t)
+        for got, call, tol in ((x, traj.sample, 1e-15), (v, traj.velocity, 1e-15),
+                               (a, traj.acceleration, 1e-13)):  # fmt: skip
+            np.testing.assert_allclose(got, [call(tk) for tk in t], rtol=0, atol=tol)
+
+
+def test_feedforward_comparison_rows_are_the_runs_and_cached(tmp_path):
+    """A comparison row holds the figures of the same simulate() run, and a second call
+    reads the row back from its JSON file without running (the file is what it returns)."""
+    from rppm_opt.runtime.calibrate import FF_KEYS, feedforward_comparison
+
+    kw = dict(speeds=(3.0,), feedforwards=("model",), duration=8.6, cache_dir=tmp_path)
+    (row,) = feedforward_comparison("pid", **kw)
+    run = simulate(ro.RPPM(mechanism="6bar", actuated=SIX), "pid", "thesis", duration=8.6,
+                   speed=3.0, feedforward="model", overrun_burst=None)  # fmt: skip
+    for k in FF_KEYS:
+        assert row[k] == pytest.approx(run.summary[k], rel=1e-12)
+    (path,) = tmp_path.glob("feedforward-*.json")
+    import json
+
+    path.write_text(json.dumps({**json.loads(path.read_text()), "row": {**row, "stop": "x"}}))
+    assert feedforward_comparison("pid", **kw)[0]["stop"] == "x"
+
+
+def test_one_redundancy_batch_equals_the_solver_beyond_the_limits():
+    """Where the 1-DOR layout's feed-forward exceeds tight limits, the batched min-max
+    (crossings of the ratio lines) gives the per-cycle solver's reachable fraction and
+    torques, to 1e-12, and the table reports the first time."""
+    from rppm_opt.problems import DistributionSolver, torque_limits
+
+    robot = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
+    dyn = robot.dynamics()
+    traj = ThesisTrajectory(start_pose(robot)).scaled(3.0)
+    lim = (np.array([-0.02, -0.03, -0.02, -0.05]), np.array([0.03, 0.02, 0.04, 0.02]))
+    tab = feedforward_table(dyn, traj, 5e-3, duration=10.0, limits=lim, efficiency=False)
+    assert not tab.ok and 8.0 / 3 < tab.exceeded_at < 16.0 / 3
+    solver = DistributionSolver(4, torque_limits(lim, 4), "minmax", n_rows=3)
+    beyond = 0
+    for k in range(0, tab.t.size, 3):
+        d = solver.solve(robot.wrench_matrix(traj.pose(tab.t[k])), tab.wrench[k])
+        np.testing.assert_allclose(tab.tau_dynamic[k], d.tau, rtol=0, atol=1e-12)
+        beyond += d.scale < 1
+    assert beyond > 10
