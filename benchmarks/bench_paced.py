@@ -1,25 +1,33 @@
 """Benchmark of the paced loop: 60 s at 1 kHz on the wall clock, missed ticks counted.
 
-``run()`` runs the thesis PID (6-bar, e1 s2 e2) on the simulated machine paced as hardware
-is (:class:`rppm_opt.runtime.loop.PacedClock`: each cycle, the physics step, then a sleep
-to 0.2 ms before the next 1 ms tick and a spin on the clock to the tick), for ``duration``
-seconds of wall time, and reports:
+``paced_run()`` runs the thesis PID (6-bar, e1 s2 e2) on the simulated machine paced as
+hardware is (:class:`rppm_opt.runtime.loop.PacedClock`: each cycle, the physics step, then
+a sleep to 0.2 ms before the next 1 ms tick and a spin on the clock to the tick), for
+``duration`` seconds of wall time, and reports:
 
 - ``missed_ticks`` of ``ticks``: ticks that had already passed when the wait for them began
   (the cycle and the physics step overran the period); the loop then waits for the next;
 - ``tick_lateness_*_us``: how long after its tick each wait returned (the pacing clock's own
   accuracy: sleep slack the spin did not absorb, preemption), p50 / p99 / max;
 - ``overruns`` (cycles over the period), the compute and whole-cycle p50 / p99 / max, the
-  simulator's physics step per period (p50 / max, us) and the fused cycle's counters.
+  simulator's physics step per period (p50 / max, us) and the fused cycle's counters;
+- ``periods_over_by_cycle_and_step``: periods whose cycle and physics step together took
+  more than the period, and ``periods_over_mostly_physics_step`` of them where the physics
+  step took the larger share (the simulator's time, which hardware does not spend).
 
-The simulator's physics step runs inside the period here, as the plant would run beside
-real hardware, so this is stricter than the free-running runs. On an idle machine no tick
-should be missed; on a loaded one the figures show how far it is from that.
+The simulator's physics step (MuJoCo, ~160-260 us a period, spikes of a few ms) runs inside
+the period there, so that run is stricter than hardware, where the plant takes none of the
+period. :func:`run` therefore reports it beside a replay (``plant="replay"``): the readings
+of a free-running run of the same length, one per period, with no physics step, so the
+period holds only the loop's own cycle (read, compute, write, log) as on hardware.
 
-It takes ``duration`` seconds, so ``rppm-opt bench`` runs it only when asked
+It takes twice ``duration`` seconds and more, so ``rppm-opt bench`` runs it only when asked
 (``--only paced``). Run it directly: ``python benchmarks/bench_paced.py [seconds] [--c]
-[--fifo]`` (``--c``: the cycle as generated C; ``--fifo``: SCHED_FIFO priority 50 where
-the OS allows it, as a lab machine runs its loop).
+[--fifo] [--spin=S]`` (``--c``: the cycle as generated C; ``--fifo``: SCHED_FIFO priority
+50 where the OS allows it, as a lab machine runs its loop; ``--spin=0.001``: spin the whole
+wait instead of sleeping, as a loop on a dedicated core does; ``--replay``: the readings of
+a free-running run replayed with no physics step, so the period holds only the loop's own
+cycle, as on hardware).
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -54,6 +63,45 @@ class _TimedMachine(SimulatedMachine):
         self.advances += 1
 
 
+class _Recorder(SimulatedMachine):
+    """The simulated machine keeping a copy of every reading (for :class:`_Replay`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.readings = []
+
+    def read(self):
+        r = super().read()
+        self.readings.append(
+            replace(r, q=r.q.copy(), cell_volts=r.cell_volts.copy(),
+                    cell_forces=r.cell_forces.copy(), home=r.home.copy())
+        )  # fmt: skip
+        return r
+
+
+class _Replay(SimulatedMachine):
+    """The readings of a recorded free-running run, one per period, with no physics step:
+    the period holds only the loop's own cycle, as on hardware (the commands are the
+    recorded run's, since the cycle is deterministic in its readings)."""
+
+    def __init__(self, readings, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.readings, self.k = readings, 0
+        self.advance_s = np.zeros(0)
+        self.advances = 0
+
+    def read(self):
+        return self.readings[min(self.k, len(self.readings) - 1)]
+
+    def latch_times(self, period: float, cycles: int) -> np.ndarray:
+        t = np.array([r.t for r in self.readings[self.k : self.k + cycles]])
+        return np.pad(t, (0, cycles - t.size), constant_values=np.nan)
+
+    def advance(self, period: float) -> None:
+        self.k += 1
+        self.advances += 1
+
+
 def _fifo(priority: int):
     """Real-time scheduling (SCHED_FIFO at ``priority``) for this process, as a lab runs
     its loop; returns the previous policy to restore, or None where the OS refuses."""
@@ -65,11 +113,13 @@ def _fifo(priority: int):
     return previous
 
 
-def run(
+def paced_run(
     duration: float = 60.0,
     fused: bool = True,
     cycle_backend: str = "casadi",
     fifo_priority: int | None = None,
+    spin_s: float = 2e-4,
+    plant: str = "sim",
 ) -> dict:
     """Missed ticks and cycle times of a paced run (see the module docstring).
 
@@ -78,15 +128,29 @@ def run(
         fused, cycle_backend: the loop's cycle (:class:`~rppm_opt.runtime.loop.ControlLoop`).
         fifo_priority: run under SCHED_FIFO at this priority where the OS allows it
             (``scheduling`` in the figures says what was used); None: the default policy.
+        spin_s: how long before each tick the sleep ends and the spin on the clock begins
+            (``ControlLoop(paced_spin_s=...)``; the period: never sleep).
+        plant: ``"sim"`` (the simulator's physics step inside the period) or ``"replay"``
+            (the readings of a free-running run of the same length replayed, no physics
+            step: the loop's own share of the period, as on hardware).
     """
     robot = ro.RPPM.preset("6bar")
     start = start_pose(robot)
     cycles = round(duration / 1e-3) + 1
-    machine = _TimedMachine(robot, start, seed=0, capacity=cycles)
+    if plant == "replay":
+        rec = _Recorder(robot, start, seed=0)
+        ControlLoop(
+            robot, rec, PIDController(), ThesisTrajectory(start), duration=duration,
+            overrun_burst=None, start_guess=start, fused=fused, cycle_backend=cycle_backend,
+        ).run()  # fmt: skip
+        machine = _Replay(rec.readings, robot, start, seed=0)
+    else:
+        machine = _TimedMachine(robot, start, seed=0, capacity=cycles)
     machine.realtime = True  # pace against the wall clock, as on hardware
     loop = ControlLoop(
         robot, machine, PIDController(), ThesisTrajectory(start), duration=duration,
         overrun_burst=None, start_guess=start, fused=fused, cycle_backend=cycle_backend,
+        paced_spin_s=spin_s,
     )  # fmt: skip
     previous = None if fifo_priority is None else _fifo(fifo_priority)
     try:
@@ -97,9 +161,17 @@ def run(
     c, tot, late = s["cycle_compute_us"], s["cycle_total_us"], s["tick_lateness_us"]
     adv = machine.advance_s[: min(machine.advances, cycles)] * 1e6
     cyc = loop.cycle
+    # where the period went in the periods that overran it: the loop's own cycle, or the
+    # simulator's physics step (on hardware the plant takes no time of the period)
+    cycle_us = loop.log.data[: loop.log.rows, loop.log.index["cycle_us"]]
+    n = min(adv.size, cycle_us.size)
+    over = cycle_us[:n] + adv[:n] > 1e3
+    by_physics = over & (adv[:n] > cycle_us[:n])
     return {
         "cycle_kind": s["cycle"],
         "scheduling": "default" if previous is None else f"SCHED_FIFO {fifo_priority}",
+        "spin_us": spin_s * 1e6,
+        "plant": plant,
         "stop_reason": s["stop_reason"],
         "cycles": s["cycles"],
         "ticks": s["paced_waits"] + s["missed_ticks"],
@@ -116,13 +188,31 @@ def run(
         "cycle_max_us": tot["max"],
         "physics_step_p50_us": float(np.percentile(adv, 50)) if adv.size else float("nan"),
         "physics_step_max_us": float(adv.max()) if adv.size else float("nan"),
+        "periods_over_by_cycle_and_step": int(over.sum()),
+        "periods_over_mostly_physics_step": int(by_physics.sum()),
         "flagged_cycles": None if cyc is None else cyc.flagged,
     }
+
+
+def run(duration: float = 60.0) -> dict:
+    """Both paced runs of ``duration`` s, side by side: the simulator's physics step inside
+    the period (``sim.*``) and the recorded readings replayed without it (``replay.*``)."""
+    out = {}
+    for plant in ("sim", "replay"):
+        out.update({f"{plant}.{k}": v for k, v in paced_run(duration, plant=plant).items()})
+    return out
 
 
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     fifo = 50 if "--fifo" in sys.argv else None
     c = "c" if "--c" in sys.argv else "casadi"
+    spin = next((float(a.split("=", 1)[1]) for a in sys.argv if a.startswith("--spin=")), 2e-4)
+    plant = "replay" if "--replay" in sys.argv else "sim"
     seconds = float(args[0]) if args else 60.0
-    print(json.dumps(run(seconds, cycle_backend=c, fifo_priority=fifo), indent=2))
+    print(
+        json.dumps(
+            paced_run(seconds, cycle_backend=c, fifo_priority=fifo, spin_s=spin, plant=plant),
+            indent=2,
+        )
+    )
