@@ -21,13 +21,13 @@ period. :func:`run` therefore reports it beside a replay (``plant="replay"``): t
 of a free-running run of the same length, one per period, with no physics step, so the
 period holds only the loop's own cycle (read, compute, write, log) as on hardware.
 
-It takes twice ``duration`` seconds and more, so ``rppm-opt bench`` runs it only when asked
-(``--only paced``). Run it directly: ``python benchmarks/bench_paced.py [seconds] [--c]
-[--fifo] [--spin=S]`` (``--c``: the cycle as generated C; ``--fifo``: SCHED_FIFO priority
-50 where the OS allows it, as a lab machine runs its loop; ``--spin=0.001``: spin the whole
-wait instead of sleeping, as a loop on a dedicated core does; ``--replay``: the readings of
-a free-running run replayed with no physics step, so the period holds only the loop's own
-cycle, as on hardware).
+It takes three times ``duration`` seconds and more, so ``rppm-opt bench`` runs it only when
+asked (``--only paced``). One run directly: ``python benchmarks/bench_paced.py [seconds]
+[--c] [--fifo] [--spin=S] [--replay]`` (``--c``: the cycle as generated C; ``--fifo``:
+SCHED_FIFO priority 50 where the OS allows it, as a lab machine runs its loop;
+``--spin=0.001``: spin the whole wait instead of sleeping, as a loop on a dedicated core
+does; ``--replay``: the readings of a free-running run replayed with no physics step, so
+the period holds only the loop's own cycle, as on hardware).
 """
 
 from __future__ import annotations
@@ -194,12 +194,20 @@ def paced_run(
     }
 
 
+#: The paced runs of :func:`run`: name, plant, spin (s before the tick; 1e-3: never sleep).
+VARIANTS = (("sim", "sim", 2e-4), ("sim_spin", "sim", 1e-3), ("replay_spin", "replay", 1e-3))
+
+
 def run(duration: float = 60.0) -> dict:
-    """Both paced runs of ``duration`` s, side by side: the simulator's physics step inside
-    the period (``sim.*``) and the recorded readings replayed without it (``replay.*``)."""
+    """The paced runs of :data:`VARIANTS`, ``duration`` s each, side by side: the simulator's
+    physics step inside the period, sleeping to 0.2 ms before each tick (``sim.*``) or
+    spinning the whole wait as a loop on a dedicated core does (``sim_spin.*``), and the
+    recorded readings replayed without a physics step, spinning (``replay_spin.*``: the
+    loop's own share of the period, as on hardware)."""
     out = {}
-    for plant in ("sim", "replay"):
-        out.update({f"{plant}.{k}": v for k, v in paced_run(duration, plant=plant).items()})
+    for name, plant, spin in VARIANTS:
+        figures = paced_run(duration, plant=plant, spin_s=spin)
+        out.update({f"{name}.{k}": v for k, v in figures.items()})
     return out
 
 
