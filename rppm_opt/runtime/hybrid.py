@@ -67,6 +67,7 @@ from rppm_opt.problems import DistributionSolver
 from rppm_opt.problems.distribution import REGULARISATION, Distribution, Status
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.runtime.control import ControlState, Desired, PIDController, PIDGains
+from rppm_opt.runtime.experiments import THESIS_HYBRID
 from rppm_opt.runtime.log import nanmax, percentiles
 from rppm_opt.runtime.motor import DCMotor
 from rppm_opt.runtime.wrench_profile import ConstantWrench, WrenchProfile
@@ -75,7 +76,7 @@ __all__ = [
     "ALL_JOINTS",
     "FAULTS",
     "STATUS_CODES",
-    "THESIS_HYBRID",  # noqa: F822 (module __getattr__)
+    "THESIS_HYBRID",
     "FaultPolicy",
     "HybridController",
     "HybridGains",
@@ -91,18 +92,6 @@ STATUS_CODES = {s: k for k, s in enumerate(Status)}
 
 #: Fault codes logged in ``fault`` (0: none), in the order they are checked.
 FAULTS = ("load_cell_dropout", "distribution_failure", "wrench_beyond_capacity")
-
-
-def __getattr__(name: str):
-    """``THESIS_HYBRID``: the thesis's hybrid results on the 1-DOR 6-bar (s1, e1, s2, e2)
-    keyed as a run's summary, derived from their one source,
-    ``runtime.calibrate.EXPERIMENTS["hybrid"]`` (reference.md section 8; computed on first
-    use, calibrate imports this module)."""
-    if name == "THESIS_HYBRID":
-        from rppm_opt.runtime.calibrate import thesis_maxima
-
-        return thesis_maxima("hybrid")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 _SCALARS = (

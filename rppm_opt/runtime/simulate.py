@@ -13,6 +13,7 @@ import numpy as np
 
 from rppm_opt.models.limits import JointLimits
 from rppm_opt.runtime.control import FEEDFORWARDS, Controller, PIDController
+from rppm_opt.runtime.experiments import THESIS_PID
 from rppm_opt.runtime.feedforward import ModelFeedforward
 from rppm_opt.runtime.hybrid import HybridController
 from rppm_opt.runtime.loop import ControlLoop, Run
@@ -23,23 +24,12 @@ from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, Trajectory, star
 __all__ = [
     "DEMO_LOAD",
     "DEMO_TAU_MAX",
-    "THESIS_PID",  # noqa: F822 (module __getattr__)
+    "THESIS_PID",
     "hybrid_demo",
     "make_controller",
     "make_trajectory",
     "simulate",
 ]
-
-
-def __getattr__(name: str):
-    """``THESIS_PID``: the thesis's PID results on the 6-bar (e1, s2, e2) keyed as a run's
-    summary, derived from their one source, ``runtime.calibrate.EXPERIMENTS["pid"]``
-    (reference.md section 8; computed on first use, calibrate imports this package)."""
-    if name == "THESIS_PID":
-        from rppm_opt.runtime.calibrate import thesis_maxima
-
-        return thesis_maxima("pid")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 #: Where :func:`simulate` runs: the simulated machine, or over CANopen.
