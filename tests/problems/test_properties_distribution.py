@@ -41,8 +41,10 @@ COMMON = {
 }
 
 
-def lp_value(A, w, lo, hi):
-    """Independent LP: the min-max ratio, or ``inf`` if no scaled copy of ``w`` is reachable."""
+def lp_value(A, w, lo, hi, strict: bool = True):
+    """Independent LP: the min-max ratio, or ``inf`` if no scaled copy of ``w`` is reachable
+    (``strict=False``: NaN where HiGHS gives no verdict, e.g. "unbounded" on a nearly
+    singular matrix, instead of failing)."""
     m, n = A.shape
     c = np.zeros(n + 1)
     c[-1] = 1.0
@@ -66,6 +68,8 @@ def lp_value(A, w, lo, hi):
         )  # fmt: skip
         if res.status != 0:  # infeasible, or no verdict: keep the presolved one
             return math.inf
+    if not strict and res.status != 0:
+        return math.nan
     assert res.status == 0, res.message
     return float(res.x[-1])
 
@@ -206,10 +210,12 @@ def _reference(A, w, lo, hi):
             return "cone", None, rel
         s = float(np.max(np.abs(t) / np.where(lim > 0, lim, 1.0)))
         return "value", (s, wn), rel
-    s = lp_value(A, w / wn, lo, hi)
-    if math.isinf(s) and np.all((lo[act] < 0.0) & (hi[act] > 0.0)):
-        # no cone with two-sided limits and full rank (the box holds a neighbourhood of 0):
-        # HiGHS misjudges some ill-conditioned problems; the exact rational value instead
+    s = lp_value(A, w / wn, lo, hi, strict=False)
+    if not math.isfinite(s):
+        # HiGHS says "outside the cone" or gives no verdict: on nearly singular matrices
+        # (smallest singular value of the ranged columns ~1e-9) it misjudges both ways
+        # (a cone that is not there, "unbounded"); the exact rational value of the
+        # full-rank problem (checked above) referees instead
         s = exact_gauge(A, w / wn, lo, hi)
     return ("cone", None, rel) if math.isinf(s) else ("value", (s, wn), rel)
 
@@ -263,6 +269,36 @@ def _minmax_property(case, backend):
 @given(cases())
 def test_minmax_closed_form_equals_lp(case):
     """Closed-form min-max on random and adversarial inputs equals the LP (or a named status)."""
+    _minmax_property(case, "zonotope")
+
+
+#: Two cases the slow profile found where HiGHS misjudges the reference (a locked, a
+#: one-sided and three nearly dependent ranged columns, smallest singular value ~1e-9):
+#: "outside the cone" for a 1e-300 wrench, and "unbounded"; the exact value referees.
+_NEARLY_SINGULAR = [
+    (
+        [[0.12573022, -0.13210486, 0.64042265, 0.10490012, -0.53566937],
+         [0.36159505, 1.30400005, 0.94708096, -0.70373524, -1.26542147],
+         [0.01569214, -0.35327341, 0.25887966, 0.21417713, -0.12188427]],
+        [9.40122978e-302, -7.43499249e-301, -9.21725376e-301],
+        [0.0, 0.0, -3.51780987, -3.4123528, -3.269233],
+        [0.0, 1.05927474, 3.51780987, 3.4123528, 3.269233],
+    ),
+    (
+        [[-1.07702791, -0.11723157, -0.46844245, 0.33832176, 0.7634839],
+         [0.23644882, 0.43838354, 1.6900551, -0.64048284, -1.08505726],
+         [-0.8012093, -0.1697388, -0.66592071, 0.3649218, 0.75145019]],
+        [0.20996693, 0.58722093, 0.17518749],
+        [0.0, 0.0, -0.60594721, -1.64935707, -4.1117259],
+        [0.0, 4.17665283, 0.60594721, 1.64935707, 4.1117259],
+    ),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("A, w, lo, hi", _NEARLY_SINGULAR)
+def test_minmax_on_nearly_singular_matrices_equals_the_exact_value(A, w, lo, hi):
+    """Where HiGHS gives a wrong verdict, the closed form matches the exact rational value."""
+    case = (*(np.array(x, dtype=float) for x in (A, w, lo, hi)), 1.0)
     _minmax_property(case, "zonotope")
 
 
