@@ -29,7 +29,6 @@ refuses to enable, an error frame on the bus.
 
 from __future__ import annotations
 
-import contextlib
 import struct
 import time
 from dataclasses import dataclass, replace
@@ -45,6 +44,7 @@ from rppm_opt.runtime.bus.transport import (
     DRIVE_EDS,
     IO_EDS,
     _Network,
+    close_network,
     decode_mapped,
     encode_mapped,
 )
@@ -412,10 +412,4 @@ class VirtualBench:
     def close(self) -> None:
         """Stop the bench's notifier thread and leave the bus (never raises)."""
         net, self.network = self.network, None
-        if net is None:
-            return
-        with contextlib.suppress(Exception):
-            if net.notifier is not None:
-                net.notifier.stop(1.0)
-        with contextlib.suppress(Exception):
-            net.bus.shutdown()
+        close_network(net)

@@ -75,6 +75,18 @@ def decode_mapped(var) -> int:
     return var.od.decode_raw(var.pdo_parent.data[start : start + (var.length >> 3)])
 
 
+def close_network(net) -> None:
+    """Stop ``net``'s notifier thread and shut its bus down; never raises (None: nothing)."""
+    if net is None:
+        return
+    with contextlib.suppress(Exception):
+        if net.notifier is not None:
+            net.notifier.stop(1.0)
+    with contextlib.suppress(Exception):
+        if net.bus is not None:
+            net.bus.shutdown()
+
+
 class _Network(canopen.Network):
     """canopen's network, sending the PDOs as CAN FD frames (bit-rate switch) when asked."""
 
@@ -419,11 +431,4 @@ class CanOpenTransport:
     def close(self) -> None:
         """Stop the notifier thread and release the bus (never raises)."""
         net, self.network = self.network, None
-        if net is None:
-            return
-        with contextlib.suppress(Exception):
-            if net.notifier is not None:
-                net.notifier.stop(1.0)
-        with contextlib.suppress(Exception):
-            if net.bus is not None:
-                net.bus.shutdown()
+        close_network(net)
