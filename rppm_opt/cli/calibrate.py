@@ -3,6 +3,8 @@
 Runs :func:`rppm_opt.runtime.calibrate.calibrate` (the PID experiments, every run's figures
 cached in ``--cache``), the hybrid validation run and, unless ``--no-sweep``, the K_F sweep;
 prints the thesis's figures beside the simulated ones with the time of each maximum.
+``--clamp-sweep`` adds the hybrid validation run against the clamp of its force term
+(:func:`rppm_opt.runtime.calibrate.clamp_sweep`, four seeds, cached like the rest).
 """
 
 from __future__ import annotations
@@ -25,6 +27,12 @@ def calibrate(
     ),
     sweep: Annotated[bool, typer.Option(help="run the hybrid K_F sweep too")] = True,
     png: Annotated[Path | None, typer.Option(help="write the K_F sweep figure here")] = None,
+    clamp_sweep: Annotated[
+        bool, typer.Option(help="the hybrid run against its force term's clamp (4 seeds)")
+    ] = False,
+    clamp_png: Annotated[
+        Path | None, typer.Option(help="write the clamp sweep's figure here")
+    ] = None,
 ) -> None:
     """Calibrate the simulated machine on the thesis's PID runs; validate on the hybrid."""
     from rppm_opt.runtime import calibrate as cal
@@ -60,3 +68,32 @@ def calibrate(
         if png is not None:
             cal.plot_kf_sweep(s).savefig(png, dpi=120)
             console.print(f"wrote {png}", markup=False)
+    if clamp_sweep:
+        _print_clamp_sweep(cal, plant, cache, clamp_png)
+
+
+def _print_clamp_sweep(cal, plant, cache: Path, png: Path | None) -> None:
+    """Each hybrid figure's simulated / thesis ratio per clamp (geometric mean over the
+    seeds, their range beneath), and on how many seeds every figure is within x2."""
+    from rich.table import Table
+
+    sweep = cal.clamp_sweep(plant=plant, seeds=(0, 1, 2, 3), cache_dir=cache)
+    r, gm = sweep.ratios(), sweep.mean_ratios()
+    lo, hi = r.min(axis=1), r.max(axis=1)
+    t = Table(
+        title=f"hybrid run against the clamp of |K_F I| (simulated / thesis; seeds "
+        f"{', '.join(map(str, sweep.seeds))}: geometric mean, range)",
+        title_justify="left",
+    )
+    t.add_column("clamp (N m)", justify="right")
+    for q in sweep.quantities:
+        t.add_column(q.replace("_error", "").replace("_", " "), justify="right")
+    t.add_column("seeds all within x2", justify="right")
+    within = sweep.within().sum(axis=1)
+    for i, c in enumerate(sweep.clamps):
+        cells = [f"{gm[i, k]:.2f}\n{lo[i, k]:.2f}-{hi[i, k]:.2f}" for k in range(r.shape[2])]
+        t.add_row(f"{c:g}", *cells, f"{within[i]}/{r.shape[1]}")
+    console.print(t)
+    if png is not None:
+        cal.plot_clamp_sweep(sweep).savefig(png, dpi=120)
+        console.print(f"wrote {png}", markup=False)

@@ -55,10 +55,12 @@ from rppm_opt.runtime.sim import SensorParams, SimulatedMachine
 from rppm_opt.runtime.trajectory import Hold, ThesisTrajectory, start_pose
 
 __all__ = [
+    "CLAMPS",
     "EXPERIMENTS",
     "FF_KEYS",
     "QUANTITIES",
     "CalibrationResult",
+    "ClampSweep",
     "ComparisonRow",
     "Experiment",
     "KFSweep",
@@ -66,11 +68,13 @@ __all__ = [
     "ThesisFigure",
     "cached_figures",
     "calibrate",
+    "clamp_sweep",
     "compare",
     "feedforward_comparison",
     "kf_sweep",
     "machine_params",
     "measured_figures",
+    "plot_clamp_sweep",
     "plot_kf_sweep",
     "run_experiment",
     "thesis_maxima",
@@ -132,6 +136,7 @@ def run_experiment(
     seed: int = 0,
     kf: float = 0.875,
     trajectory: str = "thesis",
+    force_limit_nm: float = HybridGains.force_limit_nm,
 ) -> Run:
     """Run the thesis experiment ``name`` (``"actuators"``, ``"pid"``, ``"hybrid"``).
 
@@ -142,6 +147,8 @@ def run_experiment(
         seed: seed of the sensors' random draws (homing error, noise).
         kf: the hybrid's force gain.
         trajectory: ``"thesis"`` (the test trajectory) or ``"hold"`` (rest at the start).
+        force_limit_nm: the hybrid's clamp of its force term (:class:`HybridGains`; the
+            thesis does not state one, see :func:`clamp_sweep`).
     """
     from rppm_opt.models import RPPM
 
@@ -154,7 +161,10 @@ def run_experiment(
     machine = SimulatedMachine(
         robot, start, seed=seed, plant=plant, sensors=sensors, coupled=exp.coupled
     )
-    ctrl = PIDController() if exp.controller == "pid" else HybridController(HybridGains(kf=kf))
+    if exp.controller == "pid":
+        ctrl = PIDController()
+    else:
+        ctrl = HybridController(HybridGains(kf=kf, force_limit_nm=force_limit_nm))
     loop = ControlLoop(
         robot,
         machine,
@@ -228,13 +238,14 @@ def _plain(value):
     return value
 
 
-def _key(name: str, plant: PlantParams, sensors: SensorParams, duration, seed, kf) -> str:
+def _key(name: str, plant, sensors, duration, seed, kf, force_limit_nm=None) -> str:
     """Digest of everything a run depends on: every field of the plant (masses, friction,
-    backlash, motor) and of the sensors, the run's length, seed and force gain."""
-    text = json.dumps(
-        [name, _plain(plant), _plain(sensors), float(duration), int(seed), float(kf)],
-        sort_keys=True,
-    )
+    backlash, motor) and of the sensors, the run's length, seed, force gain and, when it is
+    not the default (so that older entries keep their keys), the hybrid's clamp."""
+    items = [name, _plain(plant), _plain(sensors), float(duration), int(seed), float(kf)]
+    if force_limit_nm is not None and force_limit_nm != HybridGains.force_limit_nm:
+        items.append(float(force_limit_nm))
+    text = json.dumps(items, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -246,17 +257,20 @@ def cached_figures(
     seed: int = 0,
     kf: float = 0.875,
     cache_dir: Path | str | None = None,
+    force_limit_nm: float = HybridGains.force_limit_nm,
 ) -> dict[str, Measured]:
     """:func:`measured_figures` of :func:`run_experiment`, cached as JSON in ``cache_dir``."""
     plant = plant or PlantParams()
     sensors = sensors or SensorParams()
     path = None
     if cache_dir is not None:
-        path = Path(cache_dir) / f"{name}-{_key(name, plant, sensors, duration, seed, kf)}.json"
+        key = _key(name, plant, sensors, duration, seed, kf, force_limit_nm)
+        path = Path(cache_dir) / f"{name}-{key}.json"
         if path.exists():
             data = json.loads(path.read_text())
             return {k: Measured(**v) for k, v in data["figures"].items()}
-    run = run_experiment(name, plant, sensors, duration, seed, kf)
+    run = run_experiment(name, plant, sensors, duration, seed, kf,
+                         force_limit_nm=force_limit_nm)  # fmt: skip
     figs = measured_figures(run)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -267,6 +281,7 @@ def cached_figures(
             "duration": duration,
             "seed": seed,
             "kf": kf,
+            "force_limit_nm": force_limit_nm,
             "stop_reason": run.stop_reason,
             "figures": {k: asdict(v) for k, v in figs.items()},
         }
@@ -476,6 +491,104 @@ def plot_kf_sweep(sweep: KFSweep, ax=None):
     ax.set_xlabel("force gain K_F (per cycle)")
     ax.set_ylabel("max |Delta tau_F| per cycle, N m")
     ax.legend(fontsize=7)
+    return ax.figure
+
+
+#: Clamps of the hybrid's force term tried by :func:`clamp_sweep`, N m (4.2: the default).
+CLAMPS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.2, 6.0)
+
+
+@dataclass
+class ClampSweep:
+    """The hybrid validation run against the clamp of its force term.
+
+    Attributes:
+        clamps: the clamps tried, N m.
+        seeds: the sensor seeds run at each clamp.
+        rows: ``rows[i][k]``: :func:`compare`'s rows of clamp ``i``, seed ``k``.
+    """
+
+    clamps: np.ndarray
+    seeds: tuple[int, ...]
+    rows: list[list[list[ComparisonRow]]]
+
+    @property
+    def quantities(self) -> list[str]:
+        return [r.quantity for r in self.rows[0][0]]
+
+    def ratios(self) -> np.ndarray:
+        """(clamp, seed, figure) simulated / thesis."""
+        return np.array([[[r.ratio for r in rs] for rs in per_seed] for per_seed in self.rows])
+
+    def mean_ratios(self) -> np.ndarray:
+        """(clamp, figure) geometric mean of :meth:`ratios` over the seeds."""
+        return np.exp(np.log(self.ratios()).mean(axis=1))
+
+    def within(self) -> np.ndarray:
+        """(clamp, seed): every figure within its factor."""
+        return np.array([[all(r.within for r in rs) for rs in per_seed] for per_seed in self.rows])
+
+
+def clamp_sweep(
+    clamps=CLAMPS,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    seeds=(0,),
+    cache_dir: Path | str | None = None,
+    progress=None,
+) -> ClampSweep:
+    """The hybrid validation run (full 59 s) at each clamp of the force term.
+
+    The thesis states the law and K_F but no limit on the force integral. With zero desired
+    force the integral has no stiffness in the directions the platform can move in: it sums
+    the platform's sensed inertial force every cycle (``K_F m a`` per cycle, of the order of
+    ``K_F m v / T`` ~ tens of N m over a motion) and any bias the cells keep after the tare,
+    so it runs into whatever clamp it has, and the PD holds the joints ``clamp / Kp`` off.
+    The run's joint and pose errors therefore measure the clamp; this sweep shows how much
+    (docs/guide/simulated-machine.md). Each run's figures are cached as :func:`cached_figures`.
+
+    Args:
+        clamps: values of :attr:`HybridGains.force_limit_nm`, N m.
+        plant, sensors: the machine (default: the calibrated one).
+        seeds: sensor seeds (homing errors, cell offsets, noise) run at each clamp.
+        cache_dir: the figures' cache.
+        progress: ``callback(clamp, seed, rows)`` after each run.
+    """
+    values = np.asarray(clamps, dtype=float)
+    rows = []
+    for c in values:
+        per_seed = []
+        for seed in seeds:
+            figs = cached_figures("hybrid", plant, sensors, 59.0, int(seed),
+                                  cache_dir=cache_dir, force_limit_nm=float(c))  # fmt: skip
+            per_seed.append(compare("hybrid", figs))
+            if progress is not None:
+                progress(float(c), int(seed), per_seed[-1])
+        rows.append(per_seed)
+    return ClampSweep(values, tuple(int(s) for s in seeds), rows)
+
+
+def plot_clamp_sweep(sweep: ClampSweep, ax=None):
+    """Each hybrid figure's ratio to the thesis against the clamp (seed mean, range as bars),
+    with the factor-2 band."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4))
+    r, gm = sweep.ratios(), sweep.mean_ratios()
+    for k, q in enumerate(sweep.quantities):
+        mid, lo, hi = gm[:, k], r[:, :, k].min(axis=1), r[:, :, k].max(axis=1)
+        ax.errorbar(sweep.clamps, mid, yerr=[mid - lo, hi - mid], marker="o", ms=3,
+                    capsize=2, label=q.replace("_", " "))  # fmt: skip
+    ax.set_yscale("log")
+    ax.axhspan(0.5, 2.0, color="0.92", zorder=0, label="within x2")
+    ax.axhline(1.0, color="0.5", lw=0.8)
+    ax.axvline(HybridGains.force_limit_nm, color="k", ls=":", lw=0.8,
+               label=f"default clamp {HybridGains.force_limit_nm:g} N m")  # fmt: skip
+    ax.set_xlabel("clamp of the force term |K_F I|, N m")
+    ax.set_ylabel("simulated / thesis")
+    ax.set_title(f"hybrid validation run, {len(sweep.seeds)} seed(s)", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
     return ax.figure
 
 

@@ -197,15 +197,46 @@ def test_run_cache_key_covers_every_machine_parameter():
         assert _key("pid", other, sensors, 59.0, 0, 0.875) != base, name
     assert _key("pid", plant, replace(sensors, cell_lag_s=0.02), 59.0, 0, 0.875) != base
     assert _key("pid", plant, sensors, 59.0, 1, 0.875) != base
+    # the hybrid's clamp: a new key unless it is the default (older entries keep theirs)
+    assert _key("hybrid", plant, sensors, 59.0, 0, 0.875, 4.2) == _key(
+        "hybrid", plant, sensors, 59.0, 0, 0.875
+    )
+    assert _key("hybrid", plant, sensors, 59.0, 0, 0.875, 2.0) != _key(
+        "hybrid", plant, sensors, 59.0, 0, 0.875
+    )
+
+
+@pytest.mark.parametrize("clamp", [1.0, 2.0])
+def test_zero_force_integral_parks_the_joints_clamp_over_kp_off(clamp):
+    """Why the hybrid run's pose errors measure the force integral's clamp: holding still on
+    a frictionless machine, the zero-force integral sums what the cells keep after the tare
+    in directions the free platform can move in, runs into its clamp, and the PD holds the
+    joint where ``Kp e = -K_F I`` (the joint's net torque zero), ``clamp / Kp`` off."""
+    run = run_thesis_experiment(
+        "hybrid", plant=PlantParams.frictionless(), duration=3.0, trajectory="hold",
+        force_limit_nm=clamp,
+    )  # fmt: skip
+    assert run.stop_reason == "completed"
+    end = run.log[run.log.t > 2.5]
+    joints = EXPERIMENTS["hybrid"].actuated
+    e = np.array([(end[f"qd_{j}"] - end[f"q_{j}"]).mean() for j in joints])
+    force = np.array([end[f"tau_force_{j}"].mean() for j in joints])
+    kp = 100.0
+    assert np.all(np.abs(force) <= clamp + 1e-12)
+    at_clamp = np.abs(force) > 0.99 * clamp
+    assert at_clamp.sum() >= 2  # the integral has run into its clamp on most joints
+    assert np.allclose(kp * e, -force, atol=0.02)  # net torque ~0: the PD balances it
+    assert np.allclose(np.abs(e[at_clamp]), clamp / kp, rtol=0.02)
 
 
 # -- the calibrated machine against the thesis (full runs) ---------------------------------
 
 
 #: Hybrid figures the calibrated machine does not reproduce within x2 (measured x2.8 and
-#: x3.6): the zero-force integral winds up to its clamp on the sensed torques' bias, and the
-#: wrist drag the PID run needs turns the platform (docs/guide/simulated-machine.md, "What
-#: does not match").
+#: x3.6) at the force integral's default clamp, 4.2 N m, a value the thesis does not state:
+#: the zero-force integral runs into its clamp and the PD parks the joints clamp / Kp off;
+#: both fit from a clamp of about 1.5 N m down (``clamp_sweep``; docs/guide/
+#: simulated-machine.md, "What does not match").
 HYBRID_MISMATCH = ("x_error", "orientation_error")
 
 
@@ -228,7 +259,7 @@ def test_calibrated_machine_reproduces_the_thesis_figures(name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="hybrid x and orientation errors ~3x the thesis's")
+@pytest.mark.xfail(strict=True, reason="hybrid x and orientation ~3x the thesis's at clamp 4.2")
 def test_calibrated_machine_reproduces_the_hybrid_pose_errors():
     """The hybrid run's x and orientation errors within a factor 2 of the thesis (known to
     fail: it flags the day the machine or the hybrid law's reading is fixed)."""
