@@ -685,11 +685,35 @@ pd.DataFrame({"K_F": sweep.kf, "calibrated": sweep.oscillation_nm,
               "ideal": ideal.oscillation_nm, "unstable (calibrated)": sweep.unstable})"""
     ),
     new_markdown_cell(
+        "## The hybrid run against its force integral's clamp\n\n"
+        "The thesis states the hybrid law and K_F but no limit on the force integral; the "
+        "toolkit assumes 4.2 N m (the Chapter 5 torque limit). With zero desired force the "
+        "integral has no stiffness in the directions the free platform can move in, so it "
+        "runs into whatever clamp it has and the PD holds the joints clamp / Kp off. The "
+        "sweep runs the full hybrid validation run at nine clamps and four sensor seeds "
+        "(cached in the repository): simulated / thesis per figure, geometric mean over the "
+        "seeds, the range as bars, the x2 band shaded. It shows how much the validation "
+        "depends on a value the thesis does not give; it does not choose one."
+    ),
+    new_code_cell(
+        """\
+from rppm_opt.runtime.calibrate import clamp_sweep, plot_clamp_sweep
+
+clamps = clamp_sweep(seeds=(0, 1, 2, 3), cache_dir="../benchmarks/calibration")
+plot_clamp_sweep(clamps)
+plt.show()
+table = pd.DataFrame(clamps.mean_ratios(), columns=clamps.quantities,
+                     index=pd.Index(clamps.clamps, name="clamp (N m)"))
+table["seeds all within x2"] = clamps.within().sum(axis=1)
+table.round(2)"""
+    ),
+    new_markdown_cell(
         "## What the model buys at speed\n\n"
         "The first 16 s of the thesis trajectory (the pause and the first line, twice out "
         "and back) at 1x, 2x and 3x speed along the same path, PID and hybrid, with the "
         "thesis's laws and with the model's feed-forward (`feedforward=\"model\"`: inverse "
-        "dynamics of the desired motion plus the calibrated friction)."
+        "dynamics of the desired motion plus the calibrated friction, the passive wrists' "
+        "ramped in over 0.3 rad/s)."
     ),
     new_code_cell(
         """\
@@ -704,10 +728,11 @@ ff.round(4)"""
         "## Checks\n\n"
         "Each PID figure within a factor 1.5 of the thesis's, each hybrid figure (not used "
         "in the calibration) within a factor 2 but the two that do not match (the hybrid's x "
-        "and orientation errors, about 3x the thesis's: the force integral winds up to its "
-        "clamp, and the wrist drag the PID run needs turns the platform; see the guide page), "
-        "the thesis's "
-        "K_F = 0.875 stable and the boundary between 0.5 and 3."
+        "and orientation errors, about 3x the thesis's at the assumed 4.2 N m clamp: the "
+        "force integral runs into it, and the wrist drag the PID run needs turns the "
+        "platform; see the guide page), the thesis's K_F = 0.875 stable and the boundary "
+        "between 0.5 and 3; and in the clamp sweep, the largest joint error growing with the "
+        "clamp at 1 / Kp (the PD balancing the clamped integral, Kp e = -K_F I)."
     ),
     new_code_cell(
         """\
@@ -718,10 +743,15 @@ bad = [(r.experiment, r.quantity, round(r.ratio, 2)) for r in rows
 assert not bad, bad
 print("known mismatches:", [(r.experiment, r.quantity, round(r.ratio, 2)) for r in rows
                             if (r.experiment, r.quantity) in mismatch])
+k = clamps.quantities.index("joint_error")
+big = clamps.clamps >= 1.0
+joint = np.array([[rs[k].sim for rs in per_seed] for per_seed in clamps.rows])[big]
+slope = np.polyfit(np.repeat(clamps.clamps[big], joint.shape[1]), joint.ravel(), 1)[0]
+assert abs(slope * 100.0 - 1.0) < 0.05, slope  # Kp = 100 N m/rad
 assert not sweep.unstable[list(sweep.kf).index(0.875)]
 assert 0.5 < sweep.boundary <= 3.0, sweep.boundary
 for speed in (1.0, 2.0, 3.0):  # the model cuts the PID's joint error at every speed
-    pid = ff.loc["pid", speed]
+    pid = ff.sort_index().loc["pid", speed]
     assert pid.loc["model", "max_joint_error_rad"] < 0.5 * pid.loc["none", "max_joint_error_rad"]
 print("checks passed")"""
     ),

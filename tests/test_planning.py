@@ -228,5 +228,7 @@ def test_plan_and_feedforward_ask_the_same_drive_torques():
                                            limits=limit).command for i in range(N)])  # fmt: skip
     np.testing.assert_allclose(planned[fast], asked[fast], rtol=0, atol=1e-6)
     assert np.abs(planned).max() <= 0.9 * limit + 1e-6
-    table = feedforward_table(dyn, plan, 1e-3, plan.duration, limits=0.9 * limit)
+    table = feedforward_table(
+        dyn, plan, 1e-3, plan.duration, limits=0.9 * limit, passive_friction_rate=None
+    )  # the model the plan used
     assert table.ok and table.max_ratio <= 1.0

@@ -768,13 +768,15 @@ class Dynamics:
         """``(n,)`` viscous friction of each actuated drive at the output, N m s/rad."""
         return self.params.gear_viscous[[DRIVES.index(q) for q in self.robot.actuated]]
 
-    def bearing_coulomb_wrench(self, poses, directions) -> np.ndarray:
+    def bearing_coulomb_wrench(self, poses, directions, rate_scale: float | None = None):
         """The passive bearings' Coulomb friction as a wrench, for motion along a direction.
 
         ``J_p^T (F_p sgn(J_p d))``, ``(N, m)`` for ``(N, m)`` poses and directions ``d`` (a
         twist, or ``dx/ds`` along a path travelled forwards): the exact sign, which the
         model's smooth ``tanh`` approaches once a bearing turns faster than
         ``coulomb_velocity``. The bearings' viscous share is left out (about 1e-3 N m here).
+        ``rate_scale``: ``sgn(r)`` is ``tanh(r / rate_scale)`` instead (``d`` a twist; the
+        model's own term is ``rate_scale = coulomb_velocity``).
         """
         x = np.atleast_2d(np.asarray(poses, dtype=float))
         d = np.atleast_2d(np.asarray(directions, dtype=float))
@@ -790,7 +792,13 @@ class Dynamics:
         jp = np.asarray(self.functions.passive_jacobian.map(N)(x.T))  # (p, m N)
         jp = jp.reshape(len(self.passive), self.dof, N, order="F").transpose(2, 0, 1)
         rates = np.einsum("npm,nm->np", jp, d)
-        return np.einsum("npm,np->nm", jp, fc * np.sign(rates))
+        if rate_scale is None:
+            sgn = np.sign(rates)
+        elif rate_scale > 0:
+            sgn = np.tanh(rates / rate_scale)
+        else:
+            raise ValueError(f"rate_scale must be positive, got {rate_scale!r} rad/s")
+        return np.einsum("npm,np->nm", jp, fc * sgn)
 
     def drive_torque(self, tau, qdot, smooth: bool = True) -> np.ndarray:
         """The torque each drive must be commanded: ``(tau + tau_f(qdot)) / eta``.

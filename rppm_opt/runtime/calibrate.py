@@ -48,6 +48,7 @@ from rppm_opt.runtime.experiments import (
     ThesisFigure,
     thesis_maxima,
 )
+from rppm_opt.runtime.feedforward import PASSIVE_FRICTION_RATE
 from rppm_opt.runtime.hybrid import HybridController, HybridGains
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.plant import PlantParams
@@ -655,6 +656,8 @@ def feedforward_comparison(
         for ff in feedforwards:
             settings = ["feedforward", controller, float(speed), ff, float(duration),
                         _plain(plant), _plain(sensors), int(seed)]  # fmt: skip
+            if ff == "model":  # the feed-forward's own setting (older rows: the model's band)
+                settings.append(["passive_friction_rate", PASSIVE_FRICTION_RATE])
             key = json.dumps(settings, sort_keys=True)
             path = None
             if cache_dir is not None:

@@ -41,7 +41,23 @@ from rppm_opt.runtime.trajectory import (
     WaypointTrajectory,
 )
 
-__all__ = ["FeedforwardTable", "ModelFeedforward", "feedforward_table", "trajectory_samples"]
+__all__ = [
+    "PASSIVE_FRICTION_RATE",
+    "FeedforwardTable",
+    "ModelFeedforward",
+    "feedforward_table",
+    "trajectory_samples",
+]
+
+#: Rate band (rad/s) over which the feed-forward ramps in the passive bearings' dry friction,
+#: ``F_c tanh(qdot_p / band)`` (the model's own term uses ``MassParams.coulomb_velocity``,
+#: 0.01 rad/s). A passive joint is not measured and sticks as its rate reverses; compensated
+#: with the model's sharp sign, the wrists' 0.3 N m mapped through the chain (about 2.4 N m
+#: on s2) flips at each reversal while the wrists still stick, and the step squeezes the
+#: platform (PID at 1x: wrist force 11.6 N, drive commands 1.09x the limit). Chosen on the
+#: calibrated machine from 0.01, 0.1, 0.3 and 1 rad/s, PID at 1x, 2x and 3x (a controller
+#: setting, tuned on the simulator; table in docs/guide/dynamics.md).
+PASSIVE_FRICTION_RATE = 0.3
 
 #: Status of a table whose every cycle is within the torque limits.
 OK = "ok"
@@ -176,6 +192,7 @@ def feedforward_table(
     method: str = "minmax",
     limits=4.2,
     efficiency: bool = True,
+    passive_friction_rate: float | None = PASSIVE_FRICTION_RATE,
 ) -> FeedforwardTable:
     """The feed-forward of ``trajectory`` at every control cycle (module docstring).
 
@@ -188,6 +205,9 @@ def feedforward_table(
         limits: torque limits of the drives, N m (scalar, per joint or (lower, upper)).
         efficiency: tabulate the drive command ``(tau + tau_f) / eta`` and check it against
             the limits (the motor law assumes a lossless head); False: ``tau + tau_f``.
+        passive_friction_rate: the passive bearings' dry friction enters as
+            ``F_c tanh(qdot_p / rate)`` (:data:`PASSIVE_FRICTION_RATE`); None: the model's
+            own smoothing (the exact inverse dynamics of the model).
 
     Raises:
         UnreachablePoseError, SingularPoseError: a desired pose the model cannot evaluate.
@@ -205,6 +225,13 @@ def feedforward_table(
     K = t.size
     out = dynamics.motion_terms().map(K)(x.T, v.T, a.T)  # one call over the whole grid
     wrench, w_plat = np.array(out[0]).T, np.array(out[1]).T
+    vc = dynamics.params.coulomb_velocity
+    if passive_friction_rate is not None and passive_friction_rate != vc and dynamics.passive:
+        wrench = (
+            wrench
+            - dynamics.bearing_coulomb_wrench(x, v, vc)
+            + dynamics.bearing_coulomb_wrench(x, v, passive_friction_rate)
+        )
     A_all = np.array(out[2])  # (m, n K)
     tau_f = np.array(out[4]).T
     if not (np.all(np.isfinite(wrench)) and np.all(np.isfinite(A_all))):
@@ -313,7 +340,7 @@ class ModelFeedforward(Trajectory):
         trajectory: the desired motion.
         dynamics: ``robot.dynamics(params)``.
         period: control period, s.
-        method, limits, efficiency: see :func:`feedforward_table`.
+        method, limits, efficiency, passive_friction_rate: see :func:`feedforward_table`.
         horizon: how long to tabulate, s (the trajectory's duration by default; past it the
             last row holds).
     """
@@ -321,8 +348,10 @@ class ModelFeedforward(Trajectory):
     def __init__(
         self, trajectory: Trajectory, dynamics, period: float = 1e-3, method: str = "minmax",
         limits=4.2, efficiency: bool = True, horizon: float | None = None,
+        passive_friction_rate: float | None = PASSIVE_FRICTION_RATE,
     ) -> None:  # fmt: skip
         self.inner = trajectory
+        self.passive_friction_rate = passive_friction_rate
         self.dynamics = dynamics
         self.period = float(period)
         self.method = method
@@ -345,7 +374,7 @@ class ModelFeedforward(Trajectory):
     def starting_at(self, pose) -> ModelFeedforward:
         out = ModelFeedforward(
             self.inner.starting_at(pose), self.dynamics, self.period, self.method,
-            self.limits, self.efficiency, self.horizon,
+            self.limits, self.efficiency, self.horizon, self.passive_friction_rate,
         )  # fmt: skip
         out.build()
         return out
@@ -359,7 +388,7 @@ class ModelFeedforward(Trajectory):
             d = 60.0  # an endless motion (a hold): a minute of table, then the last row
         self.table = feedforward_table(
             self.dynamics, self.inner, self.period, d, self.method, self.limits,
-            self.efficiency,
+            self.efficiency, self.passive_friction_rate,
         )  # fmt: skip
         return self.table
 

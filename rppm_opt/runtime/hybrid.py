@@ -126,6 +126,9 @@ class HybridGains:
         kv: N m s/rad.
         kf: force-integral gain per cycle (dimensionless; thesis 0.875, unstable above ~1).
         force_limit_nm: clamp of the force term, ``|K_F I| <= force_limit_nm`` per joint.
+            The thesis states none; 4.2 N m (its Chapter 5 torque limit) is an assumption.
+            With zero desired force the integral runs into it, and the thesis experiment's
+            joint and pose errors follow it (:func:`rppm_opt.runtime.calibrate.clamp_sweep`).
     """
 
     kp: float = 100.0

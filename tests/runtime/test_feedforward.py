@@ -187,17 +187,44 @@ def test_table_rows_match_single_instant_inverse_dynamics():
     robot = _six()
     dyn = robot.dynamics()
     traj = ThesisTrajectory(start_pose(robot))
-    tab = feedforward_table(dyn, traj, 1e-2, duration=30.0, efficiency=False)
+    tab = feedforward_table(
+        dyn, traj, 1e-2, duration=30.0, efficiency=False, passive_friction_rate=None
+    )  # the model's own friction term
     for k in (850, 1000, 1234, 2150, 2345):
         t = tab.t[k]
         res = dyn.inverse_dynamics(traj.sample(t), traj.velocity(t), traj.acceleration(t))
         np.testing.assert_allclose(tab.tau[k], res.tau, atol=1e-12)
     eight = ro.RPPM.thesis()
     traj8 = ThesisTrajectory(start_pose(eight))
-    tab8 = feedforward_table(eight.dynamics(), traj8, 1e-2, duration=30.0)
+    tab8 = feedforward_table(
+        eight.dynamics(), traj8, 1e-2, duration=30.0, passive_friction_rate=None
+    )
     for k in (850, 1234, 2345):
         A = eight.wrench_matrix(traj8.pose(tab8.t[k]))
         np.testing.assert_allclose(A @ tab8.tau_dynamic[k], tab8.wrench[k], atol=1e-9)
+
+
+def test_passive_friction_band_is_the_model_built_with_that_smoothing():
+    """The table's passive-bearing friction ramped over ``passive_friction_rate`` equals the
+    required wrench of a model whose own smoothing (``coulomb_velocity``) is that rate (the
+    symbolic term, not the numeric swap the table makes); the drives' friction keeps the
+    model's sharp sign."""
+    from rppm_opt.models.dynamics import MassParams
+
+    robot = ro.RPPM(mechanism="6bar", actuated=("e1", "s2", "e2"))
+    mass = MassParams.calibrated()
+    traj = ThesisTrajectory(start_pose(robot))
+    tab = feedforward_table(robot.dynamics(mass), traj, 1e-2, duration=30.0,
+                            passive_friction_rate=0.3)  # fmt: skip
+    wide = robot.dynamics(mass.replace(coulomb_velocity=0.3))
+    sharp = feedforward_table(robot.dynamics(mass), traj, 1e-2, duration=30.0,
+                              passive_friction_rate=None)  # fmt: skip
+    for k in (850, 1000, 1234, 2150, 2345):
+        t = tab.t[k]
+        w = wide.required_wrench(traj.sample(t), traj.velocity(t), traj.acceleration(t))
+        np.testing.assert_allclose(tab.wrench[k], w, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(tab.tau_friction, sharp.tau_friction)
+    assert np.abs(tab.wrench - sharp.wrench).max() > 0.1  # the wrists' 0.3 N m do differ
 
 
 def _lagrange_wrench(dyn):
@@ -226,7 +253,9 @@ def test_table_equals_per_sample_lagrange_reference(actuated):
     robot = ro.RPPM(mechanism="6bar", actuated=actuated)
     dyn = robot.dynamics(PlantParams().mass)  # the calibrated machine's friction
     traj = ThesisTrajectory(start_pose(robot)).scaled(2.0)
-    tab = feedforward_table(dyn, traj, 2e-3, duration=29.5, efficiency=False)
+    tab = feedforward_table(
+        dyn, traj, 2e-3, duration=29.5, efficiency=False, passive_friction_rate=None
+    )  # the model's own friction term
     w_ref = _lagrange_wrench(dyn)
     solver = DistributionSolver(dyn.n, torque_limits(4.2, dyn.n), "minmax", n_rows=3)
     ks = range(0, tab.t.size, 7)
