@@ -743,10 +743,7 @@ bad = [(r.experiment, r.quantity, round(r.ratio, 2)) for r in rows
 assert not bad, bad
 print("known mismatches:", [(r.experiment, r.quantity, round(r.ratio, 2)) for r in rows
                             if (r.experiment, r.quantity) in mismatch])
-k = clamps.quantities.index("joint_error")
-big = clamps.clamps >= 1.0
-joint = np.array([[rs[k].sim for rs in per_seed] for per_seed in clamps.rows])[big]
-slope = np.polyfit(np.repeat(clamps.clamps[big], joint.shape[1]), joint.ravel(), 1)[0]
+slope, _ = clamps.joint_error_fit()
 assert abs(slope * 100.0 - 1.0) < 0.05, slope  # Kp = 100 N m/rad
 assert not sweep.unstable[list(sweep.kf).index(0.875)]
 assert 0.5 < sweep.boundary <= 3.0, sweep.boundary

@@ -94,6 +94,15 @@ def _print_clamp_sweep(cal, plant, cache: Path, png: Path | None) -> None:
         cells = [f"{gm[i, k]:.2f}\n{lo[i, k]:.2f}-{hi[i, k]:.2f}" for k in range(r.shape[2])]
         t.add_row(f"{c:g}", *cells, f"{within[i]}/{r.shape[1]}")
     console.print(t)
+    slope, intercept = sweep.joint_error_fit()
+    thesis = next(f.value for f in cal.EXPERIMENTS["hybrid"].figures if f.quantity == "joint_error")
+    console.print(
+        f"max joint error = {slope:.4f} rad/N m x clamp + {intercept:.4f} rad (clamps from 1 N m, "
+        f"every seed; the PD balancing a clamped integral gives 1/Kp = 0.01); the thesis's "
+        f"{thesis:g} rad reads as a clamp of {(thesis - intercept) / slope:.2f} N m, a reading "
+        "of the validation run, not a calibration",
+        markup=False,
+    )
     if png is not None:
         cal.plot_clamp_sweep(sweep).savefig(png, dpi=120)
         console.print(f"wrote {png}", markup=False)

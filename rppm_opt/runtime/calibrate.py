@@ -525,6 +525,17 @@ class ClampSweep:
         """(clamp, figure) geometric mean of :meth:`ratios` over the seeds."""
         return np.exp(np.log(self.ratios()).mean(axis=1))
 
+    def joint_error_fit(self, min_clamp: float = 1.0) -> tuple[float, float]:
+        """Least-squares line through the runs' largest joint error against the clamp, over
+        every seed at clamps from ``min_clamp``: ``(slope rad/N m, intercept rad)``. The PD
+        balancing a clamped integral predicts a slope of ``1 / Kp``."""
+        k = self.quantities.index("joint_error")
+        use = self.clamps >= min_clamp
+        e = np.array([[rs[k].sim for rs in per_seed] for per_seed in self.rows])[use]
+        c = np.repeat(self.clamps[use], e.shape[1])
+        slope, intercept = np.polyfit(c, e.ravel(), 1)
+        return float(slope), float(intercept)
+
     def within(self) -> np.ndarray:
         """(clamp, seed): every figure within its factor."""
         return np.array([[all(r.within for r in rs) for rs in per_seed] for per_seed in self.rows])
