@@ -515,6 +515,7 @@ class ClampSweep:
 
     @property
     def quantities(self) -> list[str]:
+        """The hybrid figures, in the order of the last axis of :meth:`ratios`."""
         return [r.quantity for r in self.rows[0][0]]
 
     def ratios(self) -> np.ndarray:

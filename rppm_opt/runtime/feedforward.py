@@ -10,12 +10,14 @@ acceleration, exact for the toolkit's profiles) the model's inverse dynamics giv
 
 distributed over the actuators by the warm-started min-max solver where the layout is
 redundant (``A^{-1} w`` where it is not), plus the drives' friction at the desired joint
-rates, ``tau_f(J_a xdot_k)``. The motor law (:class:`~rppm_opt.runtime.motor.MotorLaw`)
-assumes a lossless gearhead, so the table holds ``tau_ff = (tau_k + tau_f) / eta``: the
-command at the output shaft that delivers ``tau_k + tau_f`` through a gearhead of
-efficiency ``eta`` (:meth:`~rppm_opt.models.dynamics.Dynamics.drive_torque`). The torque limits
-bound that command, the toolkit's one convention, which the planners use too. The platform's
-own share ``w_p`` of the wrench (what the wrist cells
+rates, ``tau_f(J_a xdot_k)``. The passive bearings' dry friction in ``w_f`` is ramped in
+over :data:`PASSIVE_FRICTION_RATE` instead of the model's near-sign (see there). The motor
+law (:class:`~rppm_opt.runtime.motor.MotorLaw`) assumes a lossless gearhead, so the table
+holds ``tau_ff = (tau_k + tau_f) / eta``: the command at the output shaft that delivers
+``tau_k + tau_f`` through a gearhead of efficiency ``eta``
+(:meth:`~rppm_opt.models.dynamics.Dynamics.drive_torque`). The torque limits bound that
+command, the toolkit's one convention, which the planners use too. The platform's own share
+``w_p`` of the wrench (what the wrist cells
 feel from the motion) is tabulated too, for the hybrid controller's force loop.
 
 The table is built when the loop rebases the trajectory at activation
@@ -215,6 +217,10 @@ def feedforward_table(
     """
     robot = dynamics.robot
     m, n = dynamics.dof, dynamics.n
+    if passive_friction_rate is not None and not passive_friction_rate > 0:
+        raise ValueError(
+            f"passive_friction_rate must be positive or None, got {passive_friction_rate!r} rad/s"
+        )
     duration = trajectory.duration if duration is None else duration
     if not np.isfinite(duration):
         raise ValueError("give a duration for a trajectory without an end")

@@ -225,6 +225,8 @@ def test_passive_friction_band_is_the_model_built_with_that_smoothing():
         np.testing.assert_allclose(tab.wrench[k], w, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(tab.tau_friction, sharp.tau_friction)
     assert np.abs(tab.wrench - sharp.wrench).max() > 0.1  # the wrists' 0.3 N m do differ
+    with pytest.raises(ValueError, match="passive_friction_rate must be positive"):
+        feedforward_table(robot.dynamics(mass), traj, 1e-2, 1.0, passive_friction_rate=0.0)
 
 
 def _lagrange_wrench(dyn):
