@@ -22,7 +22,7 @@ from rppm_opt.errors import OptionValueError
 __all__ = ["feedforward"]
 
 _COLUMNS = ("controller", "speed", "feedforward", "stop", "joint rad", "x mm", "y mm",
-            "phi rad", "V max", "ff ratio")  # fmt: skip
+            "phi rad", "V max", "wrist N", "ff ratio")  # fmt: skip
 
 
 def _speeds(text: str) -> tuple[float, ...]:
@@ -76,7 +76,7 @@ def feedforward(
         cells.append((r["controller"], f"{r['speed']:g}x", r["feedforward"], r["stop"],
                       r["max_joint_error_rad"], 1e3 * r["max_x_error_m"],
                       1e3 * r["max_y_error_m"], r["max_orientation_error_rad"],
-                      r["max_voltage_v"], ratio))  # fmt: skip
+                      r["max_voltage_v"], r.get("max_wrist_force_n", ""), ratio))  # fmt: skip
     title = (f"thesis trajectory, first {duration:g} s of its own time, calibrated machine, "
              "seed 0")  # fmt: skip
     console.print(table(title, list(_COLUMNS), cells))
