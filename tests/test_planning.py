@@ -17,6 +17,7 @@ from rppm_opt.planning import (
 )
 from rppm_opt.problems import distribute
 from rppm_opt.problems.topp import PathDynamics, VoltageRange, solve_topp, solve_topp_nlp
+from rppm_opt.runtime.feedforward import ModelFeedforward
 from rppm_opt.runtime.motor import DCMotor, MotorLaw
 
 
@@ -160,7 +161,11 @@ def test_plan_runs_on_the_simulated_machine(six):
         params=machine.mass,
     )  # fmt: skip
     assert plan.ok and plan.check.ok
-    run = simulate(six, controller="pid", trajectory=plan, feedforward="model",
+    # the plan's own model as feed-forward (the loop's default ramps the passive bearings'
+    # friction in over PASSIVE_FRICTION_RATE instead of the model's near-sign)
+    ff = ModelFeedforward(plan, six.dynamics(machine.mass), 1e-3, limits=5.0,
+                          passive_friction_rate=None)  # fmt: skip
+    run = simulate(six, controller="pid", trajectory=ff, feedforward="model",
                    duration=plan.duration + 0.3, plant=machine, feedforward_limits=5.0)  # fmt: skip
     s = run.summary
     assert s["stop_reason"] == "completed"
@@ -169,6 +174,13 @@ def test_plan_runs_on_the_simulated_machine(six):
     # included): the feed-forward stays within the limits the plan was made for
     assert s["feedforward_status"] == "ok"
     assert s["feedforward_max_ratio"] <= 0.9
+    # the default feed-forward: within the drives' limit, the plan's 10 % margin taking the
+    # ramped friction (0.93 of the limit measured)
+    run = simulate(six, controller="pid", trajectory=plan, feedforward="model",
+                   duration=plan.duration + 0.3, plant=machine, feedforward_limits=5.0)  # fmt: skip
+    s = run.summary
+    assert s["stop_reason"] == "completed" and s["feedforward_status"] == "ok"
+    assert s["max_joint_error_rad"] < 0.03
 
 
 @pytest.mark.slow

@@ -30,12 +30,32 @@ def bounds_of(limits, n):
 
 
 def lp_capacity(A, lo, hi, d, offset=None) -> float:
-    """``max t`` s.t. ``A tau = offset + t d``, ``lo <= tau <= hi``; AssertionError if none."""
-    return lp_ray(A, lo, hi, d, offset)[0]
+    """``max t`` s.t. ``A tau = offset + t d``, ``lo <= tau <= hi``; AssertionError if none.
+
+    Where the ray starts at the origin inside the box (so ``t = 0`` is feasible and the
+    answer is ``1 / exact_gauge(A, d, lo, hi)``) and HiGHS gives no clean answer, the exact
+    rational value is used instead: status 4 (numerical trouble, as on nearly parallel
+    columns), or a negative optimum (an origin on the set's boundary, met to HiGHS's
+    tolerance only)."""
+    res, k = _ray_lp(A, lo, hi, d, offset)
+    zero_inside = bool(np.all(np.asarray(lo) <= 0) and np.all(np.asarray(hi) >= 0))
+    if offset is None and zero_inside and (res.status == 4 or (res.status == 0 and res.x[-1] < 0)):
+        g = exact_gauge(np.asarray(A, float), np.asarray(d, float), lo, hi)
+        return 0.0 if g == np.inf else 1.0 / g
+    assert res.status == 0, res.message
+    return float(res.x[-1]) / k
 
 
 def lp_ray(A, lo, hi, d, offset=None) -> tuple[float, np.ndarray]:
     """:func:`lp_capacity` and the torques that reach ``offset + t d``."""
+    res, k = _ray_lp(A, lo, hi, d, offset)
+    assert res.status == 0, res.message
+    cs = _scaled(A)[1]
+    return float(res.x[-1]) / k, res.x[:-1] / cs
+
+
+def _ray_lp(A, lo, hi, d, offset=None):
+    """HiGHS's result for :func:`lp_ray` and the scale ``k`` of ``d`` it was solved with."""
     B, cs, rs = _scaled(A)
     m, n = B.shape
     o = np.zeros(m) if offset is None else np.asarray(offset, float)
@@ -50,8 +70,7 @@ def lp_ray(A, lo, hi, d, offset=None) -> tuple[float, np.ndarray]:
         method="highs",
         options=HIGHS,
     )
-    assert res.status == 0, res.message
-    return float(res.x[-1]) / k, res.x[:-1] / cs
+    return res, k
 
 
 def lp_wrench_distance(A, lo, hi, w) -> float:
