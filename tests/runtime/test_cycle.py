@@ -270,23 +270,28 @@ def test_generated_c_gives_identical_commands(tmp_path, monkeypatch, controller)
     np.testing.assert_allclose(b[cols].to_numpy(), a[cols].to_numpy(), rtol=1e-12, atol=1e-12)
 
 
+def _spied_cycle(robot, ctrl, duration=0.01):
+    """The loop of a short simulated run of ``ctrl`` along a move, after the run (its cycle
+    function built by the loop's own preparation)."""
+    captured = {}
+
+    class Spy(ControlLoop):
+        def _prepare(self):
+            super()._prepare()
+            captured["loop"] = self
+
+    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
+    Spy(robot, machine, ctrl, _move(robot), duration=duration, overrun_burst=None).run()
+    return captured["loop"]
+
+
 def test_c_harness_runs_the_cycle_without_python(tmp_path):
     """The stand-alone C harness prints the outputs of the in-process evaluation."""
     _compiler_or_skip()
     if shutil.which("make") is None:
         pytest.skip("no make")
     robot = ro.RPPM.preset("6bar")
-    captured = {}
-
-    class Spy(ControlLoop):
-        def _prepare(self):
-            super()._prepare()
-            captured["cycle"] = self.cycle
-
-    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
-    loop = Spy(robot, machine, PIDController(), _move(robot), duration=0.2, overrun_burst=None)
-    loop.run()
-    cyc = captured["cycle"]
+    cyc = _spied_cycle(robot, PIDController(), duration=0.2).cycle
     inputs = {k: v.copy() for k, v in cyc.f.inputs.items()}
     cyc.f()
     expected = {k: v.copy() for k, v in cyc.f.outputs.items()}
@@ -345,29 +350,8 @@ def test_simulated_runs_look_every_desired_value_up():
         seen.append(machine.read().t)
         machine.advance(1e-3)
     assert predicted.tolist() == seen
-    captured = {}
-
-    class Spy(ControlLoop):
-        def _prepare(self):
-            super()._prepare()
-            captured["cycle"] = self.cycle
-
-    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
-    Spy(robot, machine, PIDController(), _move(robot), duration=0.5, overrun_burst=None).run()
-    assert captured["cycle"].untabled == 0 and captured["cycle"].flagged == 0
-
-
-def _spied_cycle(robot, ctrl):
-    captured = {}
-
-    class Spy(ControlLoop):
-        def _prepare(self):
-            super()._prepare()
-            captured["loop"] = self
-
-    machine = SimulatedMachine(robot, start_pose(robot), seed=0)
-    Spy(robot, machine, ctrl, _move(robot), duration=0.01, overrun_burst=None).run()
-    return captured["loop"]
+    cyc = _spied_cycle(robot, PIDController(), duration=0.5).cycle
+    assert cyc.untabled == 0 and cyc.flagged == 0
 
 
 def test_reading_flags_are_set_whenever_the_safety_monitor_trips():
