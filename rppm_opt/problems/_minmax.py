@@ -578,7 +578,26 @@ EXIT_I = -1.0
 EXIT_J = -2.0
 
 
-def walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, cands, moving):
+def _bound3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others):
+    """``(n . w, h(n))`` of the facet spanned by columns ``i`` and ``j`` (3 rows):
+    ``n = a_i x a_j`` on the side facing ``w``, ``h`` its support value over ``others``.
+    ``n . w / h`` is a dual bound of the optimum when ``h > 0``."""
+    a0, a1, a2 = r0[i], r1[i], r2[i]
+    b0, b1, b2 = r0[j], r1[j], r2[j]
+    n0 = a1 * b2 - a2 * b1
+    n1 = a2 * b0 - a0 * b2
+    n2 = a0 * b1 - a1 * b0
+    nw = n0 * w0 + n1 * w1 + n2 * w2
+    if nw < 0.0:
+        n0, n1, n2, nw = -n0, -n1, -n2, -nw
+    h = 0.0
+    for q in others:
+        p = n0 * r0[q] + n1 * r1[q] + n2 * r2[q]
+        h += hi[q] * p if p > 0.0 else lo[q] * p
+    return nw, h
+
+
+def walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, cands, others):
     """The facet across a ridge: the spanning pair ``(keep, k)`` of best dual bound.
 
     When a spanning joint of a facet leaves its range, the ray of ``w`` leaves the facet
@@ -597,27 +616,15 @@ def walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, cands, moving):
         w0, w1, w2: The wrench.
         keep: The spanning joint that stays.
         cands: The candidates ``k`` (the moving joints but ``keep`` and the one that left).
-        moving: Every joint that can carry torque.
+        others: Per spanning pair ``(i, j)``, ``i < j``, the other moving joints.
 
     Returns:
         The best ``k``, or ``-1`` when no candidate has ``h > 0``.
     """
-    a0, a1, a2 = r0[keep], r1[keep], r2[keep]
     best, kbest = -1.0, -1
     for k in cands:
-        b0, b1, b2 = r0[k], r1[k], r2[k]
-        n0 = a1 * b2 - a2 * b1
-        n1 = a2 * b0 - a0 * b2
-        n2 = a0 * b1 - a1 * b0
-        nw = n0 * w0 + n1 * w1 + n2 * w2
-        if nw < 0.0:
-            n0, n1, n2, nw = -n0, -n1, -n2, -nw
-        h = 0.0
-        for q in moving:
-            if q in (k, keep):
-                continue
-            p = n0 * r0[q] + n1 * r1[q] + n2 * r2[q]
-            h += hi[q] * p if p > 0.0 else lo[q] * p
+        nw, h = _bound3(r0, r1, r2, lo, hi, w0, w1, w2, keep, k,
+                        others[(keep, k) if keep < k else (k, keep)])  # fmt: skip
         if h > 0.0 and nw > best * h:
             best, kbest = nw / h, k
     return kbest
@@ -634,19 +641,7 @@ def best3(r0, r1, r2, lo, hi, w0, w1, w2, pairs, others):
     """
     best, pbest = 0.0, None
     for pair in pairs:
-        i, j = pair
-        a0, a1, a2 = r0[i], r1[i], r2[i]
-        b0, b1, b2 = r0[j], r1[j], r2[j]
-        n0 = a1 * b2 - a2 * b1
-        n1 = a2 * b0 - a0 * b2
-        n2 = a0 * b1 - a1 * b0
-        nw = n0 * w0 + n1 * w1 + n2 * w2
-        if nw < 0.0:
-            n0, n1, n2, nw = -n0, -n1, -n2, -nw
-        h = 0.0
-        for q in others[pair]:
-            p = n0 * r0[q] + n1 * r1[q] + n2 * r2[q]
-            h += hi[q] * p if p > 0.0 else lo[q] * p
+        nw, h = _bound3(r0, r1, r2, lo, hi, w0, w1, w2, pair[0], pair[1], others[pair])
         if not h > 0.0:
             return None
         if nw > best * h:

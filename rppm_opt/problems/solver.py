@@ -391,21 +391,9 @@ class DistributionSolver:
             return self._lean_into2(A, wrench, tau)
         flat = A.ravel().tolist()
         w0, w1, w2 = wl = wrench.tolist()
-        amax = max(flat)
-        low = min(flat)
-        if -low > amax:
-            amax = -low
-        ww = w0 * w0 + w1 * w1 + w2 * w2  # NaN or inf fail the range test
-        if not (
-            _SAFE[0] <= amax <= _SAFE[1]
-            and _SAFE2[0] <= ww <= _SAFE2[1]
-            and math.isfinite(sum(flat))
-        ):
-            if not (w0 or w1 or w2) and math.isfinite(sum(flat)):  # free motion: no torques
-                tau[:] = 0.0
-                self.last_path = "zero-wrench"
-                return Status.OPTIMAL, 0.0, 1.0
-            return self._general_into(A, wrench, wl, flat, tau)
+        out = self._screen_into(A, wrench, wl, flat, w0 * w0 + w1 * w1 + w2 * w2, tau)
+        if out is not None:
+            return out
         r0, r1, r2 = flat[:n], flat[n : 2 * n], flat[2 * n :]
         t = [0.0] * n
         lo, hi, big, others = self._lo_n, self._hi_n, self._big, self._others
@@ -418,7 +406,7 @@ class DistributionSolver:
                 self.last_path = "warm"
             elif s < 0.0:  # a spanning joint left its range: the facet across that ridge
                 keep = pair[1] if s == _minmax.EXIT_I else pair[0]
-                k = _minmax.walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, others[pair], self._moving)
+                k = _minmax.walk3(r0, r1, r2, lo, hi, w0, w1, w2, keep, others[pair], others)
                 s = 0.0
                 if k >= 0:
                     pair = (keep, k) if keep < k else (k, keep)
@@ -448,21 +436,9 @@ class DistributionSolver:
         n = self.n
         flat = A.ravel().tolist()
         w0, w1 = wl = wrench.tolist()
-        amax = max(flat)
-        low = min(flat)
-        if -low > amax:
-            amax = -low
-        ww = w0 * w0 + w1 * w1
-        if not (
-            _SAFE[0] <= amax <= _SAFE[1]
-            and _SAFE2[0] <= ww <= _SAFE2[1]
-            and math.isfinite(sum(flat))
-        ):
-            if not (w0 or w1) and math.isfinite(sum(flat)):  # free motion: no torques
-                tau[:] = 0.0
-                self.last_path = "zero-wrench"
-                return Status.OPTIMAL, 0.0, 1.0
-            return self._general_into(A, wrench, wl, flat, tau)
+        out = self._screen_into(A, wrench, wl, flat, w0 * w0 + w1 * w1, tau)
+        if out is not None:
+            return out
         r0, r1 = flat[:n], flat[n:]
         t = [0.0] * n
         lo, hi, big, others = self._lo_n, self._hi_n, self._big, self._others
@@ -485,6 +461,24 @@ class DistributionSolver:
             self.last_path = "full"
             self._set_pair(span)
         return self._finish_into(s, t, tau, wl)
+
+    def _screen_into(self, A, wrench, wl: list, flat: list, ww: float, tau: np.ndarray):
+        """None when ``A`` (``flat``) and the wrench (``wl``, squared norm ``ww``) lie in the
+        kernels' safe range (:data:`_SAFE`, :data:`_SAFE2`; NaN and inf fail it); otherwise
+        the cycle's answer: no torques for a zero wrench (free motion), else the general
+        path."""
+        amax = max(flat)
+        low = min(flat)
+        if -low > amax:
+            amax = -low
+        finite = math.isfinite(sum(flat))
+        if _SAFE[0] <= amax <= _SAFE[1] and _SAFE2[0] <= ww <= _SAFE2[1] and finite:
+            return None
+        if finite and not any(wl):
+            tau[:] = 0.0
+            self.last_path = "zero-wrench"
+            return Status.OPTIMAL, 0.0, 1.0
+        return self._general_into(A, wrench, wl, flat, tau)
 
     def _finish_into(self, s: float, t: list, tau: np.ndarray, wl: list) -> tuple:
         """Status, ratio and scale of a certified facet at ratio ``s`` (scaled limits)."""
