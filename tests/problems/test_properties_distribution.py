@@ -248,6 +248,11 @@ def _check_against_lp(res, A, w, lo, hi, scale, ref, method):
         if res.scale > 0.0:
             assert res.max_ratio == pytest.approx(1.0, rel=1e-9)
             assert relative_residual(As, res.tau, res.scale * w) <= 1e-9
+    assert_within_ratio(res, lo, hi)
+
+
+def assert_within_ratio(res, lo, hi):
+    """Every torque within ``max_ratio`` times its limits (to 1e-9 relative)."""
     ratios_ok = (res.tau >= res.max_ratio * lo * (1 + 1e-9) - 1e-300) & (
         res.tau <= res.max_ratio * hi * (1 + 1e-9) + 1e-300
     )

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 import rppm_opt as ro
 from rppm_opt.errors import NonFiniteInputError, ShapeError
-from rppm_opt.problems import Distribution, DistributionSolver, Status
+from rppm_opt.problems import Distribution, DistributionSolver, Status, distribute
 from tests.problems.lp_oracle import exact_gauge
 from tests.problems.test_properties_distribution import (
     COMMON,
@@ -216,9 +216,11 @@ def test_the_result_object_has_every_field_of_the_dataclass():
     d = DistributionSolver(6, 4.2).solve(A, w)
     names = [f.name for f in dataclasses.fields(Distribution)]
     assert sorted(vars(d)) == sorted(names)
-    rebuilt = Distribution(**{k: getattr(d, k) for k in names})
-    assert dataclasses.astuple(rebuilt)[1:] == dataclasses.astuple(d)[1:]
-    assert d.ok
+    ref = distribute(A, w, 4.2, "minmax", backend="highs")  # the LP, not the closed form
+    assert d.ok and d.status is ref.status
+    assert d.max_ratio == pytest.approx(ref.max_ratio, rel=1e-9)
+    assert sorted(d.joints_at_limit) == sorted(ref.joints_at_limit)
+    np.testing.assert_allclose(A @ d.tau, w, rtol=0, atol=1e-12)
 
 
 def test_solve_into_bad_input_is_a_named_error():
@@ -250,7 +252,7 @@ def _check(res, A, w, lo, hi, scale, path):
     some ill-conditioned problems: a cone verdict at condition 1e10 with two-sided limits, a
     value 6e-9 off where every method agrees on another): the answer must then equal the
     exact value within the same relative tolerance, with the same residual checks."""
-    from tests.problems.test_properties_distribution import relative_residual
+    from tests.problems.test_properties_distribution import assert_within_ratio, relative_residual
 
     ref = _reference(A, w, lo, hi)
     try:
@@ -271,6 +273,7 @@ def _check(res, A, w, lo, hi, scale, path):
             assert res.status is Status.INFEASIBLE, (path, res.status, s_true)
             assert res.scale == pytest.approx(1.0 / s_true, rel=ref[2], abs=1e-300)
         assert relative_residual(scale * A, res.tau, res.scale * w) <= 1e-9
+        assert_within_ratio(res, lo, hi)
 
 
 @pytest.mark.parametrize("seed", range(4))
