@@ -9,14 +9,22 @@ once.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from rppm_opt.cli._common import MACHINE, app, console, err_console, fail, number, table
+from rppm_opt.cli._common import (
+    MACHINE,
+    app,
+    console,
+    err_console,
+    fail,
+    numbers,
+    print_json,
+    table,
+)
 from rppm_opt.errors import OptionValueError
 
 __all__ = ["feedforward"]
@@ -26,8 +34,8 @@ _COLUMNS = ("controller", "speed", "feedforward", "stop", "joint rad", "x mm", "
 
 
 def _speeds(text: str) -> tuple[float, ...]:
-    vals = tuple(number("--speeds", t, text) for t in text.split(","))
-    if not vals or any(v <= 0 for v in vals):
+    vals = tuple(numbers("--speeds", text))
+    if any(v <= 0 for v in vals):
         raise OptionValueError("--speeds", text, "give positive speed factors, e.g. 1,2,3")
     return vals
 
@@ -68,7 +76,7 @@ def feedforward(
         rows += feedforward_comparison(name, factors, duration=duration, cache_dir=cache,
                                        progress=progress)  # fmt: skip
     if as_json:
-        console.print_json(json.dumps(rows))
+        print_json(rows)
         return
     cells = []
     for r in rows:
