@@ -19,9 +19,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["EncoderCalibration", "LoadCellCalibration", "VoltageSaturation"]
+__all__ = ["SATURATION_MARGIN_V", "EncoderCalibration", "LoadCellCalibration", "VoltageSaturation"]
 
 TWO_PI = 2.0 * np.pi
+#: How far below the conditioner's limit a channel counts as saturated, V (the safety
+#: check's and the fused cycle's flag alike).
+SATURATION_MARGIN_V = 1e-3
 
 
 def _frozen(values, dtype=float) -> np.ndarray:
@@ -131,7 +134,7 @@ class LoadCellCalibration:
         v = np.asarray(newtons) * self.volts_per_newton
         return np.clip(v, -self.conditioner_limit_v, self.conditioner_limit_v)
 
-    def saturated(self, volts: np.ndarray, margin_v: float = 1e-3) -> np.ndarray:
+    def saturated(self, volts: np.ndarray, margin_v: float = SATURATION_MARGIN_V) -> np.ndarray:
         """Channels at (or beyond) the conditioner's saturation."""
         return np.abs(np.asarray(volts)) >= self.conditioner_limit_v - margin_v
 

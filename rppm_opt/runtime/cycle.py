@@ -76,6 +76,7 @@ from rppm_opt.errors import RPPMError, SafetyTripError
 from rppm_opt.problems._minmax import COPLANAR_COS, RANGE_RTOL
 from rppm_opt.problems.distribution import CHECK_RTOL, Status
 from rppm_opt.problems.solver import DistributionSolver
+from rppm_opt.runtime.calibration import SATURATION_MARGIN_V
 from rppm_opt.runtime.control import PIDController
 from rppm_opt.runtime.hybrid import (
     STATUS_CODES,
@@ -101,8 +102,6 @@ TRACK_STEPS = 2
 MARGIN_FLAG = 1e-9
 #: The bounds the cycle function's flags are checked against (its ``params`` input).
 _LIMITS = ("saturation_v", "rate_step", "disagreement", "disagreement_step", "following")
-#: ``LoadCellCalibration.saturated``'s margin below the conditioner's limit, V.
-_SATURATION_MARGIN_V = 1e-3
 
 
 def _wrap(a):
@@ -742,7 +741,7 @@ class FusedCycle:
             ctrl._rate_d = st.rate_d
         params = built.params.views(i["params"])
         safety = loop.safety
-        sat = safety.load_cells.conditioner_limit_v - _SATURATION_MARGIN_V
+        sat = safety.load_cells.conditioner_limit_v - SATURATION_MARGIN_V
         bounds = {
             "saturation_v": sat,
             "rate_step": safety.max_step,
