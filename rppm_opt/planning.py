@@ -672,16 +672,17 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
     base = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k],
                                                              (N1, 1))  # fmt: skip
     g = g_left = base
-    if friction:  # at a reversal (x' = 0) the direction on either side is -+ x''
-        g_left = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx - 1e-6 * ddx)[:, :k])
-        g = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx + 1e-6 * ddx)[:, :k])
     m_left = c_left = None
+    if friction:  # at a reversal (x' = 0) the direction on either side is -+ x''
+        g = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx + 1e-6 * ddx)[:, :k])
     if path.breakpoints:
         xl, dxl, ddxl = path(s, side="left")
         ml, cl = f.path_terms.map(N1)(xl[:, :k].T, dxl[:, :k].T, ddxl[:, :k].T)
         m_left, c_left = np.asarray(ml).T, np.asarray(cl).T
-        if friction:  # the direction from below at a breakpoint
-            g_left = base + dyn.bearing_coulomb_wrench(xl[:, :k], (dxl - 1e-6 * ddxl)[:, :k])
+    else:
+        xl, dxl, ddxl = x, dx, ddx
+    if friction:  # the direction from below (at a breakpoint: of the path's left side)
+        g_left = base + dyn.bearing_coulomb_wrench(xl[:, :k], (dxl - 1e-6 * ddxl)[:, :k])
     return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left,
                         g_left)  # fmt: skip
 
