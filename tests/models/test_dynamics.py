@@ -203,20 +203,33 @@ def test_velocity_terms_quadratic_in_twist():
         assert np.all(dyn.velocity_terms(pose, np.zeros(3)) == 0)
 
 
-@pytest.mark.parametrize("mech, act", [LAYOUTS[0], LAYOUTS[5], LAYOUTS[7]])
-def test_rigid_wrench_equals_lagrange_equations_of_the_energy(mech, act):
-    """M a + h (a body-by-body projection of accelerations) equals Lagrange's equations
-    applied to the kinetic energy, d/dt(dT/dxdot) - dT/dx, differentiated by CasADi."""
+def lagrange_wrench(dyn, friction: bool = False):
+    """``(pose, twist, accel) -> M a + h`` (``+ w_f`` with ``friction``) with h from Lagrange's
+    equations of the kinetic energy, ``d/dt(dT/dxdot) - dT/dx``, differentiated by CasADi.
+    T is ``xdot' M xdot / 2`` with the model's M, so this checks that the body-by-body h is the
+    one M implies (its Christoffel terms); M itself is held against the link-by-link energy
+    of finite-difference velocities
+    (``test_mass_matrix_symmetric_positive_definite_and_energy``)."""
     import casadi as ca
 
-    robot = _robot(mech, act)
-    dyn = robot.dynamics()
     f, m = dyn.functions, dyn.dof
     x, v, a = ca.SX.sym("x", m), ca.SX.sym("v", m), ca.SX.sym("a", m)
     T = f.kinetic_energy(x, v)
     p = ca.gradient(T, v)
-    lagrange = ca.Function("L", [x, v, a], [ca.jacobian(p, v) @ a + ca.jtimes(p, x, v)
-                                            - ca.gradient(T, x)])  # fmt: skip
+    w = ca.jacobian(p, v) @ a + ca.jtimes(p, x, v) - ca.gradient(T, x)
+    if friction:
+        w = w + f.friction_wrench(x, v)
+    return ca.Function("w_lagrange", [x, v, a], [w])
+
+
+@pytest.mark.parametrize("mech, act", [LAYOUTS[0], LAYOUTS[5], LAYOUTS[7]])
+def test_rigid_wrench_equals_lagrange_equations_of_the_energy(mech, act):
+    """M a + h (a body-by-body projection of accelerations) equals Lagrange's equations
+    applied to the kinetic energy (:func:`lagrange_wrench`)."""
+    robot = _robot(mech, act)
+    dyn = robot.dynamics()
+    m = dyn.dof
+    lagrange = lagrange_wrench(dyn)
     rng = np.random.default_rng(9)
     for pose in random_poses(robot, 40, seed=9):
         s = pose.as_array()[:m]

@@ -23,6 +23,7 @@ from rppm_opt.runtime.trajectory import (
     WaypointTrajectory,
     start_pose,
 )
+from tests.models.test_dynamics import lagrange_wrench
 
 SIX = ("e1", "s2", "e2")
 
@@ -229,25 +230,11 @@ def test_passive_friction_band_is_the_model_built_with_that_smoothing():
         feedforward_table(robot.dynamics(mass), traj, 1e-2, 1.0, passive_friction_rate=0.0)
 
 
-def _lagrange_wrench(dyn):
-    """``M a + h + w_f`` with h by Lagrange's equations from the kinetic energy T alone:
-    ``h = d/dx(dT/dxdot) xdot - dT/dx`` (the model's former formula, independent of the
-    body-by-body projection the model now uses)."""
-    import casadi as ca
-
-    f, m = dyn.functions, dyn.dof
-    x, v, a = ca.SX.sym("x", m), ca.SX.sym("v", m), ca.SX.sym("a", m)
-    T = f.kinetic_energy(x, v)
-    p = ca.gradient(T, v)  # M v
-    M = ca.jacobian(p, v)
-    h = ca.jtimes(p, x, v) - ca.gradient(T, x)
-    return ca.Function("w_lagrange", [x, v, a], [M @ a + h + f.friction_wrench(x, v)])
-
-
 @pytest.mark.parametrize("actuated", [SIX, ("s1", "e1", "s2", "e2")])
 def test_table_equals_per_sample_lagrange_reference(actuated):
     """The batch table (vectorised trajectory sampling, one mapped call, body-by-body
-    dynamics) equals a per-sample evaluation with h from Lagrange's equations, the
+    dynamics) equals a per-sample evaluation with h from Lagrange's equations of the model's
+    kinetic energy (``tests.models.test_dynamics.lagrange_wrench``), the
     trajectory called instant by instant and the distribution solved cycle by cycle, to
     1e-12 (relative to the wrench's size, N m for the torques)."""
     from rppm_opt.problems import DistributionSolver, torque_limits
@@ -258,7 +245,7 @@ def test_table_equals_per_sample_lagrange_reference(actuated):
     tab = feedforward_table(
         dyn, traj, 2e-3, duration=29.5, efficiency=False, passive_friction_rate=None
     )  # the model's own friction term
-    w_ref = _lagrange_wrench(dyn)
+    w_ref = lagrange_wrench(dyn, friction=True)
     solver = DistributionSolver(dyn.n, torque_limits(4.2, dyn.n), "minmax", n_rows=3)
     ks = range(0, tab.t.size, 7)
     for k in ks:
