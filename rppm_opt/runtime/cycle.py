@@ -1014,8 +1014,7 @@ class FusedCycle:
             ctrl._started = True
             if self._solver_facet and o.w_nonzero[0] != 0.0:
                 ctrl.solver.warm_hits += 1
-            row[self._i_dist_us] = (time.perf_counter() - t_ctrl) * 1e6
-            row[self._i_hybrid_us] = (time.perf_counter() - t_ctrl) * 1e6
+            row[self._i_dist_us] = row[self._i_hybrid_us] = (time.perf_counter() - t_ctrl) * 1e6
             return o.tau, o.volts
         x = ctrl._extras  # logged once the cycle has its command, as the Python cycle does
         x[:] = o.extras

@@ -251,11 +251,10 @@ def feedforward_table(
     lim = torque_limits(limits, n)
     tau_d = np.zeros((K, n))
     scale = np.ones(K)
+    stack = A_all.reshape(m, K, n).transpose(1, 0, 2)  # (K, m, n)
     if n == m:  # every A at once: (K, m, m) against (K, m, 1)
-        stack = A_all.reshape(m, K, n).transpose(1, 0, 2)
         tau_d[:] = np.linalg.solve(stack, wrench[:, :, None])[:, :, 0]
     else:
-        stack = A_all.reshape(m, K, n).transpose(1, 0, 2)
         todo = np.ones(K, dtype=bool)
         if method == "minmax" and n == m + 1:  # one redundant drive: every cycle at once
             tau_b, scale_b, done = _minmax_one_redundancy(stack, wrench, lim.lo, lim.hi)
