@@ -246,8 +246,18 @@ def _key(name: str, plant, sensors, duration, seed, kf, force_limit_nm=None) -> 
     items = [name, _plain(plant), _plain(sensors), float(duration), int(seed), float(kf)]
     if force_limit_nm is not None and force_limit_nm != HybridGains.force_limit_nm:
         items.append(float(force_limit_nm))
-    text = json.dumps(items, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:20]
+    return _digest(items)
+
+
+def _digest(items) -> str:
+    """The cache key of JSON-ready ``items``: 20 hex digits of their SHA-256."""
+    return hashlib.sha256(json.dumps(items, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _store(path: Path, data: dict) -> None:
+    """Write a cache entry (JSON), creating its folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1))
 
 
 def cached_figures(
@@ -274,7 +284,6 @@ def cached_figures(
                          force_limit_nm=force_limit_nm)  # fmt: skip
     figs = measured_figures(run)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
         data = {
             "experiment": name,
             "plant": _plain(plant),
@@ -286,7 +295,7 @@ def cached_figures(
             "stop_reason": run.stop_reason,
             "figures": {k: asdict(v) for k, v in figs.items()},
         }
-        path.write_text(json.dumps(data, indent=1))
+        _store(path, data)
     return figs
 
 
@@ -670,11 +679,9 @@ def feedforward_comparison(
                         _plain(plant), _plain(sensors), int(seed)]  # fmt: skip
             if ff == "model":  # the feed-forward's own setting (older rows: the model's band)
                 settings.append(["passive_friction_rate", PASSIVE_FRICTION_RATE])
-            key = json.dumps(settings, sort_keys=True)
             path = None
             if cache_dir is not None:
-                digest = hashlib.sha256(key.encode()).hexdigest()[:20]
-                path = Path(cache_dir) / f"feedforward-{digest}.json"
+                path = Path(cache_dir) / f"feedforward-{_digest(settings)}.json"
                 if path.exists():
                     row = json.loads(path.read_text())["row"]
                     rows.append(row)
@@ -696,10 +703,8 @@ def feedforward_comparison(
             row["wall_s"] = time.perf_counter() - t0
             rows.append(row)
             if path is not None:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                data = {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
-                        "seed": seed, "row": row}  # fmt: skip
-                path.write_text(json.dumps(data, indent=1))
+                _store(path, {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
+                              "seed": seed, "row": row})  # fmt: skip
             if progress is not None:
                 progress(row)
     return rows
