@@ -527,14 +527,13 @@ def _hybrid_symbols(loop, geo, ins, S, D, P, outs, new_state, p, f, e, edot, rat
                         ("tau_sensed", tau_sensed)):  # fmt: skip
         for j, col in enumerate(ctrl._cols[name].tolist()):
             x[col] = value[j] if name != "tau_sensed" else ca.if_else(stale, nan, value[j])
+    # (the wrench measured, the pseudo-inverse's peak, tau_des and tau_force reach Python in
+    # the extras, the force integral and tau_des in the carried state)
     outs.update(
         A=ca.reshape(A, m * n, 1), relative_arms=rel, pinv=ca.reshape(pinv, n * m, 1),
-        tau_sensed=tau_sensed, wrench_m=wrench_m, pinv_peak=pinv_peak, hit=hit,
-        e=e, edot=edot, rate=rate, A_ok=A_ok, pinv_ok=pinv_ok, stale=stale,
-        w_nonzero=1 - w_zero, dist_hit=pinv_ok * hit, extras=ca.vertcat(*x),
+        tau_sensed=tau_sensed, e=e, edot=edot, rate=rate, A_ok=A_ok, pinv_ok=pinv_ok,
+        stale=stale, w_nonzero=1 - w_zero, dist_hit=pinv_ok * hit, extras=ca.vertcat(*x),
         tau=law_out["tau"], volts=law_out["volts"],
-        force_integral_new=law_out["force_integral_new"], tau_des=law_out["tau_des"],
-        tau_force=law_out["tau_force"],
     )  # fmt: skip
     outs["hybrid_ok"] = pinv_ok * hit * (1 - stale)
     return law
