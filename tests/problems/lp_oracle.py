@@ -35,11 +35,12 @@ def lp_capacity(A, lo, hi, d, offset=None) -> float:
     Where the ray starts at the origin inside the box (so ``t = 0`` is feasible and the
     answer is ``1 / exact_gauge(A, d, lo, hi)``) and HiGHS gives no clean answer, the exact
     rational value is used instead: status 4 (numerical trouble, as on nearly parallel
-    columns), or a negative optimum (an origin on the set's boundary, met to HiGHS's
-    tolerance only)."""
+    columns), "infeasible" (impossible: ``tau = 0, t = 0`` is feasible) or a negative optimum
+    (an origin on the set's boundary, met to HiGHS's tolerance only)."""
     res, k = _ray_lp(A, lo, hi, d, offset)
     zero_inside = bool(np.all(np.asarray(lo) <= 0) and np.all(np.asarray(hi) >= 0))
-    if offset is None and zero_inside and (res.status == 4 or (res.status == 0 and res.x[-1] < 0)):
+    unclean = res.status in (2, 4) or (res.status == 0 and res.x[-1] < 0)
+    if offset is None and zero_inside and unclean:
         g = exact_gauge(np.asarray(A, float), np.asarray(d, float), lo, hi)
         return 0.0 if g == np.inf else 1.0 / g
     assert res.status == 0, res.message

@@ -37,6 +37,7 @@ from rppm_opt.problems.capability import (
     worst_force,
 )
 from tests.problems.lp_oracle import (
+    exact_gauge,
     lp_capacity,
     lp_max_moment,
     lp_worst_force,
@@ -256,3 +257,60 @@ def test_any_input_gives_a_result_or_a_named_error(junk, where):
         except NAMED:
             continue
         assert out is not None
+
+
+# -- nearly parallel columns: fixed cases found by four times the slow profile -----------
+
+#: A one-sided case with columns 3e-10 rad from parallel whose origin is on the set's
+#: boundary: HiGHS called rays from the origin "infeasible" (t = 0 is feasible).
+_ON_BOUNDARY = (
+    [[-0.9191333548947699, 0.28670289217535005, 0.5527733787966349, -0.36759538226663646],
+     [-0.7410047288726617, -0.8355246472205929, 1.4128876282772997, -0.2963551644599315],
+     [2.096844309462224, 2.295792054200811, -0.46651272210436356, 0.838605498123273]],
+    [-3.8038867228513142, -4.207505490832509, -4.349403877093201, 0.0],
+    [1.458531048848901, 0.0, 0.0, 1.3166835597512685],
+)  # fmt: skip
+#: Two columns 8.9e-6 rad from parallel (a thin pair), symmetric limits 2.2289.
+_THIN_PAIR = (
+    [[0.1257302210933933, -0.1321048632913019, 0.6404226504432821, -0.1820458939433353],
+     [-0.535669373161111, 0.36159505490948474, 1.3040000451301372, 0.49824534026496303],
+     [-0.7037352358069926, -1.2654214710460525, -0.6232744625373522, -1.7436547925728472]],
+    2.2288986617487607,
+)  # fmt: skip
+#: Two columns 7e-12 rad from parallel, symmetric limits 4.4839.
+_PARALLEL_PAIR = (
+    [[-0.870764889152967, 0.07851762256109031, 0.49111077047032514, 0.25275054179163],
+     [0.2714617061586605, 0.3114898893048605, -0.15310420681110823, -0.4577678814800026],
+     [1.994563353080342, -1.2043454363680346, -1.1249322949199778, 0.5747555671386948]],
+    4.483862860092253,
+)  # fmt: skip
+
+
+def test_worst_force_with_the_origin_on_the_boundary_is_zero_as_exact_arithmetic_says():
+    """The worst force of a set whose origin lies on its boundary: 0, as the exact rational
+    gauge says along every ray that leaves the set at once."""
+    A, lo, hi = (np.array(x) for x in _ON_BOUNDARY)
+    assert abs(worst_force(A, (lo, hi))) < 1e-12
+    for th in (2.617993877991494, 2.8797932657906435, 4.45058959258554):
+        d = np.array([np.cos(th), np.sin(th), 0.0])
+        assert exact_gauge(A, d, lo, hi) == np.inf
+        assert capacity(A, (lo, hi), d) < 1e-12
+
+
+@pytest.mark.xfail(strict=True, reason="force_polygon overshoots 3.6e-6 next to a thin pair")
+def test_polygon_radius_next_to_a_thin_pair_equals_the_exact_capacity():
+    """The polygon's radius along 1.25 rad equals the exact rational capacity (and the
+    library's own per-ray capacity, which does): the slice loses the thin pair's edge."""
+    A, L = np.array(_THIN_PAIR[0]), _THIN_PAIR[1]
+    d = np.array([np.cos(1.25), np.sin(1.25), 0.0])
+    exact = 1.0 / exact_gauge(A, d, -L * np.ones(4), L * np.ones(4))
+    assert capacity(A, L, d) == pytest.approx(exact, rel=1e-12)
+    assert float(force_polygon(A, L, 0.0).radius(1.25)) == pytest.approx(exact, rel=1e-9)
+
+
+@pytest.mark.xfail(strict=True, reason="polygon vertices 1.2e-8 outside for parallel columns")
+def test_polygon_vertices_of_parallel_columns_lie_in_the_set():
+    """Every vertex of the polygon has an exact gauge of at most 1 + 1e-9 (in the set)."""
+    A, L = np.array(_PARALLEL_PAIR[0]), _PARALLEL_PAIR[1]
+    for v in force_polygon(A, L, 0.0).vertices:
+        assert exact_gauge(A, np.r_[v, 0.0], -L * np.ones(4), L * np.ones(4)) <= 1.0 + 1e-9
