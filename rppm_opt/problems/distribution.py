@@ -635,17 +635,21 @@ def distribute(
             backend = "highs" if "highs" in BACKENDS else "scipy"
     if method in ("minmax", "qp") and backend != "zonotope":
         Aa = sc.A[:, active]
-        # the optimum does not change when the limits are scaled (only its ratio does): give
-        # the back-end limits of the size of the least-squares torques, so that s is O(1)
+        # the optimum scales with the wrench (torques 2^-k tau, the same ratio s): give the
+        # back-end a wrench whose least-squares torques are of the size of the limits, so
+        # that the torques, s and the QP's weights eps / limit^2 are all O(1) (scaling the
+        # limits up instead left weights of 1e-16 against torques of 1e7, on which HiGHS's
+        # QP hung or died of a floating-point exception)
         ls = np.linalg.lstsq(Aa, sc.w, rcond=None)[0]
         k = _minmax.normalise(float(np.max(np.abs(ls)))) - _minmax.normalise(
             float(np.max(sc.lim.magnitude[active]))
         )
-        la = TorqueLimits(np.ldexp(sc.lim.lo[active], k), np.ldexp(sc.lim.hi[active], k))
+        la = TorqueLimits(sc.lim.lo[active], sc.lim.hi[active])
+        wk = np.ldexp(sc.w, -k)
         problem = (
-            minmax_problem(Aa, sc.w, la)
+            minmax_problem(Aa, wk, la)
             if method == "minmax"
-            else qp_problem(Aa, sc.w, la, regularisation)
+            else qp_problem(Aa, wk, la, regularisation)
         )
         res = _solve_backend(backend, problem)
         if default_backend and method == "qp":  # the default failed: the other QP solvers
@@ -667,7 +671,7 @@ def distribute(
                 method, used, strict, f"back-end {backend!r} failed: {res.message}",
             )  # fmt: skip
         tau1 = np.zeros(n)
-        tau1[active] = res.x[: int(active.sum())]
+        tau1[active] = np.ldexp(res.x[: int(active.sum())], k)
         tau1 = _snap(_project(sc.A, tau1, sc.w, active), sc.lim)
     return _finish_scaled(sc, A, w, lim, tau1, iterations, t0, method, used, strict)
 

@@ -428,3 +428,43 @@ def test_highs_prints_nothing_to_stdout():
         env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"}, check=True,
     )  # fmt: skip
     assert out.stdout == ""
+
+
+_NEAR_RANK_DEFICIENT = (
+    [[0.051445515606977375, -0.05405385234439392, 0.2620441861306242, 0.042922382281995644],
+     [-0.21918188688039927, 0.14795523207529962, 0.5335626875531421, 0.3875207412030617],
+     [0.07984822878754665, -0.0674287439513739, 0.07671838768286701, -0.04745848363946174]],
+    [-0.06426733147201713, 0.6832317352748429, -0.33259733674330677],
+)  # fmt: skip
+
+
+def test_qp_on_a_nearly_rank_deficient_matrix_answers_like_the_minmax_closed_form():
+    """A matrix of singular values 0.74, 0.23 and 7e-9 (found by the property tests at four
+    times their examples): the QP's back-ends once got torques of 1e7 against weights of
+    1e-16 and HiGHS hung (or died of a floating-point exception). Run in a subprocess with a
+    timeout, so a hang fails; the reachable scale equals the closed form's."""
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import json, numpy as np\n"
+        "from rppm_opt.problems import distribute\n"
+        f"A, w = np.array({_NEAR_RANK_DEFICIENT[0]!r}), np.array({_NEAR_RANK_DEFICIENT[1]!r})\n"
+        "out = []\n"
+        "for L in (1.0, 4.2):\n"
+        "    for be in (None, 'highs', 'clarabel'):\n"
+        "        r = distribute(A, w, L, 'qp', backend=be)\n"
+        "        out.append([r.status.value, r.scale])\n"
+        "print(json.dumps(out))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=True)  # fmt: skip
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    A, w = np.array(_NEAR_RANK_DEFICIENT[0]), np.array(_NEAR_RANK_DEFICIENT[1])
+    for k, L in enumerate((1.0, 4.2)):
+        ref = distribute(A, w, L, "minmax")  # the exact closed form
+        assert ref.status is Status.INFEASIBLE
+        for status, scale in got[3 * k : 3 * k + 3]:
+            assert status == Status.INFEASIBLE.value
+            assert scale == pytest.approx(ref.scale, rel=1e-6)
