@@ -50,9 +50,13 @@ EPS = np.finfo(float).eps
 
 
 def _settings(n):
+    # derandomized like the distribution properties: the same examples on every run (the
+    # random search at four times the examples found the polygon defects kept as strict
+    # xfails at the end of this file; CI must not meet them by chance)
     return settings(
         max_examples=n,
         deadline=None,
+        derandomize=True,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     )
 
