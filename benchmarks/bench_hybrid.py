@@ -32,8 +32,8 @@ import numpy as np
 
 import rppm_opt as ro
 from rppm_opt.runtime import simulate
-from rppm_opt.runtime.hybrid import HybridController
-from rppm_opt.runtime.wrench_profile import WrenchProfile
+from rppm_opt.runtime.control.hybrid import HybridController
+from rppm_opt.runtime.control.wrench_profile import WrenchProfile
 
 LOAD = np.array([20.0, 0.0, 0.5])
 

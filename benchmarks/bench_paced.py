@@ -1,7 +1,7 @@
 """Benchmark of the paced loop: 60 s at 1 kHz on the wall clock, missed ticks counted.
 
 ``paced_run()`` runs the thesis PID (6-bar, e1 s2 e2) on the simulated machine paced as
-hardware is (:class:`rppm_opt.runtime.loop.PacedClock`: each cycle, the physics step, then
+hardware is (:class:`rppm_opt.runtime.clock.PacedClock`: each cycle, the physics step, then
 a sleep to 0.2 ms before the next 1 ms tick and a spin on the clock to the tick), for
 ``duration`` seconds of wall time, and reports:
 
@@ -41,10 +41,10 @@ from dataclasses import replace
 import numpy as np
 
 import rppm_opt as ro
-from rppm_opt.runtime.control import PIDController
+from rppm_opt.planning.trajectory import ThesisTrajectory, start_pose
+from rppm_opt.runtime.control.pid import PIDController
 from rppm_opt.runtime.loop import ControlLoop
-from rppm_opt.runtime.sim import SimulatedMachine
-from rppm_opt.runtime.trajectory import ThesisTrajectory, start_pose
+from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 
 
 class _TimedMachine(SimulatedMachine):

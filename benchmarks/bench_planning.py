@@ -24,14 +24,11 @@ import time
 import numpy as np
 
 import rppm_opt as ro
-from rppm_opt.planning import (
-    MovePlanner,
-    Path,
-    _dynamics,
-    _plan_limits,
-    path_dynamics,
-    toppra_parametrisation,
-)
+from rppm_opt.planning.drive_limits import _dynamics, _plan_limits
+from rppm_opt.planning.path import Path
+from rppm_opt.planning.point_to_point import MovePlanner
+from rppm_opt.planning.time_optimal import path_dynamics
+from rppm_opt.planning.toppra_peer import toppra_parametrisation
 from rppm_opt.problems.topp import PathDynamics, solve_topp
 
 

@@ -21,7 +21,7 @@ C; skipped without a C compiler). Each is one run (no best-of), reporting per cy
   their desired values instead of looking them up (``fused_*_cycles``);
 
 then the before/after ratios side by side, and the generated cycle timed alone by the
-stand-alone C harness (``rppm_opt.runtime.codegen.write_harness``) over 10^5 evaluations.
+stand-alone C harness (``rppm_opt.runtime.cycle.codegen.write_harness``) over 10^5 evaluations.
 Targets (quiet machine): compute p99 <= 100 us, cycle p99 <= 300 us.
 
 Run it directly: ``python benchmarks/bench_runtime.py [--quick]``.
@@ -39,13 +39,14 @@ from pathlib import Path
 import numpy as np
 
 import rppm_opt as ro
-from rppm_opt.runtime import codegen, simulate
-from rppm_opt.runtime.control import PIDController
-from rppm_opt.runtime.hybrid import HybridController
+from rppm_opt.planning.trajectory import ThesisTrajectory, start_pose
+from rppm_opt.runtime import simulate
+from rppm_opt.runtime.control.hybrid import HybridController
+from rppm_opt.runtime.control.pid import PIDController
+from rppm_opt.runtime.control.wrench_profile import WrenchProfile
+from rppm_opt.runtime.cycle import codegen
 from rppm_opt.runtime.loop import ControlLoop
-from rppm_opt.runtime.sim import SimulatedMachine
-from rppm_opt.runtime.trajectory import ThesisTrajectory, start_pose
-from rppm_opt.runtime.wrench_profile import WrenchProfile
+from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 
 LOAD = np.array([20.0, 0.0, 0.5])
 VARIANTS = {

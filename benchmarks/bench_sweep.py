@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from rppm_opt.problems.sweep import Status
+from rppm_opt.problems.batch import Status
 from rppm_opt.studies import sweep
 
 #: 50 x 50 x 40 = 100,000 poses over the whole reach of the 8-bar.

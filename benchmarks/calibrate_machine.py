@@ -4,7 +4,7 @@ Usage (from the repository root)::
 
     python benchmarks/calibrate_machine.py [--cache benchmarks/calibration] [--figures DIR]
 
-Runs :func:`rppm_opt.runtime.calibrate.calibrate` (every run's figures cached as JSON in the
+Runs :func:`rppm_opt.studies.lab.calibrate.calibrate` (every run's figures cached as JSON in the
 cache directory, so a second call costs nothing), then the hybrid validation run and the
 K_F sweep on the calibrated machine, and prints the thesis-vs-simulation table with the time
 of each maximum. With ``--figures`` it writes the K_F sweep plot there.
@@ -15,13 +15,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rppm_opt.runtime.calibrate import (
+from rppm_opt.figures.lab import plot_kf_sweep
+from rppm_opt.studies.lab.calibrate import (
     cached_figures,
     calibrate,
     compare,
     kf_sweep,
     machine_params,
-    plot_kf_sweep,
 )
 
 

@@ -102,9 +102,9 @@ def build_times(repeats: int = 5, before: str | None = None) -> list[dict]:
 
     import numpy as np
 
+    from rppm_opt.planning.feedforward import feedforward_table
+    from rppm_opt.planning.trajectory import ThesisTrajectory, start_pose
     from rppm_opt.runtime import PlantParams
-    from rppm_opt.runtime.feedforward import feedforward_table
-    from rppm_opt.runtime.trajectory import ThesisTrajectory, start_pose
 
     mass = PlantParams().mass
     old = _load_revision(before) if before else None

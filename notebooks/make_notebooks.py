@@ -42,7 +42,7 @@ CHAPTER5 = [
     ),
     new_code_cell(
         """\
-from rppm_opt.thesis import THESIS_POSE, THESIS_TAU_MAX, chapter5_robots, chapter5_rows
+from rppm_opt.studies.chapter5 import THESIS_POSE, THESIS_TAU_MAX, chapter5_robots, chapter5_rows
 
 rows = chapter5_rows()
 table = pd.DataFrame(
@@ -94,7 +94,7 @@ plt.show()"""
     ),
     new_code_cell(
         """\
-from rppm_opt.plotting import plot_force_polygons
+from rppm_opt.figures.capability import plot_force_polygons
 
 nonred, full = chapter5_robots()
 fig = plot_force_polygons(
@@ -116,7 +116,7 @@ plt.show()"""
     ),
     new_code_cell(
         """\
-from rppm_opt.plotting import plot_torques_vs_angle
+from rppm_opt.figures.capability import plot_torques_vs_angle
 
 a3, a6 = nonred.wrench_matrix(THESIS_POSE), full.wrench_matrix(THESIS_POSE)
 fig = plot_torques_vs_angle(
@@ -208,8 +208,9 @@ WORKSPACE = [
     new_code_cell(
         """\
 from rppm_opt.models import NONREDUNDANT_8BAR, REDUNDANT_8BAR
-from rppm_opt.problems.sweep import Status
-from rppm_opt.studies import plot_map, sweep, workspace
+from rppm_opt.problems.batch import Status
+from rppm_opt.figures.sweep import plot_map
+from rppm_opt.studies import sweep, workspace
 
 LAYOUTS = list(NONREDUNDANT_8BAR) + list(REDUNDANT_8BAR)
 PHI = [-np.pi / 12, 0.0, np.pi / 6]
@@ -537,8 +538,8 @@ CONTROL += [
     ),
     new_code_cell(
         """\
-from rppm_opt.runtime.hybrid import HybridController
-from rppm_opt.runtime.wrench_profile import WrenchProfile
+from rppm_opt.runtime.control.hybrid import HybridController
+from rppm_opt.runtime.control.wrench_profile import WrenchProfile
 
 robot8 = ro.RPPM.thesis()
 LOAD = np.array([20.0, 0.0, 0.5])
@@ -583,7 +584,7 @@ pd.DataFrame(
     ),
     new_code_cell(
         """\
-from rppm_opt.runtime.sim import SensorParams
+from rppm_opt.runtime.machines.sim.machine import SensorParams
 
 assert run.summary["stop_reason"] == "completed"
 assert run.summary["max_joint_error_rad"] <= 1.5 * 0.025  # thesis PID ~0.025 rad, x1.5
@@ -616,9 +617,14 @@ TWIN = [
     new_code_cell(SETUP),
     new_code_cell(
         """\
-from rppm_opt.runtime.calibrate import (
-    EXPERIMENTS, compare, kf_sweep, measured_figures, plot_kf_sweep, run_experiment,
+from rppm_opt.studies.lab.calibrate import (
+    EXPERIMENTS,
+    compare,
+    kf_sweep,
+    measured_figures,
+    run_experiment,
 )
+from rppm_opt.figures.lab import plot_kf_sweep
 
 runs = {name: run_experiment(name, duration=40.0 if name == "actuators" else 59.0)
         for name in EXPERIMENTS}
@@ -697,7 +703,8 @@ pd.DataFrame({"K_F": sweep.kf, "calibrated": sweep.oscillation_nm,
     ),
     new_code_cell(
         """\
-from rppm_opt.runtime.calibrate import clamp_sweep, plot_clamp_sweep
+from rppm_opt.studies.lab.calibrate import clamp_sweep
+from rppm_opt.figures.lab import plot_clamp_sweep
 
 clamps = clamp_sweep(seeds=(0, 1, 2, 3), cache_dir="../benchmarks/calibration")
 plot_clamp_sweep(clamps)
@@ -717,7 +724,7 @@ table.round(2)"""
     ),
     new_code_cell(
         """\
-from rppm_opt.runtime.calibrate import feedforward_comparison
+from rppm_opt.studies.lab.calibrate import feedforward_comparison
 
 ff_rows = feedforward_comparison("pid", duration=16.0) + feedforward_comparison(
     "hybrid", duration=16.0)
@@ -771,7 +778,10 @@ REDUNDANCY = [
     new_code_cell(
         """\
 from rppm_opt.models import PRESETS
-from rppm_opt.planning import Path, compare_layouts, phase_plane_figure, plan_path
+from rppm_opt.planning.path import Path
+from rppm_opt.studies.redundancy import compare_layouts
+from rppm_opt.figures.plan import phase_plane_figure
+from rppm_opt.planning.time_optimal import plan_path
 
 names = [n for n in PRESETS if n.startswith(("8bar", "6bar"))]
 torque = compare_layouts(names, grid=200, moves=False)
@@ -857,7 +867,8 @@ moves[["preset", "dor", "moves", "moves_s", "move_saturating", "status"]].round(
     ),
     new_code_cell(
         """\
-from rppm_opt.planning import toppra_parametrisation, path_dynamics
+from rppm_opt.planning.toppra_peer import toppra_parametrisation
+from rppm_opt.planning.time_optimal import path_dynamics
 from rppm_opt.problems.topp import PathDynamics, solve_topp
 
 assert (torque.status == "optimal").all() and (volts.status == "optimal").all()

@@ -50,7 +50,7 @@ def test_docs_build_with_warnings_as_errors(html):
 def test_thesis_page_shows_the_lp_capacity_and_the_thesis_figures(html):
     """The thesis page's table carries the LP's fx capacity and Tables 5.1-5.2's numbers."""
     from rppm_opt.problems.capability import capacity_lp
-    from rppm_opt.thesis import THESIS_POSE, THESIS_TABLE
+    from rppm_opt.studies.chapter5 import THESIS_POSE, THESIS_TABLE
 
     text = re.sub(r"<[^>]+>", " ", (html / "thesis.html").read_text())
     a = ro.RPPM.thesis().wrench_matrix(THESIS_POSE)

@@ -10,7 +10,8 @@ from typer.testing import CliRunner
 
 import rppm_opt as ro
 from rppm_opt.cli import app
-from rppm_opt.planning import Path, plan_path
+from rppm_opt.planning.path import Path
+from rppm_opt.planning.time_optimal import plan_path
 
 runner = CliRunner()
 LINE = ["--path", "line", "--start", "0.28,0.22,0", "--goal", "0.32,0.23,0.05", "--grid", "40"]

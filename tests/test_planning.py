@@ -7,18 +7,15 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import SingularPoseError, UnreachablePoseError
-from rppm_opt.planning import (
-    MovePlanner,
-    Path,
-    check_plan,
-    path_dynamics,
-    plan_path,
-    toppra_parametrisation,
-)
+from rppm_opt.models.drives import DCMotor, MotorLaw
+from rppm_opt.planning.feedforward import ModelFeedforward
+from rppm_opt.planning.path import Path
+from rppm_opt.planning.plan import check_plan
+from rppm_opt.planning.point_to_point import MovePlanner
+from rppm_opt.planning.time_optimal import path_dynamics, plan_path
+from rppm_opt.planning.toppra_peer import toppra_parametrisation
 from rppm_opt.problems import distribute
 from rppm_opt.problems.topp import PathDynamics, VoltageRange, solve_topp, solve_topp_nlp
-from rppm_opt.runtime.feedforward import ModelFeedforward
-from rppm_opt.runtime.motor import DCMotor, MotorLaw
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +137,7 @@ def test_plan_runs_on_the_simulated_machine(six):
     masses and friction) within the thesis's joint-error budget, its feed-forward within
     the 90 % the plan was made for."""
     from rppm_opt.runtime import simulate
-    from rppm_opt.runtime.plant import PlantParams
+    from rppm_opt.runtime.machines.sim.plant import PlantParams
 
     plan = plan_path(six, Path.thesis(six), grid=200, limits=0.9 * 4.2, voltage=0.9 * 12.0)
     assert plan.ok and plan.check.ok
@@ -214,8 +211,8 @@ def test_plan_and_feedforward_ask_the_same_drive_torques():
     feed-forward asks there (inverse_dynamics per instant), to 1e-6 N m wherever every joint
     turns faster than 10 v_c (bearings' viscous friction off: the planners leave it to the
     margin); and the feed-forward table of the whole plan stays within the limits."""
-    from rppm_opt.runtime.feedforward import feedforward_table
-    from rppm_opt.runtime.plant import PlantParams
+    from rppm_opt.planning.feedforward import feedforward_table
+    from rppm_opt.runtime.machines.sim.plant import PlantParams
 
     six = ro.RPPM.preset("6bar")
     mass = PlantParams().mass.replace(bearing_viscous=0.0)

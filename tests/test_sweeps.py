@@ -9,17 +9,10 @@ import pytest
 import xarray as xr
 
 import rppm_opt as ro
+from rppm_opt.cli.sweep import sweep_command
 from rppm_opt.errors import SingularPoseError, UnreachablePoseError
-from rppm_opt.problems.sweep import Status
-from rppm_opt.studies import (
-    JointLimits,
-    SweepCase,
-    load_sweep,
-    save_sweep,
-    sweep,
-    sweep_command,
-    workspace,
-)
+from rppm_opt.problems.batch import Status
+from rppm_opt.studies import JointLimits, SweepCase, load_sweep, save_sweep, sweep, workspace
 from tests.problems.lp_oracle import bounds_of, lp_capacity, lp_max_moment, lp_worst_force
 
 GRID = {"x": "0.05:0.45:21", "y": "0.0:0.40:21", "phi": [-np.pi / 12, 0.3]}

@@ -7,7 +7,7 @@ import pytest
 
 from rppm_opt.problems.capability import capacity, capacity_lp, max_moment, moment_capacity
 from rppm_opt.problems.distribution import distribute
-from rppm_opt.thesis import (
+from rppm_opt.studies.chapter5 import (
     THESIS_POSE,
     THESIS_TABLE,
     THESIS_TAU_MAX,
@@ -147,7 +147,7 @@ def test_side_by_side_rows_cover_the_tables():
 def test_torques_vs_angle_figures(matrices):
     """Figs 5.3-5.7: each angle loads the method's capacity (LP / scaling factors); one joint at
     its limit for the square inverse and pinv, at least two for the exact min-max."""
-    from rppm_opt.thesis import torques_vs_angle
+    from rppm_opt.studies.chapter5 import torques_vs_angle
 
     a3, a6 = matrices
     angles = np.linspace(0.0, 2 * np.pi, 19)

@@ -1,7 +1,7 @@
 """Sphinx extension of the rppm_opt docs: build-time content and docstring notation.
 
 - At ``builder-inited`` it computes what the thesis reproduction page shows from the
-  library (:func:`rppm_opt.thesis.chapter5_rows` and the Chapter 5 figures) into
+  library (:func:`rppm_opt.studies.chapter5.chapter5_rows` and the Chapter 5 figures) into
   ``docs/_generated/``; nothing computed is committed.
 - The thesis's name of the wrench matrix, ``[$'*]``, reads as the start of reST emphasis in
   a docstring; ``autodoc-process-docstring`` shows it as a literal wherever it is bare.

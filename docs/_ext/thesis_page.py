@@ -27,7 +27,7 @@ SOURCES = (
 
 def table_markdown() -> str:
     """Tables 5.1 and 5.2 beside rppm_opt's values, as a MyST (GFM) table."""
-    from rppm_opt.thesis import chapter5_rows
+    from rppm_opt.studies.chapter5 import chapter5_rows
 
     unit = {"fx": "N", "fy": "N", "mz": "N m"}
     lines = [

@@ -1,10 +1,10 @@
 """``rppm-opt calibrate``: the simulated machine against the thesis's experiments.
 
-Runs :func:`rppm_opt.runtime.calibrate.calibrate` (the PID experiments, every run's figures
+Runs :func:`rppm_opt.studies.lab.calibrate.calibrate` (the PID experiments, every run's figures
 cached in ``--cache``), the hybrid validation run and, unless ``--no-sweep``, the K_F sweep;
 prints the thesis's figures beside the simulated ones with the time of each maximum.
 ``--clamp-sweep`` adds the hybrid validation run against the clamp of its force term
-(:func:`rppm_opt.runtime.calibrate.clamp_sweep`, four seeds, cached like the rest).
+(:func:`rppm_opt.studies.lab.calibrate.clamp_sweep`, four seeds, cached like the rest).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def calibrate(
     ] = None,
 ) -> None:
     """Calibrate the simulated machine on the thesis's PID runs; validate on the hybrid."""
-    from rppm_opt.runtime import calibrate as cal
+    from rppm_opt.studies.lab import calibrate as cal
 
     def progress(stage, cand, cost):
         err_console.print(f"stage {stage}: {cand} cost {cost:.3f}", markup=False)

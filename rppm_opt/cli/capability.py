@@ -76,7 +76,7 @@ def capability(
             result["pure_moment_nm"] = list(z.moment_capacity())
             result["max_moment_nm"] = list(z.max_moment())
         if png is not None:
-            from rppm_opt.plotting import plot_force_polygons
+            from rppm_opt.figures.capability import plot_force_polygons
 
             methods = ("pinv", "minmax") if robot.dor > 0 else ("minmax",)
             plot_force_polygons(robot, pose, limits, methods=methods).savefig(png, dpi=110)

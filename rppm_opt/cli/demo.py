@@ -2,13 +2,13 @@
 
 It prints the model report (inverse displacement solution, wrench matrix, conditioning,
 forward solutions), the thesis's Tables 5.1-5.2 beside rppm_opt's values
-(:func:`rppm_opt.thesis.chapter5_rows`), writes the Chapter 5 figures, and ends with a
-short simulated hybrid run holding a load (:func:`rppm_opt.runtime.simulate.hybrid_demo`)
-and its figures (:func:`rppm_opt.runtime.plots.plot_hybrid`):
+(:func:`rppm_opt.studies.chapter5.chapter5_rows`), writes the Chapter 5 figures, and ends with a
+short simulated hybrid run holding a load (:func:`rppm_opt.studies.demo.hybrid_demo`)
+and its figures (:func:`rppm_opt.figures.run.plot_hybrid`):
 
 - ``force_polygons.png``, ``torques_vs_angle.png`` (thesis Figs 5.1-5.7);
 - ``hybrid_sensed_torques.png``, ``hybrid_distribution.png``, ``hybrid_wrench.png``;
-- the run plots of :mod:`rppm_opt.runtime.plots`, prefixed ``hybrid_``; the run's log and
+- the run plots of :mod:`rppm_opt.figures.run`, prefixed ``hybrid_``; the run's log and
   ``summary.json`` under ``hybrid_run/``.
 """
 
@@ -33,7 +33,7 @@ from rppm_opt.cli._common import (
     output_path,
     table,
 )
-from rppm_opt.runtime.simulate import DEMO_LOAD, DEMO_TAU_MAX, hybrid_demo
+from rppm_opt.studies.demo import DEMO_LOAD, DEMO_TAU_MAX, hybrid_demo
 
 __all__ = [
     "demo",
@@ -104,7 +104,7 @@ def print_model_report(robot: ro.RPPM, pose: ro.Pose) -> None:
 
 def print_chapter5_table() -> list:
     """The thesis's Tables 5.1 and 5.2 beside rppm_opt's values."""
-    from rppm_opt.thesis import chapter5_rows
+    from rppm_opt.studies.chapter5 import chapter5_rows
 
     with computing():
         rows = chapter5_rows()
@@ -135,8 +135,8 @@ def print_chapter5_table() -> list:
 
 def write_chapter5_figures(out: Path) -> list[Path]:
     """Force polygons with moment shading and torques vs load angle (thesis Figs 5.1-5.7)."""
-    from rppm_opt.plotting import plot_force_polygons, plot_torques_vs_angle
-    from rppm_opt.thesis import THESIS_POSE, THESIS_TAU_MAX, chapter5_robots
+    from rppm_opt.figures.capability import plot_force_polygons, plot_torques_vs_angle
+    from rppm_opt.studies.chapter5 import THESIS_POSE, THESIS_TAU_MAX, chapter5_robots
 
     out.mkdir(parents=True, exist_ok=True)
     nonred, full = chapter5_robots()
@@ -168,7 +168,7 @@ def write_chapter5_figures(out: Path) -> list[Path]:
 
 
 def run_hybrid_demo(out_dir: Path, duration: float = 5.0, seed: int = 0) -> dict:
-    """Run :func:`~rppm_opt.runtime.simulate.hybrid_demo` and write its figures.
+    """Run :func:`~rppm_opt.studies.demo.hybrid_demo` and write its figures.
 
     Args:
         out_dir: Where the PNGs and ``hybrid_run/`` go (created).
@@ -178,7 +178,7 @@ def run_hybrid_demo(out_dir: Path, duration: float = 5.0, seed: int = 0) -> dict
     Returns:
         The run's summary, with ``plots`` (the PNG names) and ``external_load``.
     """
-    from rppm_opt.runtime.plots import plot_hybrid, plot_run
+    from rppm_opt.figures.run import plot_hybrid, plot_run
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -239,7 +239,7 @@ def demo(
     out: Annotated[Path, typer.Option(help="folder for the figures")] = Path("out/demo"),
 ) -> None:
     """The main job: the thesis machine at the thesis pose, Chapter 5 reproduced."""
-    from rppm_opt.thesis import THESIS_POSE
+    from rppm_opt.studies.chapter5 import THESIS_POSE
 
     with computing():
         out = output_path("--out", out, folder=True)

@@ -1,6 +1,6 @@
 """``rppm-opt feedforward``: what the model's feed-forward buys on the simulated machine.
 
-Runs :func:`rppm_opt.runtime.calibrate.feedforward_comparison`: the thesis's PID and hybrid
+Runs :func:`rppm_opt.studies.lab.calibrate.feedforward_comparison`: the thesis's PID and hybrid
 experiments along the whole thesis trajectory at 1x, 2x and 3x its speed, each with the
 thesis's law alone and with the model's feed-forward, on the calibrated machine; every row
 is cached as JSON in ``--cache`` (keyed by the machine's parameters), so a repeat prints at
@@ -53,7 +53,7 @@ def feedforward(
     as_json: Annotated[bool, typer.Option("--json", help="print the rows as JSON")] = False,
 ) -> None:
     """Max tracking errors with and without the model's feed-forward at 1x, 2x, 3x speed."""
-    from rppm_opt.runtime.calibrate import feedforward_comparison
+    from rppm_opt.studies.lab.calibrate import feedforward_comparison
 
     if controller not in ("pid", "hybrid", "both"):
         raise fail(OptionValueError("--controller", controller, "choose pid, hybrid or both"))

@@ -68,14 +68,11 @@ def plan(
     """Time-optimal motion: duration, the joints that saturate where, solve time, figures."""
     import numpy as np
 
-    from rppm_opt.planning import (
-        MovePlanner,
-        phase_plane_figure,
-        plan_path,
-        torque_figure,
-    )
-    from rppm_opt.planning import Path as GeoPath
-    from rppm_opt.runtime.trajectory import start_pose
+    from rppm_opt.figures.plan import phase_plane_figure, torque_figure
+    from rppm_opt.planning.path import Path as GeoPath
+    from rppm_opt.planning.point_to_point import MovePlanner
+    from rppm_opt.planning.time_optimal import plan_path
+    from rppm_opt.planning.trajectory import start_pose
 
     with computing():
         if path not in PATHS:

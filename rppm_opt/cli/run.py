@@ -89,7 +89,7 @@ def print_summary(summary: dict, console: Console, reference: dict | None = None
 
 def print_thesis_figures(rows, console: Console) -> None:
     """The thesis's maxima beside the run's, each with its time and joint or wrist
-    (:func:`rppm_opt.runtime.calibrate.compare` rows)."""
+    (:func:`rppm_opt.studies.lab.calibrate.compare` rows)."""
     t = Table(title=Text("beside the thesis (maxima, where and when)"), title_justify="left")
     for col in ("quantity", "thesis", "at (s)", "where", "simulated", "at (s)", "where", "ratio"):
         t.add_column(col, justify="left" if col in ("quantity", "where") else "right")
@@ -130,12 +130,12 @@ def run_command(
     message naming the option and quoting its value (exit code 2).
     """
     from rppm_opt.cli._common import joints_from_text
-    from rppm_opt.runtime import THESIS_PID, PlantParams, SensorParams, simulate
-    from rppm_opt.runtime.calibrate import compare, measured_figures
-    from rppm_opt.runtime.hybrid import THESIS_HYBRID
-    from rppm_opt.runtime.plots import plot_run
-    from rppm_opt.runtime.simulate import make_controller, make_trajectory
-    from rppm_opt.runtime.trajectory import start_pose
+    from rppm_opt.figures.run import plot_run
+    from rppm_opt.planning.trajectory import start_pose
+    from rppm_opt.runtime import PlantParams, SensorParams, simulate
+    from rppm_opt.runtime.run import make_controller, make_trajectory
+    from rppm_opt.studies.lab.calibrate import compare, measured_figures
+    from rppm_opt.studies.lab.experiments import THESIS_HYBRID, THESIS_PID
 
     with computing():
         positive("--duration", duration)
@@ -172,7 +172,7 @@ def run_command(
             out = output_path("--out", out, folder=True)
         label = "simulating" if machine == "sim" else f"running on {machine}"
         if machine != "sim":
-            from rppm_opt.runtime.bus import run_on_bus
+            from rppm_opt.runtime.machines.canopen import run_on_bus
 
             kw.update(machine=machine, config=config)
         with progress_bar(label, "cycles") as progress:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
+import numpy as np
 import typer
 
 import rppm_opt as ro
@@ -22,7 +23,11 @@ from rppm_opt.cli._common import (
     positive,
     progress_bar,
 )
-from rppm_opt.errors import OptionValueError
+from rppm_opt.errors import LayoutError, OptionValueError
+from rppm_opt.figures.sweep import _label, plot_map
+from rppm_opt.models.joint_limits import JointLimits
+from rppm_opt.models.layout import PRESETS
+from rppm_opt.studies.sweeps import SweepCase, save_sweep
 
 
 @contextlib.contextmanager
@@ -58,7 +63,7 @@ def sweep(
     ] = None,
 ) -> None:
     """Sweep capability, reachability and conditioning over a pose grid; write data and a map."""
-    from rppm_opt.studies import sweep, sweep_command
+    from rppm_opt.studies.sweeps import sweep
 
     layouts = layout or ["8bar-3dor"]
     with computing():
@@ -105,3 +110,82 @@ def sweep(
                 progress=progress,
             )
     console.print(f"wrote {nc} and {image}")
+
+
+def sweep_command(
+    layouts: Sequence[str] = ("8bar-3dor",),
+    x: str = "0:0.5:101",
+    y: str = "-0.1:0.45:111",
+    phi: str = "-0.2618",
+    out: str | Path = "sweep.nc",
+    png: str | Path | None = None,
+    tau_max: float = 4.2,
+    variable: str = "worst_force",
+    joint_limits: bool = True,
+    cable: bool = True,
+    workers: int = 0,
+    scheduler: str | None = None,
+    chunk_size: int = 20_000,
+    progress: Callable[[int, int], Any] | None = None,
+) -> tuple[Path, Path]:
+    """Run a sweep and write the dataset (netCDF) and a map PNG (the ``rppm-opt sweep``).
+
+    Args:
+        layouts: Preset names (see ``rppm_opt.PRESETS``).
+        x, y, phi: Grid axes, ``"start:stop:num"`` or comma-separated values.
+        out: Dataset path. png: Map path (``out`` with ``.png`` by default).
+        tau_max: Torque limit of every joint (N m).
+        variable: What the map shows (``worst_force``, ``capacity:fx``, ``moment_ccw``...).
+        joint_limits, cable: Use the hardware's joint limits; with the load-cell cable.
+        workers: Local worker processes (0: run in this process).
+        scheduler: Address of a running dask scheduler to spread the chunks over instead.
+        chunk_size: Poses per chunk.
+        progress: ``progress(done, total)`` in poses, or None.
+
+    Returns:
+        The dataset and PNG paths.
+    """
+    import matplotlib.pyplot as plt
+
+    unknown = [name for name in layouts if name not in PRESETS]
+    if unknown:
+        raise LayoutError(f"unknown layout(s) {unknown}; choose from {sorted(PRESETS)}")
+    cases = [SweepCase.preset(name, tau_max) for name in layouts]
+    jl = JointLimits.thesis(cases[0].geometry, cable=cable) if joint_limits else JointLimits.none()
+    kwargs = dict(x=x, y=y, phi=phi, joint_limits=jl, chunk_size=chunk_size, progress=progress)
+    if scheduler:
+        from distributed import Client
+
+        with Client(scheduler) as client:
+            ds = sweep(cases, executor=client, **kwargs)
+    elif workers > 0:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers) as pool:
+            ds = sweep(cases, executor=pool, **kwargs)
+    else:
+        ds = sweep(cases, **kwargs)
+    out = save_sweep(ds, out)
+    png = Path(png) if png is not None else out.with_suffix(".png")
+    var, _, direction = variable.partition(":")
+    n = len(cases)
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.6 * rows), squeeze=False)
+    vmax = float(np.nanmax(ds[var].values)) if np.isfinite(ds[var].values).any() else None
+    for k, case in enumerate(cases):
+        plot_map(
+            ds, var, layout=case.label, direction=direction or None, ax=axes.flat[k], vmax=vmax
+        )
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    fig.suptitle(
+        f"RPPM {_label(ds, var, direction or None)}, tau_max = {tau_max} N m; grey: "
+        "unreachable (light) / singular (dark); hatched: outside joint limits or colliding",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return out, png

@@ -1,6 +1,7 @@
 """The RPPM as symbols: geometry, layouts, kinematics, screws and the wrench matrix [$'*]."""
 
 from rppm_opt.models.geometry import Geometry, wrap_angle
+from rppm_opt.models.joint_limits import BlockedInterval, JointLimits
 from rppm_opt.models.layout import (
     MECHANISMS,
     NONREDUNDANT_8BAR,
@@ -9,8 +10,8 @@ from rppm_opt.models.layout import (
     Layout,
     Preset,
 )
-from rppm_opt.models.limits import BlockedInterval, JointLimits
-from rppm_opt.models.robot import RPPM, Conditioning, Pose, Screws
+from rppm_opt.models.pose import Pose
+from rppm_opt.models.robot import RPPM, Conditioning, Screws
 from rppm_opt.models.tracking import TrackingFDS
 
 __all__ = [

@@ -22,7 +22,6 @@ from rppm_opt.errors import (
     LayoutError,
     NonFiniteInputError,
     SensingError,
-    ShapeError,
     SingularPoseError,
     UnknownJointError,
     UnreachablePoseError,
@@ -36,30 +35,10 @@ from rppm_opt.models.kinematics import (
     solve_point,
 )
 from rppm_opt.models.layout import PRESETS, Layout, parse_joint
+from rppm_opt.models.pose import Pose, _fmt_pose, _pose_array
 from rppm_opt.models.screws import force_screw, planar_wrench, reciprocal_product, revolute_screw
 
-__all__ = ["RPPM", "Conditioning", "Pose", "Screws"]
-
-
-class Pose(NamedTuple):
-    """Platform pose: centre (x, y) in metres and orientation phi in radians.
-
-    For the 5-bar, (x, y) is the end point and phi is unused.
-    """
-
-    x: float
-    y: float
-    phi: float = 0.0
-
-    def as_array(self) -> np.ndarray:
-        return np.array([self.x, self.y, self.phi], dtype=float)
-
-    def distance(self, other: Pose, length: float = 0.1) -> float:
-        """Pose distance: position difference and ``length`` times the wrapped angle difference."""
-        dphi = np.arctan2(np.sin(self.phi - other.phi), np.cos(self.phi - other.phi))
-        return float(
-            np.sqrt((self.x - other.x) ** 2 + (self.y - other.y) ** 2 + (length * dphi) ** 2)
-        )
+__all__ = ["RPPM", "Conditioning", "Screws"]
 
 
 class Conditioning(NamedTuple):
@@ -94,36 +73,10 @@ class Screws:
     weights: np.ndarray
 
 
-def _pose_array(pose) -> np.ndarray:
-    if isinstance(pose, Pose):
-        x, y, phi = pose
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(phi)):
-            raise NonFiniteInputError(f"pose has non-finite values: {tuple(pose)}")
-        return np.array((x, y, phi), dtype=float)
-    if pose is None or isinstance(pose, str | bytes | dict):
-        raise InvalidInputError(f"a pose is (x, y, phi) numbers or a Pose; got {pose!r}")
-    try:
-        arr = np.asarray(pose, dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"a pose is (x, y, phi) numbers or a Pose; got {pose!r}") from None
-    if arr.size == 2:
-        arr = np.append(arr, 0.0)
-    if arr.size != 3:
-        raise ShapeError(f"a pose has 3 values (x, y, phi); got {arr.size}: {pose!r}")
-    x, y, phi = arr.tolist()  # three scalar tests beat a numpy reduction on the hot path
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(phi)):
-        raise NonFiniteInputError(f"pose has non-finite values: {(x, y, phi)}")
-    return arr
-
-
 #: A wrist closer to its base than this fraction of the branch's reach makes the shoulder
 #: angle undetermined (its rounding error grows as eps over this ratio; the distance is
 #: computed from cos t2, whose rounding limits it to about 1e-8 of the reach).
 WRIST_ON_BASE_RTOL = 1e-7
-
-
-def _fmt_pose(p: np.ndarray) -> str:
-    return "(" + ", ".join(f"{v:.6g}" for v in p) + ")"
 
 
 class RPPM:
@@ -582,7 +535,8 @@ class RPPM:
         """The closed chain's dynamics with ``params`` (:class:`MassParams`; thesis values
         by default), built once per parameter set and cached
         (:class:`rppm_opt.models.dynamics.Dynamics`)."""
-        from rppm_opt.models.dynamics import Dynamics, MassParams
+        from rppm_opt.models.dynamics import Dynamics
+        from rppm_opt.models.mass_params import MassParams
 
         if params is None:
             params = MassParams.thesis(self.geometry)

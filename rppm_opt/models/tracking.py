@@ -22,7 +22,7 @@ import numpy as np
 
 from rppm_opt.errors import RPPMError, SensingError
 from rppm_opt.models.geometry import wrap_angle
-from rppm_opt.models.robot import Pose
+from rppm_opt.models.pose import Pose
 
 __all__ = ["TrackingFDS"]
 

@@ -9,10 +9,11 @@ imports :mod:`rppm_opt.models` or :mod:`rppm_opt.runtime`.
   references.
 - :mod:`~rppm_opt.problems.distribution`: torque distribution (non-redundant inverse,
   pseudo-inverse, exact min-max, regularised QP, the thesis's p-norm BFGS).
-- :mod:`~rppm_opt.problems.solver`: the per-cycle, warm-started distribution solver.
-- :mod:`~rppm_opt.problems.solvers`: LP/QP back-ends (HiGHS, OSQP, Clarabel, DAQP, qpOASES).
+- :mod:`~rppm_opt.problems.distribution_solver`: the per-cycle, warm-started distribution solver.
+- :mod:`~rppm_opt.problems.backends`: LP/QP back-ends (HiGHS, OSQP, Clarabel, DAQP, qpOASES).
 """
 
+from rppm_opt.problems.backends import available_backends
 from rppm_opt.problems.capability import (
     ForcePolygon,
     MomentRange,
@@ -36,9 +37,8 @@ from rppm_opt.problems.distribution import (
     distribute,
     pnorm_bfgs,
 )
+from rppm_opt.problems.distribution_solver import DistributionSolver
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
-from rppm_opt.problems.solver import DistributionSolver
-from rppm_opt.problems.solvers import available_backends
 
 __all__ = [
     "METHODS",

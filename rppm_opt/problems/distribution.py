@@ -16,7 +16,7 @@ Methods (``method=``):
     the limit on its own side (``hi_i`` if positive, ``-lo_i`` if negative). The optimal
     value is the gauge of the wrench set at ``w`` (Gouttefarde and Krut 2010; see
     :mod:`rppm_opt.problems.capability`), so the default back-end ``"zonotope"`` solves it
-    in closed form (:mod:`rppm_opt.problems._minmax`): the facet that attains
+    in closed form (:mod:`rppm_opt.problems.minmax`): the facet that attains
     ``max_k n_k . w / h_k`` fixes every joint not spanning it at ``s`` times a limit and a
     square solve places the rest; a degenerate facet (coplanar or parallel columns) is the
     same problem one dimension lower. Locked joints (``lo = hi = 0``), one-sided limits
@@ -74,11 +74,11 @@ from rppm_opt.errors import (
     SolverError,
     TorqueLimitError,
 )
-from rppm_opt.problems import _checks, _minmax
+from rppm_opt.problems import _checks, minmax
+from rppm_opt.problems.backends import BACKENDS, QPProblem
 from rppm_opt.problems.capability import wrench_zonotope
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
-from rppm_opt.problems.solvers import BACKENDS, QPProblem
 
 __all__ = [
     "DEFAULT_BACKENDS",
@@ -212,7 +212,7 @@ def minmax_torques(A: np.ndarray, wrench: np.ndarray, lim: TorqueLimits) -> np.n
     """Exact min-max torques in closed form (``None`` where no scaled copy of the set reaches).
 
     The facets come from :func:`~rppm_opt.problems.capability.wrench_zonotope` of the
-    joints that carry torque; see :mod:`rppm_opt.problems._minmax` for the construction.
+    joints that carry torque; see :mod:`rppm_opt.problems.minmax` for the construction.
     """
     A = _checks.wrench_matrix(A)
     m, n = A.shape
@@ -243,9 +243,9 @@ class _Scaled(NamedTuple):
 
 
 def _scaled(A: np.ndarray, w: np.ndarray, lim: TorqueLimits) -> _Scaled:
-    ea = _minmax.normalise(float(np.max(np.abs(A))))
-    fw = _minmax.normalise(float(np.max(np.abs(w), initial=0.0)))
-    el = _minmax.normalise(float(np.max(lim.magnitude, initial=0.0)))
+    ea = minmax.normalise(float(np.max(np.abs(A))))
+    fw = minmax.normalise(float(np.max(np.abs(w), initial=0.0)))
+    el = minmax.normalise(float(np.max(lim.magnitude, initial=0.0)))
     L1 = TorqueLimits(np.ldexp(lim.lo, -el), np.ldexp(lim.hi, -el))
     return _Scaled(np.ldexp(A, -ea), np.ldexp(w, -fw), L1, fw - ea, fw - ea - el, el)
 
@@ -273,10 +273,10 @@ def _minmax_closed_form(sc: _Scaled, active: np.ndarray) -> tuple[str, np.ndarra
     m = sc.A.shape[0]
     everyone = list(range(len(idx)))
     normals = _zonotope_normals(Aa, TorqueLimits(la, ha))
-    ans = _minmax.solve(cols, lo, hi, w, m, everyone, normals)
-    if ans.status == _minmax.FLAT and normals is not None:
-        ans = _minmax.solve(cols, lo, hi, w, m, everyone)  # every pair, not the distinct ones
-    if ans.status == _minmax.CONE:
+    ans = minmax.solve(cols, lo, hi, w, m, everyone, normals)
+    if ans.status == minmax.FLAT and normals is not None:
+        ans = minmax.solve(cols, lo, hi, w, m, everyone)  # every pair, not the distinct ones
+    if ans.status == minmax.CONE:
         return "cone", None
     if ans.status != "ok":
         return "failed", None
@@ -540,7 +540,7 @@ def distribute(
             be allowed; ``lower = upper = 0`` locks a joint).
         method: One of :data:`METHODS` (module docstring).
         backend: Solver back-end of ``"minmax"`` (``"zonotope"`` or any of
-            :data:`~rppm_opt.problems.solvers.BACKENDS`) or ``"qp"``;
+            :data:`~rppm_opt.problems.backends.BACKENDS`) or ``"qp"``;
             :data:`DEFAULT_BACKENDS` when ``None``.
         strict: Raise instead of returning a non-OPTIMAL status.
         regularisation: ``eps`` of ``"qp"``.
@@ -641,7 +641,7 @@ def distribute(
         # limits up instead left weights of 1e-16 against torques of 1e7, on which HiGHS's
         # QP hung or died of a floating-point exception)
         ls = np.linalg.lstsq(Aa, sc.w, rcond=None)[0]
-        k = _minmax.normalise(float(np.max(np.abs(ls)))) - _minmax.normalise(
+        k = minmax.normalise(float(np.max(np.abs(ls)))) - minmax.normalise(
             float(np.max(sc.lim.magnitude[active]))
         )
         la = TorqueLimits(sc.lim.lo[active], sc.lim.hi[active])
@@ -696,14 +696,14 @@ def _finish_scaled(
             f"(method {method!r}, back-end {backend!r})",
         )  # fmt: skip
     r1 = sc.lim.ratio(tau1)
-    ratio = _minmax.ldexp(r1, sc.ratio_exp) if math.isfinite(r1) else math.inf
+    ratio = minmax.ldexp(r1, sc.ratio_exp) if math.isfinite(r1) else math.inf
     if ratio <= 1.0 + CHECK_RTOL:
         tau = np.ldexp(tau1, sc.tau_exp)
         return _package(lim, tau, ratio, Status.OPTIMAL, 1.0, iterations, t0, method, backend)
     if math.isinf(r1) or r1 == 0.0:
         scale, tau = 0.0, np.zeros(A.shape[1])
     else:
-        scale = _minmax.ldexp(1.0 / r1, -sc.ratio_exp)
+        scale = minmax.ldexp(1.0 / r1, -sc.ratio_exp)
         tau = np.ldexp(tau1 / r1, sc.lim_exp)  # the torques of scale * w
         if scale == 0.0:
             tau = np.zeros(A.shape[1])

@@ -18,28 +18,10 @@
 - :func:`simulate`: everything above in one call.
 """
 
-from rppm_opt.models.limits import JointLimits
-from rppm_opt.runtime.calibration import EncoderCalibration, LoadCellCalibration, VoltageSaturation
-from rppm_opt.runtime.control import (
-    Command,
-    Controller,
-    ControlState,
-    Desired,
-    PIDController,
-    PIDGains,
-)
-from rppm_opt.runtime.feedforward import FeedforwardTable, ModelFeedforward, feedforward_table
-from rppm_opt.runtime.hardware import Lifecycle, Machine, Reading, SafetyInputs
-from rppm_opt.runtime.homing import HomingResult, home, power_up_machine
-from rppm_opt.runtime.hybrid import FaultPolicy, HybridController, HybridGains
-from rppm_opt.runtime.log import RunLog, summarize
-from rppm_opt.runtime.loop import ControlLoop, Run
-from rppm_opt.runtime.motor import DCMotor, MotorLaw
-from rppm_opt.runtime.plant import Plant, PlantParams
-from rppm_opt.runtime.safety import SafetyMonitor
-from rppm_opt.runtime.sim import Faults, SensorParams, SimulatedMachine
-from rppm_opt.runtime.simulate import THESIS_PID, register_controller, simulate
-from rppm_opt.runtime.trajectory import (
+from rppm_opt.models.drives import DCMotor, MotorLaw
+from rppm_opt.models.joint_limits import JointLimits
+from rppm_opt.planning.feedforward import FeedforwardTable, ModelFeedforward, feedforward_table
+from rppm_opt.planning.trajectory import (
     START_POSES,
     Hold,
     ThesisTrajectory,
@@ -48,16 +30,31 @@ from rppm_opt.runtime.trajectory import (
     WaypointTrajectory,
     start_pose,
 )
-from rppm_opt.runtime.wrench_profile import (
+from rppm_opt.runtime.control.base import Command, Controller, ControlState, Desired
+from rppm_opt.runtime.control.hybrid import FaultPolicy, HybridController, HybridGains
+from rppm_opt.runtime.control.pid import PIDController, PIDGains
+from rppm_opt.runtime.control.wrench_profile import (
     ConstantWrench,
     RampWrench,
     StepWrench,
     WrenchProfile,
 )
+from rppm_opt.runtime.homing import HomingResult, home, power_up_machine
+from rppm_opt.runtime.log import RunLog, summarize
+from rppm_opt.runtime.loop import ControlLoop, Run
+from rppm_opt.runtime.machines.base import Lifecycle, Machine, Reading, SafetyInputs
+from rppm_opt.runtime.machines.scaling import (
+    EncoderCalibration,
+    LoadCellCalibration,
+    VoltageSaturation,
+)
+from rppm_opt.runtime.machines.sim.machine import Faults, SensorParams, SimulatedMachine
+from rppm_opt.runtime.machines.sim.plant import Plant, PlantParams
+from rppm_opt.runtime.run import register_controller, simulate
+from rppm_opt.runtime.safety import SafetyMonitor
 
 __all__ = [
     "START_POSES",
-    "THESIS_PID",
     "Command",
     "ConstantWrench",
     "ControlLoop",

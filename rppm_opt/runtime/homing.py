@@ -16,7 +16,7 @@ calibration.
   gives the other actuators' angles, hence their offsets. Their error is the minimal set's
   homing errors carried through the kinematics, not a sensor's.
 
-The sweeps run on the :class:`~rppm_opt.runtime.hardware.Machine` interface (read, write,
+The sweeps run on the :class:`~rppm_opt.runtime.machines.base.Machine` interface (read, write,
 advance), joint-space PD through the motor law (the PID controller with ``Ki = 0``).
 :func:`power_up_machine` sets the simulator up as the lab machine is found at power-up:
 un-homed encoders, sensors at their documented angles minus the simulator's homing error
@@ -32,9 +32,10 @@ import numpy as np
 
 from rppm_opt.errors import RPPMError, SafetyTripError
 from rppm_opt.models import RPPM, Pose
-from rppm_opt.runtime.calibration import EncoderCalibration
-from rppm_opt.runtime.control import ControlState, Desired, PIDController, PIDGains
-from rppm_opt.runtime.motor import DCMotor
+from rppm_opt.models.drives import DCMotor
+from rppm_opt.runtime.control.base import ControlState, Desired
+from rppm_opt.runtime.control.pid import PIDController, PIDGains
+from rppm_opt.runtime.machines.scaling import EncoderCalibration
 
 __all__ = ["HomingResult", "home", "minimal_set", "power_up_machine"]
 
@@ -72,8 +73,8 @@ def power_up_machine(robot, power_up_pose, home_pose=None, seed: int = 0, **kw):
     Returns:
         ``(machine, nominal)``: the machine and the documented home angles (actuated order).
     """
-    from rppm_opt.runtime.sim import SimulatedMachine
-    from rppm_opt.runtime.trajectory import start_pose
+    from rppm_opt.planning.trajectory import start_pose
+    from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 
     home_pose = home_pose if home_pose is not None else start_pose(robot)
     machine = SimulatedMachine(robot, power_up_pose, seed=seed, **kw)

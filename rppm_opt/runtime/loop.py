@@ -14,7 +14,7 @@ Each cycle (thesis Chapter 3, generalised to every mechanism and layout):
 5. ``machine.write(volts)`` (saturated at the amplifiers' range), then the log row.
 
 Steps 2-4 run by default as one fused CasADi function built before the first cycle
-(:mod:`rppm_opt.runtime.cycle`; ``fused=False`` runs them step by step in Python, the
+(:mod:`rppm_opt.runtime.cycle.fused`; ``fused=False`` runs them step by step in Python, the
 reference the fused cycle is tested against). Every cycle logs its times with
 ``time.perf_counter``: the whole cycle, the machine's read and write, and the compute
 (everything else), which is the controller's own cost.
@@ -50,17 +50,18 @@ import numpy as np
 
 from rppm_opt.errors import RPPMError, SafetyTripError
 from rppm_opt.models import Pose
+from rppm_opt.models.drives import DCMotor
 from rppm_opt.models.geometry import wrap_angle
-from rppm_opt.models.limits import JointLimits
+from rppm_opt.models.joint_limits import JointLimits
 from rppm_opt.models.tracking import TrackingFDS
-from rppm_opt.runtime.control import Controller, ControlState, Desired
-from rppm_opt.runtime.cycle import FusedCycle, supports_fused
+from rppm_opt.planning.trajectory import Trajectory
+from rppm_opt.runtime.clock import PacedClock
+from rppm_opt.runtime.control.base import Controller, ControlState, Desired
+from rppm_opt.runtime.cycle.fused import FusedCycle, supports_fused
 from rppm_opt.runtime.log import LogStream, RunLog, check_log_dir, percentiles, summarize
-from rppm_opt.runtime.motor import DCMotor
 from rppm_opt.runtime.safety import SafetyMonitor
-from rppm_opt.runtime.trajectory import Trajectory
 
-__all__ = ["ControlLoop", "PacedClock", "Run", "StopSignal"]
+__all__ = ["ControlLoop", "Run", "StopSignal"]
 
 
 class StopSignal(BaseException):
@@ -116,81 +117,6 @@ class _SignalGuard:
                 signal.signal(sig, handler)
 
 
-class PacedClock:
-    """Wall-clock pacing for hardware: waits for the next tick of the period, counts misses.
-
-    The ticks are ``start + k period``. A sleep alone wakes late by the scheduler's slack
-    (from tens of microseconds on an idle machine to milliseconds on a loaded or virtual
-    one), so :meth:`wait` sleeps to ``spin_s`` before the tick and spins on the clock for
-    the rest. A tick that has already passed when the wait begins (the cycle and whatever
-    ran after it overran it) is *missed*: counted, and the clock waits for the next tick
-    still ahead, so cycles stay on the grid instead of running late back to back.
-
-    Attributes:
-        missed: ticks missed so far.
-        waits: waits so far (each ends at one tick).
-        lateness_s: per wait, how long after its tick the wait returned, s (the first
-            ``waits`` entries; ``capacity`` long).
-        slack_s: time left to the tick when the last wait began, s (negative: missed).
-
-    Args:
-        period: the tick period, s.
-        spin_s: how long before the tick the sleep ends and the spin begins, s.
-        capacity: waits to keep the lateness of (the run's cycles).
-        clock: the wall clock, s.
-        sleep: the sleep (``time.sleep``; tests give their own).
-    """
-
-    def __init__(
-        self,
-        period: float,
-        spin_s: float = 2e-4,
-        capacity: int = 0,
-        clock: Callable[[], float] = time.perf_counter,
-        sleep: Callable[[float], None] = time.sleep,
-    ) -> None:
-        if not (np.isfinite(period) and period > 0):
-            raise ValueError(f"period must be a positive number of seconds, not {period!r}")
-        self.period = period
-        self.spin_s = max(float(spin_s), 0.0)
-        self._clock, self._sleep = clock, sleep
-        self.next_tick = clock() + period
-        self.missed = 0
-        self.waits = 0
-        self.slack_s = 0.0
-        self.lateness_s = np.zeros(max(int(capacity), 0))
-
-    def wait(self) -> None:
-        """Return at the next tick still ahead (see the class docstring)."""
-        clock, period = self._clock, self.period
-        now = clock()
-        self.slack_s = self.next_tick - now
-        if self.slack_s <= 0.0:  # the tick went by during the cycle: missed
-            passed = int(-self.slack_s // period) + 1
-            self.missed += passed
-            self.next_tick += passed * period
-        tick = self.next_tick
-        ahead = tick - clock() - self.spin_s
-        if ahead > 0.0:
-            self._sleep(ahead)
-        now = clock()
-        while now < tick:
-            now = clock()
-        if self.waits < self.lateness_s.size:
-            self.lateness_s[self.waits] = now - tick
-        self.waits += 1
-        self.next_tick = tick + period
-
-    def summary(self) -> dict:
-        """Missed ticks, waits and the lateness percentiles (us) for the run's summary."""
-        late = self.lateness_s[: min(self.waits, self.lateness_s.size)] * 1e6
-        return {
-            "missed_ticks": self.missed,
-            "paced_waits": self.waits,
-            "tick_lateness_us": percentiles(late),
-        }
-
-
 @dataclass
 class Run:
     """What a run leaves behind: its summary, its log and the files written."""
@@ -216,8 +142,8 @@ class ControlLoop:
 
     Args:
         robot: the :class:`rppm_opt.RPPM` (mechanism, layout, kinematics).
-        machine: a :class:`rppm_opt.runtime.hardware.Machine` (simulated or real).
-        controller: a :class:`rppm_opt.runtime.control.Controller`.
+        machine: a :class:`rppm_opt.runtime.machines.base.Machine` (simulated or real).
+        controller: a :class:`rppm_opt.runtime.control.base.Controller`.
         trajectory: the desired motion; ``trajectory.starting_at(pose)`` rebases it on the
             pose measured at activation.
         duration: run length, s (default: the trajectory's).
@@ -232,7 +158,7 @@ class ControlLoop:
             :class:`rppm_opt.errors.LogDirectoryError` before the machine is touched.
         timer: clock for the compute-time measurement.
         fused: run the cycle's mathematics as one fused CasADi function
-            (:mod:`rppm_opt.runtime.cycle`); None (default): where the controller allows
+            (:mod:`rppm_opt.runtime.cycle.fused`); None (default): where the controller allows
             it (the library's PID and hybrid controllers); False: the step-by-step cycle.
         cycle_backend: how the fused function is evaluated: ``"casadi"`` (in-process),
             ``"c"`` (generated C, compiled and cached; in-process without a C compiler)

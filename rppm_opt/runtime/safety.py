@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 
 from rppm_opt.errors import SafetyTripError
-from rppm_opt.models.limits import JointLimits
-from rppm_opt.runtime.calibration import LoadCellCalibration
+from rppm_opt.models.joint_limits import JointLimits
+from rppm_opt.runtime.machines.scaling import LoadCellCalibration
 
 __all__ = ["SafetyMonitor"]
 

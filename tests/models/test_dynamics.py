@@ -12,8 +12,8 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import MassParamsError, NonFiniteInputError, ShapeError
-from rppm_opt.models.dynamics import DRIVES, MassParams
 from rppm_opt.models.geometry import wrap_angle
+from rppm_opt.models.mass_params import DRIVES, MassParams
 from tests.conftest import random_poses
 
 LAYOUTS = [

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from rppm_opt.problems import available_backends, distribute, torque_limits, wrench_zonotope
+from rppm_opt.problems.backends import qpsolvers_
 from rppm_opt.problems.distribution import minmax_problem
-from rppm_opt.problems.solvers import qpsolvers_
 from tests.problems.cases import random_case
 
 LP_BACKENDS = ("zonotope", *available_backends())

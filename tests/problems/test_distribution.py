@@ -211,7 +211,7 @@ def test_bad_input_raises(A, w, limits, method, error):
 
 
 def _thesis_matrix():
-    from rppm_opt.thesis import THESIS_POSE, chapter5_robots
+    from rppm_opt.studies.chapter5 import THESIS_POSE, chapter5_robots
 
     return chapter5_robots()[1].wrench_matrix(THESIS_POSE)
 

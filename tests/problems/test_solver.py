@@ -115,7 +115,7 @@ def test_warm_sequences_with_a_zero_limit_equal_the_lp():
 )
 def test_no_cycle_calls_an_lp_solver(limits, monkeypatch):
     """Locked, one-sided, zero columns, jumps: the per-cycle min-max never calls a back-end."""
-    from rppm_opt.problems import solvers
+    from rppm_opt.problems import backends as solvers
 
     def boom(*args, **kwargs):
         raise AssertionError("a back-end was called")

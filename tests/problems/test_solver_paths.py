@@ -167,7 +167,7 @@ def test_solve_into_warm_sequences_equal_the_lp(data):
 
 def test_solve_into_never_calls_a_back_end(monkeypatch):
     """Locked, one-sided, zero columns, jumps: solve_into calls no LP back-end."""
-    from rppm_opt.problems import solvers
+    from rppm_opt.problems import backends as solvers
 
     def boom(*args, **kwargs):
         raise AssertionError("a back-end was called")
@@ -281,7 +281,8 @@ def test_thin_facets_of_nearly_parallel_columns_equal_the_exact_value(seed, monk
     """Two columns 1e-10..1e-5 rad from parallel and a wrench aimed at their thin facet:
     solve, solve_into and distribute give the value computed in exact rational arithmetic
     (1e-9), torques that produce the wrench, and call no LP back-end."""
-    from rppm_opt.problems import distribute, solvers
+    from rppm_opt.problems import backends as solvers
+    from rppm_opt.problems import distribute
     from tests.problems.test_properties_distribution import relative_residual
 
     def boom(*args, **kwargs):

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from rppm_opt.errors import RankDeficientError
+from rppm_opt.problems.batch import batch_capability, batch_inverse_condition, map_chunks
 from rppm_opt.problems.capability import (
     batch_capacity,
     wrench_zonotope,
     zonotope_batch,
 )
-from rppm_opt.problems.sweep import batch_capability, batch_inverse_condition, map_chunks
 from tests.problems.lp_oracle import bounds_of, lp_capacity, lp_max_moment, lp_worst_force
 
 DIRS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.3, -0.8, 0.05]])

@@ -5,12 +5,12 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import PlantParameterError
-from rppm_opt.runtime.calibrate import EXPERIMENTS, compare, kf_sweep, measured_figures
-from rppm_opt.runtime.calibrate import run_experiment as run_thesis_experiment
-from rppm_opt.runtime.motor import MotorLaw
-from rppm_opt.runtime.plant import Plant, PlantParams
-from rppm_opt.runtime.sim import SensorParams, SimulatedMachine
-from rppm_opt.runtime.trajectory import start_pose
+from rppm_opt.models.drives import MotorLaw
+from rppm_opt.planning.trajectory import start_pose
+from rppm_opt.runtime.machines.sim.machine import SensorParams, SimulatedMachine
+from rppm_opt.runtime.machines.sim.plant import Plant, PlantParams
+from rppm_opt.studies.lab.calibrate import EXPERIMENTS, compare, kf_sweep, measured_figures
+from rppm_opt.studies.lab.calibrate import run_experiment as run_thesis_experiment
 
 BACKLASH = 0.01
 
@@ -128,8 +128,7 @@ def test_measured_figures_read_the_maxima_and_their_times():
 def test_thesis_figures_are_the_published_ones():
     """THESIS_PID and THESIS_HYBRID (derived from EXPERIMENTS) are the thesis's results as
     reference.md section 7 lists them, typed here from that page."""
-    from rppm_opt.runtime import THESIS_PID
-    from rppm_opt.runtime.hybrid import THESIS_HYBRID
+    from rppm_opt.studies.lab.experiments import THESIS_HYBRID, THESIS_PID
 
     assert THESIS_PID == {
         "max_joint_error_rad": 0.025, "max_x_error_m": 0.0045, "max_y_error_m": 0.006,
@@ -146,8 +145,8 @@ def test_default_machine_simulates_the_calibrated_friction_and_backlash():
     """The MuJoCo model of the default machine carries MassParams.calibrated()'s friction
     (drive hinges, wrist tendons) and the calibrated dead zone, read back from MuJoCo; the
     ideal machine has frictionless wrists (no wrist tendon) and rigid gears."""
-    from rppm_opt.models.dynamics import MassParams
-    from rppm_opt.runtime.plant import CALIBRATED
+    from rppm_opt.models.mass_params import MassParams
+    from rppm_opt.runtime.machines.sim.plant import CALIBRATED
 
     robot = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
     cal = MassParams.calibrated()
@@ -179,8 +178,8 @@ def test_run_cache_key_covers_every_machine_parameter():
     cached run is never reused for another machine."""
     from dataclasses import fields, replace
 
-    from rppm_opt.models.dynamics import MassParams
-    from rppm_opt.runtime.calibrate import _key
+    from rppm_opt.models.mass_params import MassParams
+    from rppm_opt.studies.lab.calibrate import _key
 
     plant, sensors = PlantParams(), SensorParams()
     base = _key("pid", plant, sensors, 59.0, 0, 0.875)

@@ -11,14 +11,16 @@ import pytest
 from scipy.optimize import linprog
 
 import rppm_opt as ro
-from rppm_opt.runtime import codegen, simulate
-from rppm_opt.runtime.control import PIDController
-from rppm_opt.runtime.cycle import _facet_symbols, supports_fused
-from rppm_opt.runtime.hybrid import FaultPolicy, HybridController
+from rppm_opt.planning.trajectory import WaypointTrajectory, start_pose
+from rppm_opt.runtime import simulate
+from rppm_opt.runtime.control.hybrid import FaultPolicy, HybridController
+from rppm_opt.runtime.control.pid import PIDController
+from rppm_opt.runtime.control.wrench_profile import WrenchProfile
+from rppm_opt.runtime.cycle import codegen
+from rppm_opt.runtime.cycle.build import _facet_symbols
+from rppm_opt.runtime.cycle.fused import supports_fused
 from rppm_opt.runtime.loop import ControlLoop
-from rppm_opt.runtime.sim import SimulatedMachine
-from rppm_opt.runtime.trajectory import WaypointTrajectory, start_pose
-from rppm_opt.runtime.wrench_profile import WrenchProfile
+from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 
 LOAD = np.array([20.0, 0.0, 0.5])
 #: pinv beyond the limits (scaled into them), the fault held off for the comparison
@@ -359,7 +361,7 @@ def test_reading_flags_are_set_whenever_the_safety_monitor_trips():
     infinity): wherever the monitor trips, the cycle function's flag is set (so the trip is
     never missed), and at the rate bound the flag is set at most a hair early."""
     from rppm_opt.errors import SafetyTripError
-    from rppm_opt.runtime.hardware import Reading, SafetyInputs
+    from rppm_opt.runtime.machines.base import Reading, SafetyInputs
 
     robot = ro.RPPM.preset("6bar")
     loop = _spied_cycle(robot, PIDController())

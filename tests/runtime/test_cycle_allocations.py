@@ -6,9 +6,9 @@ import casadi as ca
 import pytest
 
 import rppm_opt as ro
-from rppm_opt.problems import solver as solver_module
+from rppm_opt.problems import distribution_solver as solver_module
 from rppm_opt.runtime import loop as loop_module
-from rppm_opt.runtime.simulate import simulate
+from rppm_opt.runtime.run import simulate
 
 
 def _watch(monkeypatch, guard: dict, owner, name: str, label: str) -> None:

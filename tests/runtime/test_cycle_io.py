@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import rppm_opt as ro
-from rppm_opt.runtime.calibration import LoadCellCalibration
-from rppm_opt.runtime.hardware import Machine
-from rppm_opt.runtime.loop import PacedClock
-from rppm_opt.runtime.sim import Faults, SimulatedMachine
-from rppm_opt.runtime.trajectory import start_pose
+from rppm_opt.planning.trajectory import start_pose
+from rppm_opt.runtime.clock import PacedClock
+from rppm_opt.runtime.machines.base import Machine
+from rppm_opt.runtime.machines.scaling import LoadCellCalibration
+from rppm_opt.runtime.machines.sim.machine import Faults, SimulatedMachine
 
 
 def _reference_encoder_counts(sim: SimulatedMachine) -> np.ndarray:

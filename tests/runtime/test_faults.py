@@ -19,12 +19,12 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import LogDirectoryError, LogFormatError
+from rppm_opt.planning.trajectory import ThesisTrajectory
 from rppm_opt.runtime import Faults, PIDController, simulate, start_pose
 from rppm_opt.runtime.log import read_log
 from rppm_opt.runtime.loop import ControlLoop
-from rppm_opt.runtime.plant import PlantParams
-from rppm_opt.runtime.sim import SimulatedMachine
-from rppm_opt.runtime.trajectory import ThesisTrajectory
+from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
+from rppm_opt.runtime.machines.sim.plant import PlantParams
 
 T_FAULT = 0.25
 REPO = Path(__file__).resolve().parents[2]
@@ -119,7 +119,7 @@ def test_consistent_redundant_sensing_does_not_trip():
 
 
 def _reading(q, t=0.0):
-    from rppm_opt.runtime.hardware import SafetyInputs
+    from rppm_opt.runtime.machines.base import SafetyInputs
 
     class R:
         pass
@@ -134,7 +134,7 @@ def test_monitor_rate_bound_is_exact_and_wrap_safe():
     """The rate bound trips just above max_joint_rate * period and not at it; a reading
     crossing +-pi by a small step is motion, not a jump."""
     from rppm_opt.errors import SafetyTripError
-    from rppm_opt.models.limits import JointLimits
+    from rppm_opt.models.joint_limits import JointLimits
     from rppm_opt.runtime.safety import SafetyMonitor
 
     robot = ro.RPPM.preset("6bar")
@@ -151,7 +151,7 @@ def test_monitor_residual_bounds_absolute_and_per_period():
     """sensor_disagreement trips above max_disagreement at once, and on a residual that
     changes by more than max_disagreement_rate * period in one period."""
     from rppm_opt.errors import SafetyTripError
-    from rppm_opt.models.limits import JointLimits
+    from rppm_opt.models.joint_limits import JointLimits
     from rppm_opt.runtime.safety import SafetyMonitor
 
     robot = ro.RPPM.preset("6bar-1dor")

@@ -7,6 +7,13 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import NonFiniteInputError
+from rppm_opt.planning.feedforward import ModelFeedforward, feedforward_table
+from rppm_opt.planning.trajectory import (
+    ThesisTrajectory,
+    Trajectory,
+    WaypointTrajectory,
+    start_pose,
+)
 from rppm_opt.runtime import (
     FaultPolicy,
     HybridController,
@@ -15,13 +22,6 @@ from rppm_opt.runtime import (
     PlantParams,
     SensorParams,
     simulate,
-)
-from rppm_opt.runtime.feedforward import ModelFeedforward, feedforward_table
-from rppm_opt.runtime.trajectory import (
-    ThesisTrajectory,
-    Trajectory,
-    WaypointTrajectory,
-    start_pose,
 )
 from tests.models.test_dynamics import lagrange_wrench
 
@@ -172,7 +172,7 @@ def test_model_feedforward_needs_a_table():
     """feedforward='model' without Desired.tau_ff stops the run with a named cause."""
     robot = _six()
     from rppm_opt.runtime.loop import ControlLoop
-    from rppm_opt.runtime.sim import SimulatedMachine
+    from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 
     start = start_pose(robot)
     machine = SimulatedMachine(robot, start, sensors=SensorParams.ideal())
@@ -210,7 +210,7 @@ def test_passive_friction_band_is_the_model_built_with_that_smoothing():
     required wrench of a model whose own smoothing (``coulomb_velocity``) is that rate (the
     symbolic term, not the numeric swap the table makes); the drives' friction keeps the
     model's sharp sign."""
-    from rppm_opt.models.dynamics import MassParams
+    from rppm_opt.models.mass_params import MassParams
 
     robot = ro.RPPM(mechanism="6bar", actuated=("e1", "s2", "e2"))
     mass = MassParams.calibrated()
@@ -263,8 +263,8 @@ def test_table_equals_per_sample_lagrange_reference(actuated):
 def test_vectorised_trajectory_samples_equal_per_instant_calls():
     """trajectory_samples on a grid equals sample/velocity/acceleration per instant, for the
     thesis trajectory (plain and time-scaled), waypoints, a hold and a generic trajectory."""
-    from rppm_opt.runtime.feedforward import trajectory_samples
-    from rppm_opt.runtime.trajectory import Hold
+    from rppm_opt.planning.feedforward import trajectory_samples
+    from rppm_opt.planning.trajectory import Hold
 
     robot = _six()
     s = start_pose(robot)
@@ -289,7 +289,7 @@ def test_vectorised_trajectory_samples_equal_per_instant_calls():
 def test_feedforward_comparison_rows_are_the_runs_and_cached(tmp_path):
     """A comparison row holds the figures of the same simulate() run, and a second call
     reads the row back from its JSON file without running (the file is what it returns)."""
-    from rppm_opt.runtime.calibrate import FF_KEYS, feedforward_comparison
+    from rppm_opt.studies.lab.calibrate import FF_KEYS, feedforward_comparison
 
     kw = dict(speeds=(3.0,), feedforwards=("model",), duration=8.6, cache_dir=tmp_path)
     (row,) = feedforward_comparison("pid", **kw)

@@ -7,10 +7,10 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import SafetyTripError
+from rppm_opt.planning.trajectory import start_pose
 from rppm_opt.runtime.homing import home, power_up_machine
-from rppm_opt.runtime.plant import PlantParams
-from rppm_opt.runtime.sim import Faults, SensorParams
-from rppm_opt.runtime.trajectory import start_pose
+from rppm_opt.runtime.machines.sim.machine import Faults, SensorParams
+from rppm_opt.runtime.machines.sim.plant import PlantParams
 
 SENSOR_ERROR = SensorParams().homing_error_rad  # 1.25e-2 rad mounting error
 DETECTION = 1e-3  # edge detection at 0.2 rad/s and 1 ms, encoder counts, servo lag
@@ -102,9 +102,9 @@ def test_redundant_homing_needs_approximate_values():
 
 def test_a_homed_machine_runs_the_hybrid_loop():
     """After homing, the loop's FDS finds the home pose and the hybrid holds it."""
-    from rppm_opt.runtime.hybrid import HybridController
+    from rppm_opt.planning.trajectory import Hold
+    from rppm_opt.runtime.control.hybrid import HybridController
     from rppm_opt.runtime.loop import ControlLoop
-    from rppm_opt.runtime.trajectory import Hold
 
     robot, machine, nominal = _powered_up(("s1", "e1", "s2", "e2"))
     home(robot, machine, nominal, _approx(robot, machine))

@@ -6,25 +6,30 @@ import numpy as np
 import pytest
 
 import rppm_opt as ro
-from rppm_opt.models.dynamics import BEARINGS
+from rppm_opt.models.drives import DCMotor, MotorLaw
+from rppm_opt.models.mass_params import BEARINGS
+from rppm_opt.planning.trajectory import start_pose
 from rppm_opt.problems import DistributionSolver
 from rppm_opt.problems.distribution import Distribution, Status
 from rppm_opt.runtime import simulate
-from rppm_opt.runtime.calibration import LoadCellCalibration
-from rppm_opt.runtime.control import Command, Controller, ControlState, Desired
-from rppm_opt.runtime.hybrid import (
+from rppm_opt.runtime.control.base import Command, Controller, ControlState, Desired
+from rppm_opt.runtime.control.hybrid import (
     FAULTS,
-    THESIS_HYBRID,
     FaultPolicy,
     HybridController,
     HybridGains,
     sensed_joint_torques,
 )
-from rppm_opt.runtime.motor import DCMotor, MotorLaw
-from rppm_opt.runtime.plant import PlantParams
-from rppm_opt.runtime.sim import Faults, SensorParams
-from rppm_opt.runtime.trajectory import start_pose
-from rppm_opt.runtime.wrench_profile import ConstantWrench, RampWrench, StepWrench, WrenchProfile
+from rppm_opt.runtime.control.wrench_profile import (
+    ConstantWrench,
+    RampWrench,
+    StepWrench,
+    WrenchProfile,
+)
+from rppm_opt.runtime.machines.scaling import LoadCellCalibration
+from rppm_opt.runtime.machines.sim.machine import Faults, SensorParams
+from rppm_opt.runtime.machines.sim.plant import PlantParams
+from rppm_opt.studies.lab.experiments import THESIS_HYBRID
 
 # The ideal machine (rigid gears, light friction, no cell lag or latency): these tests check
 # the hybrid law against exact statics and its pre-calibration figures; the calibrated

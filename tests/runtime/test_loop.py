@@ -7,14 +7,8 @@ import pandas as pd
 import pytest
 
 import rppm_opt as ro
-from rppm_opt.runtime import (
-    THESIS_PID,
-    PlantParams,
-    SensorParams,
-    WaypointTrajectory,
-    simulate,
-    start_pose,
-)
+from rppm_opt.runtime import PlantParams, SensorParams, WaypointTrajectory, simulate, start_pose
+from rppm_opt.studies.lab.experiments import THESIS_PID
 
 # The ideal machine (rigid gears, light friction, no cell lag or latency): the tests below
 # check the loop against exact relations and the pre-calibration figures.

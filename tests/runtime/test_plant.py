@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import rppm_opt as ro
-from rppm_opt.models.dynamics import BEARINGS, DRIVES
+from rppm_opt.models.mass_params import BEARINGS, DRIVES
 from rppm_opt.runtime import PlantParams, SensorParams, simulate
 
 WRENCH = {"8bar-a": (6.0, -4.0, 0.3), "6bar": (-5.0, 3.0, -0.2), "5bar": (4.0, 5.0)}

@@ -16,7 +16,7 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.models.geometry import wrap_angle
-from rppm_opt.runtime.plant import Plant, PlantParams
+from rppm_opt.runtime.machines.sim.plant import Plant, PlantParams
 from tests.conftest import random_poses
 
 LAYOUTS = [

@@ -15,7 +15,7 @@ from rppm_opt.runtime import (
     PIDController,
     simulate,
 )
-from rppm_opt.runtime.hardware import Lifecycle
+from rppm_opt.runtime.machines.base import Lifecycle
 
 T_FAULT = 0.25
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from rppm_opt.runtime.bus.cia402 import Cia402Drive, drive_state
+from rppm_opt.runtime.machines.canopen.cia402 import Cia402Drive, drive_state
 
 
 class Image:

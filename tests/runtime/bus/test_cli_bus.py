@@ -5,7 +5,7 @@ import json
 from typer.testing import CliRunner
 
 from rppm_opt.cli import app
-from rppm_opt.runtime.bus import LAB_CONFIG
+from rppm_opt.runtime.machines.canopen import LAB_CONFIG
 
 runner = CliRunner()
 

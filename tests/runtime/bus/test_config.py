@@ -6,9 +6,15 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import BusBudgetError, BusConfigError
-from rppm_opt.runtime.bus import LAB_CONFIG, BusConfig, bus_budget, check_budget, load_config
-from rppm_opt.runtime.bus.budget import classic_frame_bits
-from rppm_opt.runtime.bus.config import BusSettings, parse_config
+from rppm_opt.runtime.machines.canopen import (
+    LAB_CONFIG,
+    BusConfig,
+    bus_budget,
+    check_budget,
+    load_config,
+)
+from rppm_opt.runtime.machines.canopen.budget import classic_frame_bits
+from rppm_opt.runtime.machines.canopen.config import BusSettings, parse_config
 
 
 def _lab() -> dict:
@@ -110,7 +116,7 @@ def test_thesis_layouts_fit_on_can_fd_and_the_eight_bar_needs_a_longer_period():
 
 def test_the_machine_refuses_a_layout_that_does_not_fit_before_opening_the_bus():
     """configure() checks the budget first: BusBudgetError, no bus opened."""
-    from rppm_opt.runtime.bus import make_bus_machine
+    from rppm_opt.runtime.machines.canopen import make_bus_machine
 
     robot = ro.RPPM.thesis()
     config = BusConfig.virtual(robot, channel="budget-refused", fd=False)

@@ -4,7 +4,7 @@ import canopen
 import pytest
 from canopen.objectdictionary import datatypes as dt
 
-from rppm_opt.runtime.bus.transport import DRIVE_EDS, IO_EDS
+from rppm_opt.runtime.machines.canopen.transport import DRIVE_EDS, IO_EDS
 
 # CiA 402 (IEC 61800-7-201) object data types
 DRIVE_OBJECTS = {

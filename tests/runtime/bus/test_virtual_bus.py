@@ -26,9 +26,15 @@ from rppm_opt.runtime import (
     simulate,
     start_pose,
 )
-from rppm_opt.runtime.bus import LAB_CONFIG, BusConfig, BusFaults, make_bus_machine, run_on_bus
-from rppm_opt.runtime.bus.transport import DRIVE_EDS
-from rppm_opt.runtime.plant import PlantParams
+from rppm_opt.runtime.machines.canopen import (
+    LAB_CONFIG,
+    BusConfig,
+    BusFaults,
+    make_bus_machine,
+    run_on_bus,
+)
+from rppm_opt.runtime.machines.canopen.transport import DRIVE_EDS
+from rppm_opt.runtime.machines.sim.plant import PlantParams
 
 _channel = itertools.count()
 # The bus samples the cells at every SYNC, activation included, so its noise draws are not

@@ -1,0 +1,213 @@
+"""TODO docstring (split from planning/_planning.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from rppm_opt.errors import (
+    NonFiniteInputError,
+)
+from rppm_opt.planning.trajectory import ThesisTrajectory
+
+__all__ = ["Path"]
+
+
+# ----------------------------------------------------------------------------- paths
+class Path:
+    """A geometric path of poses ``x(s)``, ``s`` in ``[0, 1]``, with exact derivatives.
+
+    Args:
+        evaluate: ``s (N,) -> (x, dx/ds, d2x/ds2)``, each ``(N, 3)``.
+        name: label.
+    """
+
+    def __init__(self, evaluate, name: str = "path", breakpoints=()) -> None:
+        self._evaluate = evaluate
+        self.name = name
+        self.breakpoints = tuple(float(b) for b in breakpoints if 0.0 < b < 1.0)
+
+    def grid(self, intervals: int) -> np.ndarray:
+        """About ``intervals`` uniform intervals, with a grid point on every breakpoint.
+
+        A breakpoint is where the second derivative jumps (a junction of two segments);
+        the dynamics are imposed on both sides of it only if it is a grid point.
+        """
+        s = np.linspace(0.0, 1.0, int(intervals) + 1)
+        points = [*self.breakpoints, *self.reversals()]
+        if not points:
+            return s
+        b = np.asarray(points)
+        near = np.min(np.abs(s[:, None] - b[None, :]), axis=1) < 0.5 / intervals
+        near[[0, -1]] = False
+        return np.unique(np.concatenate([s[~near], b]))
+
+    def reversals(self, samples: int = 4001) -> tuple[float, ...]:
+        """Where the path stops and turns back inside a segment (``x'(s)`` passes zero).
+
+        There the passive bearings' (and the drives') friction changes sign with the
+        direction of motion, so the planners put a grid point on each (:meth:`grid`);
+        breakpoints are left out (they are grid points already).
+        Found on ``samples`` points (``x'`` of consecutive points pointing apart) and
+        refined by bisection to 1e-12 in ``s``.
+        """
+        cached = getattr(self, "_reversals", None)
+        if cached is not None:
+            return cached
+        s = np.linspace(0.0, 1.0, samples)
+        _, dx, _ = self(s)
+        turn = np.flatnonzero(np.einsum("ij,ij->i", dx[:-1], dx[1:]) < 0)
+        out = []
+        for i in turn:
+            lo, hi, ref = s[i], s[i + 1], dx[i]
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if float(self(mid)[1][0] @ ref) > 0:
+                    lo = mid
+                else:
+                    hi = mid
+                if hi - lo < 1e-12:
+                    break
+            out.append(0.5 * (lo + hi))
+        known = np.asarray([0.0, 1.0, *self.breakpoints])
+        out = tuple(float(q) for q in out if np.min(np.abs(known - q)) > 1e-9)
+        object.__setattr__(self, "_reversals", out)
+        return out
+
+    def __call__(self, s, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses and their first and second derivatives at ``s``, each ``(N, 3)``.
+
+        At a breakpoint ``side="left"`` gives the limits from below (the segment that
+        ends there), ``"right"`` those from above.
+        """
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        if not np.all(np.isfinite(s)) or np.any(s < -1e-12) or np.any(s > 1 + 1e-12):
+            raise ValueError(f"the path parameter must lie in [0, 1], got {s.min()}..{s.max()}")
+        if self.breakpoints:
+            x, dx, ddx = self._evaluate(np.clip(s, 0.0, 1.0), side)
+        else:
+            x, dx, ddx = self._evaluate(np.clip(s, 0.0, 1.0))
+        return np.asarray(x, float), np.asarray(dx, float), np.asarray(ddx, float)
+
+    def poses(self, s) -> np.ndarray:
+        """``(N, 3)`` poses at ``s``."""
+        return self(s)[0]
+
+    def __repr__(self) -> str:
+        return f"Path({self.name!r})"
+
+    @classmethod
+    def line(cls, start, end) -> Path:
+        """The straight line from ``start`` to ``end`` (orientation linear too)."""
+        a, b = _pose3(start, "start"), _pose3(end, "end")
+        d = b - a
+
+        def ev(s):
+            one = np.ones_like(s)[:, None]
+            return a + s[:, None] * d, one * d, 0 * one * d
+
+        return cls(ev, "line")
+
+    @classmethod
+    def arc(cls, centre, radius: float, angles: tuple[float, float], phi=(0.0, 0.0)) -> Path:
+        """A circular arc of the platform centre, orientation linear from ``phi[0]``.
+
+        Args:
+            centre: ``(x, y)`` of the circle.
+            radius: m.
+            angles: start and end angle of the centre on the circle, rad.
+            phi: platform orientation at the start and the end, rad.
+        """
+        c = np.asarray(centre, float).ravel()[:2]
+        r = float(radius)
+        if not r > 0:
+            raise ValueError(f"the arc radius must be positive, got {radius}")
+        t0, t1 = map(float, angles)
+        p0, p1 = map(float, phi)
+        dt, dp = t1 - t0, p1 - p0
+
+        def ev(s):
+            th = t0 + dt * s
+            cs, sn = np.cos(th), np.sin(th)
+            x = np.stack([c[0] + r * cs, c[1] + r * sn, p0 + dp * s], axis=1)
+            dx = np.stack([-r * sn * dt, r * cs * dt, np.full_like(s, dp)], axis=1)
+            ddx = np.stack([-r * cs * dt**2, -r * sn * dt**2, np.zeros_like(s)], axis=1)
+            return x, dx, ddx
+
+        return cls(ev, "arc")
+
+    @classmethod
+    def waypoints(cls, poses: Sequence, length: float = 0.1) -> Path:
+        """A C2 cubic spline through poses, parametrised by chord length.
+
+        Args:
+            poses: two or more poses.
+            length: metres per radian of orientation in the chord length.
+        """
+        pts = np.array([_pose3(p, f"waypoint {k}") for k, p in enumerate(poses)])
+        if len(pts) < 2:
+            raise ValueError("a path needs at least two waypoints")
+        steps = np.hypot(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1),
+                         length * np.diff(pts[:, 2]))  # fmt: skip
+        if np.any(steps <= 0):
+            k = int(np.flatnonzero(steps <= 0)[0])
+            raise ValueError(f"waypoints {k} and {k + 1} coincide: {pts[k].tolist()}")
+        knots = np.concatenate([[0.0], np.cumsum(steps)]) / steps.sum()
+        if len(pts) == 2:
+            return cls.line(pts[0], pts[1])
+        spline = CubicSpline(knots, pts, axis=0, bc_type="natural")
+        d1, d2 = spline.derivative(1), spline.derivative(2)
+        return cls(lambda s: (spline(s), d1(s), d2(s)), "waypoints")
+
+    @classmethod
+    def thesis(cls, robot, start=None) -> Path:
+        """The thesis test trajectory's path without its pauses (``runtime.trajectory``).
+
+        ``s`` is the moving time of :class:`~rppm_opt.planning.trajectory.ThesisTrajectory`
+        (35 s: 8 + 8 + 16 + 3) divided by its total; its own timing is one feasible
+        parametrisation of this path. The 5-bar has no rotation segment.
+        """
+        traj = ThesisTrajectory.for_robot(robot, start)
+        segs = traj.segments
+        spans = np.array([seg.period * seg.repeats for seg in segs])
+        total = float(spans.sum())
+        edges = np.concatenate([[0.0], np.cumsum(spans)])
+        x0 = traj.start
+
+        def ev(s, side="right"):
+            tm = s * total
+            k = np.clip(np.searchsorted(edges, tm, side=side) - 1, 0, len(segs) - 1)
+            x = np.tile(x0, (s.size, 1))
+            dx = np.zeros((s.size, 3))
+            ddx = np.zeros((s.size, 3))
+            for j, seg in enumerate(segs):
+                m = k == j
+                if not m.any():
+                    continue
+                tau = tm[m] - edges[j]
+                # within a segment the motion repeats every period (the end of a period is
+                # its own end, not the start of the next)
+                tau = np.where(tau >= seg.period * seg.repeats, seg.period, np.mod(tau, seg.period))
+                w = 2 * np.pi / seg.period
+                d = np.asarray(seg.direction)
+                x[m] += (seg.peak / w * (1 - np.cos(w * tau)))[:, None] * d
+                dx[m] = (total * seg.peak * np.sin(w * tau))[:, None] * d
+                ddx[m] = (total**2 * seg.peak * w * np.cos(w * tau))[:, None] * d
+            return x, dx, ddx
+
+        path = cls(ev, "thesis", breakpoints=edges[1:-1] / total)
+        path.thesis_moving_time = total
+        return path
+
+
+def _pose3(p, name: str) -> np.ndarray:
+    arr = np.array([p.x, p.y, p.phi]) if hasattr(p, "x") else np.asarray(p, float).ravel()
+    if arr.size == 2:
+        arr = np.append(arr, 0.0)
+    if arr.size != 3:
+        raise ValueError(f"{name} must be a pose (x, y, phi), got {arr.tolist()}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteInputError(f"{name} is not finite: {arr.tolist()}")
+    return arr.astype(float)

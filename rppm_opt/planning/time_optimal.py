@@ -1,0 +1,282 @@
+"""TODO docstring (split from planning/_planning.py)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from rppm_opt.errors import (
+    SingularPoseError,
+    UnreachablePoseError,
+)
+from rppm_opt.models.drives import DCMotor
+from rppm_opt.planning.drive_limits import (
+    TAU_MAX,
+    _drive_voltage,
+    _dynamics,
+    _plan_limits,
+    _saturation,
+    _scale,
+    voltage_range,
+)
+from rppm_opt.planning.path import Path
+from rppm_opt.planning.plan import CHECK_TOL, Plan, PlanCheck, check_plan, stacked
+from rppm_opt.problems.distribution import distribute
+from rppm_opt.problems.topp import (
+    PathDynamics,
+    TOPPResult,
+    limit_curve,
+    solve_topp,
+    solve_topp_nlp,
+)
+
+__all__ = ["path_dynamics", "plan_path"]
+
+
+# ----------------------------------------------------------------------------- paths
+def path_dynamics(robot, path: Path, grid, load=None, params=None,
+                  friction: bool = False) -> PathDynamics:  # fmt: skip
+    """The path's dynamics on ``grid`` (see :class:`~rppm_opt.problems.topp.PathDynamics`).
+
+    With ``friction`` the passive bearings' Coulomb friction is in the constant term ``g``:
+    along a path travelled forwards (``sdot >= 0``) each bearing turns with the sign of its
+    ``dq/ds``, so that wrench (``Dynamics.bearing_coulomb_wrench`` along ``x'``) does not
+    depend on the speed.
+
+    Raises:
+        UnreachablePoseError, SingularPoseError: the path leaves the workspace or passes a
+            singularity; the message says at which ``s``.
+    """
+    s = np.asarray(grid, float)
+    dyn = _dynamics(robot, params)
+    k = robot.dof
+    x, dx, ddx = path(s)
+    A = np.empty((s.size, k, len(robot.actuated)))
+    for i, p in enumerate(x):
+        try:
+            A[i] = robot.wrench_matrix(p)
+        except (UnreachablePoseError, SingularPoseError) as exc:
+            raise type(exc)(f"the path at s = {s[i]:.4g}: {exc}") from None
+    f = dyn.functions
+    N1 = s.size
+    m, c = f.path_terms.map(N1)(x[:, :k].T, dx[:, :k].T, ddx[:, :k].T)
+    J = stacked(f.actuated_jacobian.map(N1)(x[:, :k].T), N1)
+    rate = np.einsum("njk,nk->nj", J, dx[:, :k])
+    base = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k],
+                                                             (N1, 1))  # fmt: skip
+    g = g_left = base
+    m_left = c_left = None
+    if friction:  # at a reversal (x' = 0) the direction on either side is -+ x''
+        g = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx + 1e-6 * ddx)[:, :k])
+    if path.breakpoints:
+        xl, dxl, ddxl = path(s, side="left")
+        ml, cl = f.path_terms.map(N1)(xl[:, :k].T, dxl[:, :k].T, ddxl[:, :k].T)
+        m_left, c_left = np.asarray(ml).T, np.asarray(cl).T
+    else:
+        xl, dxl, ddxl = x, dx, ddx
+    if friction:  # the direction from below (at a breakpoint: of the path's left side)
+        g_left = base + dyn.bearing_coulomb_wrench(xl[:, :k], (dxl - 1e-6 * ddxl)[:, :k])
+    return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left,
+                        g_left)  # fmt: skip
+
+
+def plan_path(
+    robot,
+    path: Path | Sequence,
+    objective: str = "time",
+    limits: Any = TAU_MAX,
+    voltage: Any = None,
+    *,
+    grid: int = 200,
+    sdot_start: float = 0.0,
+    sdot_end: float = 0.0,
+    load=None,
+    params=None,
+    motor: DCMotor | None = None,
+    friction: bool = True,
+    min_branch_sine: float = 0.05,
+    check: bool = True,
+    margin_iterations: int = 6,
+) -> Plan:
+    """The fastest motion along ``path`` within the torque limits (and voltage range).
+
+    Args:
+        robot: the :class:`rppm_opt.RPPM`.
+        path: a :class:`Path` or a list of poses (a spline through them).
+        objective: ``"time"`` (the only objective along a fixed path).
+        limits: torque limits, N m (the thesis's 4.2 by default).
+        voltage: ``None`` (torque limits only), a range in volts (``12``), ``True`` (12 V)
+            or a :class:`~rppm_opt.problems.topp.VoltageRange`; the motor law of ``motor``.
+        grid: number of grid intervals ``N`` (about: the path's breakpoints are added).
+        sdot_start, sdot_end: boundary path speeds (1/s).
+        load: constant wrench the platform exerts on a payload, ``(fx, fy, mz)``.
+        params: :class:`~rppm_opt.models.mass_params.MassParams` (the thesis's by default).
+        motor: the DC motor of the voltage range (the regular 3557 by default).
+        friction: plan with the drives' friction and gear efficiency (the drive convention,
+            module docstring); False: ideal drives, ``tau`` within ``limits``.
+        min_branch_sine: every branch's ``|sin t2|`` must stay above this along the path.
+        check: re-check the plan between grid points (:func:`check_plan`) and, where the
+            discretisation oversteps a limit, re-solve with the limits scaled down.
+        margin_iterations: most re-solves of that loop; a plan that still fails the check
+            after them has status ``"iteration_limit"``.
+
+    Returns:
+        A :class:`Plan` (``status`` says whether it is optimal, and where it is not).
+
+    Raises:
+        UnreachablePoseError, SingularPoseError: the path leaves the workspace, passes a
+            singularity or comes closer to one than ``min_branch_sine`` (the message names
+            ``s``).
+    """
+    if objective != "time":
+        raise ValueError(f"a path has only the 'time' objective, got {objective!r}")
+    if not isinstance(path, Path):
+        path = Path.waypoints(path)
+    t0 = time.perf_counter()
+    s = path.grid(int(grid))
+    dyn_model = _dynamics(robot, params)
+    x = path.poses(np.linspace(0, 1, 4 * int(grid) + 1))
+    for si, p in zip(np.linspace(0, 1, 4 * int(grid) + 1), x, strict=True):
+        _check_path_pose(robot, p, si, min_branch_sine)
+    pd = path_dynamics(robot, path, s, load, params, friction)
+    lim, fc = _plan_limits(robot, limits, dyn_model, friction)
+    vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn_model, friction)
+    bv = dyn_model.drive_viscous if friction else None
+    scale, vscale = 1.0, 1.0
+    previous = None
+    plan = None
+    for _ in range(margin_iterations + 1):
+        lim_k = _scale(lim, scale)
+        vr_k = vr.scaled(vscale) if vr is not None else None
+        res = solve_topp(pd, lim_k, sdot_start, sdot_end, viscous=bv)
+        if vr_k is not None and res.ok:
+            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res, viscous=bv)
+        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k, bv)
+        if not plan.ok or not check:
+            break
+        chk = check_plan(plan)
+        plan = replace(plan, check=chk, margin=min(scale, vscale))
+        if chk.ok:
+            break
+        try:
+            before = (vscale, chk.max_voltage_ratio)
+            scale, vscale = _rescale(chk, scale, vscale, previous)
+            previous = before
+        except _Singular:
+            break
+    return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
+
+
+class _Singular(Exception):
+    """The fine check met a singular pose: scaling the limits cannot help."""
+
+
+def _unchecked(plan: Plan) -> Plan:
+    """A plan whose fine check still fails after the margin re-solves is not optimal."""
+    if not plan.ok or plan.check is None or plan.check.ok:
+        return plan
+    c = plan.check
+    if not np.isfinite(c.max_torque_ratio):
+        return replace(
+            plan,
+            status="infeasible",
+            message=(
+                f"between grid points, at t = {c.worst_time:.4g} s, the motion passes a pose "
+                "where the layout's wrench matrix is rank deficient (a parallel singularity): "
+                "no torques produce the required wrench there"
+            ),
+            duration=np.inf,
+            infeasible_at=c.worst_time,
+        )
+    return replace(
+        plan,
+        status="iteration_limit",
+        message=(
+            f"after the margin re-solves the fine check still oversteps the limits (torque "
+            f"ratio {c.max_torque_ratio:.4g}, voltage ratio {c.max_voltage_ratio:.4g} at "
+            f"t = {c.worst_time:.3g} s); use a finer grid"
+        ),
+        duration=np.inf,
+        infeasible_at=c.worst_time,
+    )
+
+
+def _rescale(chk: PlanCheck, scale: float, vscale: float,
+             previous: tuple[float, float] | None = None) -> tuple[float, float]:  # fmt: skip
+    """Scale the torque limits and the voltage range by what the check found overstepped.
+
+    ``previous``: the voltage scale and voltage ratio of the re-solve before; the ratio's
+    response to the scale measured between the two (scaling ``V_max`` takes off only part
+    of the check's ratio, the back-EMF and Coulomb shares stay) sets the next step.
+
+    Raises:
+        _Singular: the check found a rank-deficient wrench matrix (no scale helps).
+    """
+    if not (np.isfinite(chk.max_torque_ratio) and np.isfinite(chk.max_voltage_ratio)):
+        raise _Singular
+    if chk.max_torque_ratio > 1 + CHECK_TOL:
+        scale /= chk.max_torque_ratio * (1 + 1e-4)
+    r = chk.max_voltage_ratio
+    if r > 1 + CHECK_TOL:
+        k = 1.0  # d ln(ratio) / d ln(scale)
+        if previous is not None and previous[0] > vscale and previous[1] > r:
+            k = float(np.clip(np.log(previous[1] / r) / np.log(previous[0] / vscale), 0.2, 1.0))
+        vscale *= float(np.exp(-np.log(r * (1 + 1e-4)) / k))
+    return scale, vscale
+
+
+def _check_path_pose(robot, p, s, min_sine):
+    try:
+        cond = robot.conditioning(p)
+    except UnreachablePoseError as exc:
+        raise UnreachablePoseError(f"the path at s = {s:.4g}: {exc}") from None
+    if cond.branch_sine < min_sine:
+        raise SingularPoseError(
+            f"the path at s = {s:.4g} (pose {tuple(np.round(p, 4).tolist())}) comes within "
+            f"the singularity margin: smallest branch |sin t2| = {cond.branch_sine:.3g} "
+            f"< {min_sine:g}"
+        )
+
+
+def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, params, fc,
+               solved, viscous=None) -> Plan:  # fmt: skip
+    k = robot.dof
+    curve = limit_curve(pd, lim)
+    if not res.ok:
+        N1 = pd.size
+        return Plan(
+            res.status.value, res.message, "path", np.inf, res.t, np.full((N1, k), np.nan),
+            np.full((N1, k), np.nan), np.full((N1, k), np.nan), res.tau, None, lim, vr,
+            ((),) * N1, np.full(N1, np.nan), robot, load, pd.s, None, None, curve.sdot_max,
+            res.infeasible_at, res.stats, path=path, params=params,
+        )  # fmt: skip
+    x, dx, ddx = path(pd.s)
+    x, dx, ddx = x[:, :k], dx[:, :k], ddx[:, :k]
+    sd = res.sdot
+    a_pt = np.append(res.a, res.a[-1])
+    W = pd.wrench(a_pt, res.b)
+    rates = pd.rate * sd[:, None]
+    # viscous torques tau_v at the planned rates: tau within lim - tau_v is the shifted
+    # problem A (tau + tau_v) = W + A tau_v with tau + tau_v within lim
+    tau_v = np.zeros_like(rates) if viscous is None else viscous * rates
+    W_v = W + np.einsum("nkj,nj->nk", pd.A, tau_v)
+    ratios, _ = _saturation(robot, pd.A, W_v, lim)
+    _, sat = _saturation(robot, pd.A, W_v, solved)  # at the limits the solver saw
+    if vr is None:
+        tau = np.array([distribute(pd.A[i], W_v[i], lim).tau for i in range(pd.size)]) - tau_v
+    else:
+        tau = res.tau
+    law_v = vr or _drive_voltage(voltage_range(robot, True), _dynamics(robot, params),
+                                 viscous is not None)  # fmt: skip
+    volts = law_v.voltage(rates, tau + fc * np.sign(rates))
+    return Plan(
+        "optimal", "", "path", res.duration, res.t, x, dx * sd[:, None],
+        dx * a_pt[:, None] + ddx * res.b[:, None], tau, volts, lim, vr, sat, ratios, robot,
+        None if load is None else np.asarray(load, float)[:k], pd.s, sd, res.a,
+        curve.sdot_max, None, res.stats, path=path, params=params, viscous=viscous,
+        friction=viscous is not None,
+    )  # fmt: skip

@@ -1,0 +1,659 @@
+"""The simulated machine against the lab's: the thesis's experiments, calibration, K_F sweep.
+
+The thesis ran three experiments on the 6-bar of branches 1 and 2 along its test trajectory
+(reference.md sections 7 and 8), each reported as a handful of maxima with the joint or
+wrist and the time at which they occur:
+
+- ``"actuators"``: the PID on the three actuators alone, not coupled to the RPPM (e1, s2, e2);
+- ``"pid"``: the same PID on the RPPM;
+- ``"hybrid"``: the hybrid position/force law on the 1-DOR 6-bar (s1, e1, s2, e2), K_F = 0.875,
+  zero desired wrist force.
+
+:func:`run_experiment` runs one on a simulated machine, :func:`measured_figures` reads the
+same maxima and their times off the run's log, and :func:`compare` puts them beside the
+thesis's. The figures are what the loop itself senses (joint errors from the motor-side
+encoders, platform errors from the FDS of the sensed joints, wrist forces from the cells in
+the platform frame), as in the thesis.
+
+Calibration (:func:`calibrate`): the parameters the thesis does not state (the gearheads'
+Coulomb and viscous friction referred to the output, the effective backlash, the wrists'
+friction) are found by a small list of candidates that minimises the sum over the calibration
+figures of ``log(simulated / thesis)^2`` (a ratio error, so a 4 V and a 4 mm figure weigh
+alike). Only the actuators-only and 6-bar PID runs enter it; the hybrid run is kept out and
+validates (within a factor 2). Every run's figures are cached on disk, keyed by the
+experiment and every parameter, so a repeated search costs nothing. The conditioners' lag is
+not visible in a PID run; it is set from the hybrid loop's stability boundary (:func:`kf_sweep`).
+
+K_F sweep (:func:`kf_sweep`): the hybrid layout and law holding the start pose for each
+force gain; the loop is called unstable when the force term oscillates cycle to cycle by more than
+``threshold_nm`` (a limit cycle at the loop's Nyquist frequency, the signature of a
+delayed integrator whose gain is too high), or when the run trips.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rppm_opt.models.mass_params import MassParams
+from rppm_opt.planning.feedforward import PASSIVE_FRICTION_RATE
+from rppm_opt.planning.trajectory import Hold, ThesisTrajectory, start_pose
+from rppm_opt.runtime.control.hybrid import HybridController, HybridGains
+from rppm_opt.runtime.control.pid import PIDController
+from rppm_opt.runtime.loop import ControlLoop, Run
+from rppm_opt.runtime.machines.sim.machine import SensorParams, SimulatedMachine
+from rppm_opt.runtime.machines.sim.plant import PlantParams
+from rppm_opt.studies.lab.experiments import (
+    EXPERIMENTS,
+)
+
+__all__ = [
+    "CLAMPS",
+    "FF_KEYS",
+    "CalibrationResult",
+    "ClampSweep",
+    "ComparisonRow",
+    "KFSweep",
+    "Measured",
+    "cached_figures",
+    "calibrate",
+    "clamp_sweep",
+    "compare",
+    "feedforward_comparison",
+    "kf_sweep",
+    "machine_params",
+    "measured_figures",
+    "run_experiment",
+]
+
+
+@dataclass(frozen=True)
+class Measured:
+    """A maximum read off a run: value, time (s into the trajectory) and joint/wrist."""
+
+    value: float
+    at_s: float
+    where: str
+
+
+def _argmax_abs(t: np.ndarray, block: np.ndarray, names) -> Measured:
+    a = np.abs(np.nan_to_num(np.atleast_2d(block.T).T, nan=0.0))
+    k = int(np.argmax(a))
+    row, col = np.unravel_index(k, a.shape)
+    return Measured(float(a[row, col]), float(t[row]), str(names[col]) if names else "")
+
+
+def measured_figures(run: Run) -> dict[str, Measured]:
+    """The thesis's figures of a run: each maximum with its time and joint or wrist.
+
+    ``joint_error``: ``|q_d - q|`` (sensed q); ``voltage``: ``|V|`` sent; ``x_error``,
+    ``y_error``, ``orientation_error``: desired minus FDS pose; ``wrist_force``: the largest
+    cell reading (one axis of a wrist, platform frame); ``sensed_torque`` (hybrid): the
+    largest sensed joint torque.
+    """
+    log = run.log_table
+    t = log.column("t")
+    joints = log.joints
+    out = {
+        "joint_error": _argmax_abs(t, log.block("qd") - log.block("q"), joints),
+        "voltage": _argmax_abs(t, log.block("v"), joints),
+    }
+    pose_e = log.block("pose_d") - log.block("pose")
+    for k, name in enumerate(("x_error", "y_error", "orientation_error")):
+        out[name] = _argmax_abs(t, pose_e[:, k], None)
+    frame = run.log
+    wrists = [c[len("cell_") :] for c in frame.columns if c.startswith("cell_")]
+    labels = [w.replace("_a", " x").replace("_b", " y") for w in wrists]
+    out["wrist_force"] = _argmax_abs(t, log.block("cell"), labels)
+    sensed = [c for c in frame.columns if c.startswith("tau_sensed_")]
+    if sensed:
+        block = frame[sensed].to_numpy()
+        present = [k for k in range(block.shape[1]) if np.isfinite(block[:, k]).any()]
+        names = [sensed[k][len("tau_sensed_") :] for k in present]
+        out["sensed_torque"] = _argmax_abs(t, block[:, present], names)
+    return out
+
+
+def run_experiment(
+    name: str,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    duration: float = 59.0,
+    seed: int = 0,
+    kf: float = 0.875,
+    trajectory: str = "thesis",
+    force_limit_nm: float = HybridGains.force_limit_nm,
+) -> Run:
+    """Run the thesis experiment ``name`` (``"actuators"``, ``"pid"``, ``"hybrid"``).
+
+    Args:
+        name: a key of :data:`EXPERIMENTS`.
+        plant, sensors: the simulated machine (default: the calibrated one).
+        duration: run length, s (the thesis trajectory lasts 59 s).
+        seed: seed of the sensors' random draws (homing error, noise).
+        kf: the hybrid's force gain.
+        trajectory: ``"thesis"`` (the test trajectory) or ``"hold"`` (rest at the start).
+        force_limit_nm: the hybrid's clamp of its force term (:class:`HybridGains`; the
+            thesis does not state one, see :func:`clamp_sweep`).
+    """
+    from rppm_opt.models import RPPM
+
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}: choose one of {sorted(EXPERIMENTS)}")
+    exp = EXPERIMENTS[name]
+    robot = RPPM(mechanism="6bar", actuated=exp.actuated)
+    plant = plant or PlantParams()
+    start = start_pose(robot)
+    machine = SimulatedMachine(
+        robot, start, seed=seed, plant=plant, sensors=sensors, coupled=exp.coupled
+    )
+    if exp.controller == "pid":
+        ctrl = PIDController()
+    else:
+        ctrl = HybridController(HybridGains(kf=kf, force_limit_nm=force_limit_nm))
+    loop = ControlLoop(
+        robot,
+        machine,
+        ctrl,
+        ThesisTrajectory(start) if trajectory == "thesis" else Hold(start),
+        duration=duration,
+        motor=plant.motor,
+        overrun_burst=None,
+        start_guess=start,
+    )
+    return loop.run()
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    """One figure of one experiment: the thesis's and the simulator's, with times."""
+
+    experiment: str
+    quantity: str
+    unit: str
+    thesis: float
+    thesis_at_s: float
+    thesis_where: str
+    sim: float
+    sim_at_s: float
+    sim_where: str
+    factor: float
+
+    @property
+    def ratio(self) -> float:
+        """Simulated / thesis."""
+        return self.sim / self.thesis
+
+    @property
+    def within(self) -> bool:
+        """True when the ratio lies within [1/factor, factor]."""
+        return 1.0 / self.factor <= self.ratio <= self.factor
+
+
+def compare(name: str, figures: dict[str, Measured]) -> list[ComparisonRow]:
+    """The thesis's figures of experiment ``name`` beside ``figures`` (from a run)."""
+    exp = EXPERIMENTS[name]
+    rows = []
+    for f in exp.figures:
+        m = figures[f.quantity]
+        rows.append(
+            ComparisonRow(
+                name,
+                f.quantity,
+                f.unit,
+                f.value,
+                f.at_s,
+                f.where,
+                m.value,
+                m.at_s,
+                m.where,
+                exp.factor,
+            )
+        )
+    return rows
+
+
+def _plain(value):
+    """``value`` as JSON-ready data: dataclasses field by field, arrays as lists."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, (np.ndarray, np.generic)):
+        return np.asarray(value).tolist()
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _key(name: str, plant, sensors, duration, seed, kf, force_limit_nm=None) -> str:
+    """Digest of everything a run depends on: every field of the plant (masses, friction,
+    backlash, motor) and of the sensors, the run's length, seed, force gain and, when it is
+    not the default (so that older entries keep their keys), the hybrid's clamp."""
+    items = [name, _plain(plant), _plain(sensors), float(duration), int(seed), float(kf)]
+    if force_limit_nm is not None and force_limit_nm != HybridGains.force_limit_nm:
+        items.append(float(force_limit_nm))
+    return _digest(items)
+
+
+def _digest(items) -> str:
+    """The cache key of JSON-ready ``items``: 20 hex digits of their SHA-256."""
+    return hashlib.sha256(json.dumps(items, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _store(path: Path, data: dict) -> None:
+    """Write a cache entry (JSON), creating its folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1))
+
+
+def cached_figures(
+    name: str,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    duration: float = 59.0,
+    seed: int = 0,
+    kf: float = 0.875,
+    cache_dir: Path | str | None = None,
+    force_limit_nm: float = HybridGains.force_limit_nm,
+) -> dict[str, Measured]:
+    """:func:`measured_figures` of :func:`run_experiment`, cached as JSON in ``cache_dir``."""
+    plant = plant or PlantParams()
+    sensors = sensors or SensorParams()
+    path = None
+    if cache_dir is not None:
+        key = _key(name, plant, sensors, duration, seed, kf, force_limit_nm)
+        path = Path(cache_dir) / f"{name}-{key}.json"
+        if path.exists():
+            data = json.loads(path.read_text())
+            return {k: Measured(**v) for k, v in data["figures"].items()}
+    run = run_experiment(name, plant, sensors, duration, seed, kf,
+                         force_limit_nm=force_limit_nm)  # fmt: skip
+    figs = measured_figures(run)
+    if path is not None:
+        data = {
+            "experiment": name,
+            "plant": _plain(plant),
+            "sensors": _plain(sensors),
+            "duration": duration,
+            "seed": seed,
+            "kf": kf,
+            "force_limit_nm": force_limit_nm,
+            "stop_reason": run.stop_reason,
+            "figures": {k: asdict(v) for k, v in figs.items()},
+        }
+        _store(path, data)
+    return figs
+
+
+def ratio_cost(rows: list[ComparisonRow]) -> float:
+    """Sum of ``log(sim / thesis)^2`` over the rows (a ratio error)."""
+    return float(sum(np.log(max(r.ratio, 1e-9)) ** 2 for r in rows))
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`calibrate` found: the best parameters, and every candidate tried."""
+
+    best: dict
+    cost: float
+    rows: list[ComparisonRow]
+    candidates: list[tuple[dict, float]] = field(default_factory=list)
+
+
+#: The calibration's candidates. Stage 1, the actuators alone: every (gear_coulomb N m,
+#: gear_viscous N m s/rad) of ``"friction"`` (a coarse grid, refined around its minimum).
+#: Stage 2, the 6-bar with stage 1's best: every (backlash_rad, wrist_coulomb N m,
+#: passive_coulomb N m) of ``"machine"``: backlash from rigid to the datasheet's 1 deg
+#: bound times wrist friction from none to 0.3 N m, with the passive shoulder (s1 in the PID
+#: run) a plain bearing; and, at rigid gears, a passive shoulder that drags 0.3 or 1 N m (its
+#: unpowered drive left in place) with light wrists. ``"start"``: the backlash stage 1
+#: holds on its first pass (the wrists are absent there). One 59 s run costs 15-25 s of a
+#: core.
+DEFAULT_GRID = {
+    "friction": (
+        (0.5, 0.3), (0.5, 0.5), (0.5, 0.8), (0.75, 0.3), (0.75, 0.5), (0.75, 0.8),
+        (1.0, 0.15), (1.0, 0.3), (1.0, 0.5), (1.0, 0.8), (1.25, 0.15), (1.25, 0.3),
+        (1.25, 0.5), (1.5, 0.15), (1.5, 0.3), (1.5, 0.5), (2.0, 0.15), (2.0, 0.3), (2.0, 0.5),
+    ),
+    "machine": tuple(
+        (b, w, 0.005)
+        for b in (0.0, 0.002, 0.005, 0.01, 0.0175)
+        for w in (0.0, 0.005, 0.02, 0.1, 0.2, 0.3, 0.5)
+    ) + tuple((0.0, w, p) for w in (0.005, 0.02) for p in (0.3, 1.0)),
+    "start": {"backlash_rad": 0.002, "wrist_coulomb": 0.1},
+}  # fmt: skip
+
+
+def machine_params(
+    gear_coulomb: float,
+    gear_viscous: float,
+    backlash_rad: float,
+    wrist_coulomb: float,
+    passive_coulomb: float | None = None,
+    gear_efficiency: float | None = None,
+) -> PlantParams:
+    """The simulated machine with the calibrated parameters set (the others as
+    :meth:`MassParams.calibrated`; None: its value)."""
+    extra = {} if gear_efficiency is None else {"gear_efficiency": gear_efficiency}
+    mass = MassParams.calibrated(
+        gear_coulomb=gear_coulomb, gear_viscous=gear_viscous, wrist_coulomb=wrist_coulomb,
+        passive_coulomb=passive_coulomb, **extra,
+    )  # fmt: skip
+    return PlantParams(mass=mass, backlash_rad=backlash_rad)
+
+
+def calibrate(
+    grid: dict | None = None,
+    sensors: SensorParams | None = None,
+    cache_dir: Path | str | None = None,
+    seed: int = 0,
+    progress=None,
+    passes: int = 2,
+) -> CalibrationResult:
+    """Find the unstated machine parameters from the thesis's PID experiments.
+
+    Two stages over lists of candidates (:data:`DEFAULT_GRID`), the hybrid run never used:
+
+    1. the drives' friction (``gear_coulomb``, ``gear_viscous``) from the actuators-only
+       run (its joint error, voltage and FDS x and orientation errors) over its first 40 s
+       (every figure occurs before), the backlash held (the wrists are absent there);
+    2. with the best friction, ``backlash_rad``, ``wrist_coulomb`` and ``passive_coulomb``
+       (passive shoulders and elbows) from the 6-bar PID run (all six figures, full 59 s),
+       scoring both runs' figures together.
+
+    When stage 2 moves the backlash, stage 1 is repeated at the new backlash (and stage 2
+    after it), up to ``passes`` times: a coordinate search that ends where neither stage
+    moves. Runs already made come from the cache.
+
+    Args:
+        grid: ``{"friction": [(coulomb, viscous), ...], "machine": [(backlash, wrist,
+            passive), ...], "start": {"backlash_rad": b, "wrist_coulomb": w}}``; missing
+            keys: the default.
+        sensors: the sensors (default ``SensorParams()``).
+        cache_dir: where every run's figures are cached (None: no cache).
+        seed: the runs' seed.
+        progress: ``callback(stage, params, cost)`` after each candidate.
+        passes: at most this many rounds of the two stages.
+
+    Returns:
+        The best parameters, their cost and rows, and every candidate with its cost (a
+        candidate scored in two passes appears twice).
+    """
+    grid = {**DEFAULT_GRID, **(grid or {})}
+    sensors = sensors or SensorParams()
+    result = CalibrationResult({}, np.inf, [])
+    held = dict(grid["start"])
+
+    def score(stage, name, cand, duration, rows_before=()):
+        figs = cached_figures(name, machine_params(**cand), sensors, duration, seed,
+                              cache_dir=cache_dir)  # fmt: skip
+        rows = list(rows_before) + compare(name, figs)
+        cost = ratio_cost(rows)
+        result.candidates.append((cand, cost))
+        if progress is not None:
+            progress(stage, cand, cost)
+        return cost, rows
+
+    for _ in range(max(1, passes)):
+        best1, cost1, rows1 = None, np.inf, []
+        for fr, damp in grid["friction"]:
+            cand = {"gear_coulomb": fr, "gear_viscous": damp, **held}
+            cost, rows = score(1, "actuators", cand, 40.0)
+            if cost < cost1:
+                best1, cost1, rows1 = cand, cost, rows
+        best2, cost2, rows2 = None, np.inf, []
+        for bl, wf, pc in grid["machine"]:
+            cand = {**best1, "backlash_rad": bl, "wrist_coulomb": wf, "passive_coulomb": pc}
+            cost, rows = score(2, "pid", cand, 59.0, rows1)
+            if cost < cost2:
+                best2, cost2, rows2 = cand, cost, rows
+        result.best, result.cost, result.rows = best2, cost2, rows2
+        if best2["backlash_rad"] == held["backlash_rad"]:
+            break
+        held["backlash_rad"] = best2["backlash_rad"]
+    return result
+
+
+@dataclass
+class KFSweep:
+    """The hybrid loop's behaviour against its force gain.
+
+    Attributes:
+        kf: the gains tried.
+        oscillation_nm: per gain, the largest cycle-to-cycle change of the force term, N m.
+        stop_reasons: per gain, how the run ended.
+        threshold_nm: the oscillation above which the loop counts as unstable.
+    """
+
+    kf: np.ndarray
+    oscillation_nm: np.ndarray
+    stop_reasons: list[str]
+    threshold_nm: float
+
+    @property
+    def unstable(self) -> np.ndarray:
+        """Per gain: oscillation above the threshold, or the run tripped."""
+        trips = np.array([r != "completed" for r in self.stop_reasons])
+        return (self.oscillation_nm > self.threshold_nm) | trips
+
+    @property
+    def boundary(self) -> float:
+        """The smallest unstable gain (NaN when none was)."""
+        bad = np.flatnonzero(self.unstable)
+        return float(self.kf[bad[0]]) if bad.size else float("nan")
+
+
+def kf_sweep(
+    kf_values=(0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0),
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    duration: float = 1.5,
+    settle_s: float = 0.5,
+    threshold_nm: float = 1.0,
+    seed: int = 0,
+) -> KFSweep:
+    """The hybrid experiment's layout and law at each force gain, holding the start pose.
+
+    Holding is where the thesis's zero-force loop is most exposed: nothing but the cells'
+    noise and the homing errors' internal forces excites it, so a growing oscillation is
+    the loop's own. The oscillation is measured after ``settle_s`` (the bumpless start).
+    """
+    kfs = np.asarray(kf_values, dtype=float)
+    osc, reasons = np.zeros(kfs.size), []
+    for k, kf in enumerate(kfs):
+        run = run_experiment("hybrid", plant, sensors, duration, seed, kf=float(kf),
+                             trajectory="hold")  # fmt: skip
+        frame = run.log
+        cols = [c for c in frame.columns if c.startswith("tau_force_")]
+        tf = frame.loc[frame.t >= settle_s, cols].dropna(axis=1, how="all").fillna(0.0)
+        tf = tf.to_numpy()
+        osc[k] = float(np.abs(np.diff(tf, axis=0)).max()) if len(tf) > 1 else np.inf
+        reasons.append(run.stop_reason)
+    return KFSweep(kfs, osc, reasons, threshold_nm)
+
+
+#: Clamps of the hybrid's force term tried by :func:`clamp_sweep`, N m (4.2: the default).
+CLAMPS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.2, 6.0)
+
+
+@dataclass
+class ClampSweep:
+    """The hybrid validation run against the clamp of its force term.
+
+    Attributes:
+        clamps: the clamps tried, N m.
+        seeds: the sensor seeds run at each clamp.
+        rows: ``rows[i][k]``: :func:`compare`'s rows of clamp ``i``, seed ``k``.
+    """
+
+    clamps: np.ndarray
+    seeds: tuple[int, ...]
+    rows: list[list[list[ComparisonRow]]]
+
+    @property
+    def quantities(self) -> list[str]:
+        """The hybrid figures, in the order of the last axis of :meth:`ratios`."""
+        return [r.quantity for r in self.rows[0][0]]
+
+    def ratios(self) -> np.ndarray:
+        """(clamp, seed, figure) simulated / thesis."""
+        return np.array([[[r.ratio for r in rs] for rs in per_seed] for per_seed in self.rows])
+
+    def mean_ratios(self) -> np.ndarray:
+        """(clamp, figure) geometric mean of :meth:`ratios` over the seeds."""
+        return np.exp(np.log(self.ratios()).mean(axis=1))
+
+    def joint_error_fit(self, min_clamp: float = 1.0) -> tuple[float, float]:
+        """Least-squares line through the runs' largest joint error against the clamp, over
+        every seed at clamps from ``min_clamp``: ``(slope rad/N m, intercept rad)``. The PD
+        balancing a clamped integral predicts a slope of ``1 / Kp``."""
+        k = self.quantities.index("joint_error")
+        use = self.clamps >= min_clamp
+        e = np.array([[rs[k].sim for rs in per_seed] for per_seed in self.rows])[use]
+        c = np.repeat(self.clamps[use], e.shape[1])
+        slope, intercept = np.polyfit(c, e.ravel(), 1)
+        return float(slope), float(intercept)
+
+    def within(self) -> np.ndarray:
+        """(clamp, seed): every figure within its factor."""
+        return np.array([[all(r.within for r in rs) for rs in per_seed] for per_seed in self.rows])
+
+
+def clamp_sweep(
+    clamps=CLAMPS,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    seeds=(0,),
+    cache_dir: Path | str | None = None,
+    progress=None,
+) -> ClampSweep:
+    """The hybrid validation run (full 59 s) at each clamp of the force term.
+
+    The thesis states the law and K_F but no limit on the force integral. With zero desired
+    force the integral has no stiffness in the directions the platform can move in: it sums
+    the platform's sensed inertial force every cycle (``K_F m a`` per cycle, of the order of
+    ``K_F m v / T`` ~ tens of N m over a motion) and any bias the cells keep after the tare,
+    so it runs into whatever clamp it has, and the PD holds the joints ``clamp / Kp`` off.
+    The run's joint and pose errors therefore measure the clamp; this sweep shows how much
+    (docs/guide/simulated-machine.md). Each run's figures are cached as :func:`cached_figures`.
+
+    Args:
+        clamps: values of :attr:`HybridGains.force_limit_nm`, N m.
+        plant, sensors: the machine (default: the calibrated one).
+        seeds: sensor seeds (homing errors, cell offsets, noise) run at each clamp.
+        cache_dir: the figures' cache.
+        progress: ``callback(clamp, seed, rows)`` after each run.
+    """
+    values = np.asarray(clamps, dtype=float)
+    rows = []
+    for c in values:
+        per_seed = []
+        for seed in seeds:
+            figs = cached_figures("hybrid", plant, sensors, 59.0, int(seed),
+                                  cache_dir=cache_dir, force_limit_nm=float(c))  # fmt: skip
+            per_seed.append(compare("hybrid", figs))
+            if progress is not None:
+                progress(float(c), int(seed), per_seed[-1])
+        rows.append(per_seed)
+    return ClampSweep(values, tuple(int(s) for s in seeds), rows)
+
+
+#: The figures of :func:`feedforward_comparison`, run-summary keys.
+FF_KEYS = (
+    "max_joint_error_rad",
+    "max_x_error_m",
+    "max_y_error_m",
+    "max_orientation_error_rad",
+    "max_voltage_v",
+)
+
+
+#: Further summary keys each :func:`feedforward_comparison` row carries when the run has them.
+FF_EXTRA = ("max_wrist_force_n", "feedforward_max_ratio", "feedforward_status")
+
+
+def feedforward_comparison(
+    controller: str = "pid",
+    speeds=(1.0, 2.0, 3.0),
+    feedforwards=(None, "model"),
+    duration: float = 59.0,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    seed: int = 0,
+    cache_dir: Path | str | None = None,
+    progress=None,
+) -> list[dict]:
+    """Max joint and pose errors of a thesis experiment with and without the model's
+    feed-forward, along the thesis trajectory run ``speed`` times faster.
+
+    Args:
+        controller: ``"pid"`` (6-bar e1, s2, e2) or ``"hybrid"`` (1-DOR 6-bar, K_F 0.875).
+        speeds: trajectory speed factors (same path).
+        feedforwards: ``None`` (the thesis's laws) and/or ``"model"``.
+        duration: how much of the trajectory, in its own time (59 s: all of it).
+        plant, sensors: the machine (default: the calibrated one).
+        seed: the sensors' seed.
+        cache_dir: where each row is cached as JSON (``feedforward-<key>.json``, keyed by
+            every setting and the machine's parameters; None: no cache).
+        progress: ``callback(row)`` called as each row is ready.
+
+    Returns:
+        One dict per (speed, feed-forward): the settings, the stop reason, :data:`FF_KEYS`
+        and :data:`FF_EXTRA`, the run's wall time.
+
+    Example (a notebook; the rows of the default machine are cached in the repository, so
+    this returns at once)::
+
+        rows = feedforward_comparison("pid", cache_dir="../benchmarks/calibration")
+        rows += feedforward_comparison("hybrid", cache_dir="../benchmarks/calibration")
+    """
+    import time
+
+    from rppm_opt.models import RPPM
+    from rppm_opt.runtime.run import simulate
+
+    if controller not in ("pid", "hybrid"):
+        raise ValueError(f"controller must be 'pid' or 'hybrid', not {controller!r}")
+    plant = plant or PlantParams()
+    sensors = sensors or SensorParams()
+    exp = EXPERIMENTS[controller]
+    robot = RPPM(mechanism="6bar", actuated=exp.actuated)
+    rows = []
+    for speed in speeds:
+        for ff in feedforwards:
+            settings = ["feedforward", controller, float(speed), ff, float(duration),
+                        _plain(plant), _plain(sensors), int(seed)]  # fmt: skip
+            if ff == "model":  # the feed-forward's own setting (older rows: the model's band)
+                settings.append(["passive_friction_rate", PASSIVE_FRICTION_RATE])
+            path = None
+            if cache_dir is not None:
+                path = Path(cache_dir) / f"feedforward-{_digest(settings)}.json"
+                if path.exists():
+                    row = json.loads(path.read_text())["row"]
+                    rows.append(row)
+                    if progress is not None:
+                        progress(row)
+                    continue
+            if controller == "hybrid":
+                ctrl, kw = HybridController(feedforward=ff or "desired"), {}
+            else:
+                ctrl, kw = "pid", {"feedforward": ff}
+            t0 = time.perf_counter()
+            run = simulate(robot, ctrl, "thesis", duration=duration, seed=seed, speed=speed,
+                           plant=plant, sensors=sensors, overrun_burst=None, **kw)  # fmt: skip
+            s = run.summary
+            row = {"controller": controller, "speed": float(speed), "feedforward": ff or "none",
+                   "duration_trajectory_s": float(duration), "stop": s["stop_reason"]}  # fmt: skip
+            row.update({k: s[k] for k in FF_KEYS})
+            row.update({k: s[k] for k in FF_EXTRA if k in s})
+            row["wall_s"] = time.perf_counter() - t0
+            rows.append(row)
+            if path is not None:
+                _store(path, {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
+                              "seed": seed, "row": row})  # fmt: skip
+            if progress is not None:
+                progress(row)
+    return rows
