@@ -2,13 +2,13 @@
 
 ``run()`` runs the thesis layout (6-bar, e1 s2 e2) with PID, out and back over 4 cm in 3 s,
 over python-can's virtual bus against the simulated CiA 402 drives and I/O nodes
-(:mod:`rppm_opt.runtime.machines.canopen`), and on the direct simulated machine. It returns the cycle
-time p50/p99 of both (read -> compute -> write, the machine's I/O included). On the virtual
-bus the simulated nodes answer the SYNC inside the host's read, so their share (``nodes``)
-is measured and taken off to give the host's own cycle (``host``: SYNC, TPDO decoding, FDS,
-IDS, PID, volts -> torque, RPDOs). The bus budget of the layout (worst-case bits against
-the 1 ms period) comes with it. The box is shared, so the p99 is the least disturbed of
-``repeat`` runs.
+(:mod:`rppm_opt.runtime.machines.canopen`), and on the direct simulated machine. It returns
+the cycle time p50/p99 of both (read -> compute -> write, the machine's I/O included). On
+the virtual bus the simulated nodes answer the SYNC inside the host's read, so their share
+(``nodes``) is measured and taken off to give the host's own cycle (``host``: SYNC, TPDO
+decoding, FDS, IDS, PID, volts -> torque, RPDOs). The bus budget of the layout (worst-case
+bits against the 1 ms period) comes with it. The box is shared, so the p99 is the least
+disturbed of ``repeat`` runs.
 
 Run it directly: ``python benchmarks/bench_canopen.py``.
 """
@@ -21,8 +21,7 @@ import time
 import numpy as np
 
 import rppm_opt as ro
-from rppm_opt.runtime import WaypointTrajectory, simulate, start_pose
-from rppm_opt.runtime.machines.canopen import run_on_bus
+from rppm_opt.runtime import WaypointTrajectory, run_on_bus, simulate, start_pose
 
 
 def _trajectory(robot):

@@ -18,8 +18,9 @@ a sleep to 0.2 ms before the next 1 ms tick and a spin on the clock to the tick)
 The simulator's physics step (MuJoCo, ~160-260 us a period, spikes of a few ms) runs inside
 the period there, so that run is stricter than hardware, where the plant takes none of the
 period. :func:`run` therefore reports it beside a replay (``plant="replay"``): the readings
-of a free-running run of the same length, one per period, with no physics step, so the
-period holds only the loop's own cycle (read, compute, write, log) as on hardware.
+of a free-running run of the same length replayed one per period with no physics step
+(:class:`rppm_opt.runtime.machines.replay.ReplayMachine`), so the period holds only the
+loop's own cycle (read, compute, write, log) as on hardware.
 
 It takes three times ``duration`` seconds and more, so ``rppm-opt bench`` runs it only when
 asked (``--only paced``). One run directly: ``python benchmarks/bench_paced.py [seconds]
@@ -36,7 +37,6 @@ import json
 import os
 import sys
 import time
-from dataclasses import replace
 
 import numpy as np
 
@@ -44,6 +44,7 @@ import rppm_opt as ro
 from rppm_opt.planning.trajectory import ThesisTrajectory, start_pose
 from rppm_opt.runtime.control.pid import PIDController
 from rppm_opt.runtime.loop import ControlLoop
+from rppm_opt.runtime.machines.replay import ReplayMachine
 from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 
 
@@ -60,45 +61,6 @@ class _TimedMachine(SimulatedMachine):
         super().advance(period)
         if self.advances < self.advance_s.size:
             self.advance_s[self.advances] = time.perf_counter() - t0
-        self.advances += 1
-
-
-class _Recorder(SimulatedMachine):
-    """The simulated machine keeping a copy of every reading (for :class:`_Replay`)."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.readings = []
-
-    def read(self):
-        r = super().read()
-        self.readings.append(
-            replace(r, q=r.q.copy(), cell_volts=r.cell_volts.copy(),
-                    cell_forces=r.cell_forces.copy(), home=r.home.copy())
-        )  # fmt: skip
-        return r
-
-
-class _Replay(SimulatedMachine):
-    """The readings of a recorded free-running run, one per period, with no physics step:
-    the period holds only the loop's own cycle, as on hardware (the commands are the
-    recorded run's, since the cycle is deterministic in its readings)."""
-
-    def __init__(self, readings, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.readings, self.k = readings, 0
-        self.advance_s = np.zeros(0)
-        self.advances = 0
-
-    def read(self):
-        return self.readings[min(self.k, len(self.readings) - 1)]
-
-    def latch_times(self, period: float, cycles: int) -> np.ndarray:
-        t = np.array([r.t for r in self.readings[self.k : self.k + cycles]])
-        return np.pad(t, (0, cycles - t.size), constant_values=np.nan)
-
-    def advance(self, period: float) -> None:
-        self.k += 1
         self.advances += 1
 
 
@@ -137,16 +99,16 @@ def paced_run(
     robot = ro.RPPM.preset("6bar")
     start = start_pose(robot)
     cycles = round(duration / 1e-3) + 1
-    if plant == "replay":
-        rec = _Recorder(robot, start, seed=0)
-        ControlLoop(
-            robot, rec, PIDController(), ThesisTrajectory(start), duration=duration,
-            overrun_burst=None, start_guess=start, fused=fused, cycle_backend=cycle_backend,
+    if plant == "replay":  # the readings of a free-running run, no physics step
+        recorded = ControlLoop(
+            robot, SimulatedMachine(robot, start, seed=0), PIDController(),
+            ThesisTrajectory(start), duration=duration, overrun_burst=None, start_guess=start,
+            fused=fused, cycle_backend=cycle_backend,
         ).run()  # fmt: skip
-        machine = _Replay(rec.readings, robot, start, seed=0)
+        machine = ReplayMachine.from_log(recorded, realtime=True)
     else:
         machine = _TimedMachine(robot, start, seed=0, capacity=cycles)
-    machine.realtime = True  # pace against the wall clock, as on hardware
+        machine.realtime = True  # pace against the wall clock, as on hardware
     loop = ControlLoop(
         robot, machine, PIDController(), ThesisTrajectory(start), duration=duration,
         overrun_burst=None, start_guess=start, fused=fused, cycle_backend=cycle_backend,
@@ -159,7 +121,8 @@ def paced_run(
         if previous is not None:
             os.sched_setscheduler(0, previous[0], previous[1])
     c, tot, late = s["cycle_compute_us"], s["cycle_total_us"], s["tick_lateness_us"]
-    adv = machine.advance_s[: min(machine.advances, cycles)] * 1e6
+    timed = isinstance(machine, _TimedMachine)  # the replay has no physics step
+    adv = machine.advance_s[: min(machine.advances, cycles)] * 1e6 if timed else np.zeros(0)
     cyc = loop.cycle
     # where the period went in the periods that overran it: the loop's own cycle, or the
     # simulator's physics step (on hardware the plant takes no time of the period)

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from rppm_opt.problems.batch import Status
+from rppm_opt.problems.batch import PoseStatus
 from rppm_opt.studies import sweep
 
 #: 50 x 50 x 40 = 100,000 poses over the whole reach of the 8-bar.
@@ -66,8 +66,8 @@ def run() -> dict:
         "sweep_poses": n,
         "sweep_local_s": local_s,
         "sweep_local_poses_per_s": n / local_s,
-        "sweep_ok_fraction": float(np.mean(status == Status.OK)),
-        "sweep_unreachable_fraction": float(np.mean(status == Status.UNREACHABLE)),
+        "sweep_ok_fraction": float(np.mean(status == PoseStatus.OK)),
+        "sweep_unreachable_fraction": float(np.mean(status == PoseStatus.UNREACHABLE)),
         "sweep_under_60s": bool(local_s < 60.0),
     }
     try:

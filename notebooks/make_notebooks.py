@@ -208,14 +208,14 @@ WORKSPACE = [
     new_code_cell(
         """\
 from rppm_opt.models import NONREDUNDANT_8BAR, REDUNDANT_8BAR
-from rppm_opt.problems.batch import Status
+from rppm_opt.problems.batch import PoseStatus
 from rppm_opt.figures.sweep import plot_map
 from rppm_opt.studies import sweep, workspace
 
 LAYOUTS = list(NONREDUNDANT_8BAR) + list(REDUNDANT_8BAR)
 PHI = [-np.pi / 12, 0.0, np.pi / 6]
 ds = sweep(LAYOUTS, x="0:0.5:101", y="-0.1:0.45:111", phi=PHI, progress=False)
-usable = (ds.status == Status.OK) & ds.within_joint_limits & ds.collision_free
+usable = (ds.status == PoseStatus.OK) & ds.within_joint_limits & ds.collision_free
 print(f"{ds.status.size:,} poses swept")
 pd.DataFrame(
     {
@@ -329,7 +329,7 @@ fig, axes = plt.subplots(1, 4, figsize=(22, 4.8))
 for ax, lab in zip(axes, ["8bar-a", "8bar-b", "8bar-1dor-s", "8bar-3dor"]):
     ic = ds.inverse_condition.sel(layout=lab, phi=PHI[0]).clip(min=1e-4)
     im = ax.imshow(ic, origin="lower", extent=(ds.x[0], ds.x[-1], ds.y[0], ds.y[-1]), norm=LogNorm(1e-3, 1), cmap="cividis")
-    sing = ds.status.sel(layout=lab, phi=PHI[0]).isin([Status.SINGULAR, Status.DEGENERATE])
+    sing = ds.status.sel(layout=lab, phi=PHI[0]).isin([PoseStatus.SINGULAR, PoseStatus.DEGENERATE])
     if sing.any():
         yy, xx = np.nonzero(sing.values)
         ax.plot(ds.x.values[xx], ds.y.values[yy], "r.", ms=3, label="singular / degenerate")
@@ -341,11 +341,11 @@ for ax, lab in zip(axes, ["8bar-a", "8bar-b", "8bar-1dor-s", "8bar-3dor"]):
 fig.suptitle("Conditioning at phi = -15 deg")
 fig.tight_layout()
 plt.show()
-near = (ds.inverse_condition < 1e-2) & (ds.status != Status.UNREACHABLE)
+near = (ds.inverse_condition < 1e-2) & (ds.status != PoseStatus.UNREACHABLE)
 pd.DataFrame(
     {
-        "near-singular fraction (inverse condition < 0.01)": (near.sum(("phi", "y", "x")) / (ds.status != Status.UNREACHABLE).sum(("phi", "y", "x"))).values.round(4),
-        "grid points flagged singular or degenerate": ds.status.isin([Status.SINGULAR, Status.DEGENERATE]).sum(("phi", "y", "x")).values,
+        "near-singular fraction (inverse condition < 0.01)": (near.sum(("phi", "y", "x")) / (ds.status != PoseStatus.UNREACHABLE).sum(("phi", "y", "x"))).values.round(4),
+        "grid points flagged singular or degenerate": ds.status.isin([PoseStatus.SINGULAR, PoseStatus.DEGENERATE]).sum(("phi", "y", "x")).values,
     },
     index=ds.layout.values,
 )"""
@@ -396,7 +396,7 @@ def lp_radius(A, th):  # force capacity along load angle th at mz = 0 (HiGHS)
 
 
 rng = np.random.default_rng(0)
-ok = np.argwhere((ds.status.sel(layout="8bar-c") == Status.OK).values)
+ok = np.argwhere((ds.status.sel(layout="8bar-c") == PoseStatus.OK).values)
 for i, j, k in ok[rng.choice(len(ok), 6, replace=False)]:
     p = ds.sel(layout="8bar-c").isel(phi=i, y=j, x=k)
     A = ro.RPPM.preset("8bar-c").wrench_matrix(ro.Pose(float(p.x), float(p.y), float(p.phi)))
@@ -778,10 +778,9 @@ REDUNDANCY = [
     new_code_cell(
         """\
 from rppm_opt.models import PRESETS
-from rppm_opt.planning.path import Path
-from rppm_opt.studies.redundancy import compare_layouts
 from rppm_opt.figures.plan import phase_plane_figure
-from rppm_opt.planning.time_optimal import plan_path
+from rppm_opt.planning import Path, plan_path
+from rppm_opt.studies.redundancy import compare_layouts
 
 names = [n for n in PRESETS if n.startswith(("8bar", "6bar"))]
 torque = compare_layouts(names, grid=200, moves=False)
@@ -867,8 +866,7 @@ moves[["preset", "dor", "moves", "moves_s", "move_saturating", "status"]].round(
     ),
     new_code_cell(
         """\
-from rppm_opt.planning.toppra_peer import toppra_parametrisation
-from rppm_opt.planning.time_optimal import path_dynamics
+from rppm_opt.planning import path_dynamics, toppra_parametrisation
 from rppm_opt.problems.topp import PathDynamics, solve_topp
 
 assert (torque.status == "optimal").all() and (volts.status == "optimal").all()

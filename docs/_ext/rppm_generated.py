@@ -5,6 +5,8 @@
   ``docs/_generated/``; nothing computed is committed.
 - The thesis's name of the wrench matrix, ``[$'*]``, reads as the start of reST emphasis in
   a docstring; ``autodoc-process-docstring`` shows it as a literal wherever it is bare.
+- A package docstring's relative module reference (``:mod:`.base```) is resolved against
+  that package, so that modules of the same name in other packages do not compete.
 """
 
 from __future__ import annotations
@@ -42,6 +44,22 @@ def plain_notation(app, what, name, obj, options, lines: list[str]) -> None:
         lines[i] = line
 
 
+_RELATIVE_MODULE = re.compile(r"(:(?:py:)?mod:)`\.([A-Za-z_][\w.]*)`")
+
+
+def absolute_module_refs(app, what, name, obj, options, lines: list[str]) -> None:
+    """Resolve a package docstring's ``:mod:`.sub``` against that package.
+
+    A relative module reference means a module of the package it is written in; Sphinx
+    would instead look for any module whose name ends so (``.base``, ``.machine`` exist in
+    several packages), and the package's summary line is also shown in its parent's table.
+    """
+    if what != "module" or not hasattr(obj, "__path__"):
+        return
+    for i, line in enumerate(lines):
+        lines[i] = _RELATIVE_MODULE.sub(lambda m: f"{m[1]}`~{name}.{m[2]}`", line)
+
+
 def generate(app) -> None:
     """Write the thesis tables and figures into ``_generated/`` next to the pages."""
     from thesis_page import write_thesis_assets
@@ -59,5 +77,6 @@ class _GuideGlobMayBeEmpty(logging.Filter):
 def setup(app):
     logging.getLogger("sphinx.sphinx.directives.other").addFilter(_GuideGlobMayBeEmpty())
     app.connect("autodoc-process-docstring", plain_notation)
+    app.connect("autodoc-process-docstring", absolute_module_refs)
     app.connect("builder-inited", generate)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parents[2]
 FIGURES = ("force_polygons.png", "torques_vs_angle.png")
 # the code the figures depend on: a change here redraws them
 SOURCES = (
-    "rppm_opt/thesis.py",
-    "rppm_opt/plotting.py",
+    "rppm_opt/studies/chapter5.py",
+    "rppm_opt/figures/capability.py",
     "rppm_opt/problems/capability.py",
     "rppm_opt/problems/distribution.py",
     "rppm_opt/models/robot.py",

@@ -1,9 +1,11 @@
 """The ``rppm-opt`` command line: one module per command, thin over the library.
 
-The library (models, problems, runtime, studies, planning, plotting) computes and returns
+The library (models, problems, planning, runtime, studies, figures) computes and returns
 data or figures and prints nothing; the modules of this package parse options, call it, and
 print tables, progress bars and JSON. :data:`app` is the typer application behind the
-``rppm-opt`` entry point (``rppm_opt.cli:app``); ``python -m rppm_opt.cli`` runs it too.
+``rppm-opt`` entry point (``rppm_opt.cli:app``); ``python -m rppm_opt.cli`` runs it too. It
+needs the ``cli`` extra (typer and rich, with the figures, the studies and the simulated
+machine its commands run; ``--scheduler`` of ``rppm-opt sweep`` also needs ``cluster``).
 
 Adding a command takes one module and no edit elsewhere: write ``rppm_opt/cli/<name>.py``
 with ::

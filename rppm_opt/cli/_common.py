@@ -17,16 +17,20 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated
 
-import matplotlib
 import numpy as np
-import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-from rich.table import Table
-from rich.text import Text
 
 import rppm_opt as ro
-from rppm_opt.errors import OptionValueError, RPPMError
+from rppm_opt.errors import MissingExtraError, OptionValueError, RPPMError
+
+try:
+    import matplotlib
+    import typer
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+    from rich.text import Text
+except ImportError as exc:
+    raise MissingExtraError.of(exc, "cli", "the rppm-opt command line") from exc
 
 __all__ = [
     "ANALYSIS",

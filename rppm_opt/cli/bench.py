@@ -20,7 +20,7 @@ from rppm_opt.cli._common import (
     print_json,
     table,
 )
-from rppm_opt.errors import OptionValueError
+from rppm_opt.errors import OptionValueError, SourceCheckoutError
 
 BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen", "planning", "paced")
 #: run without ``--only``; ``paced`` takes a minute of wall clock, so it runs when asked
@@ -34,7 +34,9 @@ def load_benchmark(name: str):
     folder = Path(ro.__file__).resolve().parent.parent / "benchmarks"
     path = folder / f"bench_{name}.py"
     if not path.exists():
-        raise FileNotFoundError(f"{path} not found: `rppm-opt bench` runs from a source checkout")
+        raise SourceCheckoutError(
+            f"{str(path)!r} not found: `rppm-opt bench` runs from a source checkout"
+        )
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
     spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
@@ -68,7 +70,7 @@ def bench(
     for name in chosen:
         try:
             module = load_benchmark(name)
-        except FileNotFoundError as exc:
+        except SourceCheckoutError as exc:
             results[name] = {"skipped": str(exc)}
             continue
         with err_console.status(f"benchmark {name}"), computing():

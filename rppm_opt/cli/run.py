@@ -172,7 +172,7 @@ def run_command(
             out = output_path("--out", out, folder=True)
         label = "simulating" if machine == "sim" else f"running on {machine}"
         if machine != "sim":
-            from rppm_opt.runtime.machines.canopen import run_on_bus
+            from rppm_opt.runtime import run_on_bus
 
             kw.update(machine=machine, config=config)
         with progress_bar(label, "cycles") as progress:
@@ -193,7 +193,7 @@ def run_command(
         paths = []
         if out is not None:
             paths = list(result.paths.values()) + (plot_run(result, out) if plots else [])
-    # the thesis's figures where the run is one of its experiments (reference.md section 7)
+    # the thesis's figures where the run is one of its experiments (docs/reference.md section 7)
     layout = set(robot.actuated) if robot.mechanism == "6bar" else None
     reference = {
         ("pid", frozenset({"e1", "s2", "e2"})): THESIS_PID,

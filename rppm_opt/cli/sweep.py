@@ -23,11 +23,12 @@ from rppm_opt.cli._common import (
     positive,
     progress_bar,
 )
-from rppm_opt.errors import LayoutError, OptionValueError
-from rppm_opt.figures.sweep import _label, plot_map
+from rppm_opt.errors import LayoutError, OptionValueError, require
+from rppm_opt.figures.sweep import plot_map, variable_label
 from rppm_opt.models.joint_limits import JointLimits
 from rppm_opt.models.layout import PRESETS
 from rppm_opt.studies.sweeps import SweepCase, save_sweep
+from rppm_opt.studies.sweeps import sweep as sweep_poses
 
 
 @contextlib.contextmanager
@@ -154,17 +155,16 @@ def sweep_command(
     jl = JointLimits.thesis(cases[0].geometry, cable=cable) if joint_limits else JointLimits.none()
     kwargs = dict(x=x, y=y, phi=phi, joint_limits=jl, chunk_size=chunk_size, progress=progress)
     if scheduler:
-        from distributed import Client
-
-        with Client(scheduler) as client:
-            ds = sweep(cases, executor=client, **kwargs)
+        distributed = require("distributed", "cluster", "rppm-opt sweep --scheduler")
+        with distributed.Client(scheduler) as client:
+            ds = sweep_poses(cases, executor=client, **kwargs)
     elif workers > 0:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(workers) as pool:
-            ds = sweep(cases, executor=pool, **kwargs)
+            ds = sweep_poses(cases, executor=pool, **kwargs)
     else:
-        ds = sweep(cases, **kwargs)
+        ds = sweep_poses(cases, **kwargs)
     out = save_sweep(ds, out)
     png = Path(png) if png is not None else out.with_suffix(".png")
     var, _, direction = variable.partition(":")
@@ -180,7 +180,7 @@ def sweep_command(
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     fig.suptitle(
-        f"RPPM {_label(ds, var, direction or None)}, tau_max = {tau_max} N m; grey: "
+        f"RPPM {variable_label(var, direction or None)}, tau_max = {tau_max} N m; grey: "
         "unreachable (light) / singular (dark); hatched: outside joint limits or colliding",
         fontsize=10,
     )

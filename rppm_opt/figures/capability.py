@@ -13,16 +13,21 @@ matplotlib only, no display needed (the caller picks the backend; the CLI uses A
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
 
+from rppm_opt.errors import InvalidInputError, require
 from rppm_opt.models import RPPM, Pose
 from rppm_opt.problems.capability import force_polygon, wrench_zonotope
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.studies.chapter5 import method_capacity, torques_vs_angle
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+plt = require("matplotlib.pyplot", "figures", "rppm_opt's figures (rppm_opt.figures)")
 
 __all__ = [
     "METHOD_STYLE",
@@ -125,7 +130,10 @@ def plot_force_polygons(
     for m in methods:
         if m == "nonredundant":
             if nonredundant is None:
-                raise ValueError("method 'nonredundant' needs the nonredundant layout")
+                raise InvalidInputError(
+                    f"method 'nonredundant' (in methods={tuple(methods)!r}) needs the "
+                    "nonredundant layout: nonredundant=None"
+                )
             an = nonredundant.wrench_matrix(pose)
             polys[m] = np.asarray(force_polygon(an, torque_limits(limits, an.shape[1])))
         else:

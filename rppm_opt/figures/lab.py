@@ -1,9 +1,18 @@
-"""TODO docstring (split from studies/lab/calibrate.py)."""
+"""Figures of the simulator's calibration against the lab: the force gain and clamp sweeps.
+
+:func:`plot_kf_sweep` draws the hybrid force term's cycle-to-cycle oscillation against the
+force gain K_F with the instability threshold, the boundary the sweep found and the
+thesis's stable and unstable gains; :func:`plot_clamp_sweep` draws each hybrid figure's
+ratio to the thesis against the clamp of the force term, with the seeds' range and the
+factor-2 band. Both take the sweeps of :mod:`rppm_opt.studies.lab.calibrate` and return the
+matplotlib figure.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from rppm_opt.errors import require
 from rppm_opt.runtime.control.hybrid import HybridGains
 from rppm_opt.studies.lab.calibrate import ClampSweep, KFSweep
 
@@ -12,7 +21,7 @@ __all__ = ["plot_clamp_sweep", "plot_kf_sweep"]
 
 def plot_kf_sweep(sweep: KFSweep, ax=None):
     """The force term's cycle-to-cycle oscillation against K_F, the threshold and boundary."""
-    import matplotlib.pyplot as plt
+    plt = require("matplotlib.pyplot", "figures", "rppm_opt's figures (rppm_opt.figures)")
 
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 3.5))
@@ -31,7 +40,7 @@ def plot_kf_sweep(sweep: KFSweep, ax=None):
 def plot_clamp_sweep(sweep: ClampSweep, ax=None):
     """Each hybrid figure's ratio to the thesis against the clamp (seed mean, range as bars),
     with the factor-2 band."""
-    import matplotlib.pyplot as plt
+    plt = require("matplotlib.pyplot", "figures", "rppm_opt's figures (rppm_opt.figures)")
 
     if ax is None:
         _, ax = plt.subplots(figsize=(6.5, 4))

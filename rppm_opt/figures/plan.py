@@ -1,12 +1,16 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""Figures of a motion plan: the phase plane of a path plan and the torques against time.
+
+:func:`phase_plane_figure` draws a path plan's speed ``sdot`` against the path parameter
+``s`` under the limit curve of the torque limits; :func:`torque_figure` draws a plan's
+joint torques (and, with a voltage range, its voltages) against time with their limits.
+Both take a :class:`~rppm_opt.planning.plan.Plan` and return the matplotlib figure.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from rppm_opt.errors import (
-    PlanningError,
-)
+from rppm_opt.errors import PlanningError, require
 from rppm_opt.planning.plan import Plan
 
 __all__ = ["phase_plane_figure", "torque_figure"]
@@ -15,7 +19,7 @@ __all__ = ["phase_plane_figure", "torque_figure"]
 # ----------------------------------------------------------------------------- figures
 def phase_plane_figure(plan: Plan):
     """``sdot`` against ``s`` with the limit curve of the torque limits (a path plan)."""
-    import matplotlib.pyplot as plt
+    plt = require("matplotlib.pyplot", "figures", "rppm_opt's figures (rppm_opt.figures)")
 
     if plan.kind != "path":
         raise PlanningError("the phase plane belongs to a path plan (plan_path)")
@@ -35,7 +39,7 @@ def phase_plane_figure(plan: Plan):
 
 def torque_figure(plan: Plan):
     """Joint torques (and voltages, with a range) against time, with their limits."""
-    import matplotlib.pyplot as plt
+    plt = require("matplotlib.pyplot", "figures", "rppm_opt's figures (rppm_opt.figures)")
 
     robot = plan.robot
     rows = 2 if plan.voltages is not None else 1

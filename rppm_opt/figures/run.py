@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.pyplot as plt
+from rppm_opt.errors import require
+
+plt = require("matplotlib.pyplot", "figures", "rppm_opt's figures (rppm_opt.figures)")
 
 __all__ = [
     "plot_hybrid",

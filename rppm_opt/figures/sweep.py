@@ -1,18 +1,26 @@
-"""TODO docstring (split from studies/sweeps.py)."""
+"""Capability maps of a workspace sweep: :func:`plot_map`.
+
+:func:`plot_map` draws one variable of a sweep's dataset (:mod:`rppm_opt.studies.sweeps`:
+the worst-case force, a capacity along a direction, the moment capacities, the conditioning)
+over the platform centre (x, y) at one orientation for one layout, with the unreachable and
+the singular poses in grey, the poses outside the joint limits or colliding hatched and the
+bases marked. The dataset is an :class:`xarray.Dataset` (the ``studies`` extra).
+"""
 
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
-from rppm_opt.problems.batch import (
-    Status,
-)
+from rppm_opt.errors import require
+from rppm_opt.problems.batch import PoseStatus
 
-__all__ = ["plot_map"]
+if TYPE_CHECKING:
+    import xarray as xr
+
+__all__ = ["plot_map", "variable_label"]
 
 # ---------------------------------------------------------------------- plots
 _LABELS = {
@@ -25,7 +33,8 @@ _LABELS = {
 }
 
 
-def _label(ds: xr.Dataset, variable: str, direction: str | None) -> str:
+def variable_label(variable: str, direction: str | None = None) -> str:
+    """The axis label of a sweep variable, with its unit (``direction`` for ``"capacity"``)."""
     if variable == "capacity":
         unit = "N m" if direction is not None and direction.startswith("m") else "N"
         return f"capacity along {direction} ({unit})"
@@ -49,7 +58,7 @@ def plot_map(
     degenerate); with ``limited`` the poses outside the joint limits or colliding are
     hatched. The bases are marked. Returns the matplotlib image.
     """
-    import matplotlib.pyplot as plt
+    plt = require("matplotlib.pyplot", "figures", "rppm_opt's figures (rppm_opt.figures)")
 
     if ax is None:
         ax = plt.gca()
@@ -62,7 +71,7 @@ def plot_map(
     xs, ys = sel["x"].values, sel["y"].values
     extent = (xs[0], xs[-1], ys[0], ys[-1])
     status = sel["status"].values
-    back = np.where(status == Status.UNREACHABLE, 0.93, 0.55)
+    back = np.where(status == PoseStatus.UNREACHABLE, 0.93, 0.55)
     ax.imshow(back, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, aspect="equal")
     im = ax.imshow(
         np.ma.masked_invalid(da.values),
@@ -75,7 +84,7 @@ def plot_map(
     )
     if limited:
         bad = ~(sel["within_joint_limits"].values & sel["collision_free"].values)
-        bad &= status != Status.UNREACHABLE
+        bad &= status != PoseStatus.UNREACHABLE
         if bad.any():
             ax.contourf(
                 xs, ys, bad.astype(float), levels=[0.5, 1.5], colors="none", hatches=["///"]
@@ -88,5 +97,5 @@ def plot_map(
     ax.set_xlabel("platform centre x (m)")
     ax.set_ylabel("platform centre y (m)")
     cb = ax.figure.colorbar(im, ax=ax, shrink=0.85)
-    cb.set_label(_label(ds, variable, direction))
+    cb.set_label(variable_label(variable, direction))
     return im

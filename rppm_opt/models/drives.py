@@ -5,17 +5,24 @@ Through a gearhead of ratio ``N`` and efficiency ``eta``: ``w_m = N qdot`` and t
 torque is ``tau = eta N K_T I``.
 
 The thesis drops friction and inductance and commands ``V = K_emf qdot + (R_A/K_T) tau_cmd``.
-rppm_opt reads it at the output shaft, through the gearhead (reference.md section 7):
+rppm_opt reads it at the output shaft, through the gearhead (docs/reference.md section 7):
 
     V = N K_emf qdot + R_A / (N K_T) tau_cmd,
 
 with ``qdot`` in rad/s and ``tau_cmd`` in N m at the joint. This reading gives voltages of the
 thesis's size (a few volts) for the thesis gains.
 
-Constants of the Micro-Mo 3557 at 12 V, derived from the motor table (reference.md section 6)
+Constants of the Micro-Mo 3557 at 12 V, derived from the motor table (docs/reference.md section 6)
 as K = 12 V / no-load speed and R = 12 V / stall current, stall current = stall torque / K:
 regular K = 0.0239 V s/rad, R = 2.49 ohm; Supra K = 0.0212 V s/rad, R = 1.38 ohm.
 Inductance and rotor inertia are typical catalogue values of the 3557 class.
+
+This module is the one statement of the drive constants: the gearhead ratio
+(:data:`GEAR_RATIO`), the rotor inertia (:data:`ROTOR_INERTIA`), the gear efficiency
+(:data:`GEAR_EFFICIENCY`), the motors' catalogue data (:meth:`DCMotor.regular`,
+:meth:`DCMotor.supra`) and the motor law (:class:`MotorLaw`).
+:class:`~rppm_opt.models.mass_params.MassParams`, the simulated plant and the CANopen
+configuration take their defaults from here.
 """
 
 from __future__ import annotations
@@ -24,10 +31,31 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DCMotor", "MotorLaw"]
+from rppm_opt.errors import InvalidSettingError
+
+__all__ = ["GEAR_EFFICIENCY", "GEAR_RATIO", "MOTORS", "ROTOR_INERTIA", "DCMotor", "MotorLaw"]
 
 _OZ_IN = 0.00706155  # N m per oz-in
 _RPM = 2.0 * np.pi / 60.0
+
+#: The motor variants of the lab machine (Micro-Mo 3557), the keys of :data:`ROTOR_INERTIA`.
+MOTORS = ("regular", "supra")
+
+#: Planetary gearhead ratio of every drive (thesis Chapter 2: 134:1).
+GEAR_RATIO = 134.0
+
+#: Rotor inertia of the Micro-Mo 3557 variants at the motor shaft, kg m^2. The thesis's
+#: scanned datasheet (Appendix A) gives only the order of magnitude, about 10 g cm^2; 12 g
+#: cm^2 is the catalogue figure of the 3557 class, taken for both variants (assumption).
+ROTOR_INERTIA = {"regular": 1.2e-6, "supra": 1.2e-6}
+
+#: Fraction of the motor torque a drive's gearhead delivers at the output on the lab
+#: machine: the simulator's former value, between the datasheet's motor efficiency
+#: (75-78 %) and above typical planetary heads (60-70 %); to be calibrated.
+#: :class:`~rppm_opt.models.mass_params.MassParams` and the simulated plant use it; a
+#: :class:`DCMotor` built without a ``gear_efficiency`` is lossless (1.0), as the motor law
+#: assumes.
+GEAR_EFFICIENCY = 0.8
 
 
 @dataclass(frozen=True)
@@ -40,9 +68,10 @@ class DCMotor:
         k_t: torque constant, N m/A.
         resistance: armature resistance R_A, ohm.
         inductance: armature inductance L, H (0 drops the electrical lag).
-        rotor_inertia: rotor inertia, kg m^2 (motor side).
-        gear_ratio: gearhead ratio N.
-        gear_efficiency: fraction of motor torque delivered at the output.
+        rotor_inertia: rotor inertia, kg m^2 (motor side; :data:`ROTOR_INERTIA`).
+        gear_ratio: gearhead ratio N (:data:`GEAR_RATIO`).
+        gear_efficiency: fraction of motor torque delivered at the output (1.0, lossless,
+            unless given; the lab machine's value is :data:`GEAR_EFFICIENCY`).
         rated_voltage: supply voltage, V.
     """
 
@@ -51,8 +80,8 @@ class DCMotor:
     k_t: float
     resistance: float
     inductance: float = 0.0
-    rotor_inertia: float = 1.2e-6
-    gear_ratio: float = 134.0
+    rotor_inertia: float = ROTOR_INERTIA["regular"]
+    gear_ratio: float = GEAR_RATIO
     gear_efficiency: float = 1.0
     rated_voltage: float = 12.0
 
@@ -75,6 +104,7 @@ class DCMotor:
     def supra(cls, **kw) -> DCMotor:
         """Micro-Mo 3557 Supra (26.1 W, 5400 rpm no-load, 26.2 oz-in stall)."""
         kw.setdefault("inductance", 0.3e-3)
+        kw.setdefault("rotor_inertia", ROTOR_INERTIA["supra"])
         return cls.from_table("3557-supra", 5400.0, 26.2, **kw)
 
     @classmethod
@@ -84,7 +114,7 @@ class DCMotor:
             return cls.regular(**kw)
         if name == "supra":
             return cls.supra(**kw)
-        raise ValueError(f"unknown motor {name!r}: choose 'regular' or 'supra'")
+        raise InvalidSettingError(f"unknown motor {name!r}: choose 'regular' or 'supra'")
 
     @property
     def no_load_speed(self) -> float:

@@ -1,4 +1,7 @@
-"""Rigid-body dynamics of the closed chain in task space: mass parameters, M(x), h(x, xdot).
+"""Rigid-body dynamics of the closed chain in task space: M(x), h(x, xdot) and friction.
+
+The masses, inertias and friction it uses are a :class:`~rppm_opt.models.mass_params.MassParams`
+(:mod:`rppm_opt.models.mass_params`).
 
 The platform pose ``x`` ((x, y, phi); (x, y) for the 5-bar) is the set of generalised
 coordinates: every joint of every present branch is a function ``q(x)`` of it (the IDS in the
@@ -60,6 +63,8 @@ import casadi as ca
 import numpy as np
 
 from rppm_opt.errors import (
+    InvalidInputError,
+    InvalidSettingError,
     MassParamsError,
     NonFiniteInputError,
     RPPMError,
@@ -397,7 +402,7 @@ class Dynamics:
         elif rate_scale > 0:
             sgn = np.tanh(rates / rate_scale)
         else:
-            raise ValueError(f"rate_scale must be positive, got {rate_scale!r} rad/s")
+            raise InvalidSettingError(f"rate_scale must be positive, got {rate_scale!r} rad/s")
         return np.einsum("npm,np->nm", jp, fc * sgn)
 
     def drive_torque(self, tau, qdot, smooth: bool = True) -> np.ndarray:
@@ -470,7 +475,12 @@ class Dynamics:
         return p[: self.dof]
 
     def _vec(self, name: str, value, size: int) -> np.ndarray:
-        v = np.asarray(value, dtype=float).ravel()
+        if value is None or isinstance(value, str | bytes):
+            raise InvalidInputError(f"{name} must be {size} numbers, got {value!r}")
+        try:
+            v = np.asarray(value, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"{name} must be {size} numbers, got {value!r}") from None
         if v.size != size:
             raise ShapeError(f"{name} must have {size} values, got {v.size}")
         if not np.all(np.isfinite(v)):
@@ -491,7 +501,15 @@ class Dynamics:
 
     # -- numeric wrappers --------------------------------------------------------------
     def mass_matrix(self, pose) -> np.ndarray:
-        """Task-space mass matrix M(x), (m, m), symmetric positive definite."""
+        """Task-space mass matrix M(x), (m, m), symmetric positive definite.
+
+        Raises:
+            InvalidInputError, ShapeError, NonFiniteInputError: ``pose`` is not a pose
+                (numbers or a :class:`~rppm_opt.models.pose.Pose`, 2 or 3 finite values).
+            UnreachablePoseError: a branch cannot reach its wrist at ``pose``.
+            SingularPoseError: a wrist on its base, or M unbounded (a branch stretched or
+                folded).
+        """
         p = self._pose(pose)
         return self._finite("mass matrix", self._call("mass_matrix", p), p)
 
@@ -561,12 +579,32 @@ class Dynamics:
                 4.2 N m by default.
             friction: include the bearings' and drives' friction and the gear efficiency.
             options: passed on to :func:`~rppm_opt.problems.distribute`.
+
+        Returns:
+            The torques; torques the limits cannot carry are a status
+            (``status`` INFEASIBLE, ``scale`` the reachable fraction), not an error.
+
+        Raises:
+            RPPMError: no distribution plugged in (``rppm_opt.models`` imported without
+                ``rppm_opt``).
+            InvalidSettingError: ``method`` other than ``"minmax"``, ``"qp"``, ``"pinv"``, or
+                an option :func:`~rppm_opt.problems.distribute` refuses.
+            InvalidInputError, ShapeError, NonFiniteInputError: ``pose`` is not a pose
+                (numbers or a :class:`~rppm_opt.models.pose.Pose`, 2 or 3 finite values).
+            UnreachablePoseError: a branch cannot reach its wrist at ``pose``.
+            ShapeError, NonFiniteInputError: ``twist`` or ``accel`` not ``dof`` finite values
+                (InvalidInputError: not numbers).
+            SingularPoseError: the wrench matrix, the required wrench or a joint rate is
+                unbounded at ``pose``.
+            TorqueLimitError: invalid ``limits``.
+            InfeasibleWrenchError, RankDeficientError, SolverError: only with
+                ``strict=True`` in ``options``.
         """
         dist = DISTRIBUTION
         if dist is None:
             raise RPPMError("no distribution plugged in: import rppm_opt, not its models alone")
         if method not in ("minmax", "qp", "pinv"):
-            raise ValueError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
+            raise InvalidSettingError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
         p = self._pose(pose)
         v = self._vec("twist", twist, self.dof)
         w = self.required_wrench(p, v, accel, friction=friction)
@@ -595,6 +633,14 @@ class Dynamics:
 
         ``M accel = A (tau - tau_f) - h - w_f`` (``tau_f``, ``w_f`` dropped with
         ``friction=False``).
+
+        Raises:
+            InvalidInputError, ShapeError, NonFiniteInputError: ``pose`` is not a pose
+                (numbers or a :class:`~rppm_opt.models.pose.Pose`, 2 or 3 finite values).
+            UnreachablePoseError: a branch cannot reach its wrist at ``pose``.
+            ShapeError, NonFiniteInputError: ``twist`` not ``dof`` or ``tau`` not ``n``
+                finite values (InvalidInputError: not numbers).
+            SingularPoseError: a wrist on its base, or the dynamics unbounded at ``pose``.
         """
         p = self._pose(pose)
         v = self._vec("twist", twist, self.dof)

@@ -1,6 +1,6 @@
 """Joint travel of the RPPM: the angle ranges each joint cannot reach.
 
-The thesis gives how much travel each joint loses (reference.md section 6), not where;
+The thesis gives how much travel each joint loses (docs/reference.md section 6), not where;
 rppm_opt places each blocked interval where it costs the least, and every interval is
 configurable:
 
@@ -40,7 +40,7 @@ __all__ = [
     "JointLimits",
 ]
 
-#: Travel lost by each joint kind (rad), reference.md section 6.
+#: Travel lost by each joint kind (rad), docs/reference.md section 6.
 SHOULDER_BLOCK = 0.62
 ELBOW_BLOCK = 0.62
 WRIST_BLOCK_CABLE = 2.0 * np.pi - np.deg2rad(245.0)
@@ -144,7 +144,8 @@ class JointLimits:
         return np.inf if iv is None else float(iv.margin(q))
 
     @cached_property
-    def _arrays(self) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+    def arrays(self) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+        """The blocked arcs as arrays: joint names, arc centres and half widths (rad)."""
         names = tuple(q for q, _ in self.blocked)
         centres = np.array([iv.centre for _, iv in self.blocked])
         halves = np.array([0.5 * iv.width for _, iv in self.blocked])
@@ -155,7 +156,7 @@ class JointLimits:
 
         Joints missing from ``q`` are not checked. Vectorised: it runs every control cycle.
         """
-        names, centres, halves = self._arrays
+        names, centres, halves = self.arrays
         values = np.array([q.get(n, np.nan) for n in names])
         inside = np.abs(wrap_angle(values - centres)) - halves < -extra  # NaN: not inside
         if not inside.any():

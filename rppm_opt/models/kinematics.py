@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from rppm_opt.errors import SensingError
+
 __all__ = [
     "BranchConstraint",
     "branch_fk",
@@ -258,7 +260,7 @@ def solve_platform(offsets, cons: list[BranchConstraint], tol: float) -> list[np
         Distinct solutions, sorted by residual. Empty when no pose fits.
 
     Raises:
-        ValueError: the constraints do not determine the pose (too few).
+        SensingError: the constraints do not determine the pose (too few).
     """
     points = [c for c in cons if c.is_point]
     circles = [c for c in cons if not c.is_point]
@@ -280,7 +282,10 @@ def solve_platform(offsets, cons: list[BranchConstraint], tol: float) -> list[np
         candidates = _three_circles(offsets, circles[:3])
     else:
         n_eq = 2 * len(points) + len(circles)
-        raise ValueError(f"the sensed joints give {n_eq} equation(s) for a 3-DOF platform")
+        raise SensingError(
+            f"the sensed joints give {n_eq} equation(s) for a 3-DOF platform "
+            f"({len(points)} branch end point(s), {len(circles)} circle(s))"
+        )
     redundant = 2 * len(points) + len(circles) > 3
     return _keep_consistent(
         candidates, lambda x: _platform_residual(x, offsets, cons), redundant, tol
@@ -329,7 +334,10 @@ def solve_point(cons: list[BranchConstraint], tol: float) -> list[np.ndarray]:
         a, b = circles[:2]
         candidates = circle_intersections(a.centre, a.radius, b.centre, b.radius)
     else:
-        raise ValueError("the sensed joints give 1 equation for a 2-DOF end point")
+        raise SensingError(
+            f"the sensed joints give {len(circles)} equation(s) for a 2-DOF end point "
+            f"(circles of branches {[c.branch for c in circles]})"
+        )
 
     def residual(x):
         return np.concatenate([c.residual(x) for c in cons])

@@ -1,4 +1,17 @@
-"""TODO docstring (split from models/dynamics.py)."""
+"""Mass parameters of the RPPM's moving parts: masses, inertias and friction, in SI units.
+
+:class:`MassParams` holds, per branch, per drive (:data:`DRIVES`) and per bearing
+(:data:`BEARINGS`), the links' masses, centres of mass and inertias, the platform and the
+5-bar's end point, the elbow drives' housings, the rotors and gearheads and the drives' and
+bearings' Coulomb and viscous friction; it validates every value on construction (a
+:class:`~rppm_opt.errors.MassParamsError` names the field and the entry at fault).
+:meth:`MassParams.thesis` gives the lab machine's values with their sources and
+:meth:`MassParams.calibrated` the friction the simulator was calibrated to
+(:data:`CALIBRATED_FRICTION`); :class:`Body` and :func:`composite` are the planar rigid
+bodies the dynamics sums. The drive constants (gear ratio, rotor inertia, gear efficiency)
+come from :mod:`rppm_opt.models.drives`; :class:`~rppm_opt.models.dynamics.Dynamics` turns
+these parameters into M(x), h(x, xdot) and the friction terms.
+"""
 
 from __future__ import annotations
 
@@ -8,16 +21,14 @@ from typing import Any
 
 import numpy as np
 
-from rppm_opt.errors import (
-    MassParamsError,
-)
+from rppm_opt.errors import MassParamsError
+from rppm_opt.models.drives import GEAR_EFFICIENCY, GEAR_RATIO, MOTORS, ROTOR_INERTIA
 from rppm_opt.models.geometry import Geometry
 
 __all__ = [
     "BEARINGS",
     "CALIBRATED_FRICTION",
     "DRIVES",
-    "ROTOR_INERTIA",
     "Body",
     "MassParams",
     "composite",
@@ -29,16 +40,6 @@ DRIVES = ("s1", "e1", "s2", "e2", "s3", "e3")
 
 #: Every revolute of the three branches, the order of per-bearing arrays.
 BEARINGS = ("s1", "e1", "w1", "s2", "e2", "w2", "s3", "e3", "w3")
-
-
-#: Rotor inertia of the Micro-Mo 3557 variants at the motor shaft, kg m^2. The thesis's
-#: scanned datasheet (Appendix A) gives only the order of magnitude, about 10 g cm^2; 12 g
-#: cm^2 is the catalogue figure of the 3557 class, taken for both variants (assumption).
-ROTOR_INERTIA = {"regular": 1.2e-6, "supra": 1.2e-6}
-
-
-#: Planetary gearhead ratio of every drive (thesis Chapter 2: 134:1).
-GEAR_RATIO = 134.0
 
 
 #: The friction :meth:`MassParams.calibrated` gives the lab machine (sources and procedure
@@ -113,6 +114,15 @@ def _require(name: str, arr: np.ndarray, ok: np.ndarray, what: str, names=None) 
     raise MassParamsError(f"{name} must be {what}: " + ", ".join(bad))
 
 
+def _identity(params) -> tuple:
+    """Every field of a :class:`MassParams` as hashable values (arrays as tuples)."""
+    out = []
+    for f in fields(params):
+        v = getattr(params, f.name)
+        out.append(tuple(np.ravel(v).tolist()) if isinstance(v, np.ndarray) else v)
+    return tuple(out)
+
+
 _LINKS = [f"branch {j} link {k}" for j in (1, 2, 3) for k in (1, 2)]
 
 
@@ -160,9 +170,9 @@ class MassParams:
     drive_mass: Any = 0.40
     drive_inertia: Any = 6.1e-5
     motors: Any = "regular"
-    rotor_inertia: Any = 1.2e-6
+    rotor_inertia: Any = ROTOR_INERTIA["regular"]
     gear_ratio: Any = GEAR_RATIO
-    gear_efficiency: Any = 0.8
+    gear_efficiency: Any = GEAR_EFFICIENCY
     gear_coulomb: Any = 0.05
     gear_viscous: Any = 0.02
     bearing_coulomb: Any = 0.005
@@ -192,7 +202,7 @@ class MassParams:
         for name in ("bearing_coulomb", "bearing_viscous"):
             put(name, _array(name, getattr(self, name), (9,)))
         motors = (self.motors,) * 6 if isinstance(self.motors, str) else tuple(self.motors)
-        if len(motors) != 6 or any(m not in ROTOR_INERTIA for m in motors):
+        if len(motors) != 6 or any(m not in MOTORS for m in motors):
             raise MassParamsError(
                 f"motors must be 'regular' or 'supra' for each of {DRIVES}, got {self.motors!r}"
             )
@@ -243,8 +253,8 @@ class MassParams:
 
         - Links: aluminium bars 25 x 6 mm, as long as the geometry's links (0.2 m):
           2700 kg/m^3 x 0.025 x 0.006 x 0.2 = 0.081 kg, taken as 0.08 kg; centre of mass at
-          mid-length; inertia of a bar ``m (l^2 + w^2) / 12``. Section 8 of the project's
-          reference (aluminium links with lightening holes) and the simulator's former
+          mid-length; inertia of a bar ``m (l^2 + w^2) / 12``. docs/reference.md section 8
+          (aluminium links with lightening holes) and the simulator's former
           values; the bar section is an assumption (the thesis gives no link masses).
         - Elbow drive (motor + 134:1 gearhead + encoder): 0.40 kg at the elbow axis, its
           housing a 35 mm cylinder, ``m r^2 / 2`` = 6.1e-5 kg m^2. The thesis says each first
@@ -252,20 +262,22 @@ class MassParams:
           3557 + gearhead catalogue weights.
         - Platform with six load cells on crossed-roller slides: 0.35 kg, 1.5e-3 kg m^2 about
           its centre (assumption, the simulator's former value). 5-bar end point: 0.10 kg.
-        - Rotors: :data:`ROTOR_INERTIA` (about 10 g cm^2 in the thesis's datasheet);
-          gearhead 134:1 (thesis Chapter 2).
-        - Gear efficiency 0.8: the simulator's former value, between the datasheet's motor
-          efficiency (75-78 %) and above typical planetary heads (60-70 %); to be calibrated.
+        - Rotors: :data:`~rppm_opt.models.drives.ROTOR_INERTIA` (about 10 g cm^2 in the
+          thesis's datasheet); gearhead :data:`~rppm_opt.models.drives.GEAR_RATIO`, 134:1
+          (thesis Chapter 2).
+        - Gear efficiency :data:`~rppm_opt.models.drives.GEAR_EFFICIENCY`, 0.8: the
+          simulator's former value, between the datasheet's motor efficiency (75-78 %) and
+          above typical planetary heads (60-70 %); to be calibrated.
         - Friction: the ideal machine's light placeholder, not the lab's (that is
           :meth:`calibrated`): drives 0.05 N m Coulomb and 0.02 N m s/rad viscous at the
           output, passive shoulders and elbows 0.005 N m and 0.002 N m s/rad, wrists
           frictionless; the simulator's former values, well below the datasheet's motor
-          friction (0.27-0.54 N m at the output through 134:1, reference section 8).
+          friction (0.27-0.54 N m at the output through 134:1, docs/reference.md section 8).
 
         Args:
             geometry: link lengths for the links' centres and inertias (thesis geometry).
             motors: ``"regular"``, ``"supra"`` or one per drive (:data:`DRIVES`); sets
-                ``rotor_inertia`` from :data:`ROTOR_INERTIA`.
+                ``rotor_inertia`` from :data:`~rppm_opt.models.drives.ROTOR_INERTIA`.
             overrides: any field, replacing the value above.
         """
         g = geometry if geometry is not None else Geometry.thesis()
@@ -291,7 +303,7 @@ class MassParams:
             motors=kinds,
             rotor_inertia=rotor,
             gear_ratio=GEAR_RATIO,
-            gear_efficiency=0.8,
+            gear_efficiency=GEAR_EFFICIENCY,
             gear_coulomb=0.05,
             gear_viscous=0.02,
             bearing_coulomb=np.where(wrist, 0.0, 0.005),
@@ -326,12 +338,12 @@ class MassParams:
           (N m) and viscous ``gear_viscous`` (N m s/rad), fitted to the actuators-only PID
           run (thesis 3.5.3: max joint error ~0.02 rad at ~34 s, max voltage ~4.4 V at ~8 s,
           FDS of the sensed joints ~3 mm and ~0.025 rad at ~34 s). The datasheet's motor
-          friction alone is 0.27-0.54 N m at the output (reference section 8); the rest is
+          friction alone is 0.27-0.54 N m at the output (docs/reference.md section 8); the rest is
           the planetary head's loss, which the datasheet does not give.
         - Passive wrists: ``wrist_coulomb`` (N m) each, fitted to the PID run on the 6-bar
           (searched 0-0.5 N m; below 0.1 N m that run's wrist force and orientation error
           halve). Far above a ball bearing's ~1e-3 N m: the wrists also carry the load
-          cells' cables (reference section 6), the likely source of the drag.
+          cells' cables (docs/reference.md section 6), the likely source of the drag.
         - Passive shoulders and elbows: ``passive_coulomb`` (N m), a plain bearing; on the
           same run a passive s1 that drags like an unpowered drive (0.3 or 1 N m) fits
           worse. Viscous terms: :meth:`thesis`'s bearing value, the wrists included.
@@ -394,20 +406,13 @@ class MassParams:
         return Body(self.drive_mass[k], (link1_length, 0.0), self.drive_inertia[k])
 
     # -- identity ----------------------------------------------------------------------
-    def _key(self) -> tuple:
-        out = []
-        for f in fields(self):
-            v = getattr(self, f.name)
-            out.append(tuple(np.ravel(v).tolist()) if isinstance(v, np.ndarray) else v)
-        return tuple(out)
-
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, MassParams):
             return NotImplemented
-        return self._key() == other._key()
+        return _identity(self) == _identity(other)
 
     def __hash__(self) -> int:
-        return hash(self._key())
+        return hash(_identity(self))
 
     def __repr__(self) -> str:
         return (

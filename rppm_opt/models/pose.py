@@ -1,4 +1,13 @@
-"""TODO docstring (split from models/robot.py)."""
+"""The platform pose: :class:`Pose`, the centre (x, y) and orientation phi of the platform.
+
+A pose is the generalised coordinate of every model above it (the robot's kinematics and
+wrench matrix, the dynamics, the tracking FDS); it lives in its own module so that
+:mod:`rppm_opt.models.robot` and :mod:`rppm_opt.models.dynamics` both use it without importing
+each other. The models' private helpers here turn any pose the user gives (a :class:`Pose`,
+three numbers, or two for the 5-bar) into a checked array, raising an
+:class:`~rppm_opt.errors.InvalidInputError`, :class:`~rppm_opt.errors.ShapeError` or
+:class:`~rppm_opt.errors.NonFiniteInputError` that names the value at fault.
+"""
 
 from __future__ import annotations
 

@@ -22,6 +22,7 @@ from rppm_opt.errors import (
     LayoutError,
     NonFiniteInputError,
     SensingError,
+    ShapeError,
     SingularPoseError,
     UnknownJointError,
     UnreachablePoseError,
@@ -291,6 +292,25 @@ class RPPM:
             f"modes={self.modes}, branches={self.branches})"
         )
 
+    @property
+    def actuated_columns(self) -> tuple[int, ...]:
+        """Index of each actuated joint among the (s_j, e_j) columns of the present
+        branches (the columns of the torque map and of the relative moment arms)."""
+        return tuple(self._columns)
+
+    def explain_wrench_matrix(self, pose, cos2: np.ndarray, rel_arms: np.ndarray) -> None:
+        """Raise the error that says why ``pose`` has no wrench matrix, given its IDS's
+        ``cos t2`` and the relative moment arms (the values a compiled cycle computed);
+        return quietly when it has one.
+
+        Raises:
+            UnreachablePoseError: a branch does not close at ``pose``.
+            SingularPoseError: an actuated joint's weight is unbounded there.
+        """
+        p = np.asarray(pose, dtype=float)
+        self._check_reach(p, np.asarray(cos2, dtype=float))
+        self._check_singular(p, np.asarray(rel_arms, dtype=float))
+
     # ------------------------------------------------------------------ checks
     def _check_reach(self, pose: np.ndarray, cos2: np.ndarray) -> None:
         if np.abs(cos2).max() <= 1.0 + 1e-12:
@@ -352,7 +372,17 @@ class RPPM:
         return q
 
     def ik(self, pose) -> dict[str, float]:
-        """IDS: ``{joint name: angle}`` for every joint of the present branches."""
+        """IDS: ``{joint name: angle}`` for every joint of the present branches.
+
+        Raises:
+            InvalidInputError: ``pose`` is not numbers or a :class:`Pose` (None, text).
+            ShapeError: ``pose`` has neither 2 nor 3 values.
+            NonFiniteInputError: NaN or infinity in ``pose``.
+            UnreachablePoseError: a branch cannot reach its wrist at ``pose`` (it names the
+                branch and the distance).
+            SingularPoseError: a branch has its wrist on its base (its shoulder angle is
+                undetermined).
+        """
         return dict(zip(self.joints, self.ik_array(pose).tolist(), strict=True))
 
     def elbows(self, pose) -> np.ndarray:
@@ -417,7 +447,12 @@ class RPPM:
                 redundant measurements.
 
         Raises:
-            SensingError: the sensed joints do not determine the pose, or no pose fits.
+            InvalidInputError: ``sensed`` is not a mapping, a sensed value is not an angle,
+                or ``tol`` is not a positive length.
+            UnknownJointError: a joint name that is not in the robot's branches.
+            NonFiniteInputError: a NaN or infinite sensed angle (it names the joint).
+            SensingError: no joint sensed, a wrist sensed, too few sensed joints to
+                determine the pose, or no pose consistent with them within ``tol``.
         """
         if not isinstance(sensed, Mapping):
             raise InvalidInputError(
@@ -452,7 +487,13 @@ class RPPM:
         return [Pose(*map(float, s)) for s in sols]
 
     def fk_nearest(self, sensed: dict[str, float], near, tol: float = 1e-6) -> Pose:
-        """The FDS solution nearest ``near`` (the control loop's choice)."""
+        """The FDS solution nearest ``near`` (the control loop's choice).
+
+        Raises:
+            InvalidInputError, ShapeError, NonFiniteInputError: ``near`` is not a pose
+                (as :meth:`ik`'s ``pose``), or as :meth:`fk` for ``sensed`` and ``tol``.
+            UnknownJointError, SensingError: as :meth:`fk`.
+        """
         near = Pose(*_pose_array(near))
         sols = self.fk(sensed, tol=tol)
         length = self.characteristic_length
@@ -473,7 +514,13 @@ class RPPM:
             (3, n) array ((2, n) for the 5-bar), columns in :attr:`actuated` order.
 
         Raises:
-            UnreachablePoseError, SingularPoseError, NonFiniteInputError.
+            InvalidInputError: ``frame`` is neither ``"global"`` nor ``"platform"``, or
+                ``pose`` is not numbers or a :class:`Pose`.
+            ShapeError: ``pose`` has neither 2 nor 3 values.
+            NonFiniteInputError: NaN or infinity in ``pose``.
+            UnreachablePoseError: a branch cannot reach its wrist at ``pose``.
+            SingularPoseError: an actuated joint's weight is unbounded there (a branch
+                stretched or folded, a wrist on its base).
         """
         if frame == "global":
             f = self.functions.wrench_matrix
@@ -521,8 +568,9 @@ class RPPM:
     def _torques(self, pose, wrist_forces) -> np.ndarray:
         forces = np.asarray(wrist_forces, dtype=float)
         if forces.shape != (len(self.branches), 2):
-            raise ValueError(
-                f"wrist_forces must have shape ({len(self.branches)}, 2), got {forces.shape}"
+            raise ShapeError(
+                f"wrist_forces must have shape ({len(self.branches)}, 2), got shape "
+                f"{forces.shape}: {forces.tolist()!r}"
             )
         if not np.all(np.isfinite(forces)):
             raise NonFiniteInputError(f"wrist forces have non-finite values: {forces.tolist()}")
@@ -572,7 +620,10 @@ class CompiledFunction:
 
     def __init__(self, function: ca.Function) -> None:
         if function.n_in() != 1:
-            raise ValueError("a CompiledFunction takes one vector input")
+            raise InvalidInputError(
+                f"a CompiledFunction takes one vector input; {function.name()!r} has "
+                f"{function.n_in()} inputs"
+            )
         self.function = function
         self._buffer, self._eval = function.buffer()
         self._arg = np.zeros(function.nnz_in(0))

@@ -6,7 +6,7 @@ solution (``robot.fk_nearest``: circle intersections, or the degree-6 polynomial
 branch as last cycle, which a Newton iteration started from the previous pose reaches in
 one or two steps of a few tens of microseconds.
 
-The Jacobian needs no differentiation: by virtual work (reference.md section 3),
+The Jacobian needs no differentiation: by virtual work (docs/reference.md section 3),
 ``tau . qdot = F . V`` with ``F = [$'*] tau``, so ``dq_act/dp = [$'*]^T`` with ``p`` = (x, y,
 phi) and the twist at the platform centre. Each step solves ``[$'*]^T dp = r`` (the
 residual of the actuated joints) in the least-squares sense, which also gives the

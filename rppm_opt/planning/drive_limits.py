@@ -1,10 +1,22 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""The drives' limits a plan keeps: torque limits with friction, the voltage range, checks.
+
+:data:`TAU_MAX` is the thesis's torque limit and :func:`voltage_range` the amplifiers' range
+through the motor law (:class:`~rppm_opt.models.drives.MotorLaw`). The planners' shared
+helpers live here: the limits on the distributed torques under the drive convention of the
+dynamics (the command ``(tau + tau_f) / eta`` within the limits, Coulomb friction at its
+worst sign), the checks of a boundary pose (reach, singularity margin, joint travel), and
+the exact measures on the wrench zonotope that :mod:`rppm_opt.planning.plan` and the
+planners use: :func:`min_max_ratio` (the min-max torque ratio of each wrench, closed form
+and batched), :func:`required_voltage` (the smallest voltage range at which a wrench is
+reachable) and the joints at their limit at each grid point.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from rppm_opt.errors import (
+    InvalidSettingError,
     PlanningError,
     SingularPoseError,
     UnreachablePoseError,
@@ -44,7 +56,7 @@ def voltage_range(robot, voltage, motor: DCMotor | None = None) -> VoltageRange 
     law = MotorLaw.of(motor or DCMotor.regular())
     limit = 12.0 if voltage is True else float(voltage)
     if not limit > 0:
-        raise ValueError(f"the voltage range must be positive, got {voltage}")
+        raise InvalidSettingError(f"the voltage range must be positive, got {voltage!r} V")
     return VoltageRange.uniform(law.volts_per_rad_s, law.volts_per_nm, limit, len(robot.actuated))
 
 

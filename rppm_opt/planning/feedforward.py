@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rppm_opt.errors import NonFiniteInputError
+from rppm_opt.errors import InvalidInputError, InvalidSettingError, NonFiniteInputError
 from rppm_opt.planning.trajectory import (
     Hold,
     ThesisTrajectory,
@@ -218,16 +218,19 @@ def feedforward_table(
     robot = dynamics.robot
     m, n = dynamics.dof, dynamics.n
     if passive_friction_rate is not None and not passive_friction_rate > 0:
-        raise ValueError(
+        raise InvalidSettingError(
             f"passive_friction_rate must be positive or None, got {passive_friction_rate!r} rad/s"
         )
     duration = trajectory.duration if duration is None else duration
     if not np.isfinite(duration):
-        raise ValueError("give a duration for a trajectory without an end")
+        raise InvalidInputError(
+            f"give a duration for a trajectory without an end: {type(trajectory).__name__} "
+            f"has duration {duration!r}"
+        )
     t = np.arange(round(duration / period) + 1) * period
     x, v, a = _samples(trajectory, t, m)
     for k in np.unique(np.linspace(0, t.size - 1, min(t.size, 200)).astype(int)):
-        dynamics._pose(x[k])  # named error for an unreachable desired pose
+        robot.ik_array(x[k])  # named error for an unreachable desired pose
     K = t.size
     out = dynamics.motion_terms().map(K)(x.T, v.T, a.T)  # one call over the whole grid
     wrench, w_plat = np.array(out[0]).T, np.array(out[1]).T

@@ -1,4 +1,12 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""Geometric paths for the planners: :class:`Path`, poses ``x(s)`` for ``s`` in ``[0, 1]``.
+
+A path carries exact first and second derivatives ``dx/ds`` and ``d2x/ds2`` (the time-optimal
+planner's path dynamics need both): :meth:`Path.line`, :meth:`Path.arc`, a C2 spline through
+waypoints (:meth:`Path.waypoints`) or the path of the thesis's test trajectory without its
+pauses (:meth:`Path.thesis`). It knows its breakpoints (where the second derivative jumps)
+and its reversals (where the motion turns back and friction changes sign), and puts a grid
+point on each (:meth:`Path.grid`), so that the dynamics are imposed on both sides of them.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +17,8 @@ from scipy.interpolate import CubicSpline
 
 from rppm_opt.errors import (
     NonFiniteInputError,
+    PathError,
+    ShapeError,
 )
 from rppm_opt.planning.trajectory import ThesisTrajectory
 
@@ -84,7 +94,7 @@ class Path:
         """
         s = np.atleast_1d(np.asarray(s, dtype=float))
         if not np.all(np.isfinite(s)) or np.any(s < -1e-12) or np.any(s > 1 + 1e-12):
-            raise ValueError(f"the path parameter must lie in [0, 1], got {s.min()}..{s.max()}")
+            raise PathError(f"the path parameter must lie in [0, 1], got {s.min()}..{s.max()}")
         if self.breakpoints:
             x, dx, ddx = self._evaluate(np.clip(s, 0.0, 1.0), side)
         else:
@@ -123,7 +133,7 @@ class Path:
         c = np.asarray(centre, float).ravel()[:2]
         r = float(radius)
         if not r > 0:
-            raise ValueError(f"the arc radius must be positive, got {radius}")
+            raise PathError(f"the arc radius must be positive, got {radius!r}")
         t0, t1 = map(float, angles)
         p0, p1 = map(float, phi)
         dt, dp = t1 - t0, p1 - p0
@@ -148,12 +158,12 @@ class Path:
         """
         pts = np.array([_pose3(p, f"waypoint {k}") for k, p in enumerate(poses)])
         if len(pts) < 2:
-            raise ValueError("a path needs at least two waypoints")
+            raise PathError(f"a path needs at least two waypoints, got {pts.tolist()}")
         steps = np.hypot(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1),
                          length * np.diff(pts[:, 2]))  # fmt: skip
         if np.any(steps <= 0):
             k = int(np.flatnonzero(steps <= 0)[0])
-            raise ValueError(f"waypoints {k} and {k + 1} coincide: {pts[k].tolist()}")
+            raise PathError(f"waypoints {k} and {k + 1} coincide: {pts[k].tolist()}")
         knots = np.concatenate([[0.0], np.cumsum(steps)]) / steps.sum()
         if len(pts) == 2:
             return cls.line(pts[0], pts[1])
@@ -207,7 +217,7 @@ def _pose3(p, name: str) -> np.ndarray:
     if arr.size == 2:
         arr = np.append(arr, 0.0)
     if arr.size != 3:
-        raise ValueError(f"{name} must be a pose (x, y, phi), got {arr.tolist()}")
+        raise ShapeError(f"{name} must be a pose (x, y, phi), got {arr.tolist()}")
     if not np.all(np.isfinite(arr)):
         raise NonFiniteInputError(f"{name} is not finite: {arr.tolist()}")
     return arr.astype(float)

@@ -1,4 +1,14 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""Plans and their check: :class:`Plan`, :class:`PlanCheck` and :func:`check_plan`.
+
+A :class:`Plan` is what the planners return: the times, poses, twists, accelerations,
+torques and voltages of a motion on its grid, its status and the solver's statistics; it is
+a :class:`~rppm_opt.planning.trajectory.Trajectory` with exact twists and accelerations, so
+the loop runs it with the model's feed-forward. :func:`check_plan` checks a plan
+independently of the solver that made it, between its grid points: on a fine re-sampling
+of the motion, the min-max distribution of the required wrench within the torque limits
+(the exact zonotope's gauge), the voltages within range and the boundary poses met; a plan
+passes when every ratio stays below ``1 + CHECK_TOL``.
+"""
 
 from __future__ import annotations
 
@@ -229,6 +239,14 @@ def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None)
     range, the smallest range at which the wrench is reachable by torques within the limits
     (bisection on the voltage-cut torque box) must not exceed the plan's. The start and goal
     (the plan's own first and last pose by default) must be met at the planned speeds.
+
+    Returns:
+        A :class:`PlanCheck`; a plan that oversteps its limits is a finding (``ok``
+        False), not an error.
+
+    Raises:
+        PlanningError: ``plan`` is not optimal (it has no motion to check).
+        ShapeError, NonFiniteInputError: ``start`` or ``goal`` is not a finite pose.
     """
     if not plan.ok:
         raise PlanningError(f"only an optimal plan can be checked; this one is {plan.status}")

@@ -1,4 +1,14 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""Free-time point-to-point moves: :class:`MovePlanner`, :func:`plan_move` and test moves.
+
+A move from a start pose to a goal pose at rest is an optimal control problem by direct
+collocation (:class:`~rppm_opt.problems.ocp.PointToPoint`, IPOPT), minimising the time, the
+energy at a given duration or a weighted sum, with the torque limits (and optionally the
+voltage range) through the wrench zonotope, the joint travel and a distance from the
+singularities as path constraints. :class:`MovePlanner` builds the problem once per robot
+and objective and re-solves it warm; :func:`plan_move` is the one-shot form, and
+:func:`default_moves` gives short moves around the thesis's start pose for tests and
+benchmarks.
+"""
 
 from __future__ import annotations
 
@@ -219,8 +229,19 @@ def plan_move(robot, start, goal, objective: str = "time", limits: Any = TAU_MAX
     ``v_goal``, ``load``, ``duration``, ``check``) are passed on.
 
     Raises:
+        ShapeError, NonFiniteInputError: ``start`` or ``goal`` is not a finite pose, or
+            ``v_start``, ``v_goal`` or ``load`` has too few or non-finite values.
         UnreachablePoseError, SingularPoseError, PlanningError: a start or goal outside the
             workspace, at a singularity or outside the joint travel.
+        PlanningError: ``limits`` that do not exceed a drive's Coulomb friction.
+        TorqueLimitError: invalid ``limits``.
+        InvalidSettingError: an unknown ``objective``, a voltage range that is not
+            positive.
+        InvalidInputError: the ``"energy"`` objective without a ``duration``.
+
+    Returns:
+        A :class:`~rppm_opt.planning.plan.Plan`: limits that cannot hold the load at the
+        start or goal, an infeasible or failed solve are its ``status``, not errors.
     """
     plan_keys = {"v_start", "v_goal", "load", "duration", "initial", "check", "margin_iterations"}
     plan_opts = {k: options.pop(k) for k in list(options) if k in plan_keys}

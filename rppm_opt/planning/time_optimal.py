@@ -1,4 +1,16 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""Time-optimal path following: :func:`plan_path` and the path's dynamics.
+
+:func:`path_dynamics` writes the robot's task-space dynamics along a
+:class:`~rppm_opt.planning.path.Path` on a grid, ``w = m(s) sddot + c(s) sdot^2 + g(s)``
+(:class:`~rppm_opt.problems.topp.PathDynamics`, with the passive bearings' Coulomb friction in
+``g`` when asked). :func:`plan_path` gives the fastest motion along the path under the torque
+limits, an SOCP solved to its global optimum (:func:`~rppm_opt.problems.topp.solve_topp`),
+and with ``voltage`` under the amplifiers' range as well (IPOPT from the SOCP's solution,
+:func:`~rppm_opt.problems.topp.solve_topp_nlp`). The limits bound the drives' commands, the
+drive convention of :mod:`rppm_opt.planning`'s docstring; the result is a
+:class:`~rppm_opt.planning.plan.Plan`, re-checked between its grid points and re-solved with
+scaled-down limits where the discretisation oversteps one.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from rppm_opt.errors import (
+    InvalidSettingError,
     SingularPoseError,
     UnreachablePoseError,
 )
@@ -117,7 +130,7 @@ def plan_path(
         params: :class:`~rppm_opt.models.mass_params.MassParams` (the thesis's by default).
         motor: the DC motor of the voltage range (the regular 3557 by default).
         friction: plan with the drives' friction and gear efficiency (the drive convention,
-            module docstring); False: ideal drives, ``tau`` within ``limits``.
+            :mod:`rppm_opt.planning`); False: ideal drives, ``tau`` within ``limits``.
         min_branch_sine: every branch's ``|sin t2|`` must stay above this along the path.
         check: re-check the plan between grid points (:func:`check_plan`) and, where the
             discretisation oversteps a limit, re-solve with the limits scaled down.
@@ -125,15 +138,23 @@ def plan_path(
             after them has status ``"iteration_limit"``.
 
     Returns:
-        A :class:`Plan` (``status`` says whether it is optimal, and where it is not).
+        A :class:`Plan` (``status`` says whether it is optimal, and where it is not):
+        infeasible limits, a solver failure or a plan that still oversteps the limits
+        after the re-solves are its ``status``, not errors.
 
     Raises:
+        InvalidSettingError: an ``objective`` other than ``"time"``, a voltage range that
+            is not positive.
+        PathError: waypoints that make no path (fewer than two, two that coincide).
+        ShapeError, NonFiniteInputError: a waypoint that is not a finite pose.
         UnreachablePoseError, SingularPoseError: the path leaves the workspace, passes a
             singularity or comes closer to one than ``min_branch_sine`` (the message names
             ``s``).
+        TorqueLimitError: invalid ``limits``.
+        PlanningError: ``limits`` that do not exceed a drive's Coulomb friction.
     """
     if objective != "time":
-        raise ValueError(f"a path has only the 'time' objective, got {objective!r}")
+        raise InvalidSettingError(f"a path has only the 'time' objective, got {objective!r}")
     if not isinstance(path, Path):
         path = Path.waypoints(path)
     t0 = time.perf_counter()

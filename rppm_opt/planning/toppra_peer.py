@@ -1,4 +1,11 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""The time-optimal problem solved by toppra, an independent peer of :func:`plan_path`.
+
+:func:`toppra_parametrisation` hands toppra (Pham and Pham, reachability analysis, IEEE
+T-RO 2018) the same path, grid, task-space inverse dynamics and torque limits (the wrench
+zonotope's facets as a second-order constraint) and returns its duration and speed profile,
+so that the SOCP's optimum can be checked against a solver that shares none of its code.
+toppra is a development dependency, imported only when the function is called.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from rppm_opt.errors import (
-    RPPMError,
-)
+from rppm_opt.errors import RPPMError, require
 from rppm_opt.planning.drive_limits import TAU_MAX, _dynamics, _plan_limits
 from rppm_opt.planning.path import Path
 from rppm_opt.problems.capability import wrench_zonotope
@@ -33,9 +38,9 @@ def toppra_parametrisation(robot, path: Path, grid, limits: Any = TAU_MAX, *, lo
     Returns:
         ``(duration, sdot)`` on ``grid`` (``duration`` is ``inf`` when toppra fails).
     """
-    import toppra
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
+    toppra = require("toppra", "dev", "the toppra peer (toppra_parametrisation)")
+    algo = require("toppra.algorithm", "dev", "the toppra peer (toppra_parametrisation)")
+    constraint = require("toppra.constraint", "dev", "the toppra peer (toppra_parametrisation)")
 
     dyn = _dynamics(robot, params)
     lim, _ = _plan_limits(robot, limits, dyn, friction)

@@ -1,6 +1,6 @@
 """Desired platform motions: the thesis's test trajectory and smooth waypoint profiles.
 
-The thesis test trajectory (reference.md section 7) moves the platform centre from its homed
+The thesis test trajectory (docs/reference.md section 7) moves the platform centre from its homed
 pose with sinusoidal velocity profiles, each "out and back" segment of duration T with peak
 speed v returning exactly to the start:
 
@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rppm_opt.errors import PathError
+
 __all__ = [
     "START_POSES",
     "Hold",
@@ -54,7 +56,7 @@ def _pose_cls():
 
 # Homed (start) pose per mechanism, chosen so that the whole thesis trajectory keeps every
 # branch reachable, every joint inside its travel and the layouts' wrench matrices well
-# conditioned (tests/runtime/test_trajectory.py checks this for every preset).
+# conditioned (tests/planning/test_trajectory.py checks this for every preset).
 START_POSES: dict[str, tuple[float, float, float]] = {
     "8bar": (0.28, 0.22, 0.2),
     "6bar": (0.30, 0.22, 0.0),
@@ -217,7 +219,9 @@ class Hold(Trajectory):
 
     def sample(self, t: float) -> np.ndarray:
         if self.p is None:
-            raise ValueError("Hold(None) has no pose until starting_at() rebases it")
+            raise PathError(
+                f"Hold(None) has no pose until starting_at() rebases it (sampled at t = {t!r})"
+            )
         return self.p.copy()
 
     def starting_at(self, pose) -> Hold:
@@ -245,9 +249,12 @@ class WaypointTrajectory(Trajectory):
         self.points = np.array(pts, dtype=float)
         self.times = np.asarray(times, dtype=float)
         if self.points.shape != (len(self.times), 3) or len(self.times) < 2:
-            raise ValueError("need at least two waypoints, one time per waypoint")
+            raise PathError(
+                "need at least two waypoints (x, y, phi), one time per waypoint; got poses "
+                f"of shape {self.points.shape} and times {self.times.tolist()}"
+            )
         if np.any(np.diff(self.times) <= 0):
-            raise ValueError(f"waypoint times must increase strictly: {self.times.tolist()}")
+            raise PathError(f"waypoint times must increase strictly: {self.times.tolist()}")
         self.duration = float(self.times[-1])
 
     def sample(self, t: float) -> np.ndarray:
@@ -290,7 +297,7 @@ class TimeScaled(Trajectory):
     def __init__(self, inner: Trajectory, speed: float) -> None:
         speed = float(speed)
         if not (np.isfinite(speed) and speed > 0):
-            raise ValueError(f"speed must be a positive number, got {speed}")
+            raise PathError(f"speed must be a positive number, got {speed!r}")
         self.inner = inner
         self.speed = speed
         self.duration = inner.duration / speed

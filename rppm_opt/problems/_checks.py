@@ -1,4 +1,9 @@
-"""Validation of what every problem takes: wrench matrices, wrenches, directions, settings."""
+"""Validation of what every problem takes: wrench matrices, wrenches, directions, settings.
+
+Also the tolerances every problem's checks share: :data:`RANK_RTOL` (the rank of a wrench
+matrix) and :data:`CHECK_RTOL` (the checks on every result: wrench residual, limits, a
+back-end's constraints), stated here once.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +16,11 @@ from rppm_opt.errors import InvalidSettingError, NonFiniteInputError, NotNumeric
 
 #: Relative singular-value threshold below which a wrench matrix counts as rank deficient.
 RANK_RTOL = 1e-12
+
+#: Relative tolerance of the checks on every result: the wrench residual and the limits of
+#: a distribution (:mod:`rppm_opt.problems.distribution`), a back-end's constraints
+#: (:func:`rppm_opt.problems.backends.base.violation`), the ratio of a warm facet.
+CHECK_RTOL = 1e-9
 
 
 def _short(value: Any, limit: int = 120) -> str:
@@ -59,13 +69,36 @@ def wrench_matrix(A: Any) -> np.ndarray:
 
 
 def vector(v: Any, m: int, what: str) -> np.ndarray:
-    """``v`` as a finite float vector of length ``m``; ``what`` names it in errors."""
+    """``v`` as a finite float vector of length ``m``; ``what`` names it in errors.
+
+    Raises:
+        NotNumericError: Not numbers (a string, None, a ragged list).
+        ShapeError: Not ``m`` components.
+        NonFiniteInputError: A NaN or infinite component.
+    """
     arr = as_float_array(v, what)
     if arr.shape != (m,):
         raise ShapeError(f"{what} must have {m} components, got shape {arr.shape}: {_short(v)}")
     if not np.isfinite(arr).all():
         raise NonFiniteInputError(f"{what} is not finite: {arr.tolist()}")
     return arr
+
+
+def scalar(value: Any, what: str) -> float:
+    """``value`` as one finite float; ``what`` names it in errors.
+
+    Raises:
+        NotNumericError: Not a number (a string, None, a ragged list).
+        ShapeError: More than one number.
+        NonFiniteInputError: NaN or infinite.
+    """
+    arr = as_float_array(value, what)
+    if arr.shape != ():
+        raise ShapeError(f"{what} must be one number, got shape {arr.shape}: {_short(value)}")
+    x = float(arr)
+    if not math.isfinite(x):
+        raise NonFiniteInputError(f"{what} is not finite: {x}")
+    return x
 
 
 def setting(value: Any, what: str, *, low: float = 0.0, strict: bool = True) -> float:

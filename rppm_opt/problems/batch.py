@@ -10,9 +10,9 @@ point and a single call give identical numbers.
 A wrench matrix that is not finite, or whose moving columns span fewer than ``m``
 directions (relative singular-value threshold of the unit columns,
 :data:`~rppm_opt.problems.capability.FLAT_RTOL`, as in the single-pose rank test), gets
-status :attr:`Status.DEGENERATE` and NaN values; callers mark unreachable and singular
-poses themselves before the batch (see :mod:`rppm_opt.studies`). Every NaN in a sweep
-result therefore has a status code saying why.
+status :attr:`PoseStatus.DEGENERATE` and NaN values; callers mark unreachable and
+singular poses themselves before the batch (see :mod:`rppm_opt.studies`). Every NaN in a
+sweep result therefore has a status code saying why.
 
 :func:`map_chunks` runs a picklable function over chunks of work: in-process by default,
 or on a :class:`concurrent.futures.Executor` or a ``dask.distributed.Client``, reporting
@@ -43,7 +43,7 @@ from rppm_opt.problems.capability import (
 __all__ = [
     "STATUS_ATTRS",
     "BatchCapability",
-    "Status",
+    "PoseStatus",
     "ZonotopeBatch",
     "batch_capability",
     "batch_capacity",
@@ -55,8 +55,12 @@ __all__ = [
 ]
 
 
-class Status(IntEnum):
+class PoseStatus(IntEnum):
     """Why a sweep point has (or lacks) capability values.
+
+    One code per pose of a sweep (a netCDF flag variable, :data:`STATUS_ATTRS`); not to be
+    confused with :class:`rppm_opt.problems.distribution.Status`, the outcome of one
+    torque distribution.
 
     Attributes:
         OK: Values computed.
@@ -74,8 +78,8 @@ class Status(IntEnum):
 
 #: CF-style attributes of a status variable (netCDF readers can decode the codes).
 STATUS_ATTRS = {
-    "flag_values": np.array([s.value for s in Status], dtype=np.int8),
-    "flag_meanings": " ".join(s.name.lower() for s in Status),
+    "flag_values": np.array([s.value for s in PoseStatus], dtype=np.int8),
+    "flag_meanings": " ".join(s.name.lower() for s in PoseStatus),
     "long_name": "sweep point status",
     "description": (
         "0 ok; 1 unreachable (a branch cannot reach its wrist); 2 singular (an actuated "

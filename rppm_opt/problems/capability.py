@@ -45,6 +45,7 @@ from scipy.optimize import linprog
 from rppm_opt.errors import (
     InfeasibleWrenchError,
     InvalidInputError,
+    InvalidSettingError,
     NonFiniteInputError,
     RankDeficientError,
     RPPMError,
@@ -53,6 +54,7 @@ from rppm_opt.errors import (
     TorqueLimitError,
 )
 from rppm_opt.problems import _checks
+from rppm_opt.problems.backends.base import HIGHS_OPTIONS
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
 
@@ -105,9 +107,6 @@ VERTEX_EPS = 4096.0 * _EPS
 LINE_RTOL = 1e-12
 #: Two unit facet normals closer than this (largest entry) are the same facet.
 DUPLICATE_ATOL = 1e-12
-
-#: HiGHS options of the LP references: tighter than the 1e-7 defaults.
-HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
 class RayExit(NamedTuple):
@@ -179,12 +178,12 @@ class WrenchZonotope:
 
     def contains(self, wrench: Any) -> bool:
         """True when ``wrench`` is reachable (within a relative tolerance)."""
-        w = _vector(wrench, self.dim, "wrench")
+        w = _checks.vector(wrench, self.dim, "wrench")
         return bool(np.all(self.normals @ w <= self.offsets + self._tol()))
 
     def support(self, direction: Any) -> float:
         """Support value ``max_{w in Z} direction . w`` (closed form, no facets needed)."""
-        d = _vector(direction, self.dim, "direction")
+        d = _checks.vector(direction, self.dim, "direction")
         return _support(self.matrix, self.limits, d)
 
     def ray(self, direction: Any, offset: Any = None) -> RayExit:
@@ -197,7 +196,7 @@ class WrenchZonotope:
                 never having entered (no reachable point on it).
         """
         d = _direction(direction, self.dim)
-        o = np.zeros(self.dim) if offset is None else _vector(offset, self.dim, "offset")
+        o = np.zeros(self.dim) if offset is None else _checks.vector(offset, self.dim, "offset")
         scale = float(np.max(np.abs(d)))
         d = d / scale
         nd = self.normals @ d
@@ -232,7 +231,7 @@ class WrenchZonotope:
         scaled copy of the set reaches the wrench (zero is on the boundary).
         """
         self.limits.require_zero()
-        w = _vector(wrench, self.dim, "wrench")
+        w = _checks.vector(wrench, self.dim, "wrench")
         nw = self.normals @ w
         tol = self._tol()
         pos = self.offsets > tol
@@ -253,7 +252,7 @@ class WrenchZonotope:
         span the facet than the least-squares step can place (a degenerate facet; use an
         LP).
         """
-        w = _vector(wrench, self.dim, "wrench")
+        w = _checks.vector(wrench, self.dim, "wrench")
         lo, hi = self.limits.lo, self.limits.hi
         sg = self.signs[facet]
         free = (sg == 0) & self.generators
@@ -264,11 +263,12 @@ class WrenchZonotope:
             rest = w - self.matrix[:, ~free] @ tau[~free]
             tau[free] = np.linalg.lstsq(self.matrix[:, free], rest, rcond=None)[0]
         span = float(np.max(hi - lo, initial=0.0))
-        tol = 1e-9 * max(span, 1e-300)
+        tol = _checks.CHECK_RTOL * max(span, 1e-300)
         if np.any(tau < lo - tol) or np.any(tau > hi + tol):
             return None
         size = _set_size(self.matrix, self.limits)
-        if np.linalg.norm(self.matrix @ tau - w) > 1e-9 * max(float(np.linalg.norm(w)), size):
+        residual = np.linalg.norm(self.matrix @ tau - w)
+        if residual > _checks.CHECK_RTOL * max(float(np.linalg.norm(w)), size):
             return None
         return np.clip(tau, lo, hi)
 
@@ -298,7 +298,7 @@ class WrenchZonotope:
             InfeasibleWrenchError: No reachable wrench has this ``mz``.
             ShapeError: ``mz`` non-zero with a 2-row matrix.
         """
-        mz = _scalar(mz, "mz")
+        mz = _checks.scalar(mz, "mz")
         tol = self._tol()
         if self.dim == 2:
             if mz != 0.0:
@@ -675,7 +675,7 @@ class ZonotopeBatch:
 
 def stack_matrices(A: Any) -> np.ndarray:
     """``(N, m, n)`` float array of wrench matrices (one ``(m, n)`` matrix is a stack of one)."""
-    arr = _array(A, "a batch of wrench matrices")
+    arr = _checks.as_float_array(A, "a batch of wrench matrices")
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1] not in (2, 3) or arr.shape[2] < 1:
@@ -725,7 +725,7 @@ def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
         directions: ``(D, m)`` wrench directions, used as given (unit directions give N
             or N m), or one ``(m,)`` direction.
     """
-    d = _array(directions, "directions")
+    d = _checks.as_float_array(directions, "directions")
     if d.ndim == 1:
         d = d[None]
     if d.ndim != 2 or d.shape[1] != Z.dim or d.shape[0] == 0:
@@ -752,7 +752,7 @@ def batch_worst_force(Z: ZonotopeBatch, mz: float = 0.0) -> np.ndarray:
     not reachable with zero force. For 2-row matrices (fx, fy) the set is the polygon and
     ``mz`` must be 0.
     """
-    mz = _scalar(mz, "mz")
+    mz = _checks.scalar(mz, "mz")
     if Z.dim == 2 and mz != 0.0:
         raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
     nxy = np.linalg.norm(Z.normals[..., :2], axis=-1)
@@ -792,6 +792,11 @@ def capacity(A: Any, limits: Any, direction: Any) -> float:
         exclude zero torque, the exit of the ray through the set).
 
     Raises:
+        NotNumericError: ``A`` or ``direction`` is not numbers (a string, a ragged list).
+        ShapeError: ``A`` is not ``(3, n)`` or ``(2, n)``, or ``direction`` not ``(m,)``.
+        NonFiniteInputError: NaN or infinity in ``A`` or ``direction``.
+        InvalidInputError: A zero direction.
+        TorqueLimitError: Invalid limits (negative, inverted, non-finite, misshapen).
         RankDeficientError: The reachable set is flat (see :func:`wrench_zonotope`).
         InfeasibleWrenchError: Limits that exclude zero torque and a ray that misses the set.
     """
@@ -802,36 +807,8 @@ def capacity(A: Any, limits: Any, direction: Any) -> float:
     return float(batch_capacity(_batch_of_one(A, lim), d)[0, 0])
 
 
-def _array(value: Any, what: str) -> np.ndarray:
-    """``value`` as a float array; :class:`InvalidInputError` quoting it otherwise."""
-    if value is None or isinstance(value, str | bytes):
-        raise InvalidInputError(f"{what} must be numbers, got {value!r}")
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        text = repr(value)
-        text = text if len(text) <= 200 else text[:200] + "..."
-        raise InvalidInputError(
-            f"{what} must be a rectangular array of numbers, got {text}"
-        ) from exc
-
-
-def _scalar(value: Any, what: str) -> float:
-    arr = _array(value, what)
-    if arr.shape != ():
-        raise ShapeError(f"{what} must be one number, got shape {arr.shape}: {value!r}")
-    v = float(arr)
-    if not np.isfinite(v):
-        raise NonFiniteInputError(f"{what} is not finite: {v}")
-    return v
-
-
-def _vector(value: Any, m: int, what: str) -> np.ndarray:
-    return _checks.vector(_array(value, what), m, what)
-
-
 def _direction(value: Any, m: int) -> np.ndarray:
-    d = _vector(value, m, "direction")
+    d = _checks.vector(value, m, "direction")
     if not np.any(d):
         raise InvalidInputError(f"the direction must be non-zero, got {d.tolist()}")
     return d
@@ -849,7 +826,7 @@ def _limits(limits: Any, n: int) -> TorqueLimits:
 
 
 def _checked(A: Any, limits: Any) -> tuple[np.ndarray, TorqueLimits]:
-    A = _checks.wrench_matrix(_array(A, "the wrench matrix"))
+    A = _checks.wrench_matrix(A)
     return A, _limits(limits, A.shape[1])
 
 
@@ -868,7 +845,7 @@ def worst_force(A: Any, limits: Any, mz: float = 0.0) -> float:
     """
     A, lim = _checked(A, limits)
     lim.require_zero()
-    return float(batch_worst_force(_batch_of_one(A, lim), _scalar(mz, "mz"))[0])
+    return float(batch_worst_force(_batch_of_one(A, lim), _checks.scalar(mz, "mz"))[0])
 
 
 def force_polygon(A: Any, limits: Any, mz: float = 0.0) -> ForcePolygon:
@@ -877,12 +854,30 @@ def force_polygon(A: Any, limits: Any, mz: float = 0.0) -> ForcePolygon:
     For a 2-row matrix the polygon is the reachable set itself (``mz`` must be 0).
     ``np.asarray(force_polygon(...))`` is the ``(k, 2)`` vertex array; the result also
     carries the limiting joints of every edge.
+
+    Raises:
+        NotNumericError: ``A`` or ``mz`` is not numbers (a string, a ragged list).
+        ShapeError: ``A`` is not ``(3, n)`` or ``(2, n)``; ``mz`` is not one number, or
+            non-zero with a 2-row matrix.
+        NonFiniteInputError: NaN or infinity in ``A`` or ``mz``.
+        TorqueLimitError: Invalid limits (negative, inverted, non-finite, misshapen).
+        RankDeficientError: The reachable set is flat (see :func:`wrench_zonotope`).
+        InfeasibleWrenchError: No reachable wrench has this ``mz``.
     """
     return wrench_zonotope(A, limits).slice(mz)
 
 
 def moment_capacity(A: Any, limits: Any) -> MomentRange:
-    """Exact pure-moment capacity (``fx = fy = 0``), counter-clockwise and clockwise."""
+    """Exact pure-moment capacity (``fx = fy = 0``), counter-clockwise and clockwise.
+
+    Raises:
+        NotNumericError: ``A`` is not numbers (a string, a ragged list).
+        ShapeError: ``A`` is not ``(3, n)`` (a 2-row matrix has no moment).
+        NonFiniteInputError: NaN or infinity in ``A``.
+        TorqueLimitError: Invalid limits (negative, inverted, non-finite, misshapen).
+        RankDeficientError: The reachable set is flat (see :func:`wrench_zonotope`).
+        InfeasibleWrenchError: Limits that exclude zero torque and no pure moment reachable.
+    """
     A, lim = _checked(A, limits)
     if A.shape[0] != 3:
         raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
@@ -893,7 +888,14 @@ def moment_capacity(A: Any, limits: Any) -> MomentRange:
 
 
 def max_moment(A: Any, limits: Any) -> MomentRange:
-    """Largest ``|mz|`` of each sign anywhere in the reachable set (closed form)."""
+    """Largest ``|mz|`` of each sign anywhere in the reachable set (closed form).
+
+    Raises:
+        NotNumericError: ``A`` is not numbers (a string, a ragged list).
+        ShapeError: ``A`` is not ``(3, n)`` (a 2-row matrix has no moment).
+        NonFiniteInputError: NaN or infinity in ``A``.
+        TorqueLimitError: Invalid limits (negative, inverted, non-finite, misshapen).
+    """
     A, lim = _checked(A, limits)
     if A.shape[0] != 3:
         raise ShapeError("a 2-row wrench matrix (fx, fy) has no moment component")
@@ -926,7 +928,7 @@ def ray_lp(A: Any, limits: Any, direction: Any, offset: Any = None) -> RayLP:
     lim = torque_limits(limits, n)
     d = _checks.vector(direction, m, "direction")
     if not np.any(d):
-        raise ValueError("the direction must be non-zero")
+        raise InvalidInputError(f"the direction must be non-zero, got {d.tolist()}")
     o = np.zeros(m) if offset is None else _checks.vector(offset, m, "offset")
     c = np.zeros(n + 1)
     c[-1] = -1.0
@@ -979,7 +981,7 @@ def polygon_lp(A: Any, limits: Any, n: int = 360, mz: float = 0.0) -> PolygonLP:
     if m == 3:
         offset[2] = mz
     elif mz != 0.0:
-        raise ValueError("a 2-row wrench matrix (fx, fy) has no moment component")
+        raise ShapeError(f"a 2-row wrench matrix (fx, fy) has no moment component, got mz={mz!r}")
     lim = torque_limits(limits, A.shape[1])
     radii = np.empty(n)
     tau = np.empty((n, A.shape[1]))
@@ -1012,6 +1014,8 @@ def capacity_scaling(
     elif method == "pinv":
         tau = pinv_torques(A, d)
     else:
-        raise ValueError(f"unknown scaling method {method!r}; use 'nonredundant' or 'pinv'")
+        raise InvalidSettingError(
+            f"unknown scaling method {method!r}; use 'nonredundant' or 'pinv'"
+        )
     r = lim.ratio(tau)
     return np.inf if r == 0.0 else 1.0 / r

@@ -109,8 +109,9 @@ REGULARISATION = 1e-2
 # changes under pose noise (hybrid runs of the 8-bar holding a load); 1e-2 keeps the change
 # below 0.01 N m for a ratio at most sqrt(1 + 6 eps) = 3 % above the optimum with six joints.
 
-#: Relative tolerance of the checks on every result (wrench residual, limits).
-CHECK_RTOL = 1e-9
+#: Relative tolerance of the checks on every result (wrench residual, limits); the one
+#: statement is ``rppm_opt.problems._checks.CHECK_RTOL``.
+CHECK_RTOL = _checks.CHECK_RTOL
 
 
 class Status(enum.Enum):

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from rppm_opt.errors import TorqueLimitError
@@ -121,6 +122,17 @@ class TorqueLimits:
             carries torque.
         """
         return float(np.max(self.ratios(tau), initial=0.0))
+
+    def ratio_symbolic(self, tau: ca.SX) -> ca.SX:
+        """:meth:`ratio` of a symbolic ``tau`` (CasADi SX, for a compiled cycle): the same
+        gauge, ``inf`` on the side of a zero limit, 0 for a zero torque."""
+        ratio = ca.SX(0.0)
+        for k, (lo, hi) in enumerate(zip(self.lo.tolist(), self.hi.tolist(), strict=True)):
+            t = tau[k]
+            up = ca.fabs(t) / hi if hi > 0.0 else ca.SX(np.inf)
+            down = ca.fabs(t) / -lo if -lo > 0.0 else ca.SX(np.inf)
+            ratio = ca.fmax(ratio, ca.if_else(t == 0, 0.0, ca.if_else(t > 0, up, down)))
+        return ratio
 
     def ratios(self, tau: np.ndarray) -> np.ndarray:
         """Per-joint torque ratios whose maximum is :meth:`ratio`."""

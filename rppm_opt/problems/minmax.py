@@ -25,6 +25,24 @@ torque box) lies outside the cone of ``Z``: no scaled copy of it is reachable.
 Every routine takes plain Python lists and floats of moderate magnitude (the callers scale
 by powers of two, :func:`normalise`), so that squares and cross products neither overflow
 nor underflow.
+
+Public names (``__all__``), the ones the distribution, the per-cycle solver and the fused
+control cycle use:
+
+- :func:`solve`: the optimum from scratch (every facet), an :class:`Answer` with status
+  ``"ok"``, :data:`CONE` or :data:`FLAT`; :func:`warm_answer`: the facet spanned by the
+  last cycle's joints rebuilt for new columns, if it is still the optimum.
+- the per-cycle kernels on the rows of ``A``: :func:`facet3`, :func:`best3` and
+  :func:`walk3` (three rows; :data:`EXIT_I` and :data:`EXIT_J` say which spanning joint
+  left its range), :func:`facet2` and :func:`best2` (two rows).
+- :func:`normalise` and :func:`ldexp`: the power-of-two scaling of the data.
+- the tolerances the symbolic form of the warm check (the fused cycle) must share with
+  these routines to agree with them: :data:`COPLANAR_COS` (a column in a facet plane) and
+  :data:`RANGE_RTOL` (a spanning joint within its range).
+
+Used by :mod:`rppm_opt.problems.distribution` (``method="minmax"``, back-end
+``"zonotope"``), :mod:`rppm_opt.problems.distribution_solver` and the fused cycle
+(:mod:`rppm_opt.runtime.cycle`).
 """
 
 from __future__ import annotations
@@ -32,7 +50,24 @@ from __future__ import annotations
 import math
 from fractions import Fraction
 
-__all__ = ["CONE", "FLAT", "Answer", "facet_answer", "normalise", "solve"]
+__all__ = [
+    "CONE",
+    "COPLANAR_COS",
+    "EXIT_I",
+    "EXIT_J",
+    "FLAT",
+    "RANGE_RTOL",
+    "Answer",
+    "best2",
+    "best3",
+    "facet2",
+    "facet3",
+    "ldexp",
+    "normalise",
+    "solve",
+    "walk3",
+    "warm_answer",
+]
 
 #: Columns whose unit cross product is below this are parallel (no facet of their own).
 PARALLEL_SIN = 1e-10

@@ -38,7 +38,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from rppm_opt.errors import ShapeError
+from rppm_opt.errors import InvalidInputError, InvalidSettingError, NonFiniteInputError, ShapeError
+from rppm_opt.problems import _checks
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.problems.topp import (
     IPOPT_OPTIONS,
@@ -154,7 +155,7 @@ class PointToPoint:
         viscous: Any = None,
     ) -> None:
         if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+            raise InvalidSettingError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
         if voltage is not None and model.joint_rates is None:
             raise ShapeError("a voltage range needs the model's joint_rates function")
         visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float),
@@ -307,7 +308,9 @@ class PointToPoint:
         v1 = np.zeros(k) if v_goal is None else _vec(v_goal, k, "v_goal")
         w = np.zeros(k) if wrench is None else _vec(wrench, k, "wrench")
         if self.objective == "energy" and duration is None:
-            raise ValueError("the energy objective needs a fixed duration")
+            raise InvalidInputError(
+                f"the energy objective needs a fixed duration, got duration={duration!r}"
+            )
         guess = initial if initial is not None else self._last
         if isinstance(guess, MoveResult) and guess.ok:
             X, V, U = guess.x.T, guess.v.T, guess.u.T
@@ -404,11 +407,9 @@ def _stacked(out, N: int) -> np.ndarray:
 
 
 def _vec(v, k: int, name: str) -> np.ndarray:
-    arr = np.asarray(v, dtype=float).ravel()
+    arr = _checks.as_float_array(v, name).ravel()
     if arr.shape != (k,):
         raise ShapeError(f"{name} must have {k} components, got {arr.shape}")
     if not np.isfinite(arr).all():
-        from rppm_opt.errors import NonFiniteInputError
-
         raise NonFiniteInputError(f"{name} is not finite: {arr.tolist()}")
     return arr

@@ -1,4 +1,12 @@
-"""TODO docstring (split from runtime/loop.py)."""
+"""Wall-clock pacing of the control loop on hardware: :class:`PacedClock`.
+
+On a real machine (a CANopen bus in real time, the motor boards) the loop must start each
+cycle on the grid ``start + k period``. :class:`PacedClock` sleeps to just before the next
+tick and spins for the rest (a sleep alone wakes late by the scheduler's slack), counts the
+ticks a long cycle missed instead of running late back to back, and records each wait's
+lateness for the run's summary. The simulated machine needs no pacing: its time is the
+simulation's.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from rppm_opt.errors import InvalidSettingError
 from rppm_opt.runtime.log import percentiles
 
 __all__ = ["PacedClock"]
@@ -46,7 +55,9 @@ class PacedClock:
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         if not (np.isfinite(period) and period > 0):
-            raise ValueError(f"period must be a positive number of seconds, not {period!r}")
+            raise InvalidSettingError(
+                f"period must be a positive number of seconds, not {period!r}"
+            )
         self.period = period
         self.spin_s = max(float(spin_s), 0.0)
         self._clock, self._sleep = clock, sleep

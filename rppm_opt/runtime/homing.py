@@ -2,7 +2,7 @@
 
 The encoders count from an arbitrary value at power-up. Each joint has an IR home sensor
 that a cutter plate triggers at a documented angle; the sensor is mounted to within
-+-1.25e-2 rad of it (reference.md section 6), which is the homing error left in the
++-1.25e-2 rad of it (docs/reference.md section 6), which is the homing error left in the
 calibration.
 
 - Non-redundant layouts (as many actuators as DOF): each actuator in turn sweeps alone to
@@ -30,7 +30,7 @@ from itertools import combinations
 
 import numpy as np
 
-from rppm_opt.errors import RPPMError, SafetyTripError
+from rppm_opt.errors import InvalidInputError, RPPMError, SafetyTripError, ShapeError
 from rppm_opt.models import RPPM, Pose
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.runtime.control.base import ControlState, Desired
@@ -207,9 +207,15 @@ def home(
     n = len(robot.actuated)
     nominal = np.asarray(nominal, dtype=float)
     if nominal.shape != (n,):
-        raise ValueError(f"nominal home angles need shape ({n},), got {nominal.shape}")
+        raise ShapeError(
+            f"nominal home angles need shape ({n},) for {tuple(robot.actuated)}, got shape "
+            f"{nominal.shape}: {nominal.tolist()!r}"
+        )
     if robot.dor > 0 and approx is None:
-        raise ValueError("a redundant layout is homed from approximate joint values (approx)")
+        raise InvalidInputError(
+            f"a redundant layout {tuple(robot.actuated)} is homed from approximate joint "
+            f"values (approx), got approx={approx!r}"
+        )
     if motor is None:
         plant = getattr(machine, "plant", None)
         motor = plant.params.motor if plant is not None else DCMotor.regular()

@@ -2,7 +2,9 @@
 
 One row per control cycle, one float64 column per logged quantity, allocated before the
 run starts (thesis: data kept in pre-allocated memory and written at shutdown). At the stop
-it is written as Parquet (``log.parquet``, pandas-readable) plus ``summary.json``.
+it is written as Parquet (``log.parquet``, pandas-readable) plus ``summary.json``. The
+DataFrame and the Parquet file need pandas and pyarrow, the ``log`` extra (which the
+``sim`` and ``bus`` extras include); the in-memory log and the stream need neither.
 
 During the run a :class:`LogStream` appends the filled rows to ``log.stream`` (raw
 little-endian float64, row after row, beside a ``log.stream.json`` header naming the
@@ -39,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rppm_opt.errors import LogDirectoryError, LogFormatError
+from rppm_opt.errors import InvalidSettingError, LogDirectoryError, LogFormatError, require
 
 __all__ = [
     "LogStream",
@@ -104,8 +106,12 @@ class RunLog:
         return self.data[: self.rows, self.fields[key]]
 
     def frame(self):
-        """The filled rows as a pandas DataFrame."""
-        import pandas as pd
+        """The filled rows as a pandas DataFrame.
+
+        Raises:
+            MissingExtraError: pandas is not installed (the ``log`` extra).
+        """
+        pd = require("pandas", "log", "the run log's DataFrame")
 
         return pd.DataFrame(self.data[: self.rows], columns=list(self.columns))
 
@@ -114,6 +120,7 @@ class RunLog:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         paths = {"log": out / "log.parquet", "summary": out / "summary.json"}
+        require("pyarrow", "log", "the run log's Parquet file")
         self.frame().to_parquet(paths["log"], index=False)
         paths["summary"].write_text(json.dumps(summary, indent=2, default=_jsonable))
         return paths
@@ -147,7 +154,11 @@ def check_log_dir(out_dir: Path | str) -> Path:
     Raises:
         LogDirectoryError: the directory cannot be created or written (names the path and
             the operating system's reason).
+        MissingExtraError: pandas or pyarrow, which write ``log.parquet`` at the stop, is
+            not installed (the ``log`` extra).
     """
+    require("pandas", "log", "the run log's Parquet file")
+    require("pyarrow", "log", "the run log's Parquet file")
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -177,7 +188,7 @@ class LogStream:
 
     def __init__(self, log: RunLog, out_dir: Path | str, every: int = 250) -> None:
         if every < 1:
-            raise ValueError(f"every must be a positive number of rows, not {every!r}")
+            raise InvalidSettingError(f"every must be a positive number of rows, not {every!r}")
         self.log = log
         self.out = Path(out_dir)
         self.every = int(every)
@@ -236,12 +247,17 @@ def read_log(out_dir: Path | str):
     last whole row.
 
     Raises:
-        LogFormatError: neither file is there, or the stream's header is unreadable.
+        LogFormatError: neither file is there, or the stream's header is unreadable or
+            lists no columns. (A ``log.parquet`` that pyarrow cannot read raises pyarrow's
+            own error.)
+        MissingExtraError: pandas (or, for ``log.parquet``, pyarrow) is not installed
+            (the ``log`` extra).
     """
-    import pandas as pd
+    pd = require("pandas", "log", "the run log's DataFrame")
 
     out = Path(out_dir)
     if (out / "log.parquet").exists():
+        require("pyarrow", "log", "the run log's Parquet file")
         return pd.read_parquet(out / "log.parquet")
     stream, header = out / STREAM_NAME, out / (STREAM_NAME + ".json")
     if not stream.exists() or not header.exists():
@@ -249,8 +265,10 @@ def read_log(out_dir: Path | str):
     try:
         meta = json.loads(header.read_text())
         columns = list(meta["columns"])
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, TypeError) as exc:
         raise LogFormatError(f"unreadable stream header {str(header)!r}: {exc}") from exc
+    if not columns:
+        raise LogFormatError(f"the stream header {str(header)!r} lists no columns: {meta!r}")
     raw = stream.read_bytes()
     whole = len(raw) // (8 * len(columns))
     data = np.frombuffer(raw[: whole * 8 * len(columns)], dtype="<f8").reshape(whole, -1)

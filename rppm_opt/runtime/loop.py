@@ -39,6 +39,8 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
+import numbers
 import signal
 import threading
 import time
@@ -48,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rppm_opt.errors import RPPMError, SafetyTripError
+from rppm_opt.errors import InvalidSettingError, RPPMError, SafetyTripError
 from rppm_opt.models import Pose
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.models.geometry import wrap_angle
@@ -57,7 +59,7 @@ from rppm_opt.models.tracking import TrackingFDS
 from rppm_opt.planning.trajectory import Trajectory
 from rppm_opt.runtime.clock import PacedClock
 from rppm_opt.runtime.control.base import Controller, ControlState, Desired
-from rppm_opt.runtime.cycle.fused import FusedCycle, supports_fused
+from rppm_opt.runtime.cycle import FusedCycle, supports_fused
 from rppm_opt.runtime.log import LogStream, RunLog, check_log_dir, percentiles, summarize
 from rppm_opt.runtime.safety import SafetyMonitor
 
@@ -210,9 +212,13 @@ class ControlLoop:
         self.machine = machine
         self.controller = controller
         self.trajectory = trajectory
+        if not (isinstance(period, numbers.Real) and math.isfinite(period) and period > 0):
+            raise InvalidSettingError(f"period must be a positive time in s, not {period!r}")
         self.duration = trajectory.duration if duration is None else duration
         if not np.isfinite(self.duration):
-            raise ValueError("give a duration for a trajectory without an end")
+            raise InvalidSettingError(
+                f"give a duration for a trajectory without an end (duration {self.duration!r})"
+            )
         self.period = period
         self.motor = motor or DCMotor.regular()
         self.limits = limits or JointLimits.for_robot(robot)
@@ -242,7 +248,7 @@ class ControlLoop:
         self.joint_names = tuple(robot.joints)
         self.actuated_index = np.array([self.joint_names.index(j) for j in robot.actuated])
         if fused and not supports_fused(controller):
-            raise ValueError(
+            raise InvalidSettingError(
                 f"the controller {type(controller).__name__} has its own compute(): it runs "
                 "in the step-by-step cycle (fused=False)"
             )
@@ -259,7 +265,12 @@ class ControlLoop:
         except RPPMError as exc:
             raise SafetyTripError("fds_failure", str(exc)) from exc
 
-    def _desired_joints(self, pose) -> np.ndarray:
+    def desired_joints(self, pose) -> np.ndarray:
+        """The actuated joints of the desired ``pose`` (IDS).
+
+        Raises:
+            SafetyTripError: ``unreachable_reference``, the pose has no inverse solution.
+        """
         try:
             return self.robot.ik_array(pose)[self.actuated_index]
         except RPPMError as exc:
@@ -325,6 +336,11 @@ class ControlLoop:
         finally:
             if gc_enabled:
                 gc.enable()
+        if self.cycle is not None:
+            try:  # the controller's memory as after the same cycles step by step
+                self.cycle.end()
+            except Exception as exc:  # never at the cost of the stop path or the log
+                detail = detail or f"fused cycle end: {exc!r}"
         if m.amplifiers_enabled:  # belt and braces: never leave the amplifiers on
             m.stop()
         if progress is not None:
@@ -339,7 +355,7 @@ class ControlLoop:
             mechanism=self.robot.mechanism,
             actuated=list(self.robot.actuated),
             amplifiers_enabled_at_end=m.amplifiers_enabled,
-            stop_path_errors=list(getattr(m, "stop_errors", [])),
+            stop_path_errors=list(m.stop_errors),
             cycle="python" if self.cycle is None else f"fused-{self.cycle.backend}",
             **({"missed_ticks": None} if self.clock is None else self.clock.summary()),
             **({} if self.cycle is None else {"fused_cycle": self.cycle.counters()}),
@@ -390,7 +406,7 @@ class ControlLoop:
         self.last_pose = np.array([pose.x, pose.y, pose.phi])
         self.q_prev = r.q.copy()
         self.qdot = np.zeros_like(r.q)
-        qd = self._desired_joints(self.trajectory.pose(0.0))
+        qd = self.desired_joints(self.trajectory.pose(0.0))
         self.qd_prev = r.q + wrap_angle(qd - r.q)
         joints = self.robot.ik(pose)
         f = self._wrist_forces_global(r.cell_forces, pose.phi if self.planar else 0.0)
@@ -437,7 +453,7 @@ class ControlLoop:
 
         pose_d = self.trajectory.pose(t)
         row[f_["pose_d"]] = (pose_d.x, pose_d.y, pose_d.phi if self.planar else 0.0)
-        qd = self._desired_joints(pose_d)
+        qd = self.desired_joints(pose_d)
         qd = self.qd_prev + wrap_angle(qd - self.qd_prev)
         qdotd = (qd - self.qd_prev) / self.period if k > 0 else np.zeros_like(qd)
         self.qd_prev = qd

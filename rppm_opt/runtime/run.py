@@ -3,14 +3,21 @@
 ``simulate(robot, controller="pid", trajectory="thesis", duration=59.0, seed=0)`` builds
 the MuJoCo machine at the mechanism's documented start pose, the controller and the
 trajectory, runs the loop and returns the :class:`rppm_opt.runtime.loop.Run`.
+
+:func:`make_machine` is the one place a machine is built from its name (``"sim"``,
+``"canopen-virtual"``, ``"canopen"``), each through its own package's factory;
+:func:`make_controller` and :func:`make_trajectory` do the same for the controller and the
+trajectory.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rppm_opt.errors import InvalidInputError, InvalidSettingError
 from rppm_opt.models.joint_limits import JointLimits
 from rppm_opt.planning.feedforward import ModelFeedforward
 from rppm_opt.planning.trajectory import Hold, ThesisTrajectory, Trajectory, start_pose
@@ -18,13 +25,36 @@ from rppm_opt.runtime.control.base import FEEDFORWARDS, Controller
 from rppm_opt.runtime.control.hybrid import HybridController
 from rppm_opt.runtime.control.pid import PIDController
 from rppm_opt.runtime.loop import ControlLoop, Run
-from rppm_opt.runtime.machines.sim.machine import Faults, SensorParams, SimulatedMachine
-from rppm_opt.runtime.machines.sim.plant import PlantParams
+from rppm_opt.runtime.machines.base import Machine
 
-__all__ = ["make_controller", "make_trajectory", "simulate"]
+if TYPE_CHECKING:
+    from rppm_opt.runtime.machines.canopen.config import BusConfig
+    from rppm_opt.runtime.machines.sim.machine import Faults, SensorParams
+    from rppm_opt.runtime.machines.sim.plant import PlantParams
+
+__all__ = ["make_controller", "make_machine", "make_trajectory", "run_on_bus", "simulate"]
+
+
+def _simulated(robot, name, *, start, seed, plant, sensors, faults, external_wrench, **_):
+    from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
+
+    return SimulatedMachine(
+        robot, start, seed=seed, plant=plant, sensors=sensors, faults=faults,
+        external_wrench=external_wrench,
+    )  # fmt: skip
+
+
+def _on_bus(robot, name, *, config, **options):
+    from rppm_opt.runtime.machines.canopen import make_bus_machine
+
+    return make_bus_machine(robot, name, config, **options)
+
+
+#: Each machine's factory, by the name :func:`simulate` takes.
+_MACHINES = {"sim": _simulated, "canopen-virtual": _on_bus, "canopen": _on_bus}
 
 #: Where :func:`simulate` runs: the simulated machine, or over CANopen.
-MACHINES = ("sim", "canopen-virtual", "canopen")
+MACHINES = tuple(_MACHINES)
 
 
 _CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController, "hybrid": HybridController}
@@ -37,11 +67,11 @@ def make_controller(controller: str | Controller, feedforward: str | None = None
     made by name; an instance must already have it.
     """
     if feedforward is not None and feedforward not in FEEDFORWARDS:
-        raise ValueError(f"feedforward must be one of {FEEDFORWARDS}, not {feedforward!r}")
+        raise InvalidSettingError(f"feedforward must be one of {FEEDFORWARDS}, not {feedforward!r}")
     if isinstance(controller, Controller):
         have = getattr(controller, "feedforward", None)
         if feedforward is not None and have != feedforward:
-            raise ValueError(
+            raise InvalidInputError(
                 f"the controller instance has feedforward={have!r}; construct it with "
                 f"feedforward={feedforward!r}"
             )
@@ -49,7 +79,7 @@ def make_controller(controller: str | Controller, feedforward: str | None = None
     try:
         cls = _CONTROLLERS[controller]
     except KeyError:
-        raise ValueError(
+        raise InvalidSettingError(
             f"unknown controller {controller!r}: choose one of {sorted(_CONTROLLERS)}"
         ) from None
     return cls() if feedforward is None else cls(feedforward=feedforward)
@@ -69,8 +99,56 @@ def make_trajectory(robot, trajectory: str | Trajectory, start, speed: float = 1
     elif trajectory == "hold":
         traj = Hold(None)
     else:
-        raise ValueError(f"unknown trajectory {trajectory!r}: choose 'thesis' or 'hold'")
+        raise InvalidSettingError(
+            f"unknown trajectory {trajectory!r}: choose 'thesis', 'hold' or a Trajectory"
+        )
     return traj if speed == 1.0 else traj.scaled(speed)
+
+
+def make_machine(
+    robot,
+    machine: str = "sim",
+    *,
+    start=None,
+    seed: int = 0,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    faults: Faults | None = None,
+    external_wrench=None,
+    config=None,
+    bus_faults=None,
+) -> Machine:
+    """The machine named ``machine``, built by its package's factory.
+
+    - ``"sim"``: :class:`~rppm_opt.runtime.machines.sim.machine.SimulatedMachine` resting
+      at ``start``, with ``seed``, ``plant``, ``sensors``, ``faults`` and
+      ``external_wrench``;
+    - ``"canopen-virtual"``: :func:`rppm_opt.runtime.machines.canopen.make_bus_machine` on
+      the virtual bus, its nodes driven by that same simulated machine (``bus_faults``
+      injected on the bus; ``config`` optional);
+    - ``"canopen"``: the same factory on the real bus ``config`` describes.
+
+    Args:
+        robot: the :class:`rppm_opt.RPPM`.
+        machine: one of :data:`MACHINES`.
+        start: the homed pose (default: the mechanism's documented start pose).
+        external_wrench: (fx, fy, mz) on the platform, constant or a function of time.
+
+    Raises:
+        InvalidSettingError: ``machine`` is not one of :data:`MACHINES`.
+        BusConfigError: the bus configuration does not fit ``machine``.
+    """
+    try:
+        factory = _MACHINES[machine]
+    except (KeyError, TypeError):
+        raise InvalidSettingError(
+            f"unknown machine {machine!r}: choose one of {list(MACHINES)}"
+        ) from None
+    return factory(
+        robot, machine, start=start if start is not None else start_pose(robot), seed=seed,
+        plant=plant, sensors=sensors, faults=faults, config=config, bus_faults=bus_faults,
+        external_wrench=None if external_wrench is None else _wrench(external_wrench),
+    )  # fmt: skip
 
 
 def simulate(
@@ -103,7 +181,7 @@ def simulate(
 
     The same run goes over CANopen with ``machine="canopen-virtual"`` (simulated CiA 402
     drives on a virtual bus over the same plant) or ``"canopen"`` (a real bus described by
-    ``config``); :func:`rppm_opt.runtime.machines.canopen.run_on_bus` is this call with its defaults.
+    ``config``); :func:`run_on_bus` is this call with its defaults.
 
     Args:
         robot: any :class:`rppm_opt.RPPM` (mechanism and actuation layout).
@@ -115,7 +193,8 @@ def simulate(
             start pose, :data:`rppm_opt.planning.trajectory.START_POSES`).
         period: control period, s.
         plant, sensors, faults, external_wrench: the simulated machine's parameters, error
-            model, injected faults and external load (see :mod:`rppm_opt.runtime.machines.sim.machine`).
+            model, injected faults and external load (see
+            :mod:`rppm_opt.runtime.machines.sim.machine`).
         limits: joint travel checked by the loop (default: the lab machine's).
         overrun_burst: consecutive overruns that trip the loop (None: never trip).
         out_dir: write ``log.parquet`` and ``summary.json`` there at the stop.
@@ -131,33 +210,45 @@ def simulate(
             function (default where the controller allows it) or step by step, the fused
             function in-process (``"casadi"``) or as generated C (``"c"``).
         machine: ``"sim"`` (the simulated machine), ``"canopen-virtual"`` or ``"canopen"``
-            (:func:`rppm_opt.runtime.machines.canopen.make_bus_machine`; the period is the bus's).
+            (:func:`make_machine`; on the bus the period is the bus's).
         config: the bus configuration (a :class:`~rppm_opt.runtime.machines.canopen.BusConfig` or a
             TOML path; ``"canopen"`` needs one).
         bus_faults: bus-side faults injected on the virtual bus.
 
     Returns:
-        The run; ``run.summary`` holds the figures of merit, ``run.log`` the cycles.
+        The run; ``run.summary`` holds the figures of merit, ``run.log`` the cycles. Once
+        the cycles start nothing is raised: a safety trip, Ctrl-C, a signal or any other
+        exception (a bus fault, an unreachable desired pose) stops the machine and is the
+        run's ``stop_reason`` (the exception in ``run.error``).
+
+    Raises:
+        InvalidSettingError: an unknown ``controller``, ``trajectory``, ``machine`` or
+            ``feedforward``; a non-positive safety bound; no ``duration``
+            for a trajectory without an end; ``fused=True`` for a controller with its own
+            ``compute()``.
+        InvalidInputError: a controller instance whose feed-forward is not
+            ``feedforward``.
+        PathError: a non-positive ``speed``.
+        UnreachablePoseError, SingularPoseError: a ``start`` pose the machine cannot take.
+        PlantParameterError, MassParamsError: impossible plant or sensor parameters.
+        BusConfigError: a bus configuration that is malformed, missing for ``"canopen"``
+            or not virtual for ``"canopen-virtual"`` (:class:`BusBudgetError`: its frames do
+            not fit the period).
+        HardwareError: a bus whose axes do not match (``"canopen"``).
+        LogDirectoryError: an ``out_dir`` that cannot be created or written.
     """
     start = start if start is not None else start_pose(robot)
-    plant = plant or PlantParams()
-    wrench = None if external_wrench is None else _wrench(external_wrench)
-    if machine not in MACHINES:
-        raise ValueError(f"unknown machine {machine!r}: choose one of {list(MACHINES)}")
-    if machine == "sim":
-        m = SimulatedMachine(
-            robot, start, seed=seed, plant=plant, sensors=sensors, faults=faults,
-            external_wrench=wrench,
-        )  # fmt: skip
-        motor = plant.motor
-    else:
-        from rppm_opt.runtime.machines.canopen import make_bus_machine
+    if plant is None:
+        from rppm_opt.runtime.machines.sim.plant import PlantParams
 
-        m = make_bus_machine(
-            robot, machine, config, start=start, seed=seed, plant=plant, sensors=sensors,
-            faults=faults, bus_faults=bus_faults, external_wrench=wrench,
-        )  # fmt: skip
-        period, motor = m.period, m.motor
+        plant = PlantParams()
+    m = make_machine(
+        robot, machine, start=start, seed=seed, plant=plant, sensors=sensors, faults=faults,
+        external_wrench=external_wrench, config=config, bus_faults=bus_faults,
+    )  # fmt: skip
+    if m.period is not None:  # a bus's SYNC period
+        period = m.period
+    motor = m.motor
     ctrl = make_controller(controller, feedforward)
     traj = make_trajectory(robot, trajectory, start, speed)
     if duration is not None and speed != 1.0:
@@ -171,8 +262,7 @@ def simulate(
     def annotate(loop: ControlLoop) -> dict:
         extra = {"seed": seed, "start_pose": [start.x, start.y, start.phi], "speed": speed,
                  "machine": machine}  # fmt: skip
-        if machine != "sim":
-            extra["bus"] = m.budget.describe() if m.budget is not None else None
+        extra.update(m.summary())
         table = getattr(loop.trajectory, "table", None)
         if table is not None:
             extra["feedforward_status"] = table.status
@@ -198,6 +288,36 @@ def simulate(
         annotate=annotate,
     )
     return loop.run(progress)
+
+
+def run_on_bus(
+    robot,
+    controller="pid",
+    trajectory="thesis",
+    duration: float | None = 59.0,
+    seed: int = 0,
+    *,
+    machine: str = "canopen-virtual",
+    config: BusConfig | Path | str | None = None,
+    overrun_burst: int | None = None,
+    **kw,
+) -> Run:
+    """Run ``controller`` on the machine over CANopen: :func:`simulate` with ``machine``
+    (the other arguments are its own).
+
+    ``overrun_burst`` defaults to None on the virtual bus (its cycles include the simulated
+    nodes' work in the same process, so they are not held to the period) and to 20 on a
+    real bus.
+
+    Returns:
+        The :class:`rppm_opt.runtime.loop.Run`; ``run.machine`` is the
+        :class:`~rppm_opt.runtime.machines.canopen.CanOpenMachine` (its ``bench`` on the
+        virtual bus).
+    """
+    if machine == "canopen" and overrun_burst is None:
+        overrun_burst = 20
+    return simulate(robot, controller, trajectory, duration, seed, machine=machine,
+                    config=config, overrun_burst=overrun_burst, **kw)  # fmt: skip
 
 
 def _wrench(w):

@@ -11,7 +11,7 @@ names the cause). Checks, in cycle order:
   corrupt count, not motion); with redundant sensing the sensed joints must agree with the
   pose the FDS fits to them: the residual of the fit may not exceed ``max_disagreement``
   (default 0.06 rad, twice the per-joint error budget of homing + encoder + backlash,
-  reference.md section 6), nor change faster than ``max_disagreement_rate`` (default
+  docs/reference.md section 6), nor change faster than ``max_disagreement_rate`` (default
   5 rad/s). Motion of the platform cannot change that residual, only inconsistent sensors
   can: honest ones change it through quantisation and backlash crossings, at most at a
   motor's no-load speed (3.75 rad/s at the output for the regular motor), while a jumped
@@ -26,7 +26,7 @@ names the cause). Checks, in cycle order:
   drive-side guard against a machine that no longer follows;
 - loop timing: a burst of consecutive cycles over the period.
 
-Travel: :class:`rppm_opt.models.JointLimits` (reference.md section 6), the same blocked
+Travel: :class:`rppm_opt.models.JointLimits` (docs/reference.md section 6), the same blocked
 intervals the pose sweeps use.
 """
 
@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rppm_opt.errors import SafetyTripError
+from rppm_opt.errors import InvalidSettingError, SafetyTripError
 from rppm_opt.models.joint_limits import JointLimits
 from rppm_opt.runtime.machines.scaling import LoadCellCalibration
 
@@ -78,7 +78,9 @@ class SafetyMonitor:
             ("max_following_error", max_following_error),
         ):
             if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number or None, not {value!r}")
+                raise InvalidSettingError(
+                    f"{name} must be a positive number or None, not {value!r}"
+                )
         self.limits = limits
         self.period = period
         self.overrun_burst = overrun_burst
@@ -94,6 +96,21 @@ class SafetyMonitor:
         self.overruns = 0
         self._consecutive = 0
         self._q_last: np.ndarray | None = None
+
+    def resume_rate_check(self, q_last: np.ndarray) -> None:
+        """Continue the rate check from ``q_last``, the previous reading's joints, kept by a
+        cycle with its own memory (the fused cycle)."""
+        self._q_last = np.array(q_last, dtype=float)
+
+    def resume_consistency_check(self, residual_last: np.ndarray | None) -> None:
+        """Continue the consistency check from the previous cycle's residual (None: the
+        first cycle, no residual yet), kept by the fused cycle."""
+        self._residual_last = None if residual_last is None else np.array(residual_last)
+
+    @property
+    def overrunning(self) -> bool:
+        """True while a run of overrunning cycles is being counted (see :meth:`check_timing`)."""
+        return self._consecutive > 0
 
     def _joint(self, k: int) -> str:
         return self.joints[k] if k < len(self.joints) else f"joint {k}"

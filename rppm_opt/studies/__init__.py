@@ -11,19 +11,44 @@ Everything here returns data (datasets, rows, results); the figures of each stud
 - :mod:`.demo`: the hybrid run of ``rppm-opt demo``.
 - :mod:`.lab`: the thesis's lab experiments as data and the simulated machine's
   calibration against them.
+
+The package needs the ``studies`` extra (xarray and the netCDF engine for the sweeps, pandas
+for the tables; the lab experiments, the calibration and the demo run the simulated
+machine). The sweeps' names below are imported on first use, so that :mod:`.chapter5`
+imports with the core alone.
 """
 
-from rppm_opt.studies.sweeps import (
-    SweepCase,
-    evaluate_poses,
-    grid_axis,
-    load_sweep,
-    save_sweep,
-    sweep,
-    workspace,
-)
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rppm_opt.studies.sweeps import (
+        DEFAULT_DIRECTIONS,
+        SweepCase,
+        evaluate_poses,
+        grid_axis,
+        load_sweep,
+        save_sweep,
+        sweep,
+        workspace,
+    )
+
+#: The names of :mod:`.sweeps` this package gives, imported on first use (xarray).
+_SWEEPS = ("DEFAULT_DIRECTIONS", "SweepCase", "evaluate_poses", "grid_axis", "load_sweep",
+           "save_sweep", "sweep", "workspace")  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name not in _SWEEPS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from rppm_opt.studies import sweeps
+
+    value = getattr(sweeps, name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
+    "DEFAULT_DIRECTIONS",
     "SweepCase",
     "evaluate_poses",
     "grid_axis",

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
+from rppm_opt.errors import InvalidSettingError
 from rppm_opt.models import RPPM, Pose
 from rppm_opt.problems.capability import (
     capacity,
@@ -100,7 +101,9 @@ def method_capacity(A: np.ndarray, limits, direction, method: str, **kwargs) -> 
     if method == "pnorm_bfgs":
         d = distribute(A, direction, limits, method="pnorm_bfgs", **kwargs)
         return 1.0 / d.max_ratio
-    raise ValueError(f"unknown method {method!r}")
+    raise InvalidSettingError(
+        f"unknown method {method!r}: choose 'nonredundant', 'pinv', 'minmax' or 'pnorm_bfgs'"
+    )
 
 
 def chapter5_rows(pose: Pose = THESIS_POSE, tau_max: float = THESIS_TAU_MAX) -> list[CapacityRow]:

@@ -1,4 +1,12 @@
-"""TODO docstring (split from runtime/run.py)."""
+"""The demonstration run: the hybrid controller holding a load on the simulated machine.
+
+:func:`hybrid_demo` runs the 8-bar with all six joints actuated through a short
+out-and-back motion while the platform holds the constant external load :data:`DEMO_LOAD`,
+under the hybrid position/force controller with the min-max torque distribution solved,
+warm-started, in every cycle within :data:`DEMO_TAU_MAX`. ``rppm-opt demo`` ends with it,
+and :func:`rppm_opt.figures.run.plot_hybrid` draws its figures; it needs the simulated
+machine (the ``sim`` extra).
+"""
 
 from __future__ import annotations
 
@@ -17,7 +25,7 @@ __all__ = ["DEMO_LOAD", "DEMO_TAU_MAX", "hybrid_demo"]
 DEMO_LOAD = (20.0, 0.0, 0.5)
 
 
-#: Torque limit of every joint in :func:`hybrid_demo`, N m (the thesis's, reference.md).
+#: Torque limit of every joint in :func:`hybrid_demo`, N m (the thesis's, docs/reference.md).
 DEMO_TAU_MAX = 4.2
 
 

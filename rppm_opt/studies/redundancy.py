@@ -1,16 +1,24 @@
-"""TODO docstring (split from planning/_planning.py)."""
+"""What redundancy buys: the minimum times of several actuation layouts side by side.
+
+:func:`compare_layouts` plans, for each layout preset (:data:`~rppm_opt.models.PRESETS`),
+the time-optimal traversal of the thesis path without its pauses
+(:func:`~rppm_opt.planning.plan_path`) and, when asked, the minimum-time point-to-point moves
+of :func:`~rppm_opt.planning.default_moves` (:class:`~rppm_opt.planning.MovePlanner`), under
+the same torque limits (and voltage range), and returns one table row per layout: the times,
+the joints that saturate and for what share of the motion, and the plans' status. It is the
+study behind the notebook on redundancy; its table is a :class:`pandas.DataFrame` (the
+``studies`` extra).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
-from rppm_opt.errors import (
-    RPPMError,
-)
+from rppm_opt.errors import RPPMError, require
 from rppm_opt.models import RPPM
 from rppm_opt.planning.drive_limits import TAU_MAX
+from rppm_opt.planning.path import Path
 from rppm_opt.planning.plan import Plan
 from rppm_opt.planning.point_to_point import MovePlanner, default_moves
 from rppm_opt.planning.time_optimal import plan_path
@@ -40,8 +48,7 @@ def compare_layouts(
         ``moves_s`` (total of the moves),
         ``move_saturating``, ``status``.
     """
-    import pandas as pd
-
+    pd = require("pandas", "studies", "compare_layouts' table")
     rows = []
     for name in presets:
         robot = RPPM.preset(name)

@@ -9,8 +9,9 @@ CasADi functions batched over a chunk of poses (``casadi.Function.map``: the sam
 expressions that :meth:`RPPM.wrench_matrix` and :meth:`RPPM.ik` evaluate one pose at a
 time) and reports, as an :class:`xarray.Dataset`:
 
-- ``status``: ok / unreachable / singular / degenerate (:class:`~rppm_opt.problems.batch.
-  Status`); capability values are NaN exactly where ``status != 0``;
+- ``status``: ok / unreachable / singular / degenerate
+  (:class:`~rppm_opt.problems.batch.PoseStatus`); capability values are NaN exactly where
+  ``status != 0``;
 - ``capacity`` along each requested direction (pure fx, fy, mz by default), the
   worst-case force ``worst_force`` (the largest force magnitude reachable in every
   direction of the plane at ``mz = 0``), the pure-moment capacity and the largest moment
@@ -20,15 +21,16 @@ time) and reports, as an :class:`xarray.Dataset`:
   ``blocked_joints`` saying which joint is blocked) and platform-base collisions
   (``collision_free``).
 
-Joint limits: :class:`rppm_opt.models.JointLimits` (reference.md section 6; where each
+Joint limits: :class:`rppm_opt.models.JointLimits` (docs/reference.md section 6; where each
 blocked interval sits is documented there). A pose also collides when a base (a shoulder
 axis of a present branch) is inside the platform triangle or within ``base_clearance`` of
 it (0.02 m by default: a motor housing radius, an assumption).
 
 :func:`workspace` gives the kinematic workspace area against the platform orientation
 (thesis Figures 2.2 and 2.3) with and without joint limits. :func:`save_sweep` /
-:func:`load_sweep` store a dataset as netCDF-4 (the h5netcdf engine, or netCDF4 when h5py
-is missing) with its parameters in the attributes. :func:`sweep_command` is the
+:func:`load_sweep` store a dataset as netCDF-4 (the h5netcdf engine on h5py) with its
+parameters in the attributes. The module needs xarray, h5netcdf and h5py: the ``studies``
+extra. :func:`sweep_command` is the
 ``rppm-opt sweep`` command.
 """
 
@@ -42,21 +44,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import xarray as xr
 
 import rppm_opt
-from rppm_opt.errors import LayoutError
+from rppm_opt.errors import InvalidInputError, LayoutError, ShapeError, require
 from rppm_opt.models import RPPM, Geometry
 from rppm_opt.models.joint_limits import JointLimits
 from rppm_opt.models.layout import parse_joint
 from rppm_opt.problems.batch import (
     STATUS_ATTRS,
-    Status,
+    PoseStatus,
     batch_capability,
     batch_inverse_condition,
     map_chunks,
 )
 from rppm_opt.problems.limits import torque_limits
+
+xr = require("xarray", "studies", "the pose sweeps (rppm_opt.studies.sweeps)")
 
 __all__ = [
     "SweepCase",
@@ -146,22 +149,13 @@ class SweepCase:
             return cls.from_robot(item, tau_max)
         if isinstance(item, str):
             return cls.preset(item, tau_max)
-        raise TypeError(f"cannot make a sweep case of {item!r}: give a preset name or an RPPM")
+        raise InvalidInputError(
+            f"cannot make a sweep case of {item!r}: give a preset name or an RPPM"
+        )
 
     def robot(self) -> RPPM:
         """The :class:`RPPM` (built once per process)."""
-        return _evaluator(self._robot_key()).robot
-
-    def _robot_key(self) -> tuple:
-        return (
-            self.mechanism,
-            self.actuated,
-            self.modes,
-            self.branches,
-            self.locked,
-            self.geometry,
-            self.singular_tol,
-        )
+        return _evaluator(_robot_key(self)).robot
 
     @property
     def limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -180,6 +174,19 @@ class SweepCase:
             "torque_hi": list(self.torque_hi),
             "singular_tol": self.singular_tol,
         }
+
+
+def _robot_key(case: SweepCase) -> tuple:
+    """What the robot of ``case`` is built from (the key of :func:`_evaluator`'s cache)."""
+    return (
+        case.mechanism,
+        case.actuated,
+        case.modes,
+        case.branches,
+        case.locked,
+        case.geometry,
+        case.singular_tol,
+    )
 
 
 class _Evaluator:
@@ -251,7 +258,7 @@ def evaluate_poses(case: SweepCase, poses: np.ndarray, options: _Options) -> dic
     Never raises for a bad pose: unreachable, singular and degenerate poses get a status
     code and NaN values.
     """
-    ev = _evaluator(case._robot_key())
+    ev = _evaluator(_robot_key(case))
     robot = ev.robot
     poses = np.ascontiguousarray(poses, dtype=float)
     n_pose = poses.shape[1]
@@ -266,9 +273,9 @@ def evaluate_poses(case: SweepCase, poses: np.ndarray, options: _Options) -> dic
         np.any(np.abs(act_arms) < robot.singular_tol, axis=1)
         | ~np.all(np.isfinite(act_arms), axis=1)
     )
-    status = np.full(n_pose, Status.OK, dtype=np.int8)
-    status[unreachable] = Status.UNREACHABLE
-    status[singular] = Status.SINGULAR
+    status = np.full(n_pose, PoseStatus.OK, dtype=np.int8)
+    status[unreachable] = PoseStatus.UNREACHABLE
+    status[singular] = PoseStatus.SINGULAR
     reach = ~unreachable
 
     out: dict[str, np.ndarray] = {}
@@ -312,11 +319,11 @@ def evaluate_poses(case: SweepCase, poses: np.ndarray, options: _Options) -> dic
     cap = np.full((n_pose, n_dir), np.nan)
     scalars = {k: np.full(n_pose, np.nan) for k in names}
     if options.capability:
-        ok = status == Status.OK
+        ok = status == PoseStatus.OK
         if ok.any():
             bc = batch_capability(A[ok], case.limits, np.array(options.directions))
             idx = np.flatnonzero(ok)
-            status[idx[bc.degenerate]] = Status.DEGENERATE
+            status[idx[bc.degenerate]] = PoseStatus.DEGENERATE
             cap[ok] = bc.capacity
             for k in names:
                 scalars[k][ok] = getattr(bc, k)
@@ -363,12 +370,22 @@ _VAR_ATTRS: dict[str, dict[str, str]] = {
 
 
 def grid_axis(spec: str | Sequence[float] | float) -> np.ndarray:
-    """An axis from ``"start:stop:num"`` (inclusive, like ``linspace``), a list or a number."""
+    """An axis from ``"start:stop:num"`` (inclusive, like ``linspace``), a list or a number.
+
+    Raises:
+        InvalidInputError: text that is neither ``"start:stop:num"`` nor comma-separated
+            numbers.
+    """
     if isinstance(spec, str):
         parts = spec.split(":")
-        if len(parts) == 3:
-            return np.linspace(float(parts[0]), float(parts[1]), int(parts[2]))
-        return np.array([float(v) for v in spec.split(",")])
+        try:
+            if len(parts) == 3:
+                return np.linspace(float(parts[0]), float(parts[1]), int(parts[2]))
+            return np.array([float(v) for v in spec.split(",")])
+        except ValueError:
+            raise InvalidInputError(
+                f"a grid axis is 'start:stop:num' or comma-separated numbers, got {spec!r}"
+            ) from None
     return np.atleast_1d(np.asarray(spec, dtype=float))
 
 
@@ -382,7 +399,9 @@ def _directions(directions: Any) -> tuple[list[str], np.ndarray]:
         d = np.atleast_2d(np.asarray(directions, dtype=float))
         names = [f"d{k}" for k in range(len(d))]
     if d.ndim != 2 or d.shape[1] != 3:
-        raise ValueError(f"directions must be (D, 3) wrench directions, got shape {d.shape}")
+        raise ShapeError(
+            f"directions must be (D, 3) wrench directions, got shape {d.shape}: {d.tolist()}"
+        )
     return names, d
 
 
@@ -425,14 +444,24 @@ def sweep(
 
     Returns:
         A dataset with dimensions ``layout`` and ``(phi, y, x)`` (grid) or ``pose`` (list),
-        plus ``direction`` for ``capacity``; the parameters are in its attributes.
+        plus ``direction`` for ``capacity``; the parameters are in its attributes. Poses
+        out of reach, singular or degenerate are values in it (NaN, ``reachable`` False),
+        not errors.
+
+    Raises:
+        InvalidInputError: a layout that is neither a preset name, an :class:`RPPM` nor a
+            :class:`SweepCase`; two layouts with the same label; an axis text that is not
+            ``"start:stop:num"`` or numbers; no pose to sweep.
+        LayoutError: an unknown preset, or a 5-bar (a sweep needs a 3-DOF platform).
+        TorqueLimitError: invalid ``tau_max``.
+        ShapeError: ``poses`` not ``(N, 3)``, ``directions`` not ``(D, 3)``.
     """
     if isinstance(layouts, (str, RPPM, SweepCase)):
         layouts = [layouts]
     cases = [SweepCase.of(item, tau_max) for item in layouts]
     labels = [c.label for c in cases]
     if len(set(labels)) != len(labels):
-        raise ValueError(f"layout labels must be distinct, got {labels}")
+        raise InvalidInputError(f"layout labels must be distinct, got {labels}")
     jl = joint_limits if joint_limits is not None else JointLimits.thesis(cases[0].geometry)
     dir_names, dirs = _directions(directions)
     clearance = None if base_clearance is None else float(base_clearance)
@@ -441,7 +470,7 @@ def sweep(
     if poses is not None:
         P = np.atleast_2d(np.asarray(poses, dtype=float))
         if P.shape[1] != 3:
-            raise ValueError(f"poses must have shape (N, 3), got {P.shape}")
+            raise ShapeError(f"poses must have shape (N, 3), got {P.shape}")
         pose_dims: tuple[str, ...] = ("pose",)
         shape: tuple[int, ...] = (len(P),)
         coords: dict[str, Any] = {
@@ -461,7 +490,10 @@ def sweep(
         flat = np.stack([XX.ravel(), YY.ravel(), PP.ravel()])
     n = flat.shape[1]
     if n == 0:
-        raise ValueError("no poses to sweep")
+        raise InvalidInputError(
+            f"no poses to sweep: the {'list of poses' if poses is not None else 'grid'} "
+            f"has shape {shape}"
+        )
     step = max(1, int(chunk_size))
     bounds = [(i, min(i + step, n)) for i in range(0, n, step)]
     jobs = [(c, options, flat[:, a:b]) for c in cases for a, b in bounds]
@@ -592,7 +624,7 @@ def workspace(
     ).isel(layout=0)
     xs, ys = ds["x"].values, ds["y"].values
     cell = float(np.mean(np.diff(xs)) * np.mean(np.diff(ys)))
-    reachable = ds["status"] != Status.UNREACHABLE
+    reachable = ds["status"] != PoseStatus.UNREACHABLE
     limited = reachable & ds["within_joint_limits"] & ds["collision_free"]
     out = xr.Dataset(
         {
@@ -615,12 +647,17 @@ def workspace(
 
 
 # ---------------------------------------------------------------------- storage
-#: netCDF-4 (HDF5) through h5netcdf and h5py, both declared dependencies.
+#: netCDF-4 (HDF5) through h5netcdf and h5py, both in the ``studies`` extra.
 NETCDF_ENGINE = "h5netcdf"
 
 
 def save_sweep(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write a sweep dataset as netCDF-4; returns the path."""
+    """Write a sweep dataset as netCDF-4; returns the path.
+
+    Raises:
+        MissingExtraError: h5netcdf or h5py is not installed (the ``studies`` extra).
+    """
+    _require_netcdf()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     ds.to_netcdf(path, engine=NETCDF_ENGINE)
@@ -628,5 +665,15 @@ def save_sweep(ds: xr.Dataset, path: str | Path) -> Path:
 
 
 def load_sweep(path: str | Path) -> xr.Dataset:
-    """Read a dataset written by :func:`save_sweep` (into memory; the file is closed)."""
+    """Read a dataset written by :func:`save_sweep` (into memory; the file is closed).
+
+    Raises:
+        MissingExtraError: h5netcdf or h5py is not installed (the ``studies`` extra).
+    """
+    _require_netcdf()
     return xr.load_dataset(path, engine=NETCDF_ENGINE)
+
+
+def _require_netcdf() -> None:
+    require("h5py", "studies", "a sweep's netCDF file")
+    require("h5netcdf", "studies", "a sweep's netCDF file")

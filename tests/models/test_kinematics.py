@@ -16,7 +16,7 @@ from rppm_opt.errors import SensingError, UnreachablePoseError
 from rppm_opt.models import PRESETS
 from tests.conftest import random_poses
 
-# reference.md section 5: (shoulder, elbow) per branch at the thesis pose, modes -1
+# docs/reference.md section 5: (shoulder, elbow) per branch at the thesis pose, modes -1
 THESIS_ANGLES = {
     "s1": 1.8607,
     "e1": -2.0699,

@@ -1,4 +1,4 @@
-"""Joint travel: the blocked intervals against the travel figures of reference.md."""
+"""Joint travel: the blocked intervals against the travel figures of docs/reference.md."""
 
 from __future__ import annotations
 

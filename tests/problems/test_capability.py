@@ -43,6 +43,7 @@ from tests.problems.lp_oracle import (
 )
 
 
+@pytest.mark.integration
 @settings(max_examples=150, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_exact_capacity_equals_lp(seed):
@@ -72,6 +73,7 @@ def test_facets_hold_every_vertex_torque(seed):
         assert z.normals[k] @ A @ tau == pytest.approx(z.offsets[k], rel=1e-9, abs=1e-12)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("seed", range(12))
 def test_polygon_matches_lp_polygon(seed):
     """Exact polygon radii equal 90 LPs within 1e-9; each vertex lies on the LP boundary."""
@@ -108,6 +110,7 @@ def test_polygon_vertices_ccw_and_convex(seed):
     assert force_polygon(A, limits).area() > 0
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("seed", range(10))
 def test_edge_limiting_joints_match_lp_active_set(seed):
     """At edge midpoints the LP's joints at a bound (with sides) are the edge's limiting set."""
@@ -141,6 +144,7 @@ def test_nonredundant_scaling_is_exact_and_pinv_is_conservative(seed):
     assert capacity_scaling(B, limits, d, "pinv") <= capacity(B, limits, d) * (1 + 1e-12)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("seed", range(10))
 def test_moment_capacity_and_max_moment_against_lp(seed):
     """Pure-moment capacity equals the LP along +-mz; the largest |mz| equals an LP maximum."""
@@ -165,6 +169,7 @@ def test_asymmetric_limits_shift_the_set():
     assert capacity(A, lim, (1.0, 1.0)) == pytest.approx(2.0)
 
 
+@pytest.mark.integration
 def test_rank_deficient_sets_raise():
     """Parallel columns only (a flat set) raise RankDeficientError; the LP still answers."""
     A = np.array([[1.0, 2.0, -1.0], [0.0, 0.0, 0.0], [1.0, 2.0, -1.0]])
@@ -177,6 +182,7 @@ def test_rank_deficient_sets_raise():
         force_polygon(B, 1.0)
 
 
+@pytest.mark.integration
 def test_parallel_column_pair_still_exact():
     """Two parallel columns among others are merged correctly: capacity still equals the LP."""
     rng = np.random.default_rng(5)
@@ -208,6 +214,7 @@ THESIS_A = np.array(
 )
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("scale", [1e-150, 1e-100, 1e-20, 1e20, 1e100, 1e150])
 def test_scale_invariance(scale):
     """A scaled by 1e-150..1e150 scales capacity, moments, worst force and polygon exactly."""
@@ -229,6 +236,7 @@ def test_scale_invariance(scale):
     assert worst_force(scale * THESIS_A, lim) / scale == pytest.approx(ref, rel=1e-7)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("seed", range(12))
 def test_near_singular_polygon_vertices_reachable(seed):
     """Near-singular A (condition 1e4-1e8): every vertex is reachable (LP distance in
@@ -253,6 +261,7 @@ def test_near_singular_polygon_vertices_reachable(seed):
         assert t * np.linalg.norm(mid) == pytest.approx(np.linalg.norm(mid), abs=tol)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize(
     "limits",
     [
@@ -326,6 +335,7 @@ def test_bad_input_named_errors(call, error, quoted):
     assert quoted in str(info.value)
 
 
+@pytest.mark.integration
 @settings(max_examples=6, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_batch_of_one_and_batch_equal_lp(seed):
@@ -353,6 +363,7 @@ def test_batch_of_one_and_batch_equal_lp(seed):
         )
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("locked", [5, 2])
 def test_locked_joint_facet_torques_equal_lp(locked):
     """A locked joint (lo = hi = 0) is no generator: the gauge of a wrench is the LP's

@@ -223,6 +223,7 @@ def _lp(A, w, lo, hi):
                     np.asarray(hi, float))  # fmt: skip
 
 
+@pytest.mark.integration
 def test_locked_joint_minmax_equals_lp():
     """Thesis matrix, joint 6 locked (limit 0): min-max is OPTIMAL at the LP optimum 0.334."""
     A = _thesis_matrix()
@@ -234,6 +235,7 @@ def test_locked_joint_minmax_equals_lp():
     assert res.tau[5] == 0.0
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("backend", ["highs", "scipy", "clarabel", "qpoases"])
 def test_locked_joint_backends_leave_exact_zero(backend):
     """LP back-ends with a locked joint: OPTIMAL at the LP optimum, exactly zero on the joint."""
@@ -271,6 +273,7 @@ def test_one_sided_ratio_counts_a_violated_zero_limit():
     assert lim.ratio([0.5, -0.5, 0.0]) == 0.5
 
 
+@pytest.mark.integration
 def test_wrench_outside_the_cone_is_infeasible_scale_zero():
     """Push-only joints and a wrench no scaled copy of the set reaches: INFEASIBLE, scale 0."""
     A = _thesis_matrix()
@@ -319,6 +322,7 @@ def test_scaled_matrix_gives_the_scaled_answer(c, method):
     assert res.max_ratio == pytest.approx(ref.max_ratio, rel=1e-12)
 
 
+@pytest.mark.integration
 def test_scaled_matrix_alone_scales_the_ratio():
     """A scaled by 1e-150 with the same wrench: ratio 1e150 times larger, INFEASIBLE scale."""
     A = _thesis_matrix()
@@ -330,6 +334,7 @@ def test_scaled_matrix_alone_scales_the_ratio():
     np.testing.assert_allclose(1e-150 * A @ res.tau, res.scale * w, rtol=1e-9)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("size", [1e-310, 1e-320])
 def test_subnormal_wrench_is_answered_exactly_by_every_backend(size):
     """Subnormal wrenches: every back-end's OPTIMAL answer has the LP ratio to the last

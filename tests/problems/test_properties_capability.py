@@ -166,6 +166,7 @@ def _run_capacity(data):
     _check_capacity(A, scale, lo, hi, limits, np.array(d, float))
 
 
+@pytest.mark.integration
 @_settings(EXAMPLES)
 @given(data=st.data())
 def test_capacity_equals_lp(data):
@@ -173,6 +174,7 @@ def test_capacity_equals_lp(data):
     _run_capacity(data)
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 @_settings(10 * EXAMPLES)
 @given(data=st.data())
@@ -213,6 +215,7 @@ def _run_polygon_and_moments(data):
             assert wf == pytest.approx(lp_worst_force(A, lo, hi, 24), rel=1e-7, abs=tol)
 
 
+@pytest.mark.integration
 @_settings(EXAMPLES // 2)
 @given(data=st.data())
 def test_polygon_moments_worst_force_equal_lp(data):
@@ -221,6 +224,7 @@ def test_polygon_moments_worst_force_equal_lp(data):
     _run_polygon_and_moments(data)
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 @_settings(5 * EXAMPLES)
 @given(data=st.data())

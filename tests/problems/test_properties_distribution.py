@@ -270,6 +270,7 @@ def _minmax_property(case, backend):
         assert res.backend is None
 
 
+@pytest.mark.integration
 @settings(max_examples=EXAMPLES, **COMMON)
 @given(cases())
 def test_minmax_closed_form_equals_lp(case):
@@ -300,6 +301,7 @@ _NEARLY_SINGULAR = [
 ]  # fmt: skip
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("A, w, lo, hi", _NEARLY_SINGULAR)
 def test_minmax_on_nearly_singular_matrices_equals_the_exact_value(A, w, lo, hi):
     """Where HiGHS gives a wrong verdict, the closed form matches the exact rational value."""
@@ -307,6 +309,7 @@ def test_minmax_on_nearly_singular_matrices_equals_the_exact_value(A, w, lo, hi)
     _minmax_property(case, "zonotope")
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 @settings(max_examples=SLOW_EXAMPLES, **COMMON)
 @given(cases())
@@ -315,6 +318,7 @@ def test_minmax_closed_form_equals_lp_many(case):
     _minmax_property(case, "zonotope")
 
 
+@pytest.mark.integration
 @settings(max_examples=max(EXAMPLES // 3, 20), **COMMON)
 @given(cases(), st.sampled_from(["highs", "daqp", "clarabel", "scipy"]))
 def test_minmax_backends_equal_lp(case, backend):
@@ -327,6 +331,7 @@ def test_minmax_backends_equal_lp(case, backend):
     _check_against_lp(res, A, w, lo, hi, scale, ref, backend)
 
 
+@pytest.mark.integration
 @settings(max_examples=EXAMPLES, **COMMON)
 @given(cases(), st.sampled_from(["pinv", "nonredundant", "qp"]))
 def test_other_methods_against_independent_references(case, method):
@@ -418,6 +423,7 @@ def _warm_property(data):
         _check_against_lp(res, A, w, lo, hi, scale, ref, "warm")
 
 
+@pytest.mark.integration
 @settings(max_examples=max(EXAMPLES // 5, 10), **COMMON)
 @given(st.data())
 def test_warm_sequences_equal_lp(data):
@@ -425,6 +431,7 @@ def test_warm_sequences_equal_lp(data):
     _warm_property(data)
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 @settings(max_examples=SLOW_EXAMPLES // 4, **COMMON)
 @given(st.data())

@@ -83,6 +83,7 @@ def test_zero_wrench_gives_zero_torques_without_a_solve(method, backend):
     assert solver.cold_solves == 0
 
 
+@pytest.mark.integration
 def test_warm_sequences_with_a_zero_limit_equal_the_lp():
     """2,000 warm cycles (smooth, with jumps) with a locked and a one-sided joint equal the LP."""
     from tests.problems.test_properties_distribution import lp_value

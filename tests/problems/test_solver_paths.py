@@ -77,6 +77,7 @@ LAYOUTS = {
 }
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("layout", list(LAYOUTS))
 def test_every_cycle_of_a_jumpy_thesis_motion_equals_the_lp(layout):
     """600 cycles on the thesis 8-bar with jumps: solve_into and solve equal the LP in every
@@ -99,6 +100,7 @@ def test_every_cycle_of_a_jumpy_thesis_motion_equals_the_lp(layout):
     assert into.walk_hits == paths["walk"] and into.full_solves == paths["full"]
 
 
+@pytest.mark.integration
 def test_zero_columns_and_jumps_through_solve_into_equal_the_lp():
     """Random smooth matrices with zero columns, locked and one-sided joints, jumps and
     flipped wrenches: every solve_into answer equals the LP."""
@@ -123,6 +125,7 @@ def test_zero_columns_and_jumps_through_solve_into_equal_the_lp():
     assert {"warm", "walk"} <= seen, seen
 
 
+@pytest.mark.integration
 @settings(max_examples=EXAMPLES, **COMMON)
 @given(cases(), st.integers(0, 2**32 - 1))
 def test_solve_into_from_any_warm_facet_equals_the_lp(case, seed):
@@ -137,6 +140,7 @@ def test_solve_into_from_any_warm_facet_equals_the_lp(case, seed):
     _check(_Into(solver, scale * A, w), A, w, lo, hi, scale, "solve_into")
 
 
+@pytest.mark.integration
 @settings(max_examples=max(EXAMPLES // 5, 10), **COMMON)
 @given(st.data())
 def test_solve_into_warm_sequences_equal_the_lp(data):
@@ -236,6 +240,7 @@ def test_solve_into_bad_input_is_a_named_error():
         solver.solve_into(A, np.array([1.0, np.nan, 0.0]), tau)
 
 
+@pytest.mark.integration
 def test_solve_into_takes_lists_and_two_row_layouts():
     """Lists and the two-row layout go through solve_into with the LP's answer."""
     rng = np.random.default_rng(4)
@@ -322,6 +327,7 @@ def test_thin_facets_of_nearly_parallel_columns_equal_the_exact_value(seed, monk
             assert relative_residual(A, res.tau, res.scale * w) <= 1e-9
 
 
+@pytest.mark.integration
 def test_reset_forgets_the_warm_facet():
     """After reset() the next cycle takes the full pass (no warm facet) and still equals the
     LP; the cycle after it is a warm hit."""
@@ -338,6 +344,7 @@ def test_reset_forgets_the_warm_facet():
     assert paths == ["full", "warm"]
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("layout", ["sym", "locked_one_sided"])
 def test_two_row_sequences_through_every_path_equal_the_lp(layout):
     """Two rows (the 5-bar's fx, fy): a smooth sequence with jumps, flipped wrenches and

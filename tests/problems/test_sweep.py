@@ -23,6 +23,7 @@ def _stack(n_cols: int, count: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).normal(size=(count, 3, n_cols))
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("n_cols", [3, 4, 6])
 @pytest.mark.parametrize(
     "limits", [4.2, (np.array([-1.0, -2.0, -0.5, -3.0, -1.0, -2.0]), 1.5)], ids=["sym", "asym"]
@@ -47,6 +48,7 @@ def test_batch_equals_lp(n_cols, limits):
         assert bc.worst_force[i] == pytest.approx(lp_worst_force(A[i], lo, hi), rel=1e-7)
 
 
+@pytest.mark.integration
 def test_degenerate_matrices_marked_not_raised():
     """Flat or non-finite matrices are flagged (where wrench_zonotope raises), others kept."""
     A = _stack(4, 6, seed=3)

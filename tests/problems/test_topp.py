@@ -106,6 +106,7 @@ def test_static_load_beyond_limits_is_infeasible_where():
     assert "cannot hold" in res.message
 
 
+@pytest.mark.integration
 def test_limit_curve_against_lp():
     """The closed-form limit curve equals an LP's largest sdot^2 at random points."""
     rng = np.random.default_rng(3)

@@ -113,7 +113,7 @@ def test_runs_are_deterministic_under_a_seed():
 @pytest.mark.slow
 def test_thesis_pid_experiment_full_run():
     """The thesis PID run on the ideal machine (6-bar e1 s2 e2, 59 s): joint error no worse
-    than the thesis's (the calibrated machine's comparison: tests/runtime/test_calibrate.py)."""
+    than the thesis's (the calibrated machine's comparison: tests/studies/lab/test_calibrate.py)."""
     run = simulate(ro.RPPM.preset("6bar"), duration=59.0, seed=0, **IDEAL)
     s = run.summary
     assert s["stop_reason"] == "completed"

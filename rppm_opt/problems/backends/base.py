@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rppm_opt.problems import _checks
+
 __all__ = ["BackendResult", "QPProblem"]
 
 
@@ -62,8 +64,14 @@ class BackendResult:
     message: str = ""
 
 
-#: Relative tolerance of :func:`violation` (to the backward-error scale of each row).
-CHECK_RTOL = 1e-9
+#: Relative tolerance of :func:`violation` (to the backward-error scale of each row): the
+#: tolerance of every result check (``rppm_opt.problems._checks.CHECK_RTOL``).
+CHECK_RTOL = _checks.CHECK_RTOL
+
+#: HiGHS options of every LP solved with HiGHS here (the ``highs`` and ``scipy`` back-ends,
+#: the capability LP references): primal and dual feasibility tighter than the 1e-7
+#: defaults.
+HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
 def violation(problem: QPProblem, x: np.ndarray | None, rtol: float = CHECK_RTOL) -> str:

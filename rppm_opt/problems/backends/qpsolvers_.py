@@ -23,7 +23,13 @@ import qpsolvers
 import scipy.sparse as sp
 
 from rppm_opt.errors import InvalidSettingError
-from rppm_opt.problems.backends.base import BackendResult, QPProblem, quiet_stdout, violation
+from rppm_opt.problems.backends.base import (
+    HIGHS_OPTIONS,
+    BackendResult,
+    QPProblem,
+    quiet_stdout,
+    violation,
+)
 
 __all__ = ["SETTINGS", "solve"]
 
@@ -42,7 +48,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
         "tol_feas": 1e-12,
         "tol_ktratio": 1e-10,
     },
-    "highs": {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    "highs": dict(HIGHS_OPTIONS),
     "daqp": {},
 }
 

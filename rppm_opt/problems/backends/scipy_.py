@@ -7,11 +7,9 @@ import time
 from scipy.optimize import linprog
 
 from rppm_opt.errors import InvalidSettingError
-from rppm_opt.problems.backends.base import BackendResult, QPProblem, violation
+from rppm_opt.problems.backends.base import HIGHS_OPTIONS, BackendResult, QPProblem, violation
 
 __all__ = ["solve"]
-
-_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
 def solve(problem: QPProblem) -> BackendResult:
@@ -30,7 +28,7 @@ def solve(problem: QPProblem) -> BackendResult:
         b_eq=problem.b,
         bounds=list(zip(lb, ub, strict=True)),
         method="highs",
-        options=_OPTIONS,
+        options=HIGHS_OPTIONS,
     )
     elapsed = time.perf_counter() - t0
     why = violation(problem, res.x) if res.status == 0 else str(res.message)

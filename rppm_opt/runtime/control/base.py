@@ -1,4 +1,4 @@
-"""Controllers: the interface the loop calls every cycle, and the thesis's PID.
+"""Controllers: the interface the loop calls every cycle, and the one a compiled cycle asks.
 
 A controller is configured once for a robot and a period (this is where anything costly,
 such as a distribution solver, is built), reset when the amplifiers come on, then called
@@ -7,44 +7,48 @@ every cycle with the loop's :class:`ControlState` and :class:`Desired` and retur
 controller-specific values the loop logs (for example a distribution solver's time and
 status in the hybrid controller); their names are ``Controller.log_fields``.
 
-PID in the thesis's form (Chapter 3), joint space, per actuated joint:
+A controller whose law can run inside the fused cycle (:mod:`rppm_opt.runtime.cycle`)
+states it a second time, in CasADi symbols, beside its ``compute`` in the same file, and
+the equivalence tests hold the two equal (``tests/runtime/cycle/test_cycle.py``). The
+cycle builder asks for it through this small public interface and nothing else:
 
-    e = q_d - q,    tau = Kp e + Kv (qdot_d - qdot) + Ki integral(e dt),
-    V = N K_emf qdot_ff + R_A / (N K_T) tau.
+- :meth:`Controller.cycle_layout`: the parts of the carried state, the desired values,
+  the run's parameters and the extra per-cycle inputs the law needs
+  (:class:`CycleLayout`);
+- :meth:`Controller.symbolic_law`: the law in the cycle's symbols (:class:`CycleSymbols`)
+  as a :class:`SymbolicLaw`: torques, volts, the new state, a flag where the cycle needs
+  the law's Python part, the values that part reads, the logged extras;
+- at run time, :meth:`Controller.fused_start` (the buffers, :class:`FusedIO`, and the
+  initial state), :meth:`Controller.fused_desired` (the law's desired values at a time),
+  :meth:`Controller.fused_finish` (the command; the law's Python part, where it has one)
+  and :meth:`Controller.fused_end` (the carried state back into the controller).
 
-Units (the thesis does not state them): e in rad at the output shaft, tau in N m at the
-output shaft, so Kp = 100 N m/rad, Kv = 20 N m s/rad, Ki = 10 N m/(rad s), and the motor law
-taken through the gearhead (:class:`rppm_opt.models.drives.MotorLaw`). This reading gives
-voltages of the thesis's size (a few volts). The feed-forward rate ``qdot_ff`` is the
-desired joint rate (default) or the measured one. With ``feedforward="model"`` the law
-also adds the model's feed-forward torque ``Desired.tau_ff`` (computed before the run,
-:mod:`rppm_opt.planning.feedforward`) to the feedback torque before the motor law, and uses
-the desired rate:
-
-    tau = tau_ff + Kp e + Kv edot + Ki integral(e dt).
-
-Under model feed-forward the rate error compares like with like: the desired rate passes
-through the same first-order low-pass as the loop's measured rate (``rate_cutoff_hz``, the
-loop's 50 Hz by default). Otherwise the filter's lag, about ``1 / (2 pi f_c)`` = 3.2 ms,
-turns ``Kv (qdot_d - qdot)`` into a hidden acceleration feed-forward of
-``Kv / (2 pi f_c)`` = 0.064 N m s^2/rad per joint, which the model's inertia torque would
-then count twice (measured: joint errors twice as large with the feed-forward as without
-it at 3x speed, before this filter). The integral is clamped (anti-windup) so
-that Ki * |integral| <= ``integral_limit_nm``: in a redundant layout the joints' targets
-are never exactly consistent (homing errors) and an unclamped integral would wind up the
-actuators against each other.
+A new controller is one file beside this one: its ``compute`` and, to be fused, these
+methods.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from rppm_opt.models.drives import DCMotor
 
-__all__ = ["FEEDFORWARDS", "Command", "ControlState", "Controller", "Desired"]
+__all__ = [
+    "FEEDFORWARDS",
+    "Command",
+    "ControlState",
+    "Controller",
+    "CycleLayout",
+    "CycleSymbols",
+    "Desired",
+    "FusedIO",
+    "NamedArrays",
+    "SymbolicLaw",
+]
 
 #: Feed-forward settings of the controllers: the rate in the motor law's back-EMF term
 #: (desired or measured), or the desired rate plus the model's torque (``"model"``).
@@ -129,3 +133,152 @@ class Controller(ABC):
     def run_summary(self, log) -> dict:
         """Controller-specific figures of merit from the run's log (added to the summary)."""
         return {}
+
+    # -- the law in the fused cycle (see the module docstring) -----------------------------
+    def cycle_layout(self, robot) -> CycleLayout:
+        """The parts the law adds to the cycle's state, desired values, parameters and
+        inputs. Only controllers that define :meth:`symbolic_law` are asked."""
+        return CycleLayout()
+
+    def symbolic_law(self, cycle: CycleSymbols) -> SymbolicLaw:
+        """The law in the cycle's symbols; a controller without one runs step by step."""
+        raise NotImplementedError(f"{type(self).__name__} has no symbolic law")
+
+    def fused_key(self) -> tuple:
+        """Everything :meth:`symbolic_law` depends on besides the robot and the loop (the
+        compiled cycle is cached under it)."""
+        return (type(self).__qualname__, self.name)
+
+    def fused_start(self, io: FusedIO) -> None:
+        """The run starts in the fused cycle: the law's initial state and parameters into
+        ``io``'s buffers (the controller may keep ``io`` for :meth:`fused_finish`)."""
+        return None
+
+    def fused_desired(self, t: float, wrench_ff, out: NamedArrays) -> None:
+        """The law's own desired values at time ``t`` into ``out`` (its
+        ``CycleLayout.desired`` parts); ``wrench_ff`` is the trajectory's inertial wrench
+        or None."""
+        return None
+
+    def fused_finish(self, io: FusedIO, t: float, t_law: float) -> tuple:
+        """This cycle's ``(torques, volts, extras)`` after the cycle function ran
+        (``extras`` None: nothing to log); the law's Python part, where it has one.
+        ``t_law`` is the ``time.perf_counter()`` at which the cycle's law began."""
+        o = io.outputs
+        return o.tau, o.volts, None
+
+    def fused_end(self, io: FusedIO) -> None:
+        """The run left the fused cycle: the carried state back into the controller's
+        memory (so that it reads as after the same cycles step by step)."""
+        return None
+
+
+class NamedArrays:
+    """Named arrays (views into a compiled function's buffers) as attributes."""
+
+    def __init__(self, arrays: dict[str, np.ndarray]) -> None:
+        self.__dict__.update(arrays)
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.__dict__)
+
+
+@dataclass(frozen=True)
+class CycleLayout:
+    """What a law adds to the fused cycle, as ``(name, size)`` parts in order.
+
+    Attributes:
+        state: carried from one cycle to the next (the law gives each its new value).
+        desired: per-cycle desired values (:meth:`Controller.fused_desired` fills them).
+        params: constant over a run (:meth:`Controller.fused_start` sets them).
+        inputs: per-cycle inputs the law's Python part sets between cycles.
+    """
+
+    state: tuple[tuple[str, int], ...] = ()
+    desired: tuple[tuple[str, int], ...] = ()
+    params: tuple[tuple[str, int], ...] = ()
+    inputs: tuple[tuple[str, int], ...] = ()
+
+
+@dataclass
+class CycleSymbols:
+    """The cycle's symbols (CasADi SX) a law is written in, given by the cycle builder.
+
+    Attributes:
+        robot: the :class:`~rppm_opt.models.robot.RPPM` (its compiled functions in
+            ``robot.functions``).
+        period: the control period, s.
+        p: the tracked FDS pose (3 values; the 5-bar's third is unused).
+        pose: ``(x, y, phi)`` at the FDS pose (``phi`` 0 on the 5-bar).
+        q, qdot: the sensed actuated joints and their filtered rates.
+        qd, qdotd: the desired joints and their finite-difference rates.
+        e: the joint error ``qd - q``.
+        tau_ff: the model's feed-forward torque (zeros unless ``feedforward="model"``).
+        wrist_forces: ``(nb, 2)`` wrist forces on global axes.
+        cells: the cell forces as read (platform frame), flat.
+        reach_ok: 1 where every branch closes at the FDS pose.
+        state, desired, params, inputs: the law's parts of the cycle's vectors, by name
+            (generic parts too: ``state["first"]`` is 1 on the first cycle).
+    """
+
+    robot: Any
+    period: float
+    p: Any
+    pose: Any
+    q: Any
+    qdot: Any
+    qd: Any
+    qdotd: Any
+    e: Any
+    tau_ff: Any
+    wrist_forces: Any
+    cells: Any
+    reach_ok: Any
+    state: dict[str, Any]
+    desired: dict[str, Any]
+    params: dict[str, Any]
+    inputs: dict[str, Any]
+
+
+@dataclass
+class SymbolicLaw:
+    """A law in the cycle's symbols (see :meth:`Controller.symbolic_law`).
+
+    Attributes:
+        outputs: the values the cycle function returns for the law, in order; must hold
+            ``tau`` and ``volts`` (the command), and whatever :meth:`Controller.fused_finish`
+            reads.
+        state: the new value of every part of ``CycleLayout.state``.
+        ok: 1 where the cycle needs none of the law's Python part (None: never needs it);
+            returned as the output ``<controller name>_ok``.
+        functions: further functions the law's Python part evaluates (compiled, cached and
+            generated as C with the cycle), by name.
+    """
+
+    outputs: dict[str, Any]
+    state: dict[str, Any]
+    ok: Any = None
+    functions: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class FusedIO:
+    """The fused cycle's buffers a controller's Python part reads and writes.
+
+    Attributes:
+        outputs: the cycle function's outputs.
+        inputs: its per-cycle inputs (the law's ``CycleLayout.inputs`` among them).
+        state: the carried state as this cycle read it; ``state_new``: as it will carry
+            it to the next cycle (written into the next cycle's ``state`` after the write).
+        desired, params: the desired values and the run's parameters.
+        functions: the law's further functions (``SymbolicLaw.functions``), each with
+            ``inputs``, ``outputs`` and ``__call__``.
+    """
+
+    outputs: NamedArrays
+    inputs: NamedArrays
+    state: NamedArrays
+    state_new: NamedArrays
+    desired: NamedArrays
+    params: NamedArrays
+    functions: dict[str, Any]

@@ -26,7 +26,7 @@ hold is ``tau_s = (w_j - b_j) x F_j`` at the shoulder and ``tau_e = (w_j - e_j) 
 elbow (:meth:`rppm_opt.RPPM.joint_torques`), at the FDS pose. A positive torque is
 counter-clockwise, the convention of the wrench matrix, so ``A tau_sensed`` is the wrench the
 branches apply to the platform (for fully actuated branches exactly the cells' resultant).
-``tests/runtime/test_hybrid.py`` checks both against the plant's motor torques at rest.
+``tests/runtime/control/test_hybrid.py`` checks both against the plant's motor torques at rest.
 
 Desired torques. A :class:`~rppm_opt.runtime.control.wrench_profile.WrenchProfile` gives the wrench
 ``F`` the joints are to apply to the platform (zero for free motion, ``-W_ext`` to hold an
@@ -60,14 +60,24 @@ import contextlib
 import time
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
-from rppm_opt.errors import RPPMError, SafetyTripError
+from rppm_opt.errors import InvalidSettingError, RPPMError, SafetyTripError, ShapeError
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.problems import DistributionSolver
 from rppm_opt.problems.distribution import REGULARISATION, Distribution, Status
+from rppm_opt.problems.distribution_solver import warm_facet_check
 from rppm_opt.problems.limits import torque_limits
-from rppm_opt.runtime.control.base import ControlState, Desired
+from rppm_opt.runtime.control.base import (
+    ControlState,
+    CycleLayout,
+    CycleSymbols,
+    Desired,
+    FusedIO,
+    NamedArrays,
+    SymbolicLaw,
+)
 from rppm_opt.runtime.control.pid import PIDController, PIDGains
 from rppm_opt.runtime.control.wrench_profile import ConstantWrench, WrenchProfile
 from rppm_opt.runtime.log import nanmax, percentiles
@@ -88,6 +98,7 @@ ALL_JOINTS = ("s1", "e1", "s2", "e2", "s3", "e3")
 
 #: Per-cycle status codes logged in ``dist_status``.
 STATUS_CODES = {s: k for k, s in enumerate(Status)}
+_OPTIMAL = STATUS_CODES[Status.OPTIMAL]
 
 #: Fault codes logged in ``fault`` (0: none), in the order they are checked.
 FAULTS = ("load_cell_dropout", "distribution_failure", "wrench_beyond_capacity")
@@ -114,6 +125,10 @@ _PER_JOINT = ("tau_des", "tau_sensed", "tau_force")
 X = {name: k for k, name in enumerate(_SCALARS)}
 X_WRENCH_D = slice(X["wrench_d_fx"], X["wrench_d_mz"] + 1)
 X_WRENCH_M = slice(X["wrench_m_fx"], X["wrench_m_mz"] + 1)
+
+
+def _clip(x, bound: float):
+    return ca.fmin(ca.fmax(x, -bound), bound)
 
 
 @dataclass(frozen=True)
@@ -249,11 +264,11 @@ class HybridController(PIDController):
         regularisation: float = REGULARISATION,
     ) -> None:
         if method not in ("minmax", "qp", "pinv"):
-            raise ValueError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
+            raise InvalidSettingError(f"method must be 'minmax', 'qp' or 'pinv', not {method!r}")
         self.hybrid_gains = gains or HybridGains()
         g = self.hybrid_gains
         if not g.kf >= 0.0:
-            raise ValueError(f"the force gain must be non-negative, got {g.kf}")
+            raise InvalidSettingError(f"the force gain must be non-negative, got {g.kf!r}")
         super().__init__(PIDGains(g.kp, g.kv, 0.0), feedforward)
         if wrench is not None and not isinstance(wrench, WrenchProfile):
             wrench = ConstantWrench(wrench)
@@ -265,7 +280,9 @@ class HybridController(PIDController):
         self.policy = policy or FaultPolicy()
         self.tare = tare
         if force_space not in ("joint", "internal"):
-            raise ValueError(f"force_space must be 'joint' or 'internal', not {force_space!r}")
+            raise InvalidSettingError(
+                f"force_space must be 'joint' or 'internal', not {force_space!r}"
+            )
         self.force_space = force_space
         self.regularisation = regularisation
         self.solver = None
@@ -293,12 +310,12 @@ class HybridController(PIDController):
         self.planar = self.m == 3
         self._profile = self.profile or ConstantWrench(np.zeros(self.m))
         if self._profile.wrench_size != self.m:
-            raise ValueError(
+            raise ShapeError(
                 f"the wrench profile has {self._profile.wrench_size} components; the "
                 f"{robot.mechanism} needs {self.m}"
             )
         if self.internal is not None and self.internal.shape != (n,):
-            raise ValueError(f"internal torques need shape ({n},), got {self.internal.shape}")
+            raise ShapeError(f"internal torques need shape ({n},), got {self.internal.shape}")
         self.solver = self._make_solver(n, self.m)
         self.torque_limits = torque_limits(self.limits_spec, n)
         self.force_integral = np.zeros(n)
@@ -489,6 +506,302 @@ class HybridController(PIDController):
                     )
             else:
                 self._fault_run[name] = 0
+
+    # -- the law in the fused cycle -----------------------------------------------------------
+    # The same law as compute() in the cycle's symbols. The cycle function computes the
+    # wrench matrix, its pseudo-inverse, the sensed torques, the load-cell dropout counter
+    # and the min-max solver's warm facet check (the previous cycle's spanning joints come
+    # in as one-hot vectors, the input ``facet``); where the check holds and nothing is
+    # faulty (``hybrid_ok``) the cycle needs no Python. Otherwise fused_finish() runs the
+    # solver (about one cycle in a hundred) and the law alone (the function ``law``), and
+    # applies the fault policy.
+    def cycle_layout(self, robot) -> CycleLayout:
+        n, nc = len(robot.actuated), 2 * len(robot.branches)
+        m = 2 if robot.mechanism == "5bar" else 3
+        return CycleLayout(
+            state=(("rate_d", n), ("force_integral", n), ("start", 1), ("tau_des", n),
+                   ("cells_prev", nc), ("stale", nc)),
+            desired=(("wrench", m),),
+            params=(("cell_zero", nc),),
+            inputs=(("facet", 2 * n + 1),),
+        )  # fmt: skip
+
+    def law_function(self, n: int, m: int) -> ca.Function:
+        """:meth:`compute`'s law from the distribution's torques to the volts, symbolic
+        (``tau_des``, the force integral's new value, the force term, ``tau``, volts)."""
+        g = self.hybrid_gains
+        sym = ca.SX.sym
+        tau_dist, A_v, pinv_v = sym("tau_dist", n), sym("A", m * n), sym("pinv", n * m)
+        e, edot, rate = sym("e", n), sym("edot", n), sym("rate", n)
+        tau_sensed = sym("tau_sensed", n)
+        fi, use_force, start = sym("force_integral", n), sym("use_force"), sym("start")
+        tau_ff, internal_on = sym("tau_ff", n), sym("internal_on")
+        A, pinv = ca.reshape(A_v, m, n), ca.reshape(pinv_v, n, m)
+        tau_des = tau_dist
+        if self.internal is not None:
+            t_int = ca.DM(self.internal)
+            tau_des = tau_des + internal_on * (t_int - pinv @ (A @ t_int))
+        err = tau_des - tau_sensed
+        if self.force_space == "internal":
+            err = err - pinv @ (A @ err)
+        flim = float(self._flim)
+        fi_new = ca.if_else(use_force, _clip(fi + err, flim), fi)
+        pd = g.kp * e + g.kv * edot + 0.0 * fi  # the PD of PIDController with Ki = 0
+        if g.kf > 0.0:
+            st = -pd
+            if self.force_space == "internal":
+                st = st - pinv @ (A @ st)
+            fi_new = ca.if_else(start, _clip(st / g.kf, flim), fi_new)
+        force_term = g.kf * fi_new
+        if self.force_space == "internal":
+            force_term = force_term + tau_des
+        tau = pd + force_term
+        if self.feedforward == "model":  # added last, as PIDController.command does
+            tau = tau + tau_ff
+        volts = self.volts_symbols(rate, tau)
+        return ca.Function(
+            f"rppm_law_{self.name}",
+            [tau_dist, A_v, pinv_v, e, edot, rate, tau_sensed, fi, use_force, start, tau_ff,
+             internal_on],
+            [tau_des, fi_new, force_term, tau, volts],
+            ["tau_dist", "A", "pinv", "e", "edot", "rate", "tau_sensed", "force_integral",
+             "use_force", "start", "tau_ff", "internal_on"],
+            ["tau_des", "force_integral_new", "tau_force", "tau", "volts"],
+        )  # fmt: skip
+
+    def _warm_check(self, A, wrench, e_i, e_j):
+        """The min-max solver's warm facet check in symbols (zeros, not ok, for the QP)."""
+        if self.method != "minmax":
+            return ca.SX.zeros(A.shape[1]), ca.SX(0), ca.SX(0)
+        lim = self.torque_limits
+        return warm_facet_check(A, wrench, e_i, e_j, lim.lo.tolist(), lim.hi.tolist())
+
+    def symbolic_law(self, c: CycleSymbols) -> SymbolicLaw:
+        robot = c.robot
+        n, m = len(robot.actuated), self.m
+        nb = len(robot.branches)
+        nc = 2 * nb
+        planar = self.planar
+        cols = list(robot.actuated_columns)
+        S, D, P = c.state, c.desired, c.params
+        edot, rate, rate_d = self.rate_symbols(c)
+        e, p, f, cells = c.e, c.p, c.wrist_forces, c.cells
+        wrench = D["wrench"]
+        facet = c.inputs["facet"]
+        e_i, e_j, has_pair = facet[:n], facet[n : 2 * n], facet[2 * n]
+        F = robot.functions
+        pose = ca.vertcat(p[0], p[1], p[2] if planar else 0.0)
+        A, rel, _ = F.wrench_matrix.function(pose)
+        pinv = A.T @ ca.inv(A @ A.T)
+        state = {"rate_d": rate_d}
+
+        # a load-cell channel that stopped changing (_cells_stale_at)
+        policy = self.policy
+        if policy.stale_cycles is None:
+            stale = ca.SX(0)
+            state["cells_prev"], state["stale"] = S["cells_prev"], S["stale"]
+        else:
+            moved = ca.fabs(cells - S["cells_prev"]) > policy.stale_tol_n
+            stale_new = (S["stale"] + 1) * (1 - moved)
+            stale = ca.mmax(stale_new >= policy.stale_cycles)
+            state["cells_prev"], state["stale"] = cells, stale_new
+
+        # sensed torques from the tared cells (_tared, sensed_joint_torques)
+        zero_rows = ca.reshape(P["cell_zero"], 2, nb).T
+        if planar:
+            cph, sph = ca.cos(pose[2]), ca.sin(pose[2])
+            f_t = f - zero_rows @ ca.blockcat([[cph, sph], [-sph, cph]])
+        else:
+            f_t = f - zero_rows
+        M, _ = F.torque_map.function(pose)
+        tau_sensed = (M @ ca.reshape(f_t.T, nc, 1))[cols]
+        fsum = ca.sum1(f_t).T
+        if planar:
+            w = F.points.function(pose)[1] - ca.repmat(pose[:2].T, nb, 1)
+            wrench_m = ca.vertcat(fsum, ca.sum1(w[:, 0] * f_t[:, 1] - w[:, 1] * f_t[:, 0]))
+        else:
+            wrench_m = fsum
+
+        w_zero = 1
+        for k in range(m):
+            w_zero = w_zero * (wrench[k] == 0)
+        A_ok = c.reach_ok * (ca.mmin(ca.fabs(rel[cols])) >= robot.singular_tol)
+        pinv_ok = A_ok * ca.mmin(ca.fabs(pinv) < ca.inf)
+        if self.method == "pinv" and type(self.solver) is PinvSolver:
+            tau_dist = pinv @ wrench  # PinvSolver's answer where it is OPTIMAL
+            ratio = self.torque_limits.ratio_symbolic(tau_dist)
+            hit, ratio_out = ratio <= 1.0 + 1e-9, ratio
+        else:
+            tau_facet, s_facet, ok_facet = self._warm_check(A, wrench, e_i, e_j)
+            tau_dist = ca.if_else(w_zero, ca.SX.zeros(n), tau_facet)
+            hit = ca.fmax(w_zero, has_pair * ok_facet)
+            ratio_out = ca.if_else(w_zero, 0.0, s_facet)
+
+        law = self.law_function(n, m)
+        law_out = dict(zip(law.name_out(), law(
+            tau_dist, ca.reshape(A, m * n, 1), ca.reshape(pinv, n * m, 1), e, edot, rate,
+            tau_sensed, S["force_integral"], 1 - stale, S["start"], c.tau_ff, 1,
+        ), strict=True))  # fmt: skip
+        state.update(
+            force_integral=law_out["force_integral_new"], start=ca.SX(0),
+            tau_des=law_out["tau_des"],
+        )  # fmt: skip
+        pinv_peak = ca.mmax(ca.fabs(pinv @ wrench))
+
+        # the logged extras of a warm hit (compute's), NaN where unset
+        nan = ca.SX(np.nan)
+        x = [nan] * len(self.log_fields)
+        x[X["dist_status"]], x[X["dist_ratio"]] = ca.SX(_OPTIMAL), ratio_out
+        x[X["dist_scale"]], x[X["fault"]] = ca.SX(1.0), ca.SX(0.0)
+        if self.method != "pinv":
+            x[X["pinv_peak_nm"]] = ca.if_else(pinv_ok, pinv_peak, nan)
+        for k in range(m):
+            x[X_WRENCH_D.start + k] = wrench[k]
+            x[X_WRENCH_M.start + k] = ca.if_else(stale, nan, wrench_m[k])
+        for name, value in (("tau_des", law_out["tau_des"]), ("tau_force", law_out["tau_force"]),
+                            ("tau_sensed", tau_sensed)):  # fmt: skip
+            for j, col in enumerate(self._cols[name].tolist()):
+                x[col] = value[j] if name != "tau_sensed" else ca.if_else(stale, nan, value[j])
+        outputs = {
+            "A": ca.reshape(A, m * n, 1), "relative_arms": rel, "pinv": ca.reshape(pinv, n * m, 1),
+            "tau_sensed": tau_sensed, "e": e, "edot": edot, "rate": rate, "A_ok": A_ok,
+            "pinv_ok": pinv_ok, "stale": stale, "w_nonzero": 1 - w_zero,
+            "dist_hit": pinv_ok * hit, "extras": ca.vertcat(*x), "tau": law_out["tau"],
+            "volts": law_out["volts"],
+        }  # fmt: skip
+        return SymbolicLaw(
+            outputs=outputs, state=state, ok=pinv_ok * hit * (1 - stale), functions={"law": law}
+        )
+
+    def fused_key(self) -> tuple:
+        return (
+            type(self).__qualname__, self.name, self.feedforward, repr(self.law),
+            float(self._alpha), repr(self.hybrid_gains), self.method, self.force_space,
+            None if self.internal is None else tuple(self.internal.tolist()),
+            tuple(self.torque_limits.lo.tolist()), tuple(self.torque_limits.hi.tolist()),
+            self.policy.stale_cycles, self.policy.stale_tol_n, type(self.solver).__qualname__,
+        )  # fmt: skip
+
+    def fused_start(self, io: FusedIO) -> None:
+        st = io.state
+        io.params.cell_zero[:] = self.cell_zero.ravel()
+        st.rate_d[:] = self._rate_d
+        st.force_integral[:] = self.force_integral
+        st.start[0] = 0.0 if self._started else 1.0
+        st.tau_des[:] = self._tau_des
+        st.cells_prev[:] = self._cells_prev
+        st.stale[:] = self._stale
+        self._io = io
+        self._law_fn = io.functions["law"]
+        self._law_out = NamedArrays(self._law_fn.outputs)
+        self._solver_facet = (
+            isinstance(self.solver, DistributionSolver)
+            and self.solver.backend == "zonotope"
+            and self.method == "minmax"
+        )
+        self._pair_seen = ()
+        self._set_pair()
+        self._faults_live = False
+
+    def fused_desired(self, t: float, wrench_ff, out: NamedArrays) -> None:
+        wrench = self._profile.sample(t, self._wrench)
+        if wrench_ff is not None:
+            wrench = wrench + wrench_ff  # the platform's own inertia, felt by the cells
+        out.wrench[:] = wrench
+
+    def fused_finish(self, io: FusedIO, t: float, t_law: float) -> tuple:
+        """A warm hit needs no more than its extras; otherwise the solver, the law alone
+        and the fault policy, as :meth:`compute`."""
+        o = io.outputs
+        if o.hybrid_ok[0] == 1.0 and not self._faults_live:
+            self._pinv = None
+            self._started = True
+            if self._solver_facet and o.w_nonzero[0] != 0.0:
+                self.solver.warm_hits += 1
+            x = o.extras  # logged as it is, with this cycle's timings
+            x[X["dist_solve_us"]] = x[X["hybrid_us"]] = (time.perf_counter() - t_law) * 1e6
+            return o.tau, o.volts, x
+        x = self._extras  # logged once the cycle has its command, as compute() does
+        x[:] = o.extras
+        faults: set[str] = set()
+        out = o
+        if o.dist_hit[0] == 1.0:
+            self._pinv = None
+            x[X["dist_solve_us"]] = (time.perf_counter() - t_law) * 1e6
+            if self._solver_facet and o.w_nonzero[0] != 0.0:
+                self.solver.warm_hits += 1
+        else:
+            out = self._fused_miss(io, x, faults)
+        if o.stale[0] != 0.0:
+            faults.add("load_cell_dropout")
+            self._last_error = "a load-cell channel has stopped changing (dropout)"
+        self._started = True
+        self._record_faults(faults, t)
+        self._faults_live = any(self._fault_run.values())
+        x[X["hybrid_us"]] = (time.perf_counter() - t_law) * 1e6
+        if not np.isfinite(out.volts).all():
+            raise SafetyTripError("nonfinite_command", f"controller voltages {out.volts}")
+        return out.tau, out.volts, x
+
+    def _fused_miss(self, io: FusedIO, x: np.ndarray, faults: set) -> NamedArrays:
+        """A cycle the warm check does not answer: the solver, then the law alone."""
+        robot, o, st = self.robot, io.outputs, io.state
+        n, m = len(robot.actuated), self.m
+        A_ok, pinv_ok = o.A_ok[0] == 1.0, o.pinv_ok[0] == 1.0
+        for name in ("dist_solve_us", "dist_status", "dist_ratio", "dist_scale"):
+            x[X[name]] = np.nan  # the solver's figures, where it gives them
+        if not A_ok:  # the reason, as compute() gives it
+            try:
+                robot.explain_wrench_matrix(o.pose, o.cos_t2, o.relative_arms)
+            except RPPMError as exc:
+                self._last_error = f"no wrench matrix at {tuple(o.pose)}: {exc}"
+        self._pinv = o.pinv.reshape(n, m, order="F").copy() if pinv_ok else None
+        A = o.A.reshape(m, n, order="F").copy() if A_ok else None
+        self._tau_des[:] = st.tau_des  # what a failed distribution holds
+        fault = self._distribute(A, io.desired.wrench.copy(), x)
+        if fault is not None:
+            faults.add(fault)
+        self._set_pair()
+        li = self._law_fn.inputs
+        li["tau_dist"][:] = self._tau_des
+        for name in ("A", "pinv", "e", "edot", "rate", "tau_sensed"):
+            li[name][:] = getattr(o, name)
+        li["force_integral"][:] = st.force_integral
+        li["use_force"][0] = 1.0 - o.stale[0]
+        li["start"][0] = st.start[0]
+        li["tau_ff"][:] = io.desired.tau_ff
+        li["internal_on"][0] = 1.0 if pinv_ok else 0.0
+        self._law_fn()
+        out = self._law_out
+        x[self._cols["tau_des"]] = out.tau_des
+        x[self._cols["tau_force"]] = out.tau_force
+        # the state the next cycle carries is the law's, not the warm check's
+        io.state_new.force_integral[:] = out.force_integral_new
+        io.state_new.tau_des[:] = out.tau_des
+        return out
+
+    def _set_pair(self) -> None:
+        """The solver's warm facet (its spanning joints) as the cycle function's input."""
+        pair = self.solver.warm_span if self._solver_facet else None
+        if pair == self._pair_seen:
+            return
+        n = len(self.robot.actuated)
+        facet = self._io.inputs.facet
+        facet[:] = 0.0
+        if pair is not None:
+            facet[pair[0]] = 1.0
+            if len(pair) > 1:
+                facet[n + pair[1]] = 1.0
+            facet[2 * n] = 1.0
+        self._pair_seen = pair
+
+    def fused_end(self, io: FusedIO) -> None:
+        st = io.state
+        self._rate_d[:] = st.rate_d
+        self.force_integral[:] = st.force_integral
+        self._tau_des[:] = st.tau_des
+        self._cells_prev[:] = st.cells_prev
+        self._stale[:] = st.stale
 
     # -- after the run -------------------------------------------------------------------
     def run_summary(self, log) -> dict:

@@ -20,13 +20,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rppm_opt.errors import InvalidInputError, NonFiniteInputError, ShapeError
+
 __all__ = ["ConstantWrench", "RampWrench", "StepWrench", "WrenchProfile"]
 
 
 def _vector(w, name: str) -> np.ndarray:
     arr = np.array(w, dtype=float).ravel()
-    if arr.size not in (2, 3) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be 2 or 3 finite components, got {w!r}")
+    if arr.size not in (2, 3):
+        raise ShapeError(f"{name} must be 2 or 3 finite components, got {w!r}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteInputError(f"{name} must be 2 or 3 finite components, got {w!r}")
     arr.setflags(write=False)
     return arr
 
@@ -38,7 +42,7 @@ class WrenchProfile:
 
     def sample(self, t: float, out: np.ndarray) -> np.ndarray:
         """Write the desired wrench at ``t`` into ``out`` and return it."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} defines no sample()")
 
     def __call__(self, t: float) -> np.ndarray:
         return self.sample(t, np.zeros(self.wrench_size))
@@ -86,7 +90,10 @@ class StepWrench(WrenchProfile):
         before = np.zeros(after.size) if self.before is None else self.before
         object.__setattr__(self, "before", _vector(before, "before"))
         if self.before.size != after.size:
-            raise ValueError("before and after must have the same size")
+            raise ShapeError(
+                f"before and after must have the same size, got {self.before.tolist()} "
+                f"and {after.tolist()}"
+            )
 
     @property
     def wrench_size(self) -> int:
@@ -108,13 +115,16 @@ class RampWrench(WrenchProfile):
 
     def __post_init__(self) -> None:
         if not self.t1 > self.t0:
-            raise ValueError(f"a ramp needs t1 > t0, got {self.t0}, {self.t1}")
+            raise InvalidInputError(f"a ramp needs t1 > t0, got t0={self.t0!r}, t1={self.t1!r}")
         end = _vector(self.end, "end")
         object.__setattr__(self, "end", end)
         start = np.zeros(end.size) if self.start is None else self.start
         object.__setattr__(self, "start", _vector(start, "start"))
         if self.start.size != end.size:
-            raise ValueError("start and end must have the same size")
+            raise ShapeError(
+                f"start and end must have the same size, got {self.start.tolist()} "
+                f"and {end.tolist()}"
+            )
 
     @property
     def wrench_size(self) -> int:

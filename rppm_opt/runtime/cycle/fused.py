@@ -30,14 +30,13 @@ What the fused function computes, for readings ``q`` and the previous pose ``p_0
   rates, the wrist forces on global axes, the residual of redundant sensing;
 - the desired joints (IDS of the desired pose, kept continuous with the previous ones) and
   their finite-difference rates;
-- the controller law, with the model's feed-forward torque ``tau_ff`` and the low-passed
-  desired rate under ``feedforward="model"``: PID
-  (:class:`~rppm_opt.runtime.control.pid.PIDController`), or the hybrid law
-  (:class:`~rppm_opt.runtime.control.hybrid.HybridController`): the wrench matrix, its
-  pseudo-inverse, the load-cell dropout counter, the sensed joint torques from the cells
-  (the torque map), the warm facet check of the min-max distribution (the previous
-  cycle's spanning joints, given as one-hot vectors; see :mod:`rppm_opt.problems.distribution_solver`),
-  the force integral, the motor law and the controller's logged extras;
+- the controller's law, as the controller states it in symbols
+  (:meth:`~rppm_opt.runtime.control.base.Controller.symbolic_law`, beside its ``compute``):
+  the PID (:mod:`rppm_opt.runtime.control.pid`) with the model's feed-forward torque
+  ``tau_ff`` and the low-passed desired rate under ``feedforward="model"``, or the hybrid
+  law (:mod:`rppm_opt.runtime.control.hybrid`: the wrench matrix, its pseudo-inverse, the
+  load-cell dropout counter, the sensed joint torques, the warm facet check of the min-max
+  distribution, the force integral), the motor law and the law's logged extras;
 - flags for every check after the FDS (travel, sensor consistency, reach of the desired
   pose, following error, finite command) and one ``ok`` flag that is set when nothing
   needs Python; the state for the next cycle as one vector (``state_new``), and the logged
@@ -50,17 +49,18 @@ same named trip with the same message as the Python cycle (or lets the cycle go 
 
 The desired values (pose, feed-forward torque, the hybrid's desired wrench) of a run on
 a simulator are computed before its first cycle, at the times the machine's clock will
-show (:meth:`~rppm_opt.runtime.machines.sim.machine.SimulatedMachine.latch_times`); a cycle looks its row
-up only when its reading carries exactly that time, and computes the values otherwise
-(hardware, whose clock is the wall's).
+show (:meth:`~rppm_opt.runtime.machines.sim.machine.SimulatedMachine.latch_times`); a
+cycle looks its row up only when its reading carries exactly that time, and computes the
+values otherwise (hardware, whose clock is the wall's).
 
 What stays in Python: the machine's read and write, the trips named when a flag is set,
-the log's slice assignments, the FDS fallback, and for the hybrid the fault policy and the
-distribution solver on a warm-facet miss (about one cycle in a hundred), after which a
-second, small function (the law alone) finishes the cycle.
+the log's slice assignments, the FDS fallback, and the law's own Python part where it has
+one (:meth:`~rppm_opt.runtime.control.base.Controller.fused_finish`; for the hybrid the
+fault policy and the distribution solver on a warm-facet miss, about one cycle in a
+hundred, after which a second, small function, the law alone, finishes the cycle).
 
 The fused cycle gives the same commands as the step-by-step cycle (``fused=False``) to
-rounding (``tests/runtime/test_cycle.py`` compares them over a run).
+rounding (``tests/runtime/cycle/test_cycle.py`` compares them over a run).
 """
 
 from __future__ import annotations
@@ -69,59 +69,42 @@ import time
 
 import numpy as np
 
-from rppm_opt.errors import RPPMError, SafetyTripError
+from rppm_opt.errors import InvalidInputError, InvalidSettingError, RPPMError, SafetyTripError
+from rppm_opt.models.pose import Pose
 from rppm_opt.planning.trajectory import Trajectory
-from rppm_opt.problems.distribution_solver import DistributionSolver
-from rppm_opt.runtime.control.hybrid import (
-    HybridController,
-    X,
-)
-from rppm_opt.runtime.control.pid import PIDController
+from rppm_opt.runtime.control.base import FusedIO, NamedArrays
+from rppm_opt.runtime.cycle import codegen
 from rppm_opt.runtime.cycle.build import (
-    _LIMITS,
+    LIMITS,
     MARGIN_FLAG,
+    Built,
     CycleFunction,
-    _Built,
-    _cached_build,
-    _Names,
+    cached_build,
+    supports_fused,
 )
 from rppm_opt.runtime.machines.scaling import SATURATION_MARGIN_V
 
-__all__ = ["FusedCycle", "supports_fused"]
+__all__ = ["BACKENDS", "FusedCycle", "supports_fused"]
+
+#: Where the cycle function is evaluated (see :class:`FusedCycle`).
+BACKENDS = ("casadi", "c", "auto")
 
 
-def supports_fused(controller) -> bool:
-    """True when ``controller``'s law can be fused: a PID or hybrid controller whose
-    per-cycle ``compute`` is the library's own (a subclass that overrides it is run by the
-    step-by-step cycle, so its override is honoured)."""
-    if isinstance(controller, HybridController):
-        return type(controller).compute is HybridController.compute
-    if isinstance(controller, PIDController):
-        return type(controller).compute is PIDController.compute
-    return False
-
-
-def _warm_span(solver) -> tuple[int, ...] | None:
-    """The spanning joints (``robot.actuated`` indices) of the solver's warm facet."""
-    facet = getattr(solver, "_facet", None)
-    if facet is None:
-        return None
-    moving = solver._moving
-    return tuple(moving[k] for k in facet)
-
-
-# --------------------------------------------------------------------------- running
 class FusedCycle:
     """The loop's cycle with its mathematics in one evaluation (see the module docstring).
 
     Built by :meth:`ControlLoop._prepare` after the controller is configured and reset;
-    :meth:`step` replaces the step-by-step cycle.
+    :meth:`step` replaces the step-by-step cycle, :meth:`end` hands the carried state back
+    to the controller.
 
     Args:
         loop: the :class:`~rppm_opt.runtime.loop.ControlLoop`.
         backend: ``"casadi"`` (the SX virtual machine, in-process), ``"c"`` (generated C,
             compiled and loaded; falls back to ``"casadi"`` without a C compiler) or
             ``"auto"`` (``"c"`` where a compiled library is cached or a compiler exists).
+
+    Raises:
+        InvalidSettingError: ``backend`` is none of :data:`BACKENDS`.
 
     Counters: ``fallbacks`` (cycles that took the exact FDS, ``robot.fk_nearest``),
     ``continued`` (cycles whose tracking needed the steps beyond the cycle function's),
@@ -130,34 +113,38 @@ class FusedCycle:
     """
 
     def __init__(self, loop, backend: str = "casadi") -> None:
-        from rppm_opt.runtime.cycle import codegen
-
+        if backend not in BACKENDS:
+            raise InvalidSettingError(f"backend must be one of {BACKENDS}, not {backend!r}")
         self.loop = loop
         ctrl = loop.controller
-        self.hybrid = isinstance(ctrl, HybridController)
-        built = _cached_build(loop)
+        self.controller = ctrl
+        built = cached_build(loop)
         self.symbolic = built
         self.backend = "casadi"
-        functions = [fn for fn in (built.cycle, built.law, built.track) if fn is not None]
+        functions = built.all_functions
         if backend in ("c", "auto"):
             loaded = codegen.load(functions)
             if loaded is not None:
                 functions = loaded
                 self.backend = "c"
-        elif backend != "casadi":
-            raise ValueError(f"backend must be 'casadi', 'c' or 'auto', not {backend!r}")
         functions = iter(functions)
         self.f = CycleFunction(next(functions))
-        self.law = CycleFunction(next(functions)) if built.law is not None else None
+        law_functions = {name: CycleFunction(next(functions)) for name in built.functions}
         self.track = CycleFunction(next(functions)) if built.track is not None else None
         self.fallbacks = self.continued = self.flagged = self.untabled = 0
         # attribute access to the buffers and the state's parts: the cycle looks nothing up
-        i = self.f.inputs
-        self._in, self._out = _Names(i), _Names(self.f.outputs)
+        i, o = self.f.inputs, self.f.outputs
+        self._in, self._out = NamedArrays(i), NamedArrays(o)
         self._state = built.state.views(i["state"])
         self._desired = built.desired.views(i["desired"])
-        self._log = tuple((sl, self.f.outputs[name]) for sl, name in built.log)
-        self._eval = self.f._eval
+        self.io = FusedIO(
+            outputs=self._out, inputs=self._in, state=self._state,
+            state_new=built.state.views(o["state_new"]), desired=self._desired,
+            params=built.params.views(i["params"]), functions=law_functions,
+        )  # fmt: skip
+        self._log = tuple((sl, o[name]) for sl, name in built.log)
+        self._eval = self.f.evaluate
+        self._law_checks = built.law_ok is not None  # its Python part checks its command
         self._prime(loop, ctrl, built)
         table = self._desired_table(loop)
         self._table, self._times = (None, []) if table is None else table
@@ -171,21 +158,19 @@ class FusedCycle:
             "untabled": self.untabled,
         }  # fmt: skip
 
-    def _prime(self, loop, ctrl, built: _Built) -> None:
+    def end(self) -> None:
+        """The run is over: the controller's memory from the carried state."""
+        self.controller.fused_end(self.io)
+
+    def _prime(self, loop, ctrl, built: Built) -> None:
         """The state, parameters and the controller's memory, from the prepared loop."""
-        st, i = self._state, self.f.inputs
+        st = self._state
         st.near[:] = loop.last_pose
-        loop.last_pose = st.near  # the FDS seed lives in the buffer from now on
         st.q_prev[:] = loop.q_prev
         st.qdot[:] = loop.qdot
         st.qd_prev[:] = loop.qd_prev
         st.first[0] = 1.0
         self.model = ctrl.feedforward == "model"
-        self._missed = False
-        if self.model:
-            st.rate_d[:] = ctrl._rate_d
-            ctrl._rate_d = st.rate_d
-        params = built.params.views(i["params"])
         safety = loop.safety
         sat = safety.load_cells.conditioner_limit_v - SATURATION_MARGIN_V
         bounds = {
@@ -197,64 +182,36 @@ class FusedCycle:
         }
         if bounds["rate_step"] is not None:  # the fused wrap rounds apart from numpy's
             bounds["rate_step"] *= 1.0 - 1e-6
-        params.limits[:] = [np.inf if bounds[k] is None else bounds[k] for k in _LIMITS]
+        self.io.params.limits[:] = [np.inf if bounds[k] is None else bounds[k] for k in LIMITS]
         fields = loop.log.fields
         self._f_q, self._f_cell = fields["q"], fields["cell"]
         self._f_tau, self._f_v = fields["tau"], fields["v"]
         self._f_truth = (fields["pose_true"], fields["q_true"], fields["f_true"])
+        self._f_extras = fields.get("extras")
         ix = loop.log.index
         self._i_t, self._i_cycle, self._i_read = ix["t"], ix["cycle_us"], ix["read_us"]
         self._i_write, self._i_compute = ix["write_us"], ix["compute_us"]
-        if not self.hybrid:
-            st.integral[:] = ctrl.integral
-            ctrl.integral = st.integral  # the controller's memory is the state's
-            return
-        params.cell_zero[:] = ctrl.cell_zero.ravel()
-        st.force_integral[:] = ctrl.force_integral
-        st.start[0] = 0.0 if ctrl._started else 1.0
-        st.tau_des[:] = ctrl._tau_des
-        st.cells_prev[:] = ctrl._cells_prev
-        st.stale[:] = ctrl._stale
-        ctrl.force_integral, ctrl._tau_des = st.force_integral, st.tau_des
-        ctrl._cells_prev, ctrl._stale = st.cells_prev, st.stale
-        self._solver_facet = (
-            isinstance(ctrl.solver, DistributionSolver)
-            and ctrl.solver.backend == "zonotope"
-            and ctrl.method == "minmax"
-        )
-        self._pair_seen = ()
-        self._set_pair()
-        self._law_out = _Names(self.law.outputs)
-        self._f_extras = fields["extras"]
-        x0 = fields["extras"].start
-        self._i_dist_us, self._i_hybrid_us = x0 + X["dist_solve_us"], x0 + X["hybrid_us"]
-        self._faults_live = False
+        ctrl.fused_start(self.io)
 
     # -- the desired values --------------------------------------------------------------
-    def _desired_into(self, t: float, out: _Names) -> None:
-        """This cycle's desired pose, feed-forward torque and (hybrid) wrench into ``out``."""
+    def _desired_into(self, t: float, out: NamedArrays) -> None:
+        """This cycle's desired pose, feed-forward torque and the law's own into ``out``."""
         pose = self.loop.trajectory.pose(t)
         pd = out.pose_d
         pd[0], pd[1], pd[2] = pose.x, pose.y, pose.phi
         self._desired_rest(t, out)
 
-    def _desired_rest(self, t: float, out: _Names) -> None:
-        """The feed-forward torque and the hybrid's desired wrench at ``t`` into ``out``."""
-        loop = self.loop
-        ff = loop.trajectory.feedforward(t) if self.model else None
+    def _desired_rest(self, t: float, out: NamedArrays) -> None:
+        """The feed-forward torque and the law's desired values at ``t`` into ``out``."""
+        ff = self.loop.trajectory.feedforward(t) if self.model else None
         if self.model:
             if ff is None:
-                raise ValueError(
+                raise InvalidInputError(
                     "feedforward='model' needs Desired.tau_ff from the trajectory: use "
                     "simulate(..., feedforward='model') or a ModelFeedforward trajectory"
                 )
             out.tau_ff[:] = ff[0]
-        if self.hybrid:
-            ctrl = loop.controller
-            wrench = ctrl._profile.sample(t, ctrl._wrench)
-            if ff is not None and ff[1] is not None:
-                wrench = wrench + ff[1]  # the platform's own inertia, felt by the cells
-            out.wrench[:] = wrench
+        self.controller.fused_desired(t, None if ff is None else ff[1], out)
 
     def _desired_table(self, loop) -> tuple[np.ndarray, list[float]] | None:
         """The desired values of every cycle, computed now: the machine's latch times
@@ -264,10 +221,9 @@ class FusedCycle:
         values are those the cycle would compute; None where the machine cannot say
         (hardware) or the trajectory has no feed-forward where one is needed.
         """
-        latch_times = getattr(loop.machine, "latch_times", None)
-        if latch_times is None or (self.model and loop.trajectory.feedforward(0.0) is None):
+        if self.model and loop.trajectory.feedforward(0.0) is None:
             return None
-        times = latch_times(loop.period, loop.cycles)
+        times = loop.machine.latch_times(loop.period, loop.cycles)
         if times is None:
             return None
         times = (np.asarray(times, dtype=float) - loop.t0).tolist()
@@ -280,7 +236,7 @@ class FusedCycle:
             table[:, layout.slices["pose_d"]] = [
                 (pose.x, pose.y, pose.phi) for pose in map(traj.pose, times)
             ]
-        if self.model or self.hybrid:
+        if self.model or len(layout.slices) > 2:  # feed-forward, or the law's own values
             for row, t in zip(table, times, strict=True):
                 self._desired_rest(t, layout.views(row))
         return table, times
@@ -313,23 +269,19 @@ class FusedCycle:
         else:
             self.untabled += 1
             self._desired_into(t, self._desired)
-        t_ctrl = time.perf_counter()
+        t_law = time.perf_counter()
         self._eval()
         if o.ok[0] != 1.0:
             self._checks(r, t, row)  # raises a trip, or the cycle goes on as computed
         for sl, out in self._log:
             row[sl] = out
-        if self.hybrid:
-            tau, volts = self._hybrid_step(t, row, t_ctrl)
-        else:
-            tau, volts = o.tau, o.volts
+        tau, volts, extras = self.controller.fused_finish(self.io, t, t_law)
+        if extras is not None:
+            row[self._f_extras] = extras
         t_write = timer()
         sent = m.write(volts)
         t_written = timer()
         i.state[:] = o.state_new  # the state for the next cycle
-        if self.hybrid and self._missed:
-            self._state.force_integral[:] = self._law_out.force_integral_new
-            self._state.tau_des[:] = self._law_out.tau_des
         row[self._f_tau] = tau
         row[self._f_v] = sent
         end = timer()
@@ -338,7 +290,7 @@ class FusedCycle:
         row[self._i_write] = (t_written - t_write) * 1e6
         row[self._i_compute] = ((end - t_start) - (t_read - t_start) - (t_written - t_write)) * 1e6
         safety = loop.safety
-        if end - t_start > self._period or safety._consecutive:  # else check_timing is a no-op
+        if end - t_start > self._period or safety.overrunning:  # else check_timing is a no-op
             safety.check_timing(end - t_start, k)
 
     def _log_truth(self, row: np.ndarray, truth: dict) -> None:
@@ -360,7 +312,7 @@ class FusedCycle:
         row[self._f_q] = r.q
         row[self._f_cell] = r.cell_forces.reshape(-1)
         safety = self.loop.safety
-        safety._q_last = self._state.q_prev.copy()  # the last reading, kept in the state
+        safety.resume_rate_check(self._state.q_prev)  # the last reading, kept in the state
         safety.check_reading(r)
 
     def _checks(self, r, t: float, row: np.ndarray) -> None:
@@ -377,13 +329,13 @@ class FusedCycle:
         if o.margin_min[0] < MARGIN_FLAG:
             safety.check_joints(dict(zip(loop.joint_names, o.joints.tolist(), strict=True)))
         if loop.redundant_sensing and o.consistency_alarm[0] != 0.0:
-            safety._residual_last = None if st.first[0] else st.residual.copy()
+            safety.resume_consistency_check(None if st.first[0] else st.residual)
             safety.check_consistency(o.residual, t)
         if o.reach_d_ok[0] == 0.0:
-            loop._desired_joints(loop.trajectory.pose(t))  # raises the named trip
+            loop.desired_joints(loop.trajectory.pose(t))  # raises the named trip
         if o.following_alarm[0] != 0.0:
             safety.check_following(o.following, t)
-        if not self.hybrid and o.volts_ok[0] == 0.0:
+        if not self._law_checks and o.volts_ok[0] == 0.0:
             raise SafetyTripError("nonfinite_command", f"controller voltages {o.volts}")
 
     def _track_on(self, q: np.ndarray) -> None:
@@ -416,8 +368,6 @@ class FusedCycle:
         loop.fds.fallbacks += 1
         robot = loop.robot
         sensed = dict(zip(robot.actuated, q.tolist(), strict=True))
-        from rppm_opt.models import Pose
-
         try:
             pose = robot.fk_nearest(sensed, Pose(*near), tol=loop.fds.fallback_tol)
         except RPPMError as exc:
@@ -430,96 +380,3 @@ class FusedCycle:
                 robot.ik_array(near)
             except RPPMError as exc:
                 raise SafetyTripError("fds_failure", str(exc)) from exc
-
-    # -- the hybrid's Python part --------------------------------------------------------
-    def _set_pair(self) -> None:
-        """The solver's warm facet (its spanning joints) as the cycle function's input."""
-        ctrl = self.loop.controller
-        pair = _warm_span(ctrl.solver) if self._solver_facet else None
-        if pair == self._pair_seen:
-            return
-        n = len(self.loop.robot.actuated)
-        facet = self._in.facet
-        facet[:] = 0.0
-        if pair is not None:
-            facet[pair[0]] = 1.0
-            if len(pair) > 1:
-                facet[n + pair[1]] = 1.0
-            facet[2 * n] = 1.0
-        self._pair_seen = pair
-
-    def _hybrid_step(self, t: float, row: np.ndarray, t_ctrl: float):
-        """The logged extras, faults and command of the hybrid: a warm hit needs no more than
-        its extras; otherwise the solver, the law alone and the fault policy."""
-        ctrl: HybridController = self.loop.controller
-        o = self._out
-        self._missed = False
-        if o.hybrid_ok[0] == 1.0 and not self._faults_live:
-            row[self._f_extras] = o.extras
-            ctrl._pinv = None
-            ctrl._started = True
-            if self._solver_facet and o.w_nonzero[0] != 0.0:
-                ctrl.solver.warm_hits += 1
-            row[self._i_dist_us] = row[self._i_hybrid_us] = (time.perf_counter() - t_ctrl) * 1e6
-            return o.tau, o.volts
-        x = ctrl._extras  # logged once the cycle has its command, as the Python cycle does
-        x[:] = o.extras
-        faults: set[str] = set()
-        out = o
-        if o.dist_hit[0] == 1.0:
-            ctrl._pinv = None
-            x[X["dist_solve_us"]] = (time.perf_counter() - t_ctrl) * 1e6
-            if self._solver_facet and o.w_nonzero[0] != 0.0:
-                ctrl.solver.warm_hits += 1
-        else:
-            out = self._miss(ctrl, x, faults)
-        if o.stale[0] != 0.0:
-            faults.add("load_cell_dropout")
-            ctrl._last_error = "a load-cell channel has stopped changing (dropout)"
-        ctrl._started = True
-        ctrl._record_faults(faults, t)
-        self._faults_live = any(ctrl._fault_run.values())
-        x[X["hybrid_us"]] = (time.perf_counter() - t_ctrl) * 1e6
-        if not np.isfinite(out.volts).all():
-            raise SafetyTripError("nonfinite_command", f"controller voltages {out.volts}")
-        row[self._f_extras] = x
-        return out.tau, out.volts
-
-    def _miss(self, ctrl: HybridController, x: np.ndarray, faults: set) -> _Names:
-        """The cycles the fused check does not answer: the solver, then the law alone."""
-        robot, o = self.loop.robot, self._out
-        n, m = len(robot.actuated), ctrl.m
-        A_ok, pinv_ok = o.A_ok[0] == 1.0, o.pinv_ok[0] == 1.0
-        for name in ("dist_solve_us", "dist_status", "dist_ratio", "dist_scale"):
-            x[X[name]] = np.nan  # the solver's figures, where it gives them
-        if not A_ok:  # the reason, as the Python cycle gives it
-            try:
-                robot._check_reach(o.pose, o.cos_t2)
-                robot._check_singular(o.pose, o.relative_arms)
-            except RPPMError as exc:
-                ctrl._last_error = f"no wrench matrix at {tuple(o.pose)}: {exc}"
-        ctrl._pinv = o.pinv.reshape(n, m, order="F").copy() if pinv_ok else None
-        A = o.A.reshape(m, n, order="F").copy() if A_ok else None
-        fault = ctrl._distribute(A, self._desired.wrench.copy(), x)
-        if fault is not None:
-            faults.add(fault)
-        self._set_pair()
-        out = self._law(ctrl, pinv_ok)
-        x[ctrl._cols["tau_des"]] = out.tau_des
-        x[ctrl._cols["tau_force"]] = out.tau_force
-        self._missed = True
-        return out
-
-    def _law(self, ctrl: HybridController, internal_on: bool) -> _Names:
-        """The law alone, for a cycle whose distribution the solver answered."""
-        li, o, st = self.law.inputs, self.f.outputs, self._state
-        li["tau_dist"][:] = ctrl._tau_des
-        for name in ("A", "pinv", "e", "edot", "rate", "tau_sensed"):
-            li[name][:] = o[name]
-        li["force_integral"][:] = st.force_integral
-        li["use_force"][0] = 1.0 - o["stale"][0]
-        li["start"][0] = st.start[0]
-        li["tau_ff"][:] = self._desired.tau_ff
-        li["internal_on"][0] = 1.0 if internal_on else 0.0
-        self.law()
-        return self._law_out

@@ -1,52 +1,55 @@
-"""The machine's interface: motor boards, load-cell A/D, safety I/O and their lifecycle.
+"""The machine interface: what the control loop, homing and the fused cycle call on a machine.
 
-The lifecycle follows ros2_control / libfranka:
+A machine is the RPPM as the loop sees it: calibrated joint angles and wrist forces in,
+motor voltages out. Its implementations are peers behind this one interface (as vulp's
+actuation interface, or ros2_control's system interface):
+:class:`~rppm_opt.runtime.machines.board.BoardMachine` (motor boards, load-cell A/D and
+safety I/O, which :class:`~rppm_opt.runtime.machines.sim.machine.SimulatedMachine`
+implements on the MuJoCo plant), :class:`~rppm_opt.runtime.machines.canopen.machine.CanOpenMachine`
+(CiA 402 drives over CANopen) and :class:`~rppm_opt.runtime.machines.replay.ReplayMachine`
+(the readings of a logged run).
 
-    configure() -> activate() (amplifiers on) -> [read() ... write()]* -> deactivate()
+The lifecycle follows ros2_control / libfranka, one :class:`Lifecycle` state at a time:
 
-and a :meth:`Machine.stop` that cannot raise, taken on every exception and every trip: it
-zeroes the voltages, drops the amplifier-enable output and records what (if anything) went
-wrong while doing so.
+    configure() -> activate() -> [read() ... write() ... advance()]* -> deactivate()
 
-The parts are abstract (:class:`MotorBoard`, :class:`LoadCellADC`, :class:`SafetyIO`);
-:mod:`rppm_opt.runtime.machines.sim.machine` implements them on the simulated plant, and drivers for the lab
-boards would implement the same methods. :class:`Machine` composes them with the
-calibrations into joint angles and wrist forces, so the control loop never sees a board.
-
-Board semantics (thesis Chapter 2): each board has three axes; :meth:`MotorBoard.latch`
-latches the encoder counters of its axes and the voltages of :meth:`MotorBoard.command` are
-applied from the same latch instant; the load cells are sampled right after the latch.
+- ``UNCONFIGURED`` (constructed): nothing is driven. :meth:`Machine.configure` checks the
+  wiring against the calibrations (opens a bus) and leaves the amplifiers off.
+- ``INACTIVE`` (configured, or deactivated): outputs at zero, amplifiers off.
+  :meth:`Machine.read` may be called (a reading at rest); :meth:`Machine.write` raises
+  :class:`~rppm_opt.errors.HardwareError`. :meth:`Machine.activate` clears a latched limit,
+  checks the safety inputs and enables the amplifiers, or raises naming the fault.
+- ``ACTIVE``: once per period :meth:`Machine.read`, then :meth:`Machine.write` with the
+  voltages computed from it, then :meth:`Machine.advance` (the physics step of a
+  simulator, nothing on hardware). :meth:`Machine.deactivate` ends a run in order (outputs
+  zero, amplifiers off, back to ``INACTIVE``).
+- ``STOPPED``: after :meth:`Machine.stop`, the emergency path, taken from any state on
+  every exception and every trip. It cannot raise: it zeroes the voltages, drops the
+  amplifier-enable output and records in :attr:`Machine.stop_errors` what (if anything)
+  failed while doing so. :meth:`Machine.configure` starts again from here.
 """
 
 from __future__ import annotations
 
 import enum
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from rppm_opt.errors import HardwareError
+from rppm_opt.models.drives import DCMotor
 from rppm_opt.runtime.machines.scaling import (
     EncoderCalibration,
     LoadCellCalibration,
     VoltageSaturation,
 )
 
-__all__ = [
-    "AxisMap",
-    "Lifecycle",
-    "LoadCellADC",
-    "Machine",
-    "MotorBoard",
-    "Reading",
-    "SafetyIO",
-    "SafetyInputs",
-]
+__all__ = ["Calibrations", "Lifecycle", "Machine", "Reading", "SafetyInputs"]
 
 
 class Lifecycle(enum.Enum):
-    """States of :class:`Machine`."""
+    """States of :class:`Machine` (the module docstring says what each allows)."""
 
     UNCONFIGURED = "unconfigured"
     INACTIVE = "inactive"
@@ -70,72 +73,9 @@ class SafetyInputs:
         return None
 
 
-class MotorBoard(ABC):
-    """A motor board: encoder counters, voltage outputs and home-sensor inputs of 3 axes."""
-
-    axes: int = 3
-
-    @abstractmethod
-    def latch(self) -> np.ndarray:
-        """Latch and return the encoder counts of every axis (shape (axes,); NaN = corrupt)."""
-
-    @abstractmethod
-    def command(self, volts: np.ndarray) -> None:
-        """Set the voltages of every axis, applied from the next latch instant."""
-
-    @abstractmethod
-    def home_sensors(self) -> np.ndarray:
-        """Home-sensor inputs of every axis (bool, shape (axes,))."""
-
-
-class LoadCellADC(ABC):
-    """The A/D that samples the load-cell conditioners, one channel per cell."""
-
-    channels: int
-
-    @abstractmethod
-    def sample(self) -> np.ndarray:
-        """Raw A/D counts of every channel (int64)."""
-
-
-class SafetyIO(ABC):
-    """Safety inputs and the amplifier-enable / limit-reset outputs."""
-
-    @abstractmethod
-    def inputs(self) -> SafetyInputs:
-        """Current state of the E-stop, watchdog, amplifier-fault and limit-latch inputs."""
-
-    @abstractmethod
-    def enable_amplifiers(self, on: bool) -> None:
-        """Drive the amplifier-enable output."""
-
-    @abstractmethod
-    def amplifiers_enabled(self) -> bool:
-        """State of the amplifier-enable output."""
-
-    @abstractmethod
-    def reset_pulse(self) -> None:
-        """Pulse RESET (assert, then release) to clear a latched limit."""
-
-
-@dataclass(frozen=True)
-class AxisMap:
-    """Where each actuated joint is wired: (board index, axis index) in joint order."""
-
-    slots: tuple[tuple[int, int], ...]
-
-    @classmethod
-    def sequential(cls, n_joints: int, axes_per_board: int = 3) -> AxisMap:
-        return cls(tuple((k // axes_per_board, k % axes_per_board) for k in range(n_joints)))
-
-    @property
-    def boards_needed(self) -> int:
-        return 1 + max((b for b, _ in self.slots), default=-1)
-
-
 @dataclass
 class Reading:
-    """One cycle's calibrated measurements (arrays are reused from cycle to cycle).
+    """One cycle's calibrated measurements (arrays may be reused from cycle to cycle).
 
     Attributes:
         t: machine time at the latch, s.
@@ -159,159 +99,110 @@ class Reading:
 
 @dataclass
 class Calibrations:
-    """The calibrations of one machine."""
+    """The calibrations of one machine: the loop checks the cells' saturation against
+    ``load_cells``, homing installs ``encoders``, every write is clipped by ``voltage``."""
 
     encoders: EncoderCalibration
     load_cells: LoadCellCalibration = field(default_factory=LoadCellCalibration)
     voltage: VoltageSaturation = field(default_factory=VoltageSaturation)
 
 
-class Machine:
+class Machine(ABC):
     """The RPPM as the control loop sees it: joint angles and wrist forces in, volts out.
 
     Args:
         joints: actuated joint names, in the order of ``q`` and of the voltages.
-        boards: the motor boards.
-        adc: the load-cell A/D (channels 2k, 2k+1 = wrist k, platform x and y axes).
-        safety_io: safety inputs and outputs.
         calibrations: encoder, load-cell and voltage calibrations.
-        axis_map: board/axis of each joint (sequential by default).
         realtime: True for hardware (the loop paces against the wall clock); False for a
-            simulator, which advances its own time in :meth:`advance`.
+            simulator or a replay, which advances its own time in :meth:`advance`.
+
+    Attributes:
+        joints: as given.
+        calibrations: as given (homing replaces ``calibrations.encoders``).
+        realtime: as given.
+        state: the :class:`Lifecycle` state.
+        stop_errors: what failed during the last :meth:`stop` (empty: a clean stop).
+        period: the control period the machine imposes, s (a bus's SYNC period); None
+            when the loop chooses.
+        motor: the drives' motor constants, for the motor law; None when not known.
     """
 
+    period: float | None = None
+    motor: DCMotor | None = None
+
     def __init__(
-        self,
-        joints: tuple[str, ...],
-        boards: list[MotorBoard],
-        adc: LoadCellADC,
-        safety_io: SafetyIO,
-        calibrations: Calibrations,
-        axis_map: AxisMap | None = None,
-        realtime: bool = True,
+        self, joints: tuple[str, ...], calibrations: Calibrations, realtime: bool = True
     ) -> None:
         self.joints = tuple(joints)
-        self.boards = list(boards)
-        self.adc = adc
-        self.safety_io = safety_io
         self.calibrations = calibrations
-        self.axis_map = axis_map or AxisMap.sequential(len(self.joints))
         self.realtime = realtime
         self.state = Lifecycle.UNCONFIGURED
         self.stop_errors: list[str] = []
-        n = len(self.joints)
-        self._volts = [np.zeros(b.axes) for b in self.boards]
-        # float: exact for counts below 2**53, and a driver can flag a corrupt read as NaN
-        self._counts = np.zeros(n)
-        self._home = np.zeros(n, dtype=bool)
-        self._last_volts = np.zeros(n)
 
     # -- lifecycle ---------------------------------------------------------------------
+    @abstractmethod
     def configure(self) -> None:
-        """Check the wiring against the boards and calibrations; amplifiers stay off."""
-        if self.axis_map.boards_needed > len(self.boards):
-            raise HardwareError(
-                f"{len(self.joints)} joints need {self.axis_map.boards_needed} motor boards, "
-                f"{len(self.boards)} present"
-            )
-        if self.calibrations.encoders.offset_counts.shape != (len(self.joints),):
-            raise HardwareError(
-                f"encoder calibration has {self.calibrations.encoders.offset_counts.size} "
-                f"axes for {len(self.joints)} joints {self.joints}"
-            )
-        for b, a in self.axis_map.slots:
-            if a >= self.boards[b].axes:
-                raise HardwareError(f"board {b} has no axis {a}")
-        self.safety_io.enable_amplifiers(False)
-        self.state = Lifecycle.INACTIVE
+        """Check the wiring (open the bus); amplifiers off; ``INACTIVE``.
 
+        Raises:
+            HardwareError: the machine does not match its calibrations or configuration.
+        """
+
+    @abstractmethod
     def activate(self) -> None:
-        """Clear a latched limit, check the safety inputs, zero the outputs, amplifiers on."""
-        if self.state is not Lifecycle.INACTIVE:
-            raise HardwareError(f"activate() needs a configured machine, state is {self.state}")
-        self.safety_io.reset_pulse()
-        fault = self.safety_io.inputs().first_fault()
-        if fault is not None:
-            raise HardwareError(f"cannot enable the amplifiers: {fault} asserted")
-        self._write_zero()
-        self.safety_io.enable_amplifiers(True)
-        self.state = Lifecycle.ACTIVE
+        """From ``INACTIVE``: clear a latched limit, check the safety inputs, outputs at
+        zero, amplifiers on; ``ACTIVE``.
 
+        Raises:
+            HardwareError: not configured, or a safety input is asserted.
+        """
+
+    @abstractmethod
     def deactivate(self) -> None:
-        """Zero the voltages and disable the amplifiers (orderly end of a run)."""
-        self._write_zero()
-        self.safety_io.enable_amplifiers(False)
-        self.state = Lifecycle.INACTIVE
+        """Orderly end of a run: outputs at zero, amplifiers off; ``INACTIVE``."""
 
+    @abstractmethod
     def stop(self) -> None:
-        """Emergency stop path: zero voltages, amplifiers off. Never raises."""
-        self.stop_errors = []
-        try:
-            self.safety_io.enable_amplifiers(False)
-        except Exception as exc:  # the stop path must go on whatever failed
-            self.stop_errors.append(f"amplifier disable: {exc!r}")
-        for k, board in enumerate(self.boards):
-            try:
-                board.command(np.zeros(board.axes))
-            except Exception as exc:
-                self.stop_errors.append(f"board {k} zero voltages: {exc!r}")
-        self.state = Lifecycle.STOPPED
+        """Emergency stop path: zero voltages, amplifiers off; ``STOPPED``. Never raises:
+        whatever fails on the way is recorded in :attr:`stop_errors`."""
 
     @property
+    @abstractmethod
     def amplifiers_enabled(self) -> bool:
-        try:
-            return bool(self.safety_io.amplifiers_enabled())
-        except Exception:
-            return False
+        """State of the amplifier-enable output (False when it cannot be read)."""
 
     # -- cyclic I/O --------------------------------------------------------------------
+    @abstractmethod
     def read(self) -> Reading:
         """Latch the encoders, sample the load cells and the safety inputs."""
-        latched = [board.latch() for board in self.boards]
-        homes = [board.home_sensors() for board in self.boards]
-        for k, (b, a) in enumerate(self.axis_map.slots):
-            self._counts[k] = latched[b][a]
-            self._home[k] = homes[b][a]
-        cal = self.calibrations
-        volts = cal.load_cells.to_volts(self.adc.sample())
-        forces = cal.load_cells.to_newtons(volts).reshape(-1, 2)
-        return Reading(
-            t=self.time(),
-            q=cal.encoders.to_angle(self._counts),
-            cell_volts=volts,
-            cell_forces=forces,
-            home=self._home.copy(),
-            safety=self.safety_io.inputs(),
-            truth=self.truth(),
-        )
 
+    @abstractmethod
     def write(self, volts: np.ndarray) -> np.ndarray:
-        """Saturate and send the voltages (joint order); returns the voltages sent."""
-        if self.state is not Lifecycle.ACTIVE:
-            raise HardwareError(f"write() on a machine that is {self.state.value}")
-        sent = self.calibrations.voltage.clip(volts, out=self._last_volts)
-        for buf in self._volts:
-            buf[:] = 0.0
-        for k, (b, a) in enumerate(self.axis_map.slots):
-            self._volts[b][a] = sent[k]
-        for board, buf in zip(self.boards, self._volts, strict=True):
-            board.command(buf)
-        return sent
+        """Saturate and send the voltages (joint order); returns the voltages sent.
 
-    def _write_zero(self) -> None:
-        for board in self.boards:
-            board.command(np.zeros(board.axes))
+        Raises:
+            HardwareError: the machine is not ``ACTIVE``.
+        """
 
     # -- time --------------------------------------------------------------------------
     def time(self) -> float:
-        """Machine time, s (wall clock on hardware; overridden by simulators)."""
-        import time
-
+        """Machine time, s (the wall clock here; a simulator's or a bus's own clock)."""
         return time.perf_counter()
 
     def advance(self, period: float) -> None:
         """Let one period pass: a no-op on hardware, the physics step in a simulator."""
+        return None
+
+    def latch_times(self, period: float, cycles: int) -> np.ndarray | None:
+        """Machine time at this read and the next ``cycles - 1``, one :meth:`advance` of
+        ``period`` apart, where the machine knows them in advance (a free-running
+        simulator, a replay); None (here) where it cannot (hardware)."""
+        return None
 
     def truth(self) -> dict | None:
-        """Ground truth, simulator only."""
+        """Ground truth (``pose``, ``q``, ``wrist_forces``, ...), None on hardware."""
         return None
+
+    def summary(self) -> dict:
+        """What a run's summary records about the machine (a bus's budget, ...)."""
+        return {}

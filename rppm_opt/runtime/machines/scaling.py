@@ -19,9 +19,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["SATURATION_MARGIN_V", "EncoderCalibration", "LoadCellCalibration", "VoltageSaturation"]
+from rppm_opt.models.drives import GEAR_RATIO
+
+__all__ = [
+    "COUNTS_PER_REV",
+    "SATURATION_MARGIN_V",
+    "EncoderCalibration",
+    "LoadCellCalibration",
+    "VoltageSaturation",
+]
 
 TWO_PI = 2.0 * np.pi
+#: Encoder counts per output revolution: the HEDS-5540's 512 per motor revolution, x4
+#: quadrature, through the gearhead (:data:`~rppm_opt.models.drives.GEAR_RATIO`): 274,432.
+COUNTS_PER_REV = 512 * 4 * round(GEAR_RATIO)
 #: How far below the conditioner's limit a channel counts as saturated, V (the safety
 #: check's and the fused cycle's flag alike).
 SATURATION_MARGIN_V = 1e-3
@@ -46,7 +57,7 @@ class EncoderCalibration:
     """
 
     offset_counts: np.ndarray
-    counts_per_rev: int = 274_432
+    counts_per_rev: int = COUNTS_PER_REV
     sign: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -56,7 +67,7 @@ class EncoderCalibration:
         object.__setattr__(self, "sign", _frozen(sign))
 
     @classmethod
-    def zero(cls, n_axes: int, counts_per_rev: int = 274_432) -> EncoderCalibration:
+    def zero(cls, n_axes: int, counts_per_rev: int = COUNTS_PER_REV) -> EncoderCalibration:
         """``n_axes`` axes homed so that count 0 is joint angle 0."""
         return cls(np.zeros(n_axes, dtype=np.int64), counts_per_rev)
 

@@ -1,7 +1,7 @@
 """The simulated machine against the lab's: the thesis's experiments, calibration, K_F sweep.
 
 The thesis ran three experiments on the 6-bar of branches 1 and 2 along its test trajectory
-(reference.md sections 7 and 8), each reported as a handful of maxima with the joint or
+(docs/reference.md sections 7 and 8), each reported as a handful of maxima with the joint or
 wrist and the time at which they occur:
 
 - ``"actuators"``: the PID on the three actuators alone, not coupled to the RPPM (e1, s2, e2);
@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rppm_opt.errors import InvalidSettingError
 from rppm_opt.models.mass_params import MassParams
 from rppm_opt.planning.feedforward import PASSIVE_FRICTION_RATE
 from rppm_opt.planning.trajectory import Hold, ThesisTrajectory, start_pose
@@ -143,7 +144,9 @@ def run_experiment(
     from rppm_opt.models import RPPM
 
     if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r}: choose one of {sorted(EXPERIMENTS)}")
+        raise InvalidSettingError(
+            f"unknown experiment {name!r}: choose one of {sorted(EXPERIMENTS)}"
+        )
     exp = EXPERIMENTS[name]
     robot = RPPM(mechanism="6bar", actuated=exp.actuated)
     plant = plant or PlantParams()
@@ -616,7 +619,7 @@ def feedforward_comparison(
     from rppm_opt.runtime.run import simulate
 
     if controller not in ("pid", "hybrid"):
-        raise ValueError(f"controller must be 'pid' or 'hybrid', not {controller!r}")
+        raise InvalidSettingError(f"controller must be 'pid' or 'hybrid', not {controller!r}")
     plant = plant or PlantParams()
     sensors = sensors or SensorParams()
     exp = EXPERIMENTS[controller]

@@ -1,7 +1,7 @@
 """The thesis's lab experiments as data: every figure it reports, where and when.
 
 The thesis ran three experiments on the 6-bar of branches 1 and 2 along its test
-trajectory (reference.md sections 7 and 8), each reported as a handful of maxima with the
+trajectory (docs/reference.md sections 7 and 8), each reported as a handful of maxima with the
 joint or wrist and the time at which they occur. This module is their one source:
 :mod:`rppm_opt.studies.lab.calibrate` calibrates and validates the simulated machine against
 them, and :data:`THESIS_PID` / :data:`THESIS_HYBRID` (the same figures keyed as a run's
@@ -25,7 +25,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ThesisFigure:
-    """One maximum the thesis reports: its value, where and when (reference.md section 8)."""
+    """One maximum the thesis reports: its value, where and when (docs/reference.md section 8)."""
 
     quantity: str
     value: float
@@ -65,7 +65,7 @@ def _experiment(name, actuated, controller, coupled, role, factor, figures) -> E
     return Experiment(name, tuple(actuated.split()), controller, coupled, figs, role, factor)
 
 
-#: The thesis's three experiments with every figure it reports (reference.md section 8):
+#: The thesis's three experiments with every figure it reports (docs/reference.md section 8):
 #: value, time of the maximum (s into the trajectory), joint or wrist.
 EXPERIMENTS: dict[str, Experiment] = {
     e.name: e

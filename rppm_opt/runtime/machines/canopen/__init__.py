@@ -4,24 +4,37 @@
 - :mod:`.budget`: frames and bits per cycle against period and bitrate (classic CAN, FD);
 - :mod:`.cia402`: the drive profile's state machine against the object dictionary;
 - :mod:`.transport`: CANopen (canopen + python-can): PDOs, SYNC, NMT, heartbeat, EMCY;
-- :mod:`.machine`: :class:`CanOpenMachine`, the :class:`~rppm_opt.runtime.machines.base.Machine`;
-- :mod:`.bench`: simulated nodes on python-can's virtual bus, driven by the MuJoCo plant.
+- :mod:`.machine`: :class:`CanOpenMachine`, a :class:`~rppm_opt.runtime.machines.base.Machine`;
+- :mod:`.virtual_nodes`: simulated nodes on python-can's virtual bus, driven by the MuJoCo
+  plant.
 
-:func:`run_on_bus` runs a controller like :func:`rppm_opt.runtime.simulate`, on the virtual
-bus (``machine="canopen-virtual"``) or on a real one (``machine="canopen"`` with a
-configuration file).
+Data files: ``lab.toml``, the example configuration of the thesis's 6-bar
+(:data:`LAB_CONFIG`), and ``eds/``, the electronic data sheets of the simulated CiA 402
+drive and CiA 401 I/O node. The package needs canopen and python-can (the ``bus`` extra);
+the virtual bench (:class:`VirtualBench`, :class:`BusFaults`, ``machine="canopen-virtual"``)
+also needs the simulated machine (the ``sim`` extra) and is imported on first use, so that
+a real bus runs without MuJoCo.
+
+:func:`make_bus_machine` builds the machine (:func:`rppm_opt.runtime.run.make_machine` calls
+it for ``machine="canopen-virtual"`` and ``"canopen"``);
+:func:`rppm_opt.runtime.run.run_on_bus` runs a controller like
+:func:`rppm_opt.runtime.simulate`, on the virtual bus or on a real one (``machine="canopen"``
+with a configuration file).
 """
 
 from __future__ import annotations
 
 import itertools
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rppm_opt.errors import BusConfigError
 from rppm_opt.runtime.machines.canopen.budget import BusBudget, bus_budget, check_budget
 from rppm_opt.runtime.machines.canopen.config import BusConfig, BusSettings, load_config
 from rppm_opt.runtime.machines.canopen.machine import CanOpenMachine
-from rppm_opt.runtime.machines.canopen.virtual_nodes import BusFaults, VirtualBench
+
+if TYPE_CHECKING:
+    from rppm_opt.runtime.machines.canopen.virtual_nodes import BusFaults, VirtualBench
 
 __all__ = [
     "LAB_CONFIG",
@@ -35,7 +48,6 @@ __all__ = [
     "check_budget",
     "load_config",
     "make_bus_machine",
-    "run_on_bus",
 ]
 
 #: The example lab configuration shipped with the package.
@@ -43,6 +55,19 @@ LAB_CONFIG = Path(__file__).parent / "lab.toml"
 
 MACHINES = ("canopen-virtual", "canopen")
 _channels = itertools.count()
+
+#: The virtual bench's names, imported on first use: they need the simulated machine.
+_VIRTUAL = ("BusFaults", "VirtualBench")
+
+
+def __getattr__(name: str):
+    if name not in _VIRTUAL:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from rppm_opt.runtime.machines.canopen import virtual_nodes
+
+    value = getattr(virtual_nodes, name)
+    globals()[name] = value
+    return value
 
 
 def make_bus_machine(
@@ -60,14 +85,16 @@ def make_bus_machine(
 ) -> CanOpenMachine:
     """A :class:`CanOpenMachine`: on a virtual bus with its bench, or on the configured bus.
 
-    On the virtual bus the bench's plant is :class:`rppm_opt.runtime.machines.sim.machine.SimulatedMachine`
-    with the same ``start``, ``seed``, ``plant``, ``sensors``, ``faults`` and
-    ``external_wrench`` as :func:`rppm_opt.runtime.simulate` would use (its motors current-
-    driven, and the bus's period of delay in place of the lab boards' latch latency:
+    On the virtual bus the bench's plant is
+    :class:`rppm_opt.runtime.machines.sim.machine.SimulatedMachine` with the same ``start``,
+    ``seed``, ``plant``, ``sensors``, ``faults`` and ``external_wrench`` as
+    :func:`rppm_opt.runtime.simulate` would use (its motors current-driven, and the bus's
+    period of delay in place of the lab boards' latch latency:
     :meth:`VirtualBench.bus_sensors`), and the encoders are calibrated as the simulated
     machine's are.
     """
     from rppm_opt.planning.trajectory import start_pose
+    from rppm_opt.runtime.machines.canopen.virtual_nodes import VirtualBench
     from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
     from rppm_opt.runtime.machines.sim.plant import PlantParams
 
@@ -102,34 +129,3 @@ def make_bus_machine(
     return CanOpenMachine(
         robot, config, calibrations=sim.calibrations, motor=plant.motor, bench=bench
     )
-
-
-def run_on_bus(
-    robot,
-    controller="pid",
-    trajectory="thesis",
-    duration: float | None = 59.0,
-    seed: int = 0,
-    *,
-    machine: str = "canopen-virtual",
-    config: BusConfig | Path | str | None = None,
-    overrun_burst: int | None = None,
-    **kw,
-):
-    """Run ``controller`` on the machine over CANopen: :func:`rppm_opt.runtime.simulate`
-    with ``machine`` (the other arguments are its own).
-
-    ``overrun_burst`` defaults to None on the virtual bus (its cycles include the simulated
-    nodes' work in the same process, so they are not held to the period) and to 20 on a
-    real bus.
-
-    Returns:
-        The :class:`rppm_opt.runtime.loop.Run`; ``run.machine`` is the
-        :class:`CanOpenMachine` (its ``bench`` on the virtual bus).
-    """
-    from rppm_opt.runtime.run import simulate
-
-    if machine == "canopen" and overrun_burst is None:
-        overrun_burst = 20
-    return simulate(robot, controller, trajectory, duration, seed, machine=machine,
-                    config=config, overrun_burst=overrun_burst, **kw)  # fmt: skip

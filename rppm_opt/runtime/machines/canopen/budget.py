@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rppm_opt.errors import BusBudgetError
+from rppm_opt.errors import BusBudgetError, InvalidInputError
 
 __all__ = ["BusBudget", "Frame", "bus_budget", "classic_frame_bits", "fd_frame_bits"]
 
@@ -43,14 +43,14 @@ _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 def classic_frame_bits(n: int) -> int:
     """Worst-case bits of a classic CAN frame with ``n`` data bytes, 11-bit id, stuffing."""
     if not 0 <= n <= 8:
-        raise ValueError(f"a classic CAN frame carries 0..8 bytes, not {n}")
+        raise InvalidInputError(f"a classic CAN frame carries 0..8 bytes, not {n!r}")
     return 47 + 8 * n + (33 + 8 * n) // 4
 
 
 def fd_frame_bits(n: int) -> tuple[int, int]:
     """Worst-case (nominal-rate, data-rate) bits of a CAN FD frame with ``n`` data bytes."""
     if not 0 <= n <= 64:
-        raise ValueError(f"a CAN FD frame carries 0..64 bytes, not {n}")
+        raise InvalidInputError(f"a CAN FD frame carries 0..64 bytes, not {n!r}")
     padded = next(k for k in _FD_LENGTHS if k >= n)
     nominal = 17 + 4 + 12
     crc = 17 if padded <= 16 else 21
@@ -158,9 +158,10 @@ def bus_budget(
 
 
 def check_budget(n_drives: int, n_cells: int, settings) -> BusBudget:
-    """:func:`bus_budget` for a :class:`~rppm_opt.runtime.machines.canopen.config.BusSettings`; refuses
-    a layout that does not fit with :class:`~rppm_opt.errors.BusBudgetError` (the numbers,
-    and what CAN FD or a longer period would give)."""
+    """:func:`bus_budget` for a
+    :class:`~rppm_opt.runtime.machines.canopen.config.BusSettings`; refuses a layout that
+    does not fit with :class:`~rppm_opt.errors.BusBudgetError` (the numbers, and what CAN FD
+    or a longer period would give)."""
     s = settings
     b = bus_budget(
         n_drives,

@@ -25,7 +25,12 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from canopen.profiles.p402 import OperationMode, State402
+from rppm_opt.errors import MissingExtraError
+
+try:
+    from canopen.profiles.p402 import OperationMode, State402
+except ImportError as exc:
+    raise MissingExtraError.of(exc, "bus", "the CANopen machine") from exc
 
 __all__ = [
     "CONTROLWORD",

@@ -1,7 +1,7 @@
 """The bus back-end's configuration: a TOML file read with :mod:`tomllib`, checked on load.
 
-One file describes one machine on one bus (``rppm_opt/runtime/bus/lab.toml`` is the
-example shipped)::
+One file describes one machine on one bus (``rppm_opt/runtime/machines/canopen/lab.toml``
+is the example shipped)::
 
     [bus]        interface, channel, bitrate, fd, data_bitrate, period_ms, heartbeat_ms, ...
     [motor]      the motor the loop's motor law is written for (volts -> torque, below)
@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from rppm_opt.errors import BusConfigError
+from rppm_opt.models.drives import GEAR_RATIO
 
 __all__ = ["AxisConfig", "BusConfig", "BusSettings", "CellConfig", "IOConfig", "load_config"]
 
@@ -86,7 +87,7 @@ class AxisConfig:
 
     joint: str
     node_id: int
-    gear_ratio: float = 134.0
+    gear_ratio: float = GEAR_RATIO
     encoder_counts: int = 2048
     rated_torque_mnm: int = 115
     sign: int = 1
@@ -299,7 +300,9 @@ def parse_config(data: dict, source: str | None = None) -> BusConfig:
             AxisConfig(
                 joint=joint,
                 node_id=_node_id(_get(a, "node_id", int, w, required=True), f"{w}.node_id"),
-                gear_ratio=_positive(_get(a, "gear_ratio", float, w, 134.0), f"{w}.gear_ratio"),
+                gear_ratio=_positive(
+                    _get(a, "gear_ratio", float, w, GEAR_RATIO), f"{w}.gear_ratio"
+                ),
                 encoder_counts=_positive(
                     _get(a, "encoder_counts", int, w, 2048), f"{w}.encoder_counts"
                 ),

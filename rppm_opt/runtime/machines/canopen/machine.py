@@ -1,7 +1,7 @@
 r"""The machine over CANopen: CiA 402 torque drives, an analog-input node, a digital I/O node.
 
-:class:`CanOpenMachine` is a :class:`rppm_opt.runtime.machines.base.Machine`, so the control loop
-runs on it unchanged. Its lifecycle on the bus:
+:class:`CanOpenMachine` implements :class:`rppm_opt.runtime.machines.base.Machine`, so the
+control loop runs on it unchanged. Its lifecycle on the bus:
 
 - ``configure()``: the bus budget (:func:`~rppm_opt.runtime.machines.canopen.budget.check_budget`),
   open the bus, NMT pre-operational, the drives' parameters checked against the
@@ -51,9 +51,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from canopen.profiles.p402 import State402
 
-from rppm_opt.errors import HardwareError, SafetyTripError
+from rppm_opt.errors import HardwareError, MissingExtraError, SafetyTripError
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.runtime.machines.base import Calibrations, Lifecycle, Machine, Reading, SafetyInputs
 from rppm_opt.runtime.machines.canopen.budget import BusBudget, check_budget
@@ -61,6 +60,11 @@ from rppm_opt.runtime.machines.canopen.cia402 import MODE_CST, Cia402Drive
 from rppm_opt.runtime.machines.canopen.config import BusConfig
 from rppm_opt.runtime.machines.canopen.transport import CanOpenTransport
 from rppm_opt.runtime.machines.scaling import EncoderCalibration
+
+try:
+    from canopen.profiles.p402 import State402
+except ImportError as exc:
+    raise MissingExtraError.of(exc, "bus", "the CANopen machine") from exc
 
 __all__ = ["CanOpenMachine"]
 
@@ -74,7 +78,7 @@ class CanOpenMachine(Machine):
         calibrations: encoder (and load-cell) calibrations; default from the configuration
             (``home_offset_counts``, ``encoder_counts * gear_ratio``, ``sign``).
         motor: motor constants of the volts -> torque conversion (default: ``config.motor``).
-        bench: the simulated nodes when the bus is virtual (:class:`~.bench.VirtualBench`);
+        bench: the simulated nodes when the bus is virtual (:class:`~.virtual_nodes.VirtualBench`);
             the machine starts it at ``configure()`` and closes it at every stop.
         mode: CiA 402 mode of operation (10 cyclic synchronous torque, 4 profile torque).
         enable_cycles: SYNCs allowed for the drives to reach OPERATION ENABLED.
@@ -116,9 +120,6 @@ class CanOpenMachine(Machine):
         self.drives: list[Cia402Drive] = []
         super().__init__(
             tuple(robot.actuated),
-            [],
-            None,
-            None,
             calibrations,
             realtime=self.config.bus.interface != "virtual",
         )
@@ -127,6 +128,7 @@ class CanOpenMachine(Machine):
         self._gear = np.array([a.gear_ratio for a in axes])
         self._rated_nm = np.array([a.rated_torque_mnm * 1e-3 for a in axes])
         self._counts = np.zeros(n)
+        self._last_volts = np.zeros(n)
         self._velocity = np.zeros(n)
         self._qdot = np.zeros(n)
         self._permille = np.zeros(n, dtype=int)
@@ -339,3 +341,7 @@ class CanOpenMachine(Machine):
         if self.bench is None:
             return None
         return self.bench.sim.truth()
+
+    def summary(self) -> dict:
+        """The bus budget (:meth:`BusBudget.describe`; None before ``configure()``)."""
+        return {"bus": self.budget.describe() if self.budget is not None else None}

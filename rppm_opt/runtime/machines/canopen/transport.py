@@ -1,8 +1,9 @@
 """CANopen under the CiA 402 layer: PDOs, SYNC, NMT, heartbeat consumers, EMCY, SDO.
 
 :class:`CanOpenTransport` owns one :class:`canopen.Network` on one python-can bus and gives
-each node a :class:`NodeImage` (the :class:`~rppm_opt.runtime.machines.canopen.cia402.ProcessImage` of a
-drive, or the cyclic objects of an I/O node). One cycle is :meth:`CanOpenTransport.exchange`:
+each node a :class:`NodeImage` (the
+:class:`~rppm_opt.runtime.machines.canopen.cia402.ProcessImage` of a drive, or the cyclic
+objects of an I/O node). One cycle is :meth:`CanOpenTransport.exchange`:
 
 1. transmit the SYNC (the host is the SYNC producer, so SYNC runs at the control period);
 2. wait until every node's TPDOs of that SYNC have arrived (``pdo_timeout_ms``); the values
@@ -30,12 +31,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import can
-import canopen
-from canopen.emcy import EmcyError
-from canopen.sdo import SdoAbortedError, SdoCommunicationError
+from rppm_opt.errors import HardwareError, MissingExtraError, SafetyTripError
 
-from rppm_opt.errors import HardwareError, SafetyTripError
+try:
+    import can
+    import canopen
+    from canopen.emcy import EmcyError
+    from canopen.sdo import SdoAbortedError, SdoCommunicationError
+except ImportError as exc:
+    raise MissingExtraError.of(exc, "bus", "the CANopen machine") from exc
+
 from rppm_opt.runtime.machines.canopen.config import BusConfig
 
 __all__ = ["DRIVE_EDS", "IO_EDS", "BusEvent", "CanOpenTransport", "NodeImage"]
@@ -94,7 +99,9 @@ class _Network(canopen.Network):
 
     def send_message(self, can_id: int, data, remote: bool = False) -> None:
         if not self.bus:
-            raise RuntimeError("Not connected to CAN bus")
+            raise HardwareError(
+                f"CAN frame 0x{can_id:03X} not sent: the network is not connected to a bus"
+            )
         fd = self.fd and can_id in _PDO_COBS
         msg = can.Message(
             is_extended_id=can_id > 0x7FF,

@@ -16,11 +16,12 @@ real nodes would:
 - heartbeats at the producer time, counted in bus time (SYNCs x period);
 - EMCY on a drive fault (and 0x7305 on a corrupt encoder reading).
 
-The physics is :class:`rppm_opt.runtime.machines.sim.machine.SimulatedMachine` (same plant, same sensor error
-model, same seed), whose motors are driven by current instead of voltage: an ideal current
-loop is the DC motor without back-EMF and inductance fed ``V = R I``, so the plant's motor
-constants give ``tau_out = eta N K_T I`` exactly. The host's conversion of the loop's volts
-to torque (:mod:`rppm_opt.runtime.machines.canopen.machine`) puts the back-EMF back.
+The physics is :class:`rppm_opt.runtime.machines.sim.machine.SimulatedMachine` (same plant,
+same sensor error model, same seed), whose motors are driven by current instead of voltage:
+an ideal current loop is the DC motor without back-EMF and inductance fed ``V = R I``, so the
+plant's motor constants give ``tau_out = eta N K_T I`` exactly. The host's conversion of the
+loop's volts to torque (:mod:`rppm_opt.runtime.machines.canopen.machine`) puts the back-EMF
+back.
 
 Faults for tests (:class:`BusFaults`, times in plant time, s): a drive fault with an EMCY,
 a node whose heartbeat stops, a node that goes silent (no PDOs, no heartbeat), a drive that
@@ -33,10 +34,16 @@ import struct
 import time
 from dataclasses import dataclass, replace
 
-import can
-import canopen
 import numpy as np
-from canopen.nmt import NMT_STATES
+
+from rppm_opt.errors import MissingExtraError
+
+try:
+    import can
+    import canopen
+    from canopen.nmt import NMT_STATES
+except ImportError as exc:
+    raise MissingExtraError.of(exc, "bus", "the virtual CANopen bench") from exc
 
 from rppm_opt.runtime.machines.canopen.cia402 import FAULT_RESET, MODE_CST, MODE_PT
 from rppm_opt.runtime.machines.canopen.config import BusConfig
@@ -277,8 +284,8 @@ class VirtualBench:
         """``sensor_params`` without the lab boards' read-write latch latency.
 
         The lab's motor boards latch the encoders and apply the voltages together, one cycle
-        late (:class:`rppm_opt.runtime.machines.sim.machine.SensorParams`); a CiA 402 drive in cyclic
-        synchronous torque mode has its own delay instead: a target sent after SYNC k is
+        late (:class:`rppm_opt.runtime.machines.sim.machine.SensorParams`); a CiA 402 drive in
+        cyclic synchronous torque mode has its own delay instead: a target sent after SYNC k is
         applied at SYNC k + 1, which the bus itself gives. Keeping both would delay every
         command by two periods.
         """

@@ -1,19 +1,19 @@
 """The simulated machine: motor boards, load-cell A/D and safety I/O on the MuJoCo plant.
 
 The simulated parts implement the same abstract interfaces as the lab's boards
-(:mod:`rppm_opt.runtime.machines.base`), so the loop cannot tell them apart, and the sensors
+(:mod:`rppm_opt.runtime.machines.board`), so the loop cannot tell them apart, and the sensors
 err the way the real ones do (:class:`SensorParams`):
 
 - encoders: on the motor shaft, before the gearhead, as on the lab machine: they read the
-  plant's motor-side angle (:attr:`rppm_opt.runtime.machines.sim.plant.Plant.motor_angles`), so the gear
-  backlash (mechanics of the plant) is between the joint and what the loop senses;
+  plant's motor-side angle (:attr:`rppm_opt.runtime.machines.sim.plant.Plant.motor_angles`),
+  so the gear backlash (mechanics of the plant) is between the joint and what the loop senses;
   quantised to 274,432 counts per output revolution; the homing offset is off by a seeded
   uniform error within +-1.25e-2 rad (the IR sensor's mounting error);
 - load cells: the conditioners' bandwidth as a first-order lag of time constant
   ``cell_lag_s`` (integrated in the plant's physics step), per-channel gain error, offset
   and Gaussian noise, the conditioner's +-8 V saturation and the 16-bit A/D's quantisation;
 - one cycle of latency between read and write (``latency_cycles``): the lab's boards latch
-  the encoders and apply the voltages together (reference.md section 6), so the voltages
+  the encoders and apply the voltages together (docs/reference.md section 6), so the voltages
   computed from latch k drive the motors from latch k + 1 on;
 - an optional external wrench on the platform, constant or a function of time;
 - injected faults at set times (:class:`Faults`): E-stop, amplifier fault, watchdog, limit
@@ -32,19 +32,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from rppm_opt.errors import PlantParameterError
+from rppm_opt.models.drives import DCMotor
 from rppm_opt.models.joint_limits import JointLimits
-from rppm_opt.runtime.machines.base import (
+from rppm_opt.runtime.machines.base import Calibrations, Lifecycle, Reading, SafetyInputs
+from rppm_opt.runtime.machines.board import (
     AxisMap,
-    Calibrations,
-    Lifecycle,
+    BoardMachine,
     LoadCellADC,
-    Machine,
     MotorBoard,
-    Reading,
-    SafetyInputs,
     SafetyIO,
 )
 from rppm_opt.runtime.machines.scaling import (
+    COUNTS_PER_REV,
     EncoderCalibration,
     LoadCellCalibration,
     VoltageSaturation,
@@ -66,7 +65,7 @@ class SensorParams:
         homing_error_rad: bound of the uniform homing-offset error per joint (the IR
             sensor's mounting error, thesis Chapter 2: +-1.25e-2 rad).
         cell_noise_n: standard deviation of each load-cell channel's noise, N (an order
-            below the cell's +-2.24 N error budget, reference.md section 6).
+            below the cell's +-2.24 N error budget, docs/reference.md section 6).
         cell_offset_n: bound of the uniform zero offset per channel, N (same source).
         cell_gain_error: bound of the uniform relative gain error per channel (same source).
         power_up_counts: bound of the arbitrary encoder count at power-up.
@@ -75,7 +74,7 @@ class SensorParams:
             above about 1), not against any of the hybrid run's figures.
         latency_cycles: control cycles between the read a command is computed from and the
             write that applies it: 1 on the lab's boards (encoders latched and voltages
-            written together each cycle, reference.md section 6), 0 ideal.
+            written together each cycle, docs/reference.md section 6), 0 ideal.
     """
 
     homing_error_rad: float = 1.25e-2
@@ -243,7 +242,7 @@ class _SimADC(LoadCellADC):
         return self.sim.cell_counts()
 
 
-class SimulatedMachine(Machine):
+class SimulatedMachine(BoardMachine):
     """The default machine: the MuJoCo plant behind simulated boards.
 
     Args:
@@ -284,7 +283,7 @@ class SimulatedMachine(Machine):
         self.physical_limits = JointLimits.for_robot(robot)
         n = len(robot.actuated)
         s = self.sensors
-        cpr = 274_432
+        cpr = COUNTS_PER_REV
         power_up = self.rng.integers(-s.power_up_counts, s.power_up_counts + 1, size=n)
         self._raw_offset = power_up.astype(np.int64)
         self.homing_error = self.rng.uniform(-s.homing_error_rad, s.homing_error_rad, size=n)
@@ -380,10 +379,10 @@ class SimulatedMachine(Machine):
 
     # -- machine -----------------------------------------------------------------------
     def read(self) -> Reading:
-        """:meth:`Machine.read <rppm_opt.runtime.machines.base.Machine.read>` of the simulated
-        boards in one pass: the same reading (value for value, the same random draws),
-        without going through the boards' per-axis buffers. Boards, axis map or A/D
-        replaced after construction take the general path."""
+        """:meth:`BoardMachine.read <rppm_opt.runtime.machines.board.BoardMachine.read>` of
+        the simulated boards in one pass: the same reading (value for value, the same
+        random draws), without going through the boards' per-axis buffers. Boards, axis map
+        or A/D replaced after construction take the general path."""
         if (tuple(self.boards), self.axis_map, self.adc) != self._wiring or (
             self.__dict__.keys() & _SENSOR_METHODS  # a sensor replaced on this machine
         ):
@@ -416,9 +415,9 @@ class SimulatedMachine(Machine):
         )
 
     def write(self, volts: np.ndarray) -> np.ndarray:
-        """:meth:`Machine.write <rppm_opt.runtime.machines.base.Machine.write>` to the simulated
-        boards in one pass: the same saturation, the same voltages latched (boards, axis
-        map or saturation replaced after construction take the general path)."""
+        """:meth:`BoardMachine.write <rppm_opt.runtime.machines.board.BoardMachine.write>`
+        to the simulated boards in one pass: the same saturation, the same voltages latched
+        (boards, axis map or saturation replaced after construction take the general path)."""
         sat = self.calibrations.voltage
         if (
             (tuple(self.boards), self.axis_map, self.adc) != self._wiring
@@ -438,6 +437,11 @@ class SimulatedMachine(Machine):
         """Amplifiers conduct when enabled and no hardware interlock is asserted."""
         interlock = self._safety.inputs().first_fault() is not None
         self.plant.amplifiers_on = self._safety.enable_output and not interlock
+
+    @property
+    def motor(self) -> DCMotor:
+        """The plant's motor (every actuated joint's), for the motor law."""
+        return self.plant.params.motor
 
     def time(self) -> float:
         return self.plant.time

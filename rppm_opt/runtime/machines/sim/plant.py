@@ -61,10 +61,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
-from rppm_opt.errors import MassParamsError, PlantParameterError
+from rppm_opt.errors import MassParamsError, PlantParameterError, require
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.models.mass_params import (
     BEARINGS,
@@ -73,6 +72,8 @@ from rppm_opt.models.mass_params import (
     MassParams,
     composite,
 )
+
+mujoco = require("mujoco", "sim", "the simulated machine (rppm_opt.runtime.machines.sim)")
 
 __all__ = ["CALIBRATED", "CALIBRATED_BACKLASH_RAD", "Plant", "PlantParams", "calibrated_mass"]
 
@@ -133,7 +134,7 @@ class PlantParams:
         hub_inertia: output hub of a bare actuator (``coupled=False``), kg m^2: gearhead
             output shaft and coupling, an order-of-magnitude assumption.
         amplifier_limit_v: the amplifiers' output range, +-V (the motors' 12 V rating,
-            reference.md section 6).
+            docs/reference.md section 6).
         timestep: physics step, s.
         constraint_timeconst: stiffness of the loop-closure constraints (MuJoCo solref), s.
     """

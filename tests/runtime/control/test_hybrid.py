@@ -33,7 +33,7 @@ from rppm_opt.studies.lab.experiments import THESIS_HYBRID
 
 # The ideal machine (rigid gears, light friction, no cell lag or latency): these tests check
 # the hybrid law against exact statics and its pre-calibration figures; the calibrated
-# machine's hybrid run is in tests/runtime/test_calibrate.py.
+# machine's hybrid run is in tests/studies/lab/test_calibrate.py.
 IDEAL = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}
 
 SIX_BAR_1DOR = ("s1", "e1", "s2", "e2")
@@ -396,6 +396,7 @@ def test_hybrid_demo_writes_its_figures(tmp_path):
     assert s["peak_tau_des_to_pinv_ratio"] < 1.0
 
 
+@pytest.mark.integration
 def test_a_joint_limited_to_zero_holds_the_load_on_the_others():
     """8-bar, all six, e3 limited to 0 N m (a locked actuator): the held load is distributed
     over the other five for the whole run; the distribution never asks e3 for torque and its

@@ -127,7 +127,7 @@ def test_measured_figures_read_the_maxima_and_their_times():
 
 def test_thesis_figures_are_the_published_ones():
     """THESIS_PID and THESIS_HYBRID (derived from EXPERIMENTS) are the thesis's results as
-    reference.md section 7 lists them, typed here from that page."""
+    docs/reference.md section 7 lists them, typed here from that page."""
     from rppm_opt.studies.lab.experiments import THESIS_HYBRID, THESIS_PID
 
     assert THESIS_PID == {

@@ -1,4 +1,4 @@
-"""Calibrations and motor constants against the numbers of reference.md sections 6-7."""
+"""Calibrations and motor constants against the numbers of docs/reference.md sections 6-7."""
 
 import numpy as np
 import pytest
@@ -38,7 +38,7 @@ def test_load_cell_scale_and_saturation():
 
 @pytest.mark.parametrize(("name", "k", "r"), [("regular", 0.0239, 2.49), ("supra", 0.0212, 1.38)])
 def test_motor_constants_from_the_table(name, k, r):
-    """K = 12 V / no-load speed and R = 12 V / stall current reproduce reference.md's values."""
+    """K = 12 V / no-load speed and R = 12 V / stall current give docs/reference.md's values."""
     m = DCMotor.named(name)
     assert m.k_emf == pytest.approx(k, rel=3e-3)
     assert m.resistance == pytest.approx(r, rel=5e-3)

@@ -23,6 +23,7 @@ from rppm_opt.runtime import (
     LoadCellCalibration,
     SensorParams,
     WaypointTrajectory,
+    run_on_bus,
     simulate,
     start_pose,
 )
@@ -31,10 +32,12 @@ from rppm_opt.runtime.machines.canopen import (
     BusConfig,
     BusFaults,
     make_bus_machine,
-    run_on_bus,
 )
 from rppm_opt.runtime.machines.canopen.transport import DRIVE_EDS
 from rppm_opt.runtime.machines.sim.plant import PlantParams
+
+# end to end over python-can's virtual bus, decoded by canopen's own classes
+pytestmark = pytest.mark.integration
 
 _channel = itertools.count()
 # The bus samples the cells at every SYNC, activation included, so its noise draws are not
@@ -377,7 +380,7 @@ def test_a_real_bus_that_is_not_there_is_a_named_error():
 
 # The hybrid's force integral sees the sensed torque one cycle late over the bus (the drives
 # apply a target at the next SYNC): its characteristic polynomial becomes z^2 - z + K_F
-# instead of z - (1 - K_F) (runtime/hybrid.py), poles of radius sqrt(0.875) = 0.94 that ring
+# instead of z - (1 - K_F) (runtime/control/hybrid.py), poles of radius sqrt(0.875) = 0.94 that ring
 # for ~16 cycles, so the force-driven figures (sensed torque, the y error the force loop
 # steers) differ in kind, not by the latency's small-signal share: measured -30 % (y error),
 # +31 % (sensed torque) on the 59 s run. The position loop's figures are compared.

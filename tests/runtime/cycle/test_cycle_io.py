@@ -8,7 +8,7 @@ import pytest
 import rppm_opt as ro
 from rppm_opt.planning.trajectory import start_pose
 from rppm_opt.runtime.clock import PacedClock
-from rppm_opt.runtime.machines.base import Machine
+from rppm_opt.runtime.machines.board import BoardMachine
 from rppm_opt.runtime.machines.scaling import LoadCellCalibration
 from rppm_opt.runtime.machines.sim.machine import Faults, SimulatedMachine
 
@@ -62,8 +62,8 @@ def _same(a, b) -> None:
     ],
 )
 def test_simulated_read_equals_the_boards_general_read(preset, faults):
-    """SimulatedMachine.read and write give, cycle after cycle, exactly Machine.read's
-    reading and Machine.write's saturated voltages of the same simulated boards (two
+    """SimulatedMachine.read and write give, cycle after cycle, exactly BoardMachine.read's
+    reading and BoardMachine.write's saturated voltages of the same simulated boards (two
     machines, one seed), injected faults and noise included, where the second machine's
     sensors are the calibrations' own formulas."""
     robot = ro.RPPM.preset(preset)
@@ -80,7 +80,7 @@ def test_simulated_read_equals_the_boards_general_read(preset, faults):
         m.configure()
         m.activate()
     for _ in range(50):
-        a, b = fast.read(), Machine.read(general)
+        a, b = fast.read(), BoardMachine.read(general)
         assert a.t == b.t and a.safety == b.safety
         for name in ("q", "cell_volts", "cell_forces", "home"):
             _same(getattr(a, name), getattr(b, name))
@@ -89,7 +89,7 @@ def test_simulated_read_equals_the_boards_general_read(preset, faults):
             _same(a.truth[key], b.truth[key])
         volts = rng.uniform(-15, 15, size=len(robot.actuated))  # past the +-12 V range too
         if fast.amplifiers_enabled:
-            _same(fast.write(volts), Machine.write(general, volts))
+            _same(fast.write(volts), BoardMachine.write(general, volts))
             _same(fast.pending_volts, general.pending_volts)
             _same(fast.plant.volts, general.plant.volts)
         for m in (fast, general):

@@ -19,6 +19,9 @@ from rppm_opt.models.geometry import wrap_angle
 from rppm_opt.runtime.machines.sim.plant import Plant, PlantParams
 from tests.conftest import random_poses
 
+# MuJoCo, a peer, against the CasADi model
+pytestmark = pytest.mark.integration
+
 LAYOUTS = [
     ("8bar", ("s1", "s2", "s3", "e1", "e2", "e3")),
     ("8bar", ("e1", "s2", "e3")),

@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from rppm_opt.cli import app
@@ -10,6 +11,7 @@ from rppm_opt.runtime.machines.canopen import LAB_CONFIG
 runner = CliRunner()
 
 
+@pytest.mark.integration
 def test_run_on_the_virtual_bus_prints_the_budget_and_writes_the_log(tmp_path):
     """--machine canopen-virtual completes, prints the bus budget and writes the summary."""
     res = runner.invoke(

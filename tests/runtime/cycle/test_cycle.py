@@ -11,14 +11,15 @@ import pytest
 from scipy.optimize import linprog
 
 import rppm_opt as ro
+from rppm_opt.models.drives import MotorLaw
 from rppm_opt.planning.trajectory import WaypointTrajectory, start_pose
+from rppm_opt.problems.distribution_solver import DistributionSolver, warm_facet_check
 from rppm_opt.runtime import simulate
+from rppm_opt.runtime.control.base import Command, Controller, CycleLayout, SymbolicLaw
 from rppm_opt.runtime.control.hybrid import FaultPolicy, HybridController
 from rppm_opt.runtime.control.pid import PIDController
 from rppm_opt.runtime.control.wrench_profile import WrenchProfile
-from rppm_opt.runtime.cycle import codegen
-from rppm_opt.runtime.cycle.build import _facet_symbols
-from rppm_opt.runtime.cycle.fused import supports_fused
+from rppm_opt.runtime.cycle import codegen, supports_fused
 from rppm_opt.runtime.loop import ControlLoop
 from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 
@@ -182,6 +183,7 @@ def test_subclass_with_its_own_compute_runs_in_python():
                     fused=True)  # fmt: skip
 
 
+@pytest.mark.integration
 def test_warm_facet_answer_is_the_lp_optimum():
     """When the fused facet check accepts, its torques reach the wrench and their largest
     ratio to the limits is the LP optimum (HiGHS), including locked and one-sided joints."""
@@ -189,20 +191,19 @@ def test_warm_facet_answer_is_the_lp_optimum():
     robot = ro.RPPM.thesis()
     lo = np.array([-4.2, -3.0, -4.2, 0.0, -2.0, 0.0])
     hi = np.array([4.2, 3.0, 0.0, 4.2, 2.0, 0.0])  # s3 one-sided, e3 locked, e1 one-sided
-    ctrl = HybridController(limits=(lo, hi))
-    ctrl.configure(robot, 1e-3, ro.runtime.DCMotor.regular())
     A_s, w_s = ca.SX.sym("A", 3, 6), ca.SX.sym("w", 3)
     e_i, e_j = ca.SX.sym("e_i", 6), ca.SX.sym("e_j", 6)
-    f = ca.Function("facet", [A_s, w_s, e_i, e_j], list(_facet_symbols(ctrl, A_s, w_s, e_i, e_j)))
+    check = warm_facet_check(A_s, w_s, e_i, e_j, lo, hi)
+    f = ca.Function("facet", [A_s, w_s, e_i, e_j], list(check))
+    solver = DistributionSolver(6, (lo, hi))
     accepted = 0
     for _ in range(60):
         pose = ro.Pose(0.25 + rng.uniform(-0.03, 0.03), 0.18 + rng.uniform(-0.03, 0.03), -0.26)
         A = robot.wrench_matrix(pose)
         w = rng.normal(size=3) * np.array([8.0, 8.0, 0.4])
-        solver = ctrl.solver
         solver.reset()
         solver.solve(A, w)  # the cold solve leaves the spanning joints
-        span = solver._facet and tuple(solver._moving[k] for k in solver._facet)
+        span = solver.warm_span
         if not span:
             continue
         onehot = np.eye(6)
@@ -405,3 +406,62 @@ def test_reading_flags_are_set_whenever_the_safety_monitor_trips():
             moved = np.abs(np.remainder(q - q_prev + np.pi, 2 * np.pi) - np.pi).max()
             assert moved >= safety.max_step * (1 - 2e-6)  # only at the rate bound
     assert trips > 1000 and flags - early == trips
+
+
+class _JointPD(Controller):
+    """A joint-space PD with a stiffness of its own, written outside the package: its law
+    once step by step and once in the cycle's symbols, through the public interface only."""
+
+    name = "joint_pd"
+    feedforward = "desired"
+
+    def __init__(self, kp: float = 60.0, kv: float = 8.0) -> None:
+        self.kp, self.kv = kp, kv
+
+    def configure(self, robot, period, motor) -> None:
+        self.law = MotorLaw.of(motor)
+        self.peak = np.zeros(len(robot.actuated))
+
+    def reset(self, state) -> None:
+        self.peak[:] = 0.0
+
+    def compute(self, state, desired) -> Command:
+        tau = self.kp * (desired.q - state.q) + self.kv * (desired.qdot - state.qdot)
+        np.maximum(self.peak, np.abs(tau), out=self.peak)
+        return Command(tau, self.law.voltage(desired.qdot, tau))
+
+    def cycle_layout(self, robot) -> CycleLayout:
+        return CycleLayout(state=(("peak", len(robot.actuated)),))
+
+    def symbolic_law(self, c) -> SymbolicLaw:
+        tau = self.kp * c.e + self.kv * (c.qdotd - c.qdot)
+        volts = self.law.volts_per_rad_s * c.qdotd + self.law.volts_per_nm * tau
+        peak = ca.fmax(c.state["peak"], ca.fabs(tau))
+        return SymbolicLaw(outputs={"tau": tau, "volts": volts}, state={"peak": peak})
+
+    def fused_key(self) -> tuple:
+        return (self.name, self.kp, self.kv, repr(self.law))
+
+    def fused_start(self, io) -> None:
+        io.state.peak[:] = self.peak
+
+    def fused_end(self, io) -> None:
+        self.peak[:] = io.state.peak
+
+
+def test_a_controller_of_ones_own_fuses_through_the_public_interface():
+    """A controller defined outside the package runs in the fused cycle (its cycle function
+    named for it) and gives its step-by-step commands; its carried state comes back."""
+    robot = ro.RPPM.preset("6bar")
+    made = []
+
+    def make():
+        made.append(_JointPD())
+        return made[-1]
+
+    (a, b), (_, sb) = _pair(robot, make, _move(robot, t=0.5), 0.6)
+    assert supports_fused(made[1]) and sb["cycle"] == "fused-casadi"
+    _assert_same(a, b)
+    tau = b[[f"tau_{j}" for j in robot.actuated]].to_numpy()
+    np.testing.assert_allclose(made[1].peak, np.abs(tau).max(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(made[1].peak, made[0].peak, rtol=1e-9, atol=1e-12)

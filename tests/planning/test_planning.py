@@ -28,6 +28,7 @@ def thesis_plan(six):
     return plan_path(six, Path.thesis(six), grid=200)
 
 
+@pytest.mark.integration
 def test_topp_matches_toppra_on_the_thesis_path(six):
     """Clarabel's SOCP and toppra (zonotope facets as F w <= g) agree within 1 % on one grid."""
     path = Path.thesis(six)
@@ -180,6 +181,7 @@ def test_plan_runs_on_the_simulated_machine(six):
     assert s["max_joint_error_rad"] < 0.03
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 def test_notebook_05_runs_and_its_checks_pass():
     """Notebook 05 runs top to bottom; its closing cell checks the plans against toppra."""
@@ -187,7 +189,7 @@ def test_notebook_05_runs_and_its_checks_pass():
 
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
-    folder = FsPath(__file__).resolve().parent.parent / "notebooks"
+    folder = FsPath(__file__).resolve().parents[2] / "notebooks"
     nb = nbformat.read(folder / "05_what_redundancy_buys.ipynb", as_version=4)
     nbclient.NotebookClient(
         nb, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(folder)}}

@@ -11,8 +11,9 @@ import xarray as xr
 import rppm_opt as ro
 from rppm_opt.cli.sweep import sweep_command
 from rppm_opt.errors import SingularPoseError, UnreachablePoseError
-from rppm_opt.problems.batch import Status
-from rppm_opt.studies import JointLimits, SweepCase, load_sweep, save_sweep, sweep, workspace
+from rppm_opt.models import JointLimits
+from rppm_opt.problems.batch import PoseStatus
+from rppm_opt.studies import SweepCase, load_sweep, save_sweep, sweep, workspace
 from tests.problems.lp_oracle import bounds_of, lp_capacity, lp_max_moment, lp_worst_force
 
 GRID = {"x": "0.05:0.45:21", "y": "0.0:0.40:21", "phi": [-np.pi / 12, 0.3]}
@@ -28,6 +29,7 @@ def _pose(ds: xr.Dataset, idx: dict) -> ro.Pose:
     return ro.Pose(float(p.x), float(p.y), float(p.phi))
 
 
+@pytest.mark.integration
 def test_values_equal_lp_at_sampled_poses(grid_sweep):
     """At sampled ok grid points every value equals an LP formulated in the test on the
     robot's own wrench matrix (capacities and moments 1e-9, worst force 1e-7), and the
@@ -36,7 +38,7 @@ def test_values_equal_lp_at_sampled_poses(grid_sweep):
     for label in grid_sweep.layout.values:
         ds = grid_sweep.sel(layout=label)
         robot = ro.RPPM.preset(str(label))
-        ok = np.argwhere(ds.status.values == Status.OK)
+        ok = np.argwhere(ds.status.values == PoseStatus.OK)
         assert len(ok) > 100
         for flat in rng.choice(len(ok), 4, replace=False):
             i, j, k = ok[flat]
@@ -89,10 +91,10 @@ def test_unreachable_and_singular_marked():
     ]
     ds = sweep(robot, poses=poses, progress=False).isel(layout=0)
     assert ds.status.values.tolist() == [
-        Status.OK,
-        Status.UNREACHABLE,
-        Status.SINGULAR,
-        Status.UNREACHABLE,
+        PoseStatus.OK,
+        PoseStatus.UNREACHABLE,
+        PoseStatus.SINGULAR,
+        PoseStatus.UNREACHABLE,
     ]
     expected = [None, UnreachablePoseError, SingularPoseError, UnreachablePoseError]
     for pose, err in zip(poses, expected, strict=True):
@@ -101,7 +103,7 @@ def test_unreachable_and_singular_marked():
         else:
             with pytest.raises(err):
                 robot.wrench_matrix(pose)
-    bad = ds.status.values != Status.OK
+    bad = ds.status.values != PoseStatus.OK
     for var in ("worst_force", "moment_ccw", "max_moment_cw"):
         assert np.array_equal(np.isnan(ds[var].values), bad)
     assert np.array_equal(np.isnan(ds.capacity.values).all(axis=0), bad)
@@ -110,7 +112,7 @@ def test_unreachable_and_singular_marked():
 
 def test_status_nan_only_where_explained(grid_sweep):
     """Across a whole grid, capability is NaN exactly where status is not ok."""
-    bad = grid_sweep.status.values != Status.OK
+    bad = grid_sweep.status.values != PoseStatus.OK
     assert bad.any() and (~bad).any()
     assert np.array_equal(np.isnan(grid_sweep.worst_force.values), bad)
     assert np.array_equal(np.isnan(grid_sweep.capacity.values).any(axis=1), bad)
@@ -129,7 +131,7 @@ def test_joint_limits_match_per_pose_ik(grid_sweep):
     robot = ro.RPPM.thesis()
     ds = grid_sweep.sel(layout="8bar-3dor")
     rng = np.random.default_rng(1)
-    reach = np.argwhere(ds.status.values != Status.UNREACHABLE)
+    reach = np.argwhere(ds.status.values != PoseStatus.UNREACHABLE)
     flags = []
     for flat in rng.choice(len(reach), 80, replace=False):
         idx = dict(zip(("phi", "y", "x"), reach[flat], strict=True))

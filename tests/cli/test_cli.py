@@ -23,7 +23,7 @@ def test_demo_prints_the_table_and_writes_figures(tmp_path):
     assert res.exit_code == 0, res.output
     a6 = ro.RPPM.thesis().wrench_matrix(POSE)
     assert f"{capacity_lp(a6, 4.2, (1, 0, 0)):.3f}" in res.output
-    assert "1.8607" in res.output  # s1 of the IDS, reference.md section 5
+    assert "1.8607" in res.output  # s1 of the IDS, docs/reference.md section 5
     for name in ("force_polygons.png", "torques_vs_angle.png"):
         img = mpimg.imread(tmp_path / name)
         assert img.shape[0] > 400 and img.shape[1] > 400
