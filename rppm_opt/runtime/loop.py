@@ -60,6 +60,7 @@ from rppm_opt.planning.trajectory import Trajectory
 from rppm_opt.runtime.clock import PacedClock
 from rppm_opt.runtime.control.base import Controller, ControlState, Desired
 from rppm_opt.runtime.cycle import FusedCycle, supports_fused
+from rppm_opt.runtime.cycle.fused import BACKENDS as CYCLE_BACKENDS
 from rppm_opt.runtime.log import LogStream, RunLog, check_log_dir, percentiles, summarize
 from rppm_opt.runtime.safety import SafetyMonitor
 
@@ -253,6 +254,10 @@ class ControlLoop:
                 "in the step-by-step cycle (fused=False)"
             )
         self.fused = supports_fused(controller) if fused is None else bool(fused)
+        if cycle_backend not in CYCLE_BACKENDS:
+            raise InvalidSettingError(
+                f"cycle_backend must be one of {CYCLE_BACKENDS}, not {cycle_backend!r}"
+            )
         self.cycle_backend = cycle_backend
         self.cycle: FusedCycle | None = None
         self.clock: PacedClock | None = None
@@ -302,6 +307,7 @@ class ControlLoop:
                 if stream is not None:
                     stream.open()
                 m.configure()
+                self._build()  # everything that can fail, before the amplifiers come on
                 m.activate()
                 self._prepare()
                 self.clock = clock = (
@@ -359,6 +365,11 @@ class ControlLoop:
             cycle="python" if self.cycle is None else f"fused-{self.cycle.backend}",
             **({"missed_ticks": None} if self.clock is None else self.clock.summary()),
             **({} if self.cycle is None else {"fused_cycle": self.cycle.counters()}),
+            **(
+                {"cycle_warnings": self.cycle.warnings}
+                if self.cycle and self.cycle.warnings
+                else {}
+            ),
         )
         try:  # the controller's own figures (the hybrid's distribution timings, ...)
             summary.update(self.controller.run_summary(log))
@@ -411,8 +422,14 @@ class ControlLoop:
         joints = self.robot.ik(pose)
         f = self._wrist_forces_global(r.cell_forces, pose.phi if self.planar else 0.0)
         state = ControlState(0.0, r.q.copy(), self.qdot.copy(), pose, f, joints)
-        self.controller.configure(self.robot, self.period, self.motor)
         self.controller.reset(state)
+        if self.cycle is not None:
+            self.cycle.start()
+
+    def _build(self) -> None:
+        """Before activation: the controller configured (its solvers built) and the fused
+        cycle built, its compiled library loaded and verified."""
+        self.controller.configure(self.robot, self.period, self.motor)
         self.cycle = FusedCycle(self, self.cycle_backend) if self.fused else None
 
     def _cycle(self, k: int) -> None:

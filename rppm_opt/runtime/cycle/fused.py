@@ -93,9 +93,12 @@ BACKENDS = ("casadi", "c", "auto")
 class FusedCycle:
     """The loop's cycle with its mathematics in one evaluation (see the module docstring).
 
-    Built by :meth:`ControlLoop._prepare` after the controller is configured and reset;
+    Built by the loop before the machine is activated, once the controller is configured
+    (the functions built, the compiled library loaded and verified: everything that can
+    fail); :meth:`start` primes it after the first reading and the controller's reset,
     :meth:`step` replaces the step-by-step cycle, :meth:`end` hands the carried state back
-    to the controller.
+    to the controller. ``warnings`` says what the compiled cycle's cache met (a library
+    rebuilt or bypassed).
 
     Args:
         loop: the :class:`~rppm_opt.runtime.loop.ControlLoop`.
@@ -122,10 +125,12 @@ class FusedCycle:
         self.symbolic = built
         self.backend = "casadi"
         functions = built.all_functions
+        self.warnings: list[str] = []
         if backend in ("c", "auto"):
             loaded = codegen.load(functions)
-            if loaded is not None:
-                functions = loaded
+            self.warnings = loaded.warnings
+            if loaded.functions is not None:
+                functions = loaded.functions
                 self.backend = "c"
         functions = iter(functions)
         self.f = CycleFunction(next(functions))
@@ -145,11 +150,19 @@ class FusedCycle:
         self._log = tuple((sl, o[name]) for sl, name in built.log)
         self._eval = self.f.evaluate
         self._law_checks = built.law_ok is not None  # its Python part checks its command
-        self._prime(loop, ctrl, built)
+        self._period = loop.period
+        self.started = False
+
+    def start(self) -> None:
+        """The run starts: the state, parameters and the controller's memory from the
+        prepared loop (after its first reading and the controller's reset), and the
+        desired values of every cycle where the machine knows its clock in advance."""
+        loop = self.loop
+        self.started = True
+        self._prime(loop, self.controller, self.symbolic)
         table = self._desired_table(loop)
         self._table, self._times = (None, []) if table is None else table
         self._n_table = len(self._times)
-        self._period = loop.period
 
     def counters(self) -> dict[str, int]:
         """The counters (see the class docstring), for the run's summary."""
@@ -159,8 +172,9 @@ class FusedCycle:
         }  # fmt: skip
 
     def end(self) -> None:
-        """The run is over: the controller's memory from the carried state."""
-        self.controller.fused_end(self.io)
+        """The run is over: the controller's memory from the carried state (if it began)."""
+        if self.started:
+            self.controller.fused_end(self.io)
 
     def _prime(self, loop, ctrl, built: Built) -> None:
         """The state, parameters and the controller's memory, from the prepared loop."""
