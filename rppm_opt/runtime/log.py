@@ -11,7 +11,17 @@ little-endian float64, row after row, beside a ``log.stream.json`` header naming
 columns) every few hundred cycles, between cycles so outside their timing. A process that
 is killed outright (SIGKILL, a crash) therefore leaves every row up to its last flush on
 disk, readable with :func:`read_log`; the page cache holds what was written even when the
-process dies, so no ``fsync`` is needed for that (only against a power cut).
+process dies, so no ``fsync`` is needed for that during the run (the stream is synced once,
+when it is closed at the stop). An append that is cut short leaves a prefix of its bytes:
+whole rows, then at most one torn row, which :func:`read_log` drops.
+
+Every other file is written atomically (:func:`write_atomically`: a temporary name in the
+same directory, ``fsync``, ``os.replace``, the directory synced), so ``log.parquet``,
+``summary.json`` and the stream's header are, under their own names, either absent, the
+previous version or complete; a kill during the final write leaves at most a stray
+``.log.parquet.*.tmp`` beside the intact stream. The stream's header and the Parquet file
+carry the run's :attr:`RunLog.run_id`, so :func:`read_log` never takes a ``log.parquet``
+left by an earlier run in the same directory for the rows of a later one that was killed.
 
 The layout is named in one place, :meth:`RunLog.__init__`: every quantity is a *field*, a
 named slice of the row (:attr:`RunLog.fields`), and the loop writes by those names
@@ -33,11 +43,15 @@ actuated joint, ``w`` a present branch's wrist):
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
 import time
+import uuid
+from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -51,9 +65,50 @@ __all__ = [
     "percentiles",
     "read_log",
     "summarize",
+    "write_atomically",
 ]
 
 STREAM_NAME = "log.stream"
+FINAL_NAME = "log.parquet"
+#: key of the run's id in the Parquet file's schema metadata
+RUN_ID_KEY = b"rppm_opt.run_id"
+
+
+def write_atomically(path: Path | str, write: Callable[[BinaryIO], object]) -> Path:
+    """Write ``path`` all at once: ``write(f)`` into a temporary file beside it, then rename.
+
+    The temporary file (``.<name>.<random>.tmp`` in the same directory) is flushed and
+    ``fsync``-ed, moved over ``path`` with :func:`os.replace` and the directory is synced
+    where the platform allows it, so ``path`` is either untouched or complete, whenever the
+    process dies. On an error the temporary file is removed and the error propagates.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _sync_dir(path.parent)
+    return path
+
+
+def _sync_dir(directory: Path) -> None:
+    """``fsync`` a directory (its entries: a rename); a no-op where that is not possible."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 class RunLog:
@@ -91,6 +146,8 @@ class RunLog:
         self.index = {k: s.start for k, s in self.fields.items() if s.stop - s.start == 1}
         self.data = np.full((capacity, len(cols)), np.nan)
         self.rows = 0
+        #: names this run's files: in the stream's header and the Parquet file's metadata
+        self.run_id = uuid.uuid4().hex
 
     @property
     def groups(self) -> dict[str, slice]:
@@ -116,13 +173,23 @@ class RunLog:
         return pd.DataFrame(self.data[: self.rows], columns=list(self.columns))
 
     def write(self, out_dir: Path | str, summary: dict) -> dict[str, Path]:
-        """Write ``log.parquet`` and ``summary.json`` to ``out_dir``; returns the paths."""
+        """Write ``log.parquet`` and ``summary.json`` to ``out_dir``; returns the paths.
+
+        Each file is written with :func:`write_atomically`; the Parquet file has page
+        checksums and the run's :attr:`run_id` in its metadata.
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        paths = {"log": out / "log.parquet", "summary": out / "summary.json"}
-        require("pyarrow", "log", "the run log's Parquet file")
-        self.frame().to_parquet(paths["log"], index=False)
-        paths["summary"].write_text(json.dumps(summary, indent=2, default=_jsonable))
+        paths = {"log": out / FINAL_NAME, "summary": out / "summary.json"}
+        pa = require("pyarrow", "log", "the run log's Parquet file")
+        pq = require("pyarrow.parquet", "log", "the run log's Parquet file")
+        table = pa.Table.from_pandas(self.frame(), preserve_index=False)
+        meta = dict(table.schema.metadata or {})
+        meta[RUN_ID_KEY] = self.run_id.encode()
+        table = table.replace_schema_metadata(meta)
+        write_atomically(paths["log"], lambda f: pq.write_table(table, f, write_page_checksum=True))
+        text = json.dumps(summary, indent=2, default=_jsonable).encode()
+        write_atomically(paths["summary"], lambda f: f.write(text))
         return paths
 
     def write_safely(self, out_dir: Path | str, summary: dict) -> dict[str, Path]:
@@ -180,10 +247,11 @@ class LogStream:
         out_dir: the run's directory (checked with :func:`check_log_dir`).
         every: rows per block; :meth:`due` says when a block is complete.
 
-    The header ``log.stream.json`` (column names, dtype, row size) is written at
-    :meth:`open`; each :meth:`flush` appends the rows filled since the last one with one
-    ``os.write``. :meth:`remove` deletes both files once the final Parquet log is safely on
-    disk.
+    The header ``log.stream.json`` (column names, dtype, row size, the log's run id) is
+    written atomically at :meth:`open`, after the stream is emptied; each :meth:`flush`
+    appends the rows filled since the last one with one ``os.write``. :meth:`close` syncs
+    the stream to disk; :meth:`remove` deletes both files once the final Parquet log is
+    safely on disk.
     """
 
     def __init__(self, log: RunLog, out_dir: Path | str, every: int = 250) -> None:
@@ -204,10 +272,17 @@ class LogStream:
             "columns": list(self.log.columns),
             "dtype": "<f8",
             "row_bytes": 8 * len(self.log.columns),
+            "run_id": self.log.run_id,
         }
-        self.header.write_text(json.dumps(header))
+        self.header.unlink(missing_ok=True)  # never an earlier run's header over these rows
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self.written = 0
+        text = json.dumps(header).encode()
+        try:
+            write_atomically(self.header, lambda f: f.write(text))
+        except BaseException:
+            self.close()
+            raise
 
     def due(self) -> bool:
         return self._fd is not None and self.log.rows - self.written >= self.every
@@ -227,7 +302,10 @@ class LogStream:
         self.flush_s.append(time.perf_counter() - t0)
 
     def close(self) -> None:
+        """Sync the stream to disk (best effort: the stop path goes on) and close it."""
         if self._fd is not None:
+            with contextlib.suppress(OSError):  # what was written is in the page cache
+                os.fsync(self._fd)
             try:
                 os.close(self._fd)
             finally:
@@ -240,28 +318,77 @@ class LogStream:
 
 
 def read_log(out_dir: Path | str):
-    """A run's log as a pandas DataFrame: ``log.parquet``, or else what was streamed.
+    """A run's log as a pandas DataFrame, from the best complete source in ``out_dir``.
 
     A run that ended normally, by a safety trip, an exception or a signal it could catch
     leaves ``log.parquet``; one killed outright leaves ``log.stream``, read here up to its
-    last whole row.
+    last whole row. ``log.parquet`` is read when it is complete (it opens and every page
+    passes its checksum) and belongs to the run whose stream is beside it (the same run id,
+    or, for a file without one, the same columns and at least the stream's rows); otherwise
+    the stream is read. The frame says which in its ``attrs``: ``"source"``
+    (``"log.parquet"`` or ``"log.stream"``), ``"path"`` (the file read) and, when a
+    ``log.parquet`` was passed over, ``"skipped"`` (why).
 
     Raises:
-        LogFormatError: neither file is there, or the stream's header is unreadable or
-            lists no columns. (A ``log.parquet`` that pyarrow cannot read raises pyarrow's
-            own error.)
+        LogFormatError: there is no readable source: neither file is there, or the one
+            there is unreadable (a partial or corrupt ``log.parquet``, a stream header that
+            is unreadable or lists no columns); names the directory or the file.
         MissingExtraError: pandas (or, for ``log.parquet``, pyarrow) is not installed
             (the ``log`` extra).
     """
     pd = require("pandas", "log", "the run log's DataFrame")
 
     out = Path(out_dir)
-    if (out / "log.parquet").exists():
-        require("pyarrow", "log", "the run log's Parquet file")
-        return pd.read_parquet(out / "log.parquet")
+    final = out / FINAL_NAME
     stream, header = out / STREAM_NAME, out / (STREAM_NAME + ".json")
+    has_final, has_stream = final.exists(), stream.exists() or header.exists()
+    if not has_final and not has_stream:
+        raise LogFormatError(f"no run log in {str(out)!r} (neither {FINAL_NAME} nor {STREAM_NAME})")
+    parquet, run_id, final_error = None, None, None
+    if has_final:
+        try:
+            parquet, run_id = _read_final(final)
+        except LogFormatError as exc:
+            final_error = exc
+    if not has_stream:
+        if final_error is not None:
+            raise final_error
+        return _sourced(parquet, final)
+    try:
+        streamed, meta = _read_stream(pd, stream, header)
+    except LogFormatError as exc:
+        if parquet is not None:
+            return _sourced(parquet, final)
+        if final_error is not None:
+            raise LogFormatError(f"{exc}; and {final_error}") from exc
+        raise
+    if parquet is not None:
+        reason = _other_run(parquet, run_id, streamed, meta.get("run_id"))
+        if reason is None:
+            return _sourced(parquet, final)
+        return _sourced(streamed, stream, skipped=reason)
+    skipped = None if final_error is None else str(final_error)
+    return _sourced(streamed, stream, skipped=skipped)
+
+
+def _read_final(path: Path):
+    """``log.parquet`` as (DataFrame, run id or None), every page checksum verified."""
+    pa = require("pyarrow", "log", "the run log's Parquet file")
+    pq = require("pyarrow.parquet", "log", "the run log's Parquet file")
+    try:
+        table = pq.read_table(path, page_checksum_verification=True)
+        frame = table.to_pandas()
+    except (OSError, ValueError, pa.ArrowException) as exc:
+        raise LogFormatError(f"incomplete or corrupt {str(path)!r}: {exc}") from exc
+    run_id = (table.schema.metadata or {}).get(RUN_ID_KEY)
+    return frame, None if run_id is None else run_id.decode(errors="replace")
+
+
+def _read_stream(pd, stream: Path, header: Path):
+    """``log.stream`` up to its last whole row as (DataFrame, header)."""
     if not stream.exists() or not header.exists():
-        raise LogFormatError(f"no run log in {str(out)!r} (neither log.parquet nor {STREAM_NAME})")
+        missing = stream if not stream.exists() else header
+        raise LogFormatError(f"the stream in {str(stream.parent)!r} lacks {missing.name!r}")
     try:
         meta = json.loads(header.read_text())
         columns = list(meta["columns"])
@@ -272,7 +399,26 @@ def read_log(out_dir: Path | str):
     raw = stream.read_bytes()
     whole = len(raw) // (8 * len(columns))
     data = np.frombuffer(raw[: whole * 8 * len(columns)], dtype="<f8").reshape(whole, -1)
-    return pd.DataFrame(data.copy(), columns=columns)
+    return pd.DataFrame(data.copy(), columns=columns), meta
+
+
+def _other_run(parquet, parquet_id, streamed, stream_id) -> str | None:
+    """Why ``log.parquet`` is not the final log of the streamed run (None: it is)."""
+    if parquet_id is not None and stream_id is not None and parquet_id != stream_id:
+        return f"{FINAL_NAME} is from run {parquet_id!r}, the stream from run {stream_id!r}"
+    if list(parquet.columns) != list(streamed.columns):
+        return f"{FINAL_NAME} has other columns than the stream"
+    if len(parquet) < len(streamed):
+        return f"{FINAL_NAME} has {len(parquet)} rows, the stream {len(streamed)}"
+    return None
+
+
+def _sourced(frame, path: Path, skipped: str | None = None):
+    frame.attrs["source"] = path.name
+    frame.attrs["path"] = str(path)
+    if skipped is not None:
+        frame.attrs["skipped"] = skipped
+    return frame
 
 
 def _jsonable(value):
