@@ -169,7 +169,9 @@ class Machine(ABC):
     @property
     @abstractmethod
     def amplifiers_enabled(self) -> bool:
-        """State of the amplifier-enable output (False when it cannot be read)."""
+        """State of the amplifier-enable output. The board machine reads its safety I/O
+        (False when that read fails); the CANopen machine reports True until the I/O node
+        has confirmed the output off, so a dead bus never reads as off."""
 
     # -- cyclic I/O --------------------------------------------------------------------
     @abstractmethod

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rppm_opt.errors import BusBudgetError, InvalidInputError
+from rppm_opt.errors import BusBudgetError, BusConfigError, InvalidInputError
 
 __all__ = ["BusBudget", "Frame", "bus_budget", "classic_frame_bits", "fd_frame_bits"]
 
@@ -128,6 +128,23 @@ def cycle_frames(
     return tuple(frames)
 
 
+def _count(name: str, value, *, positive: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < (1 if positive else 0):
+        kind = "a positive integer" if positive else "a whole number >= 0"
+        raise BusConfigError(f"{name} = {value!r} is not {kind}")
+
+
+def _time(name: str, value, *, zero: bool = False) -> None:
+    ok = not isinstance(value, bool) and isinstance(value, (int, float))
+    try:
+        ok = ok and math.isfinite(value) and (value >= 0 if zero else value > 0)
+    except OverflowError:
+        ok = False
+    if not ok:
+        kind = "finite and >= 0" if zero else "finite and positive"
+        raise BusConfigError(f"{name} = {value!r} is not {kind}")
+
+
 def bus_budget(
     n_drives: int,
     n_cells: int,
@@ -139,7 +156,20 @@ def bus_budget(
     heartbeat_ms: float = 10.0,
     compute_reserve_us: float = 300.0,
 ) -> BusBudget:
-    """The worst-case traffic of ``n_drives`` drives and ``n_cells`` load-cell channels."""
+    """The worst-case traffic of ``n_drives`` drives and ``n_cells`` load-cell channels.
+
+    Every argument is checked (counts whole and not negative, rates and times finite and
+    positive, the reserve finite and not negative): a bad one raises
+    :class:`~rppm_opt.errors.BusConfigError` naming it and quoting the value.
+    """
+    _count("n_drives", n_drives)
+    _count("n_cells", n_cells)
+    _count("bitrate", bitrate, positive=True)
+    if data_bitrate is not None:
+        _count("data_bitrate", data_bitrate, positive=True)
+    _time("period_ms", period_ms)
+    _time("heartbeat_ms", heartbeat_ms)
+    _time("compute_reserve_us", compute_reserve_us, zero=True)
     frames = cycle_frames(n_drives, n_cells, period_ms, heartbeat_ms, fd)
     nom = dat = 0.0
     if fd:

@@ -34,6 +34,7 @@ except ImportError as exc:
 
 __all__ = [
     "CONTROLWORD",
+    "FOLLOWS_COMMAND",
     "MODE_CST",
     "MODE_PT",
     "STATUSWORD",
@@ -63,6 +64,9 @@ _SUPPORTED_BIT = {MODE_CST: 1 << 9, MODE_PT: 1 << 3}
 
 FAULT_RESET = 0x0080
 VOLTAGE_ENABLED = 1 << 4
+#: statusword bit 12 in the cyclic synchronous modes: the drive follows the command value
+#: (clear: the target was ignored, as in a cycle whose command did not arrive)
+FOLLOWS_COMMAND = 1 << 12
 
 
 def drive_state(statusword: int) -> str:
@@ -155,6 +159,12 @@ class Cia402Drive:
     @property
     def enabled(self) -> bool:
         return self.state == "OPERATION ENABLED"
+
+    @property
+    def follows_command(self) -> bool:
+        """Statusword bit 12: in the cyclic synchronous modes, the drive applied this
+        cycle's command value (clear: it ignored the target, or never received it)."""
+        return bool(self.statusword & FOLLOWS_COMMAND)
 
     @property
     def faulted(self) -> bool:

@@ -14,11 +14,28 @@ control loop runs on it unchanged. Its lifecycle on the bus:
   every drive walked through shutdown -> switch on -> enable operation (fault reset first if
   it is in FAULT), one transition per SYNC, each confirmed by its statusword; a drive not in
   OPERATION ENABLED after ``enable_cycles`` SYNCs is a named trip (``enable_refused``);
-- ``read()``: SYNC, every node's TPDOs, supervision (EMCY, heartbeats, error frames), the
-  statuswords (a drive that leaves OPERATION ENABLED is an amplifier fault);
+- ``read()``: SYNC, every node's TPDOs, supervision (EMCY, heartbeats, error frames,
+  failed receives), the statuswords (a drive that leaves OPERATION ENABLED is an amplifier
+  fault; in cyclic synchronous torque mode a drive whose statusword bit 12 says it did not
+  follow the command lost that cycle's RPDO: counted, and :data:`RPDO_WATCHDOG_CYCLES` in a
+  row is ``rpdo_timeout``, as the drive's own deadline monitoring would be). Every SYNC
+  carries the drives' RPDOs: a read with no ``write()`` since the last SYNC (the first one
+  after activation) sends the commands as they stand;
 - ``write(volts)``: target torques in the RPDOs (applied by the drives at the next SYNC);
-- ``stop()`` (cannot raise): quick stop (0x02) to every drive, amplifier enable off, disable
-  voltage (0x00), each confirmed on the bus where it still answers; the bus is closed.
+- ``deactivate()``: shutdown then disable voltage, each drive's answer checked; the
+  amplifier-enable output off and read back from the I/O node (SDO 0x6200:1);
+- ``stop()`` (cannot raise): quick stop (0x02) to every drive and the amplifier enable
+  off, then disable voltage (0x00) until every drive's statusword (a TPDO of a later SYNC)
+  shows it disabled and the enable output reads back off, resent for up to
+  ``stop_timeout_s`` (a controller that went bus-off recovers in that time); whatever is
+  not confirmed then is named in :attr:`stop_errors`, and the bus is closed.
+
+What the stop confirmed is in the run summary (:meth:`CanOpenMachine.summary`):
+``drives_at_end`` (each drive's state from its last statusword after the disable command,
+or ``"unconfirmed"``), ``enable_output_at_end`` (``"off"`` read back, ``"on"``, or
+``"unconfirmed"``) and ``rpdo_misses`` (cycles each drive did not follow its command). The
+loop's ``amplifiers_enabled_at_end`` is False only once the enable output was read back
+off (or was never switched on).
 
 Volts to torque. The loop's controllers command voltages through the thesis's motor law
 (:class:`rppm_opt.models.drives.MotorLaw`), written for a voltage amplifier. A torque-mode
@@ -48,6 +65,7 @@ simulated machine applies its voltage at once).
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -56,9 +74,9 @@ from rppm_opt.errors import HardwareError, MissingExtraError, SafetyTripError
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.runtime.machines.base import Calibrations, Lifecycle, Machine, Reading, SafetyInputs
 from rppm_opt.runtime.machines.canopen.budget import BusBudget, check_budget
-from rppm_opt.runtime.machines.canopen.cia402 import MODE_CST, Cia402Drive
+from rppm_opt.runtime.machines.canopen.cia402 import FOLLOWS_COMMAND, MODE_CST, Cia402Drive
 from rppm_opt.runtime.machines.canopen.config import BusConfig
-from rppm_opt.runtime.machines.canopen.transport import CanOpenTransport
+from rppm_opt.runtime.machines.canopen.transport import RPDO_WATCHDOG_CYCLES, CanOpenTransport
 from rppm_opt.runtime.machines.scaling import EncoderCalibration
 
 try:
@@ -66,7 +84,10 @@ try:
 except ImportError as exc:
     raise MissingExtraError.of(exc, "bus", "the CANopen machine") from exc
 
-__all__ = ["CanOpenMachine"]
+__all__ = ["RPDO_WATCHDOG_CYCLES", "CanOpenMachine"]
+
+#: states in which a drive's power stage is off
+_DISABLED = ("SWITCH ON DISABLED", "FAULT")
 
 
 class CanOpenMachine(Machine):
@@ -82,6 +103,8 @@ class CanOpenMachine(Machine):
             the machine starts it at ``configure()`` and closes it at every stop.
         mode: CiA 402 mode of operation (10 cyclic synchronous torque, 4 profile torque).
         enable_cycles: SYNCs allowed for the drives to reach OPERATION ENABLED.
+        stop_timeout_s: how long the stop path resends disable voltage and the enable
+            output off until both are confirmed (in SYNC periods on the virtual bus).
     """
 
     def __init__(
@@ -94,6 +117,7 @@ class CanOpenMachine(Machine):
         bench=None,
         mode: int = MODE_CST,
         enable_cycles: int = 20,
+        stop_timeout_s: float = 0.5,
     ) -> None:
         self.robot = robot
         self.config = config.for_robot(robot)
@@ -135,6 +159,13 @@ class CanOpenMachine(Machine):
         self._io_out = 0
         self._enabled = False
         self.enable_cycles_used = 0
+        self.stop_timeout_s = stop_timeout_s
+        self._enable_sent = False  # the enable output was switched on and not read back off
+        self.drives_at_end: dict[str, str] | None = None
+        self.enable_output_at_end: str | None = None
+        self.rpdo_misses: dict[str, int] = {}
+        self._misses_in_row: list[int] = []
+        self._follows_seen: list[bool] = []
 
     # -- lifecycle ---------------------------------------------------------------------------
     def configure(self) -> None:
@@ -143,7 +174,8 @@ class CanOpenMachine(Machine):
         self.budget = check_budget(len(c.axes), len(c.cells.subindices), c.bus)
         if self.bench is not None:
             self.bench.start()
-        self.transport = CanOpenTransport(c, self.time)
+        host_bus = self.bench.host_bus() if self.bench is not None else None
+        self.transport = CanOpenTransport(c, self.time, bus=host_bus)
         self.transport.connect()
         self.transport.configure_nodes()
         self.drives = []
@@ -153,6 +185,9 @@ class CanOpenMachine(Machine):
             if problems:
                 raise HardwareError(f"{img.label}: " + "; ".join(problems))
             self.drives.append(drive)
+        self.rpdo_misses = {d.name: 0 for d in self.drives}
+        self._misses_in_row = [0] * len(self.drives)
+        self._follows_seen = [False] * len(self.drives)
         self.transport.start_nodes()
         if self.bench is not None:
             self.bench.synchronous()
@@ -181,6 +216,7 @@ class CanOpenMachine(Machine):
         fault = self._safety().first_fault()
         if fault is not None:
             raise SafetyTripError(fault, f"cannot enable the amplifiers: {fault} asserted")
+        self._enable_sent = True  # from here the stop path must confirm the output off
         self._set_io(enable=True)
         for cycle in range(self.enable_cycles):
             done = [d.step_toward("OPERATION ENABLED") for d in self.drives]
@@ -207,58 +243,143 @@ class CanOpenMachine(Machine):
         self.state = Lifecycle.ACTIVE
 
     def deactivate(self) -> None:
-        """Torque 0, shutdown then disable voltage on every drive, enable off, bus closed."""
+        """Torque 0, shutdown then disable voltage on every drive (each answer checked), the
+        enable output off and read back, bus closed.
+
+        Raises:
+            SafetyTripError: ``disable_refused``, a drive did not answer disabled or the
+                enable output did not read back off (the loop then takes :meth:`stop`);
+                ``bus_error`` and the other trips of the cycle.
+        """
         tr = self.transport
         for cw in (State402.CW_SHUTDOWN, State402.CW_DISABLE_VOLTAGE):
             for d in self.drives:
                 d.command(cw, 0)
+            since = tr.syncs
             tr.send_outputs()
             tr.exchange()
-        self._set_io(enable=False)
         self._enabled = False
-        bad = [f"{d.name} in {d.state}" for d in self.drives if d.state != "SWITCH ON DISABLED"]
-        self._close()
+        self._set_io(enable=False)
+        bad = self._unconfirmed_drives(since)
+        failures: dict[str, list] = {}
+        output = self._read_enable_output(failures)
+        if output != "off":
+            why = "".join(f" ({first})" for first, _ in failures.values())
+            bad.append(f"{tr.io.label}: amplifier enable output reads back {output}{why}")
         if bad:
-            raise HardwareError(f"drives did not disable: {', '.join(bad)}")
+            raise SafetyTripError("disable_refused", "; ".join(bad))
+        self._enable_sent = False
+        self._close()
         self.state = Lifecycle.INACTIVE
 
     def stop(self) -> None:
-        """Quick stop, enable off, disable voltage, confirmed where possible. Never raises."""
-        self.stop_errors = []
+        """Quick stop and enable off, then disable voltage until confirmed. Never raises.
+
+        The steps are resent for up to ``stop_timeout_s`` until every drive's statusword
+        (from a SYNC after the command) shows it disabled and the I/O node reads its enable
+        output back off (or, that read back off, until every drive that still answers is
+        disabled: one that does not is unpowered and stays unconfirmed). :attr:`stop_errors`
+        lists each step that failed on the way (its first failure, and how often), then
+        what is still not confirmed.
+        """
         self._enabled = False
         tr = self.transport
-        if tr is None or tr.network is None:
+        if tr is None or tr.network is None:  # never opened, or an earlier stop closed it
             self._close()
             self.state = Lifecycle.STOPPED
             return
-        steps = (
-            ("quick stop", State402.CW_QUICK_STOP),
-            ("disable voltage", State402.CW_DISABLE_VOLTAGE),
-        )
-        for label, cw in steps:
-            for d in self.drives:
-                d.command(cw, 0)
+        failures: dict[str, list] = {}
+        self._stop_step("quick stop", State402.CW_QUICK_STOP, failures, enable_off=True)
+        attempts = max(1, math.ceil(self.stop_timeout_s / self.period))
+        deadline = time.perf_counter() + self.stop_timeout_s
+        bad: list[str] = []
+        for attempt in range(attempts):
+            resend = attempt > 0 and self.enable_output_at_end != "off"
+            since = self._stop_step(
+                "disable voltage", State402.CW_DISABLE_VOLTAGE, failures, enable_off=resend
+            )
             try:
-                tr.send_outputs()
-            except Exception as exc:
-                self.stop_errors.append(f"{label}: {exc!r}")
-            if label == "quick stop":
-                try:
-                    self._set_io(enable=False)
-                except Exception as exc:
-                    self.stop_errors.append(f"amplifier enable off: {exc!r}")
-            try:
-                tr.exchange()
-            except Exception as exc:
-                self.stop_errors.append(f"{label} confirmation: {exc}")
-        try:
-            for d in self.drives:
-                if d.state not in ("SWITCH ON DISABLED", "FAULT"):
-                    self.stop_errors.append(f"{d.name} still {d.state} after disable voltage")
-        except Exception as exc:
-            self.stop_errors.append(f"statusword check: {exc!r}")
+                bad = self._unconfirmed_drives(since)
+                output = self._read_enable_output(failures) if self._enable_sent else "off"
+            except Exception as exc:  # a node never mapped (configure failed half-way)
+                bad, output = [f"statusword check: {exc!r}"], "unconfirmed"
+            answering = [b for b in bad if "no statusword" not in b]
+            if output != "off":
+                bad.append(f"{tr.io.label}: amplifier enable output {output}, not read back off")
+            if not bad or not self._enable_sent or (output == "off" and not answering):
+                break  # confirmed; never enabled; or the rest silent and unpowered
+            if self.realtime:
+                if time.perf_counter() >= deadline:
+                    break
+                time.sleep(self.period)
+        if self.enable_output_at_end == "off":
+            self._enable_sent = False
+        self.stop_errors = [
+            f"{label}: {first}" + (f" ({n} times)" if n > 1 else "")
+            for label, (first, n) in failures.items()
+        ]
+        self.stop_errors += [f"not confirmed after {attempt + 1} attempt(s): {b}" for b in bad]
         self._close()
         self.state = Lifecycle.STOPPED
+
+    def _stop_step(self, label: str, cw: int, failures: dict, *, enable_off: bool) -> int:
+        """``cw`` to every drive (torque 0), the enable output off if asked, one SYNC.
+
+        Returns the SYNC count before it (the drives' answers come with later SYNCs)."""
+        tr = self.transport
+        for d in self.drives:
+            d.command(cw, 0)
+        try:
+            tr.send_outputs()
+        except Exception as exc:
+            self._note(failures, label, exc)
+        if enable_off:
+            try:
+                self._set_io(enable=False)
+            except Exception as exc:
+                self._note(failures, "amplifier enable off", exc)
+        since = tr.syncs
+        try:
+            tr.exchange()
+        except Exception as exc:
+            self._note(failures, f"{label} confirmation", exc)
+        return since
+
+    @staticmethod
+    def _note(failures: dict, label: str, exc: Exception) -> None:
+        """Count a failure of step ``label``; its first message is kept."""
+        failures.setdefault(label, [str(exc), 0])[1] += 1
+
+    def _unconfirmed_drives(self, since: int) -> list[str]:
+        """The drives not confirmed disabled by a statusword after SYNC ``since``; sets
+        :attr:`drives_at_end`."""
+        bad, end = [], {}
+        # self.drives may stop short of the images when configure() failed on a drive
+        for d, img in zip(self.drives, self.transport.drives, strict=False):
+            if not img.fresh_since(since):
+                end[d.name] = "unconfirmed"
+                bad.append(f"{d.name}: no statusword after the disable command")
+                continue
+            end[d.name] = state = d.state
+            if state not in _DISABLED:
+                bad.append(f"{d.name} still {state} after disable voltage")
+        self.drives_at_end = end
+        return bad
+
+    def _read_enable_output(self, failures: dict | None = None) -> str:
+        """The I/O node's outputs read back by SDO: ``"off"`` / ``"on"`` for the enable
+        bit, ``"unconfirmed"`` if the read fails (counted in ``failures``, else raised)."""
+        bit = 1 << self.config.io.enable_bit
+        try:
+            out = self.transport.io.sdo_read(0x6200, 1)
+        except Exception as exc:
+            self.enable_output_at_end = "unconfirmed"
+            if failures is None:
+                raise
+            self._note(failures, "enable output read-back", exc)
+            return "unconfirmed"
+        self.enable_output_at_end = "on" if out & bit else "off"
+        return self.enable_output_at_end
 
     def _close(self) -> None:
         if self.transport is not None:
@@ -268,7 +389,9 @@ class CanOpenMachine(Machine):
 
     @property
     def amplifiers_enabled(self) -> bool:
-        return self._enabled
+        """True from the enable output switched on until it is read back off (so True
+        after a stop that could not confirm it)."""
+        return self._enabled or self._enable_sent
 
     # -- cyclic ------------------------------------------------------------------------------
     def _safety(self) -> SafetyInputs:
@@ -290,8 +413,12 @@ class CanOpenMachine(Machine):
     def read(self) -> Reading:
         """SYNC, the TPDOs, supervision; calibrated joints and wrist forces."""
         tr = self.transport
+        if self.state is Lifecycle.ACTIVE and not tr.outputs_sent:
+            tr.send_outputs()  # every SYNC carries a command (the drives watch for it)
         tr.exchange()
         tr.check()
+        if self.state is Lifecycle.ACTIVE and self.mode == MODE_CST:
+            self._watch_commands()
         self._latch()
         cal = self.calibrations
         raw = np.array([tr.cells.input((0x6401, s)) for s in self.config.cells.subindices])
@@ -305,6 +432,26 @@ class CanOpenMachine(Machine):
             safety=self._safety(),
             truth=self.truth(),
         )
+
+    def _watch_commands(self) -> None:
+        """Count the enabled drives that did not follow this cycle's command (statusword
+        bit 12 clear, once the drive has shown it set); too many in a row is a trip."""
+        for k, d in enumerate(self.drives):
+            sw = d.statusword
+            if sw & 0x6F != 0x27:  # not OPERATION ENABLED: the amplifier-fault check names it
+                self._misses_in_row[k] = 0
+            elif sw & FOLLOWS_COMMAND:
+                self._follows_seen[k] = True
+                self._misses_in_row[k] = 0
+            elif self._follows_seen[k]:
+                self.rpdo_misses[d.name] += 1
+                self._misses_in_row[k] += 1
+                if self._misses_in_row[k] >= RPDO_WATCHDOG_CYCLES:
+                    raise SafetyTripError(
+                        "rpdo_timeout",
+                        f"{d.name}: no command followed for {self._misses_in_row[k]} SYNCs "
+                        f"(statusword 0x{sw:04X}, bit 12 clear) to SYNC {self.transport.syncs}",
+                    )
 
     def motor_torque(self, volts: np.ndarray) -> np.ndarray:
         """Motor-shaft torque (N m) that ``volts`` would drive at the measured joint rates."""
@@ -343,5 +490,13 @@ class CanOpenMachine(Machine):
         return self.bench.sim.truth()
 
     def summary(self) -> dict:
-        """The bus budget (:meth:`BusBudget.describe`; None before ``configure()``)."""
-        return {"bus": self.budget.describe() if self.budget is not None else None}
+        """The bus budget (:meth:`BusBudget.describe`; None before ``configure()``), what
+        the end of the run confirmed (``drives_at_end``, ``enable_output_at_end``; None if
+        it never got that far) and the commands each drive did not follow
+        (``rpdo_misses``)."""
+        return {
+            "bus": self.budget.describe() if self.budget is not None else None,
+            "drives_at_end": self.drives_at_end,
+            "enable_output_at_end": self.enable_output_at_end,
+            "rpdo_misses": dict(self.rpdo_misses),
+        }

@@ -14,7 +14,15 @@ objects of an I/O node). One cycle is :meth:`CanOpenTransport.exchange`:
 
 Supervision, checked by :meth:`CanOpenTransport.check`: heartbeat consumers (a node whose
 heartbeat is older than ``heartbeat_misses`` producer periods is lost), EMCY messages
-(decoded by :class:`canopen.emcy.EmcyError`), error frames and send failures (bus error).
+(decoded by :class:`canopen.emcy.EmcyError`; named for the node that sent it: a drive's
+``drive_fault``, or ``rpdo_timeout`` for its RPDO deadline monitoring, the load-cell node's
+``cell_node_fault``, the I/O node's ``io_node_fault``), error frames, send and receive
+failures (``bus_error``).
+
+Lost process data: every drive's RPDO1 event timer (0x1400:5) is set to
+:data:`RPDO_WATCHDOG_CYCLES` periods, so a drive that receives no command for that long
+faults with EMCY 0x8250 (CiA 301 deadline monitoring). :attr:`CanOpenTransport.outputs_sent`
+tells whether the drives' RPDOs went out since the last SYNC.
 Heartbeat ages are measured on the caller's clock: wall time on a real bus, bus time
 (SYNC count x period) on the in-process virtual bus, which runs free of the wall clock.
 
@@ -26,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -41,7 +50,12 @@ try:
 except ImportError as exc:
     raise MissingExtraError.of(exc, "bus", "the CANopen machine") from exc
 
-from rppm_opt.runtime.machines.canopen.config import BusConfig
+from rppm_opt.runtime.machines.canopen.config import (
+    DRIVE_OBJECTS,
+    IO_OBJECTS,
+    BusConfig,
+    read_eds,
+)
 
 __all__ = ["DRIVE_EDS", "IO_EDS", "BusEvent", "CanOpenTransport", "NodeImage"]
 
@@ -51,6 +65,14 @@ IO_EDS = EDS_DIR / "cia401_io.eds"
 
 SYNC_COB = 0x080
 _PDO_COBS = range(0x180, 0x580)
+_SDO_REQUESTS = range(0x600, 0x680)
+
+#: periods without a command after which a drive's RPDO deadline monitoring faults it
+RPDO_WATCHDOG_CYCLES = 3
+#: EMCY error code of an RPDO timeout (CiA 301, deadline monitoring by the event timer)
+RPDO_TIMEOUT_EMCY = 0x8250
+#: receive errors kept (a controller that keeps failing would fill the list)
+_MAX_BUS_ERRORS = 100
 
 
 class _FdPdoLength(logging.Filter):
@@ -96,6 +118,7 @@ class _Network(canopen.Network):
     """canopen's network, sending the PDOs as CAN FD frames (bit-rate switch) when asked."""
 
     fd = False
+    after_send: Callable[[int], None] | None = None
 
     def send_message(self, can_id: int, data, remote: bool = False) -> None:
         if not self.bus:
@@ -114,6 +137,8 @@ class _Network(canopen.Network):
         with self.send_lock:
             self.bus.send(msg)
         self.check()
+        if self.after_send is not None:
+            self.after_send(can_id)
 
 
 class _ErrorFrames(can.Listener):
@@ -121,11 +146,12 @@ class _ErrorFrames(can.Listener):
         self.sink = sink
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.is_error_frame:
+        if msg.is_error_frame and len(self.sink) < _MAX_BUS_ERRORS:
             self.sink.append(f"error frame 0x{msg.arbitration_id:X} data {bytes(msg.data).hex()}")
 
     def on_error(self, exc: Exception) -> None:
-        self.sink.append(f"receive error: {exc!r}")
+        if len(self.sink) < _MAX_BUS_ERRORS:
+            self.sink.append(f"receive failed: {exc!r}")
 
 
 @dataclass
@@ -154,6 +180,11 @@ class NodeImage:
         self._in: dict[int, object] = {}  # index -> PdoVariable (or (index, sub) key)
         self._out: dict[int, object] = {}
         self.received: set[int] = set()
+        self.seen: dict[int, int] = {}  # TPDO COB-ID -> the SYNC it last arrived after
+
+    def fresh_since(self, sync: int) -> bool:
+        """Every TPDO of this node arrived after SYNC number ``sync``."""
+        return bool(self.tpdos) and all(self.seen.get(p.cob_id, -1) > sync for p in self.tpdos)
 
     def map_cyclic(self, tpdos: dict[int, list], rpdos: dict[int, tuple[list, int]]) -> None:
         """Write the PDO maps by SDO: ``{n: [(index, sub), ...]}`` TPDOs on every SYNC,
@@ -194,7 +225,7 @@ class NodeImage:
         try:
             obj = self.node.sdo[index]
             return (obj[subindex] if subindex or not hasattr(obj, "raw") else obj).raw
-        except (SdoAbortedError, SdoCommunicationError, KeyError) as exc:
+        except (SdoAbortedError, SdoCommunicationError, KeyError, can.CanError) as exc:
             raise HardwareError(
                 f"{self.label}: SDO read of 0x{index:04X}:{subindex} failed: {exc}"
             ) from exc
@@ -203,7 +234,7 @@ class NodeImage:
         try:
             obj = self.node.sdo[index]
             (obj[subindex] if subindex or not hasattr(obj, "raw") else obj).raw = value
-        except (SdoAbortedError, SdoCommunicationError, KeyError) as exc:
+        except (SdoAbortedError, SdoCommunicationError, KeyError, can.CanError) as exc:
             raise HardwareError(
                 f"{self.label}: SDO write of 0x{index:04X}:{subindex} = {value!r} failed: {exc}"
             ) from exc
@@ -243,6 +274,7 @@ class CanOpenTransport:
         self._pending: set[int] = set()
         self._expected: dict[int, NodeImage] = {}
         self._peer = None  # synchronous dispatch on the virtual bus (see synchronous())
+        self.outputs_sent = False  # the drives' RPDOs went out since the last SYNC
 
     @property
     def images(self) -> list[NodeImage]:
@@ -275,13 +307,17 @@ class CanOpenTransport:
         self.network = net
         timeout = b.sdo_timeout_ms * 1e-3
         for a in self.config.axes:
-            node = canopen.RemoteNode(a.node_id, str(DRIVE_EDS))
+            node = canopen.RemoteNode(a.node_id, read_eds(DRIVE_EDS, a.node_id, DRIVE_OBJECTS))
             self.drives.append(NodeImage(node, f"drive {a.node_id} ({a.joint})"))
         c, i = self.config.cells, self.config.io
         self.cells = NodeImage(
-            canopen.RemoteNode(c.node_id, str(IO_EDS)), f"load-cell node {c.node_id}"
+            canopen.RemoteNode(c.node_id, read_eds(IO_EDS, c.node_id, IO_OBJECTS)),
+            f"load-cell node {c.node_id}",
         )
-        self.io = NodeImage(canopen.RemoteNode(i.node_id, str(IO_EDS)), f"I/O node {i.node_id}")
+        self.io = NodeImage(
+            canopen.RemoteNode(i.node_id, read_eds(IO_EDS, i.node_id, IO_OBJECTS)),
+            f"I/O node {i.node_id}",
+        )
         for img in self.images:
             img.node.sdo.RESPONSE_TIMEOUT = timeout
             net.add_node(img.node)
@@ -300,8 +336,10 @@ class CanOpenTransport:
         velocity = [(0x606C, 0)]
         # CAN FD carries all four inputs in one 12-byte PDO; classic CAN needs two frames
         tpdos = {1: status + velocity} if self.config.bus.fd else {1: status, 2: velocity}
+        deadline_ms = max(1, math.ceil(RPDO_WATCHDOG_CYCLES * self.config.bus.period * 1e3))
         for img in self.drives:
             img.map_cyclic(tpdos, {1: ([(0x6040, 0), (0x6071, 0)], 1)})
+            img.sdo_write(0x1400, 5, deadline_ms)  # RPDO1 event timer: deadline monitoring
         subs = self.config.cells.subindices
         groups = {
             2 + k // 4: [(0x6401, s) for s in subs[k : k + 4]] for k in range(0, len(subs), 4)
@@ -323,6 +361,9 @@ class CanOpenTransport:
 
     # -- cycle ---------------------------------------------------------------------------------
     def _tpdo(self, pdo) -> None:
+        img = self._expected.get(pdo.cob_id)
+        if img is not None:
+            img.seen[pdo.cob_id] = self.syncs
         with self._cond:
             self._pending.discard(pdo.cob_id)
             if not self._pending:
@@ -354,20 +395,37 @@ class CanOpenTransport:
             net.notifier.stop(1.0)
             net.notifier = None
         self._peer = peer
+        net.after_send = self._after_send
+
+    def _after_send(self, can_id: int) -> None:
+        """Synchronous mode: an SDO request is answered at once (the peer, then the host)."""
+        if can_id in _SDO_REQUESTS and self._peer is not None:
+            self._peer.pump()
+            self.pump()
 
     def pump(self) -> int:
-        """Handle every frame waiting on the host's bus (synchronous mode); returns how many."""
+        """Handle every frame waiting on the host's bus (synchronous mode); returns how many.
+
+        Raises:
+            SafetyTripError: ``bus_error``, the receive failed.
+        """
         net, k = self.network, 0
-        while (msg := net.bus.recv(0.0)) is not None:
+        while True:
+            try:
+                msg = net.bus.recv(0.0)
+            except (can.CanError, OSError) as exc:
+                raise SafetyTripError("bus_error", f"receive failed: {exc!r}") from exc
+            if msg is None:
+                return k
             k += 1
             for listener in net.listeners:
                 listener.on_message_received(msg)
-        return k
 
     def exchange(self) -> None:
         """SYNC, then wait for every node's TPDOs of it; a silent node is a named trip."""
         with self._cond:
             self._pending = set(self._expected)
+        self.outputs_sent = False
         self._send(self.network.sync.transmit)
         self.syncs += 1
         if self._peer is not None:
@@ -379,6 +437,9 @@ class CanOpenTransport:
             with self._cond:
                 self._cond.wait_for(lambda: not self._pending, timeout)
                 missing = sorted(self._pending)
+        receive = [e for e in self.bus_errors if e.startswith("receive failed")]
+        if receive:
+            raise SafetyTripError("bus_error", receive[0])
         if missing:
             silent = sorted({self._expected[c].label for c in missing})
             drives = [img for img in self.drives if img.label in silent]
@@ -398,6 +459,7 @@ class CanOpenTransport:
     def send_outputs(self) -> None:
         for img in self.drives:
             self._send(img.send)
+        self.outputs_sent = True
 
     def send_io(self) -> None:
         self._send(self.io.send)
@@ -420,7 +482,7 @@ class CanOpenTransport:
             if img.node.emcy.active:
                 e = img.node.emcy.active[0]
                 raise SafetyTripError(
-                    "drive_fault",
+                    self._emcy_reason(img, e.code),
                     f"{img.label}: EMCY {e} (error register 0x{e.register:02X})",
                 )
         b = self.config.bus
@@ -434,6 +496,11 @@ class CanOpenTransport:
                     f"{img.label}: no heartbeat for {age * 1e3:.1f} ms (consumer time "
                     f"{limit * 1e3:g} ms = {b.heartbeat_misses} x {b.heartbeat_ms} ms)",
                 )
+
+    def _emcy_reason(self, img: NodeImage, code: int) -> str:
+        if img in self.drives:
+            return "rpdo_timeout" if code == RPDO_TIMEOUT_EMCY else "drive_fault"
+        return "cell_node_fault" if img is self.cells else "io_node_fault"
 
     def close(self) -> None:
         """Stop the notifier thread and release the bus (never raises)."""

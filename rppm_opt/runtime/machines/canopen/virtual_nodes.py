@@ -14,7 +14,13 @@ real nodes would:
   drive's current loop makes the target torque (per mille of 0x6076); E-stop or a dropped
   amplifier-enable output removes the power stage (the drive falls to SWITCH ON DISABLED);
 - heartbeats at the producer time, counted in bus time (SYNCs x period);
-- EMCY on a drive fault (and 0x7305 on a corrupt encoder reading).
+- EMCY on a drive fault (and 0x7305 on a corrupt encoder reading);
+- each drive's RPDO deadline monitoring (CiA 301, the RPDO1 event timer 0x1400:5 the host
+  writes): a SYNC with no command received since the previous one is a miss, counted in
+  each drive's ``rpdo_misses``; misses for an event timer's worth of SYNC periods in a row
+  are a fault (EMCY 0x8250, RPDO timeout). In cyclic synchronous torque mode the statusword
+  bit 12 ("drive follows the command value") is clear in a cycle whose command was missed;
+- the I/O node's outputs 0x6200:1 read back by SDO as the node drives them.
 
 The physics is :class:`rppm_opt.runtime.machines.sim.machine.SimulatedMachine` (same plant,
 same sensor error model, same seed), whose motors are driven by current instead of voltage:
@@ -24,8 +30,10 @@ loop's volts to torque (:mod:`rppm_opt.runtime.machines.canopen.machine`) puts t
 back.
 
 Faults for tests (:class:`BusFaults`, times in plant time, s): a drive fault with an EMCY,
-a node whose heartbeat stops, a node that goes silent (no PDOs, no heartbeat), a drive that
-refuses to enable, an error frame on the bus.
+an EMCY from the load-cell or I/O node, a node whose heartbeat stops, a node that goes
+silent (no PDOs, no heartbeat), a drive that refuses to enable, an error frame on the bus,
+lost RPDOs, and on the host's own controller (:meth:`VirtualBench.host_bus`) bus-off on
+send and failed receives.
 """
 
 from __future__ import annotations
@@ -41,15 +49,22 @@ from rppm_opt.errors import MissingExtraError
 try:
     import can
     import canopen
+    from can.interfaces.virtual import VirtualBus
     from canopen.nmt import NMT_STATES
 except ImportError as exc:
     raise MissingExtraError.of(exc, "bus", "the virtual CANopen bench") from exc
 
-from rppm_opt.runtime.machines.canopen.cia402 import FAULT_RESET, MODE_CST, MODE_PT
-from rppm_opt.runtime.machines.canopen.config import BusConfig
+from rppm_opt.runtime.machines.canopen.cia402 import FAULT_RESET, FOLLOWS_COMMAND, MODE_CST, MODE_PT
+from rppm_opt.runtime.machines.canopen.config import (
+    DRIVE_OBJECTS,
+    IO_OBJECTS,
+    BusConfig,
+    read_eds,
+)
 from rppm_opt.runtime.machines.canopen.transport import (
     DRIVE_EDS,
     IO_EDS,
+    RPDO_TIMEOUT_EMCY,
     _Network,
     close_network,
     decode_mapped,
@@ -60,6 +75,7 @@ from rppm_opt.runtime.machines.sim.machine import SimulatedMachine
 __all__ = ["BusFaults", "VirtualBench"]
 
 _NMT_CODE = {name: code for code, name in NMT_STATES.items()}
+
 
 # statusword patterns (CiA 402), with bit 9 remote set
 _SW = {
@@ -88,6 +104,18 @@ class BusFaults:
         boot_fault_node: a drive that boots in FAULT with a stored (cleared) error: it
             sends its EMCY at start-up and recovers on a fault reset.
         error_frame_at: an error frame appears on the bus.
+        node_emcy_at: node ``node_emcy_node`` (the load-cell or I/O node) sends EMCY
+            ``node_emcy_code`` (0x5000: device hardware) and keeps it active.
+        node_emcy_node: its node id.
+        node_emcy_code: the EMCY error code.
+        rpdo_lost_at: the RPDOs (commands) to drive ``rpdo_lost_node`` are lost on the way.
+        rpdo_lost_node: its node id.
+        rpdo_lost_frames: how many are lost (None: every one from then on).
+        no_watchdog_node: a drive without RPDO deadline monitoring (it ignores 0x1400:5).
+        bus_off_at: the host's CAN controller goes bus-off: its sends fail.
+        bus_off_sends: how many sends fail before it recovers (None: never; the bus is dead).
+        receive_error_at: the host's receive fails (``can.CanOperationError``).
+        receive_errors: how many receives fail (None: every one from then on).
     """
 
     drive_fault_at: float | None = None
@@ -100,6 +128,52 @@ class BusFaults:
     refuse_enable_node: int | None = None
     boot_fault_node: int | None = None
     error_frame_at: float | None = None
+    node_emcy_at: float | None = None
+    node_emcy_node: int = 40
+    node_emcy_code: int = 0x5000
+    rpdo_lost_at: float | None = None
+    rpdo_lost_node: int = 1
+    rpdo_lost_frames: int | None = None
+    no_watchdog_node: int | None = None
+    bus_off_at: float | None = None
+    bus_off_sends: int | None = None
+    receive_error_at: float | None = None
+    receive_errors: int | None = 1
+
+
+class _Budget:
+    """How many more times a fault may happen (None: without end)."""
+
+    def __init__(self, n: int | None) -> None:
+        self.left = n
+        self.used = 0
+
+    def take(self) -> bool:
+        if self.left is not None and self.used >= self.left:
+            return False
+        self.used += 1
+        return True
+
+
+class _HostBus(VirtualBus):
+    """The host's controller on the virtual bus, with the bench's host-side faults."""
+
+    def __init__(self, bench: VirtualBench, channel: str) -> None:
+        super().__init__(channel=channel)
+        self.bench = bench
+        f = bench.faults
+        self._off = _Budget(f.bus_off_sends)
+        self._rx = _Budget(f.receive_errors)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if _due(self.bench.faults.bus_off_at, self.bench.time) and self._off.take():
+            raise can.CanOperationError(f"bus-off: frame 0x{msg.arbitration_id:03X} not sent")
+        super().send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        if _due(self.bench.faults.receive_error_at, self.bench.time) and self._rx.take():
+            raise can.CanOperationError("receive failed: the controller reports an error")
+        return super()._recv_internal(timeout)
 
 
 def _due(at: float | None, t: float) -> bool:
@@ -109,9 +183,9 @@ def _due(at: float | None, t: float) -> bool:
 class _Node:
     """What every simulated node shares: its LocalNode, PDO maps, heartbeat in bus time."""
 
-    def __init__(self, bench: VirtualBench, node_id: int, eds) -> None:
+    def __init__(self, bench: VirtualBench, node_id: int, eds, objects) -> None:
         self.bench = bench
-        self.node = bench.network.create_node(node_id, str(eds))
+        self.node = bench.network.create_node(node_id, read_eds(eds, node_id, objects))
         self.producer_ms = 0
         self.last_beat = -np.inf
         # heartbeats come from the SYNC handler in bus time, not from a wall-clock thread
@@ -165,7 +239,7 @@ class _Drive(_Node):
     """A CiA 402 servo drive on actuated joint ``k`` of the plant."""
 
     def __init__(self, bench, node_id: int, k: int) -> None:
-        super().__init__(bench, node_id, DRIVE_EDS)
+        super().__init__(bench, node_id, DRIVE_EDS, DRIVE_OBJECTS)
         self.k = k
         self.state = "SWITCH ON DISABLED"
         self.last_cw = 0
@@ -173,6 +247,34 @@ class _Drive(_Node):
         self.fault_code = 0
         self._params: tuple | None = None
         self.node.add_write_callback(self._on_write)
+        self.rpdo_misses = 0  # SYNCs with no command received since the previous one
+        self.misses_in_row = 0
+        self.fresh = False  # a command arrived since the last SYNC
+        self.armed = False  # deadline monitoring starts with the first command received
+
+    def reload_pdos(self) -> None:
+        super().reload_pdos()
+        for pdo in self.rpdos:
+            pdo.add_callback(self._on_rpdo)
+
+    def _on_rpdo(self, pdo) -> None:
+        self.fresh = self.armed = True
+
+    def watch(self, period: float) -> None:
+        """At a SYNC: count a missed command; an event timer's worth in a row faults."""
+        fresh, self.fresh = self.fresh, False
+        if not self.armed:
+            return
+        if fresh:
+            self.misses_in_row = 0
+            return
+        self.rpdo_misses += 1
+        self.misses_in_row += 1
+        deadline_ms = (
+            self.od(0x1400, 5) if self.bench.faults.no_watchdog_node != self.node.id else 0
+        )
+        if deadline_ms and self.misses_in_row * period * 1e3 >= deadline_ms - 1e-9:
+            self.fault(RPDO_TIMEOUT_EMCY)
 
     def _on_write(self, index, subindex, od, data) -> None:
         if index == 0x6060:  # the mode is taken at once and shown in 0x6061
@@ -237,6 +339,9 @@ class _Drive(_Node):
             self.fault(0x7305)  # incremental sensor 1 fault
             counts = 0
         sw = _SW[self.state] | 0x0200 | (0x0010 if powered else 0)
+        cst = self.params()[0] == MODE_CST
+        if self.state == "OPERATION ENABLED" and cst and not self.misses_in_row:
+            sw |= FOLLOWS_COMMAND  # this cycle's command arrived and is applied
         rated = self.params()[2]
         torque = round(1000 * self.current * self.bench.motor.k_t / rated)
         cpr = self.bench.sim.calibrations.encoders.counts_per_rev
@@ -273,6 +378,15 @@ class VirtualBench:
         self.crash: Exception | None = None
         self.now = 0.0  # plant time at the SYNC being handled
         self.pump_s: list[float] = []
+        self.io_outputs = 0  # what the I/O node drives on its outputs 0x6200:1
+        self._lost = _Budget(self.faults.rpdo_lost_frames)
+        self.rpdos_lost = 0
+        self._node_emcy_sent = False
+
+    def host_bus(self) -> can.BusABC:
+        """The host's connection to this bench's virtual bus, with the host-side faults
+        (``bus_off_at``, ``receive_error_at``) of :class:`BusFaults`."""
+        return _HostBus(self, self.config.bus.channel)
 
     @staticmethod
     def current_driven(plant_params):
@@ -307,9 +421,10 @@ class VirtualBench:
         net.connect()
         self.network = net
         self.drives = [_Drive(self, a.node_id, k) for k, a in enumerate(self.config.axes)]
-        self.cells = _Node(self, self.config.cells.node_id, IO_EDS)
-        self.io = _Node(self, self.config.io.node_id, IO_EDS)
+        self.cells = _Node(self, self.config.cells.node_id, IO_EDS, IO_OBJECTS)
+        self.io = _Node(self, self.config.io.node_id, IO_EDS, IO_OBJECTS)
         self.nodes = [*self.drives, self.cells, self.io]
+        self.io.node.add_read_callback(self._read_io)
         net.subscribe(0x000, self._on_nmt)
         net.subscribe(0x080, self._on_sync)
         for n in self.nodes:
@@ -324,8 +439,13 @@ class VirtualBench:
                     for pdo in n.rpdos:
                         pdo.add_callback(self._on_io_outputs)
 
+    def _read_io(self, index, subindex, od):
+        if (index, subindex) == (0x6200, 1):
+            return self.io_outputs
+        return None
+
     def _on_io_outputs(self, pdo) -> None:
-        out = self.io.rpdo_value(0x6200, 1)
+        out = self.io_outputs = self.io.rpdo_value(0x6200, 1)
         c = self.config.io
         if out >> c.reset_bit & 1:
             self.sim.safety_io.reset_pulse()
@@ -349,6 +469,11 @@ class VirtualBench:
             hb_off = _due(f.heartbeat_stop_at, t) and n.node.id == f.heartbeat_node
             if not hb_off and not self._silent(n):
                 n.beat(self.bus_time)
+        if _due(f.node_emcy_at, t) and not self._node_emcy_sent:
+            node = next((n for n in self.nodes if n.node.id == f.node_emcy_node), None)
+            if node is not None and not isinstance(node, _Drive):
+                self._node_emcy_sent = True
+                node.node.emcy.send(f.node_emcy_code, 0x01)
         if _due(f.error_frame_at, t) and not self._error_sent:
             self._error_sent = True
             self.network.bus.send(
@@ -361,6 +486,7 @@ class VirtualBench:
         for d in self.drives:
             if not d.operational:
                 continue
+            d.watch(self.config.bus.period)
             d.apply(powered)
             if _due(f.drive_fault_at, t) and d.node.id == f.drive_fault_node:
                 d.fault(f.emcy_code)
@@ -408,9 +534,22 @@ class VirtualBench:
         t0 = time.perf_counter()
         net = self.network
         while (msg := net.bus.recv(0.0)) is not None:
+            if self._dropped(msg):
+                continue
             for listener in net.listeners:
                 listener.on_message_received(msg)
         self.pump_s.append(time.perf_counter() - t0)
+
+    def _dropped(self, msg: can.Message) -> bool:
+        """A lost RPDO of :attr:`BusFaults.rpdo_lost_node` (it never reaches the drive)."""
+        f = self.faults
+        lost = (
+            msg.arbitration_id == 0x200 + f.rpdo_lost_node
+            and _due(f.rpdo_lost_at, self.time)
+            and self._lost.take()
+        )
+        self.rpdos_lost += lost
+        return lost
 
     def step(self, period: float) -> None:
         """Let one period pass on the plant at the torques applied at the last SYNC."""

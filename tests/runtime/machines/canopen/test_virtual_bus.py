@@ -187,14 +187,17 @@ def test_every_cycle_carries_sync_tpdo_and_rpdo(pid_move):
     syncs = [e[0] for e in trace.of("sync")]
     assert syncs == list(range(1, trace.sync + 1))
     enabled_at = min(e[0] for e in trace.of("state") if e[3] == "OPERATION ENABLED")
-    # SYNC e + 1: the loop's first read (no command); e + 2 ... e + 1 + cycles: one read and
-    # one command per cycle (the last followed by the shutdown); two SYNCs at the stop
+    # SYNC e + 1: the loop's first read; e + 2 ... e + 1 + cycles: one read and one command
+    # per cycle (the last followed by the shutdown); two SYNCs at the stop. The reads with no
+    # command of the loop before them (SYNCs e + 1 and e + 2) carry the standing one
+    # (enable operation, torque 0), so that no drive's RPDO deadline monitoring sees a gap.
     last = enabled_at + 1 + cycles
     for nid in trace.drives:
         per_sync = np.bincount([e[0] for e in trace.of("state", nid)], minlength=trace.sync + 1)
         assert set(per_sync[1:]) == {1}
         cw = np.bincount([e[0] for e in trace.of("cw", nid)], minlength=trace.sync + 1)
-        assert cw[enabled_at + 1] == 0
+        standing = [e[3:] for e in trace.of("cw", nid) if e[0] in (enabled_at, enabled_at + 1)]
+        assert standing == [(0x0F, 0), (0x0F, 0)]
         assert set(cw[enabled_at + 2 : last]) == {1}
         assert cw[last] == 2
     assert trace.sync == last + 2
