@@ -1,7 +1,10 @@
 """What every command shares: the app, the consoles, tables, errors and common options.
 
 A command module imports :data:`app` from here and decorates its function with
-``@app.command(rich_help_panel=...)``; see :mod:`rppm_opt.cli`.
+``@app.command(rich_help_panel=...)``; see :mod:`rppm_opt.cli`. A failed command is
+reported in one place, the app's command group: the message on stderr, exit code 2 (1 for
+an unexpected exception), and for a command given ``--json`` the JSON object of
+:func:`error_report` on stdout (``{"error", "type", "option", "value"}``).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ try:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
     from rich.table import Table
     from rich.text import Text
+    from typer.core import TyperGroup
 except ImportError as exc:
     raise MissingExtraError.of(exc, "cli", "the rppm-opt command line") from exc
 
@@ -37,6 +41,7 @@ __all__ = [
     "MACHINE",
     "PANELS",
     "TOOLS",
+    "CommandError",
     "about",
     "app",
     "at_pose",
@@ -44,6 +49,7 @@ __all__ = [
     "computing",
     "console",
     "err_console",
+    "error_report",
     "fail",
     "finite",
     "float_option",
@@ -62,7 +68,112 @@ __all__ = [
     "table",
 ]
 
+#: The base class of every usage error typer raises while parsing options (``BadParameter``,
+#: an unknown option, a missing value); typer exports only ``BadParameter`` of them.
+_UsageFailure: type[Exception] = next(
+    c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException"
+)
+#: ``ctx.meta`` key under which the command group keeps the arguments of a command given
+#: ``--json`` (the meta dict is shared with the command's own context).
+_JSON_ARGS = "rppm_opt.cli.json_args"
+
+
+class CommandError(typer.Exit):
+    """A command that failed with a message: exit code 2; ``error`` is the exception (or
+    text) the message came from, for the ``--json`` report (:func:`error_report`)."""
+
+    def __init__(self, error: Exception | str) -> None:
+        super().__init__(code=2)
+        self.error = error
+
+
+def error_report(exc: Exception | str, option: str | None = None, value=None) -> dict:
+    """The JSON object a ``--json`` command prints on stdout when it fails.
+
+    ``{"error": message, "type": class name, "option": flag or None, "value": value given or
+    None}``; an :class:`~rppm_opt.errors.OptionValueError` fills ``option`` and ``value``.
+    """
+    if isinstance(exc, OptionValueError):
+        option, value = exc.option, exc.value
+    kind = type(exc).__name__ if isinstance(exc, BaseException) else "error"
+    return {"error": str(exc), "type": kind, "option": option, "value": value}
+
+
+def _takes_json(command) -> bool:
+    return any("--json" in getattr(p, "opts", ()) for p in command.params)
+
+
+def _given(args: list[str], flags: list[str]) -> str | None:
+    """The text last given to one of ``flags`` in ``args`` (``--x v`` or ``--x=v``)."""
+    value = None
+    for k, token in enumerate(args):
+        if token == "--":
+            break
+        name, eq, text = token.partition("=")
+        if name in flags:
+            value = text if eq else (args[k + 1] if k + 1 < len(args) else None)
+    return value
+
+
+def _usage_report(exc: Exception, args: list[str]) -> dict:
+    """:func:`error_report` of a usage error typer raised (the flag from its parameter)."""
+    param = getattr(exc, "param", None)
+    flags = [o for o in getattr(param, "opts", ()) if o.startswith("--")]
+    option = flags[0] if flags else getattr(exc, "option_name", None)
+    value = _given(args, flags) if flags else None
+    message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+    return {"error": message, "type": type(exc).__name__, "option": option, "value": value}
+
+
+class _Commands(TyperGroup):
+    """The command group: the one place a failed command is reported.
+
+    A command ends in error through :func:`fail` (directly or by :func:`computing`), an
+    option typer cannot parse, a named library error that escapes, or an unexpected
+    exception. The message goes to stderr as always; a command given ``--json`` also prints
+    :func:`error_report` as a JSON object on stdout (nothing else is on stdout then), so a
+    script that parses stdout gets an answer either way. The exit code is non-zero: 2 for
+    a named error or a bad option, 1 for an unexpected exception (its traceback on stderr).
+    """
+
+    def resolve_command(self, ctx, args):
+        name, command, rest = super().resolve_command(ctx, args)
+        if command is not None and _takes_json(command):
+            head = rest[: rest.index("--")] if "--" in rest else rest
+            if "--json" in head:
+                ctx.meta[_JSON_ARGS] = list(rest)
+        return name, command, rest
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except CommandError as exc:
+            args = ctx.meta.get(_JSON_ARGS)
+            if args is not None:
+                print_json(error_report(exc.error))
+            raise
+        except (typer.Exit, typer.Abort):
+            raise
+        except RPPMError as exc:  # a named error a command did not catch: the same report
+            args = ctx.meta.get(_JSON_ARGS)
+            failure = fail(exc)
+            if args is not None:
+                print_json(error_report(exc))
+            raise failure from None
+        except Exception as exc:
+            args = ctx.meta.get(_JSON_ARGS)
+            if args is not None:
+                if isinstance(exc, _UsageFailure):
+                    print_json(_usage_report(exc, args))
+                else:  # a bug: the class named here, the traceback on stderr
+                    kind = type(exc).__name__
+                    print_json({"error": f"{kind}: {exc}", "type": kind, "option": None,
+                                "value": None})  # fmt: skip
+            raise
+
+
 app = typer.Typer(
+    cls=_Commands,
     help="Force capability, optimal torque distribution and control of the RPPM.",
     no_args_is_help=True,
     add_completion=False,
@@ -100,10 +211,11 @@ def heading(text: str) -> None:
     console.rule(Text(text, style="bold"))
 
 
-def fail(exc: Exception | str) -> typer.Exit:
-    """Print ``exc`` as an error on stderr (its text verbatim) and return the exit to raise."""
+def fail(exc: Exception | str) -> CommandError:
+    """Print ``exc`` as an error on stderr (its text verbatim) and return the exit to raise;
+    with ``--json`` the command group also prints it on stdout (see ``_Commands``)."""
     err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
-    return typer.Exit(code=2)
+    return CommandError(exc)
 
 
 def _flush_c_stdio() -> None:
@@ -120,7 +232,8 @@ def computing() -> Iterator[None]:
     there (HiGHS prints its banner to stdout) cannot get into a table or a ``--json``
     document; the command prints its results after the block. A :class:`RPPMError`, a
     ``ValueError`` or an ``OSError`` (an unwritable output path) ends the command with exit
-    code 2 and its message on stderr.
+    code 2 and its message on stderr (with ``--json`` also the error object on stdout, see
+    :func:`error_report`).
     """
     sys.stdout.flush()
     _flush_c_stdio()

@@ -18,9 +18,11 @@ import typer
 from rppm_opt.cli._common import (
     MACHINE,
     app,
+    computing,
     console,
     err_console,
     fail,
+    float_option,
     numbers,
     print_json,
     table,
@@ -45,7 +47,7 @@ def feedforward(
     controller: Annotated[str, typer.Option(help="pid, hybrid or both")] = "both",
     speeds: Annotated[str, typer.Option(help="trajectory speed factors, e.g. 1,2,3")] = "1,2,3",
     duration: Annotated[
-        float, typer.Option(help="how much of the trajectory, in its own time (s)")
+        float, float_option("how much of the trajectory, in its own time (s)")
     ] = 59.0,
     cache: Annotated[Path, typer.Option(help="folder caching each run's row")] = Path(
         "benchmarks/calibration"
@@ -72,9 +74,10 @@ def feedforward(
         )
 
     rows = []
-    for name in names:
-        rows += feedforward_comparison(name, factors, duration=duration, cache_dir=cache,
-                                       progress=progress)  # fmt: skip
+    with computing():  # a corrupt cached row, an unwritable cache: named, not a traceback
+        for name in names:
+            rows += feedforward_comparison(name, factors, duration=duration, cache_dir=cache,
+                                           progress=progress)  # fmt: skip
     if as_json:
         print_json(rows)
         return

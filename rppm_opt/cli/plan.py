@@ -19,7 +19,9 @@ from rppm_opt.cli._common import (
     app,
     computing,
     console,
+    float_option,
     heading,
+    int_option,
     limits_from_text,
     numbers,
     output_path,
@@ -56,9 +58,9 @@ def plan(
     ] = None,
     tau_max: TauMax = "4.2",
     voltage: Annotated[
-        float | None, typer.Option(help="amplifier range, V (default: torque limits only)")
+        float | None, float_option("amplifier range, V (default: torque limits only)")
     ] = None,
-    grid: Annotated[int, typer.Option(help="grid intervals of a path")] = 200,
+    grid: Annotated[int, int_option("grid intervals of a path")] = 200,
     png: Annotated[
         Path | None,
         typer.Option(help="write PNG_phase.png (paths) and PNG_torques.png with this prefix"),
@@ -69,6 +71,7 @@ def plan(
     import numpy as np
 
     from rppm_opt.figures.plan import phase_plane_figure, torque_figure
+    from rppm_opt.planning.path import MAX_GRID_INTERVALS
     from rppm_opt.planning.path import Path as GeoPath
     from rppm_opt.planning.point_to_point import MovePlanner
     from rppm_opt.planning.time_optimal import plan_path
@@ -77,8 +80,8 @@ def plan(
     with computing():
         if path not in PATHS:
             raise OptionValueError("--path", path, f"choose one of {', '.join(PATHS)}")
-        if grid < 4 or grid > 5000:
-            raise OptionValueError("--grid", grid, "give 4 to 5000 intervals")
+        if grid < 4 or grid > MAX_GRID_INTERVALS:
+            raise OptionValueError("--grid", grid, f"give 4 to {MAX_GRID_INTERVALS} intervals")
         if voltage is not None and not (np.isfinite(voltage) and voltage > 0):
             raise OptionValueError("--voltage", voltage, "give a positive range in volts")
         robot = robot_from_options(preset, mechanism, actuated, modes)

@@ -51,7 +51,8 @@ method keeps ``s * w`` within the limits and ``tau`` the torques for ``scale * w
 feasibility for ``"minmax"`` and ``"nonredundant"``; for ``"qp"`` within ``sqrt(1 + n eps)``;
 for ``"pinv"`` and ``"pnorm_bfgs"`` the method's own, conservative, reach); SINGULAR when
 the columns of joints that can carry torque do not span the wrench space (``tau`` is then
-the least-squares torque for ``w`` and does not produce it); SOLVER_FAILURE when a back-end
+the least-squares torque for ``w`` and does not produce it in general; ``scale`` is 0: no
+fraction of the wrench is certified reachable); SOLVER_FAILURE when a back-end
 fails or its answer does not check out. ``strict=True`` raises instead of every non-OPTIMAL
 status except ITERATION_LIMIT. Bad input (non-finite, misshapen, negative limits) always
 raises.
@@ -129,11 +130,15 @@ class Distribution:
     """Torques for a required wrench and how they were found.
 
     Attributes:
-        tau: Joint torques, ``(n,)``; they produce ``scale * wrench``.
+        tau: Joint torques, ``(n,)``; they produce ``scale * wrench`` (SINGULAR: the
+            least-squares torques for ``wrench``, which in general do not produce it).
         max_ratio: Largest torque-to-limit ratio of ``tau`` (:meth:`TorqueLimits.ratio`).
         status: See :class:`Status` and the module docstring.
         scale: 1 when the wrench is within reach of the method, else the largest reachable
-            fraction of it (0 when none is).
+            fraction of it (0 when none is). 0 for SINGULAR: a wrench outside the span of
+            the columns has no reachable fraction, and for one inside it the rank-deficient
+            problem is not solved, so no fraction is certified (0, not NaN: a caller that
+            scales by it commands nothing rather than NaN torques).
         joints_at_limit: Joints whose ratio equals ``max_ratio``: the ones at their limit
             when the wrench is scaled up to the method's capacity.
         iterations: Iterations of the solver (``None`` for closed forms).
@@ -605,7 +610,7 @@ def distribute(
             if not np.isfinite(tau).all():  # beyond the float range: no torque to report
                 tau = np.zeros(n)
         return _finish(
-            A, w, lim, tau, Status.SINGULAR, 1.0, None, t0, method, None, strict,
+            A, w, lim, tau, Status.SINGULAR, 0.0, None, t0, method, None, strict,
             f"the {m}x{n} wrench matrix (joints with a torque range) has rank "
             f"{_checks.rank(sc.A[:, active])} < {m}",
         )  # fmt: skip

@@ -46,6 +46,7 @@ answer) cost many ADMM iterations.
 from __future__ import annotations
 
 import math
+import reprlib
 import time
 from typing import Any, Literal
 
@@ -53,7 +54,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from rppm_opt.errors import InvalidSettingError, ShapeError
+from rppm_opt.errors import InvalidInputError, InvalidSettingError, ShapeError
 from rppm_opt.problems import _checks, minmax
 from rppm_opt.problems.backends.qpsolvers_ import SETTINGS
 from rppm_opt.problems.distribution import (
@@ -78,6 +79,8 @@ _SAFE = (2.0**-60, 2.0**60)
 #: The same for the squared norm of ``w`` (the per-cycle path's test).
 _SAFE2 = (2.0**-118, 2.0**118)
 _F64 = np.dtype(float)
+#: What :meth:`DistributionSolver.solve_into` has checked before its first buffer.
+_NO_BUFFER = object()
 
 
 class DistributionSolver:
@@ -162,6 +165,7 @@ class DistributionSolver:
         self.full_solves = 0
         self.general_solves = 0
         self.last_path = ""
+        self._checked_buffer: Any = _NO_BUFFER  # the last buffer solve_into checked
         self._lean = backend == "zonotope"
         if self._lean:
             self._setup_lean()
@@ -369,10 +373,16 @@ class DistributionSolver:
         :attr:`cold_solves` counts the cycles that were not warm hits. The other back-ends
         go through :meth:`solve` and copy its torques.
 
+        ``tau`` is checked the first time it is given (float64, shape ``(n,)``, writeable,
+        elements that do not overlap; any memory order, so a view into a larger array
+        works); a loop that passes the same buffer every cycle pays an identity test, not
+        the check. A buffer changed in place after that (reshaped, made read-only) is not
+        checked again.
+
         Args:
             A: The wrench matrix, a float ndarray of shape ``(m, n)`` (any memory order).
             wrench: The wrench, a float ndarray of shape ``(m,)``.
-            tau: Float ndarray of shape ``(n,)``, overwritten with the torques (those of
+            tau: Float64 ndarray of shape ``(n,)``, overwritten with the torques (those of
                 ``scale * wrench`` when INFEASIBLE).
 
         Returns:
@@ -380,17 +390,48 @@ class DistributionSolver:
             and two floats, as the fields of the same name of :meth:`solve`'s result.
 
         Raises:
-            ShapeError: ``A`` or ``wrench`` of another layout.
+            ShapeError: ``A`` or ``wrench`` of another layout; ``tau`` not of shape ``(n,)``.
+            InvalidInputError: ``tau`` not a float64 ndarray, read-only, or with
+                overlapping elements (nothing is solved, the warm start is kept).
             NotNumericError, NonFiniteInputError: As :meth:`solve`.
             InfeasibleWrenchError, RankDeficientError, SolverError: With ``strict=True``,
                 as :meth:`solve`.
         """
+        if tau is not self._checked_buffer:
+            self._check_buffer(tau)
         if self._lean:
             return self._lean_into(A, wrench, tau)
         d = self.solve(A, wrench)
         tau[:] = d.tau
         self.last_path = d.backend or ""
         return d.status, d.max_ratio, d.scale
+
+    def _check_buffer(self, tau: Any) -> None:
+        """Check an output buffer of :meth:`solve_into` and remember it as checked."""
+        want = f"a writeable float64 ndarray of shape ({self.n},)"
+        if not isinstance(tau, np.ndarray):
+            raise InvalidInputError(
+                f"solve_into writes the torques into {want}; got {type(tau).__name__} "
+                f"{reprlib.repr(tau)}"
+            )
+        if tau.dtype != _F64:
+            raise InvalidInputError(
+                f"solve_into writes the torques into {want}; got dtype {tau.dtype} "
+                f"(shape {tau.shape})"
+            )
+        if tau.shape != (self.n,):
+            raise ShapeError(f"solve_into writes the torques into {want}; got shape {tau.shape}")
+        if not tau.flags.writeable:
+            raise InvalidInputError(
+                f"solve_into writes the torques into {want}; got a read-only array "
+                f"(shape {tau.shape})"
+            )
+        if self.n > 1 and abs(tau.strides[0]) < tau.itemsize:
+            raise InvalidInputError(
+                f"solve_into writes the torques into {want}; got elements that overlap in "
+                f"memory (stride {tau.strides[0]} bytes)"
+            )
+        self._checked_buffer = tau
 
     def _lean_into(self, A, wrench, tau):
         """:meth:`solve_into` on the closed form; the general path's Distribution is kept in

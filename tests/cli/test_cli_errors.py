@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 import rppm_opt as ro
 from rppm_opt.cli import app
 from rppm_opt.cli._common import axis_from_text, limits_from_text, print_json
-from rppm_opt.errors import OptionValueError
+from rppm_opt.errors import OptionValueError, RPPMError, SolverError, UnreachablePoseError
 
 runner = CliRunner()
 ROOT = Path(ro.__file__).resolve().parent.parent
@@ -199,3 +199,154 @@ def test_unreachable_scheduler_is_named(tmp_path):
             "--scheduler", "'tcp://127.0.0.1:9'", "cannot reach",
         )  # fmt: skip
     assert not (tmp_path / "s.nc").exists()
+
+
+# --- --json on failure: a JSON error object on stdout, nothing else there ------------------
+
+#: Per command with --json: (arguments with a bad option value, flag, value given, a phrase
+#: of the message), and arguments whose computation fails (None: see the test that
+#: provokes it).
+JSON_FAILURES = {
+    "distribute": [
+        (["--tau-max", "abc"], "--tau-max", "abc", "not a number"),
+        (["--fx", "abc"], "--fx", "abc", "not a number"),
+        (["--method", "best"], "--method", "best", "minmax"),
+    ],
+    "capability": [
+        (["--tau-max", "1,2"], "--tau-max", "1,2", "not 2"),
+        (["--x", "nan"], "--x", "nan", "finite"),
+        (["--preset", "nope"], "--preset", "nope", "8bar-a"),
+    ],
+    "plan": [
+        (["--grid", "2"], "--grid", 2, "4 to 5000"),
+        (["--grid", "1.5"], "--grid", "1.5", "whole number"),
+        (["--voltage", "abc"], "--voltage", "abc", "not a number"),
+        (["--path", "circle"], "--path", "circle", "thesis"),
+    ],
+    "feedforward": [
+        (["--controller", "pdq"], "--controller", "pdq", "pid"),
+        (["--duration", "0"], "--duration", 0.0, "(0, 59]"),
+        (["--duration", "abc"], "--duration", "abc", "not a number"),
+        (["--speeds", "1,x"], "--speeds", "1,x", "'x' is not a number"),
+    ],
+    "bench": [(["--only", "nope"], "--only", "nope", "unknown benchmark")],
+}
+UNREACHABLE = {
+    "distribute": ["--x", "0", "--y", "0"],
+    "capability": ["--x", "0", "--y", "0"],
+    "plan": ["--path", "line", "--start", "0,0,0", "--goal", "0.25,0.18,0"],
+}
+
+
+def _json_fails(args: list[str], code: int = 2) -> dict:
+    """The run of ``args`` with --json: non-zero exit, stdout exactly one strict JSON
+    object with the four keys, the message also on stderr."""
+    res = runner.invoke(app, [*args, "--json"])
+    assert res.exit_code == code, (res.exit_code, res.stdout, res.stderr)
+    report = _strict_json(res.stdout)  # the whole of stdout parses: nothing else is there
+    assert set(report) == {"error", "type", "option", "value"}, report
+    assert isinstance(report["error"], str) and report["error"]
+
+    def squash(text):  # rich may wrap and box the message on stderr
+        return "".join(ch for ch in text if ch.isalnum())
+
+    assert squash(report["error"]) in squash(res.stderr), res.stderr
+    return report
+
+
+def test_every_command_with_json_is_covered():
+    """The commands that take --json are exactly the ones tested here (a new one joins)."""
+    from typer.main import get_command
+
+    group = get_command(app)
+    with_json = {
+        name for name, cmd in group.commands.items()
+        if any("--json" in p.opts for p in cmd.params)
+    }  # fmt: skip
+    assert with_json == set(JSON_FAILURES)
+
+
+@pytest.mark.parametrize(
+    ("command", "args", "option", "value", "phrase"),
+    [(c, *case) for c, cases in JSON_FAILURES.items() for case in cases],
+)
+def test_json_bad_option_value_is_a_json_error(command, args, option, value, phrase):
+    """A bad option value with --json, whether typer's parser or the command refuses it:
+    the error object names the flag, quotes the value and says why; exit 2."""
+    report = _json_fails([command, *args])
+    # the command's named error, or typer's when its parser refuses the text
+    assert report["type"] in ("OptionValueError", "BadParameter"), report
+    assert issubclass(OptionValueError, RPPMError)
+    assert report["option"] == option
+    assert report["value"] == value
+    assert phrase in report["error"] and option in report["error"], report
+    assert repr(value) in report["error"] or f"'{value}'" in report["error"], report
+
+
+@pytest.mark.parametrize("command", list(UNREACHABLE))
+def test_json_unreachable_pose_is_a_json_error(command):
+    """A computation that fails (a pose out of reach) with --json: the library's named
+    error as the object, no option blamed; the pose is out of reach by the model's own
+    inverse kinematics."""
+    with pytest.raises(UnreachablePoseError):
+        ro.RPPM.thesis().wrench_matrix(ro.Pose(0.0, 0.0, -np.pi / 12))
+    report = _json_fails([command, *UNREACHABLE[command]])
+    assert report["type"] == "UnreachablePoseError" and issubclass(UnreachablePoseError, RPPMError)
+    assert "unreachable" in report["error"] and "(0, 0" in report["error"]
+    assert report["option"] is None and report["value"] is None
+
+
+def test_json_feedforward_with_a_corrupt_cache_is_a_json_error(tmp_path):
+    """feedforward --json reading a truncated cached row: a JSON error (the row's parse
+    error), not a traceback; every cached row truncated, so whichever key is read fails."""
+    cached = sorted((ROOT / "benchmarks" / "calibration").glob("feedforward-*.json"))
+    if not cached:
+        pytest.skip("no cached feed-forward rows in this checkout")
+    for path in cached:
+        (tmp_path / path.name).write_text(path.read_text()[:20])
+    args = ["feedforward", "--controller", "pid", "--speeds", "1", "--cache", str(tmp_path)]
+    report = _json_fails(args)
+    assert report["type"] == "JSONDecodeError" and report["option"] is None
+
+
+class _Failing:
+    def __init__(self, exc):
+        self.exc = exc
+
+    def run(self):
+        raise self.exc
+
+
+def test_json_bench_whose_benchmark_fails_is_a_json_error(monkeypatch):
+    """bench --json with a benchmark that raises a named error: that error as the object."""
+    import rppm_opt.cli.bench as bench
+
+    monkeypatch.setattr(bench, "load_benchmark", lambda name: _Failing(SolverError("boom 7")))
+    report = _json_fails(["bench", "--only", "problems"])
+    assert report == {"error": "boom 7", "type": "SolverError", "option": None, "value": None}
+
+
+def test_json_unexpected_exception_is_still_a_json_error(monkeypatch):
+    """An exception no one names (a bug) with --json: a JSON object naming its class on
+    stdout, exit 1, the traceback kept for stderr (the exception re-raised)."""
+    import rppm_opt.cli.bench as bench
+
+    monkeypatch.setattr(bench, "load_benchmark", lambda name: _Failing(TypeError("bug 3")))
+    res = runner.invoke(app, ["bench", "--only", "problems", "--json"])
+    assert res.exit_code == 1 and isinstance(res.exception, TypeError)
+    report = _strict_json(res.stdout)
+    assert report["type"] == "TypeError" and report["error"] == "TypeError: bug 3"
+
+
+def test_without_json_stdout_stays_empty_on_failure():
+    """Without --json the same failures print nothing on stdout (the message on stderr)."""
+    _fails(["distribute", *UNREACHABLE["distribute"]], "unreachable")
+    _fails(["plan", "--grid", "2"], "--grid", "4 to 5000")
+    res = runner.invoke(app, ["distribute", "--fx", "abc"])
+    assert res.exit_code == 2 and res.stdout == "" and "'abc'" in res.stderr
+
+
+def test_json_as_an_option_value_after_double_dash_is_not_json_mode():
+    """--json after ``--`` is an argument, not the flag: no JSON on stdout."""
+    res = runner.invoke(app, ["distribute", "--fx", "abc", "--", "--json"])
+    assert res.exit_code == 2 and res.stdout == ""

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import rppm_opt as ro
-from rppm_opt.errors import NonFiniteInputError, ShapeError
+from rppm_opt.errors import InvalidInputError, NonFiniteInputError, RankDeficientError, ShapeError
 from rppm_opt.problems import Distribution, DistributionSolver, Status, distribute
 from tests.problems.lp_oracle import exact_gauge
 from tests.problems.test_properties_distribution import (
@@ -373,3 +373,192 @@ def test_two_row_sequences_through_every_path_equal_the_lp(layout):
         _check(res, A, w, lo, hi, 1.0, res.path)
         _check(full.solve(A, w), A, w, lo, hi, 1.0, "solve")
     assert paths["warm"] > 250 and paths["full"] > 0, paths
+
+
+# --- the output buffer of solve_into -------------------------------------------------------
+
+
+def _bad_buffers():
+    """(buffer, error class, the given thing the message must quote)."""
+    ro_buf = np.zeros(6)
+    ro_buf.flags.writeable = False
+    return [
+        (np.zeros(6, dtype=np.float32), InvalidInputError, "dtype float32"),
+        (np.zeros(6, dtype=np.int64), InvalidInputError, "dtype int64"),
+        (np.zeros(6, dtype=complex), InvalidInputError, "dtype complex128"),
+        (np.zeros(5), ShapeError, "shape (5,)"),
+        (np.zeros(7), ShapeError, "shape (7,)"),
+        (np.zeros((1, 6)), ShapeError, "shape (1, 6)"),
+        (np.zeros((6, 1)), ShapeError, "shape (6, 1)"),
+        ([0.0] * 6, InvalidInputError, "list [0.0, 0.0"),
+        (None, InvalidInputError, "NoneType None"),
+        (ro_buf, InvalidInputError, "read-only"),
+        (np.broadcast_to(np.zeros(1), (6,)), InvalidInputError, "read-only"),
+        (
+            np.lib.stride_tricks.as_strided(np.zeros(1), (6,), (0,)),
+            InvalidInputError,
+            "stride 0",
+        ),
+    ]
+
+
+@pytest.mark.parametrize(("backend", "m"), [("zonotope", 3), ("zonotope", 2), ("daqp", 3)])
+@pytest.mark.parametrize("case", range(len(_bad_buffers())))
+def test_solve_into_names_a_wrong_buffer_and_keeps_its_state(case, backend, m):
+    """A buffer of another dtype or shape, a list, a read-only array, one whose elements
+    overlap: the named error quoting the expected and the given, raised before anything is
+    solved (the counters, the last path and the warm facet as they were; the next cycle
+    with a right buffer is still a warm hit)."""
+    buf, error, given = _bad_buffers()[case]
+    rng = np.random.default_rng(6)
+    A, w = rng.normal(size=(m, 6)), 0.1 * rng.normal(size=m)
+    solver, twin = (DistributionSolver(6, 2.0, "minmax", backend, n_rows=m) for _ in "ab")
+    tau = np.empty(6)
+    solver.solve_into(A, w, tau)
+    twin.solve_into(A, w, tau)
+    before = (solver.warm_hits, solver.cold_solves, solver.last_path, solver.warm_span)
+    with pytest.raises(error) as info:
+        solver.solve_into(A, w, buf)
+    assert isinstance(info.value, ro.RPPMError)
+    text = str(info.value)
+    assert "float64" in text and "(6,)" in text and given in text, text
+    assert (solver.warm_hits, solver.cold_solves, solver.last_path, solver.warm_span) == before
+    if isinstance(buf, np.ndarray) and buf.flags.writeable:
+        assert not buf.any()  # nothing written into the wrong buffer
+    A1 = A + 0.01 * rng.normal(size=A.shape)  # the next cycle, near the last
+    res, ref = _Into(solver, A1, w), _Into(twin, A1, w)  # the twin never saw the bad buffer
+    assert (res.status, res.max_ratio, res.scale, res.path) == (
+        ref.status, ref.max_ratio, ref.scale, ref.path,
+    )  # fmt: skip
+    np.testing.assert_array_equal(res.tau, ref.tau)
+    if backend == "zonotope":
+        lim = np.full(6, 2.0)
+        _check_against_lp(res, A1, w, -lim, lim, 1.0, _reference(A1, w, -lim, lim), "after")
+        assert res.path == "warm"
+
+
+def test_solve_into_takes_strided_views():
+    """A view into a larger array (every other element, reversed) is a valid buffer: the
+    same torques as a plain one."""
+    rng = np.random.default_rng(9)
+    A, w = rng.normal(size=(3, 6)), 0.3 * rng.normal(size=3)
+    plain = np.empty(6)
+    DistributionSolver(6, 2.0).solve_into(A, w, plain)
+    for view in (np.zeros(12)[::2], np.zeros(12)[::-2], np.zeros((6, 4))[:, 1]):
+        out = DistributionSolver(6, 2.0).solve_into(A, w, view)
+        assert out[0] is Status.OPTIMAL
+        np.testing.assert_array_equal(view, plain)
+
+
+def test_solve_into_checks_one_buffer_once(monkeypatch):
+    """A loop that reuses one buffer has it checked on the first cycle only; a new buffer
+    is checked again (the check counted by wrapping it)."""
+    calls = []
+    check = DistributionSolver._check_buffer
+
+    def counted(self, tau):
+        calls.append(id(tau))
+        return check(self, tau)
+
+    monkeypatch.setattr(DistributionSolver, "_check_buffer", counted)
+    As, ws = _thesis_motion(50, seed=4)
+    solver = DistributionSolver(6, 4.2)
+    tau = np.empty(6)
+    for A, w in zip(As, ws, strict=True):
+        solver.solve_into(A, w, tau)
+    assert calls == [id(tau)]
+    other = np.empty(6)
+    solver.solve_into(As[0], ws[0], other)
+    solver.solve_into(As[1], ws[1], other)
+    assert calls == [id(tau), id(other)]
+    solver.solve_into(As[2], ws[2], tau)  # back to the first one: checked again
+    assert len(calls) == 3
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_one_reused_buffer_gives_the_answers_of_fresh_ones(layout):
+    """600 jumpy thesis cycles into one reused buffer: every answer equals the LP and is
+    bit for bit the answer (and the path, and the counters) of a solver given a fresh
+    buffer every cycle."""
+    lo, hi = (np.array(x) for x in LAYOUTS[layout])
+    As, ws = _thesis_motion(600, seed=11)
+    reused, fresh = DistributionSolver(6, (lo, hi)), DistributionSolver(6, (lo, hi))
+    tau = np.empty(6)
+    for A, w in zip(As, ws, strict=True):
+        status, ratio, scale = reused.solve_into(A, w, tau)
+        res = _Into(fresh, A, w)
+        assert (status, ratio, scale, reused.last_path) == (
+            res.status, res.max_ratio, res.scale, res.path,
+        )  # fmt: skip
+        np.testing.assert_array_equal(tau, res.tau)
+        _check_against_lp(res, A, w, lo, hi, 1.0, _reference(A, w, lo, hi), res.path)
+    counters = ("warm_hits", "cold_solves", "walk_hits", "full_solves", "general_solves")
+    assert [getattr(reused, c) for c in counters] == [getattr(fresh, c) for c in counters]
+
+
+# --- the scale of a SINGULAR status --------------------------------------------------------
+
+
+def _unreachable():
+    """A wrench matrix whose last row is zero (no joint can push mz) and a wrench with an mz
+    component: no multiple s > 0 of the wrench is reachable by any torques."""
+    rng = np.random.default_rng(12)
+    A = rng.normal(size=(3, 6))
+    A[2] = 0.0
+    w = np.array([0.3, -0.2, 0.5])
+    # the independent check: least squares leaves the mz row, so A tau = s w has no solution
+    tau = np.linalg.lstsq(A, w, rcond=None)[0]
+    assert np.linalg.norm(A @ tau - w) > 0.4
+    return A, w
+
+
+@pytest.mark.parametrize("method", ["pinv", "minmax", "qp", "pnorm_bfgs"])
+def test_a_singular_status_reaches_no_fraction_of_the_wrench(method):
+    """distribute(): SINGULAR with scale 0 (not 1) for a wrench out of the matrix's span;
+    strict raises RankDeficientError quoting the rank."""
+    A, w = _unreachable()
+    d = distribute(A, w, 2.0, method)
+    assert d.status is Status.SINGULAR and d.scale == 0.0, d
+    assert np.isfinite(d.tau).all()
+    with pytest.raises(RankDeficientError, match="rank 2 < 3") as info:
+        distribute(A, w, 2.0, method, strict=True)
+    assert isinstance(info.value, ro.RPPMError)
+
+
+@pytest.mark.parametrize(
+    ("method", "backend"), [("minmax", "zonotope"), ("minmax", "daqp"), ("qp", "osqp")]
+)
+def test_the_per_cycle_solver_reports_singular_with_scale_zero(method, backend):
+    """solve() and solve_into() on every back-end, cold and after a warm cycle: SINGULAR,
+    scale 0, and the next full-rank cycle again the LP's answer."""
+    A, w = _unreachable()
+    rng = np.random.default_rng(13)
+    B, v = rng.normal(size=(3, 6)), 0.2 * rng.normal(size=3)
+    solver = DistributionSolver(6, 2.0, method, backend)
+    tau = np.empty(6)
+    for warm in (False, True):
+        if warm:
+            solver.solve(B, v)
+        d = solver.solve(A, w)
+        assert d.status is Status.SINGULAR and d.scale == 0.0, d
+        status, _, scale = solver.solve_into(A, w, tau)
+        assert status is Status.SINGULAR and scale == 0.0
+    if method == "minmax":
+        lim = np.full(6, 2.0)
+        _check_against_lp(
+            _Into(solver, B, v), B, v, -lim, lim, 1.0, _reference(B, v, -lim, lim), "after"
+        )
+
+
+def test_the_hybrid_pinv_fallback_reports_singular_with_scale_zero():
+    """The hybrid's A^+ F solver: SINGULAR with scale 0 and no torques on a singular A."""
+    from rppm_opt.problems.limits import torque_limits
+    from rppm_opt.runtime.control.hybrid import PinvSolver
+
+    A, w = _unreachable()
+    solver = PinvSolver(torque_limits(2.0, 6))
+    tau = np.full(6, np.nan)
+    status, ratio, scale = solver.solve_into(A, w, tau)
+    assert status is Status.SINGULAR and scale == 0.0 and ratio == 0.0
+    assert not tau.any()
