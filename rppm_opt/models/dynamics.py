@@ -491,8 +491,17 @@ class Dynamics:
         out = self._num[name](*args)
         return np.array(out.full() if isinstance(out, ca.DM) else out, dtype=float)
 
-    def _finite(self, what: str, arr: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    def _finite(self, what: str, arr: np.ndarray, pose: np.ndarray, **inputs) -> np.ndarray:
+        """``arr``, or a named error: an overflow of finite ``inputs`` (rates, accelerations,
+        torques too large for doubles at a pose where the model is bounded) is
+        :class:`NonFiniteInputError` quoting them; otherwise the pose is singular."""
         if not np.all(np.isfinite(arr)):
+            if inputs and np.all(np.isfinite(self._call("mass_matrix", pose))):
+                given = ", ".join(f"{k} {np.asarray(v).tolist()}" for k, v in inputs.items())
+                raise NonFiniteInputError(
+                    f"overflow in the {what} at pose {tuple(np.round(pose, 6).tolist())} with "
+                    f"{given}: the values are too large for the model in doubles"
+                )
             raise SingularPoseError(
                 f"the {what} is unbounded at pose {tuple(np.round(pose, 6).tolist())}: "
                 "a branch is stretched or folded"
@@ -514,15 +523,22 @@ class Dynamics:
         return self._finite("mass matrix", self._call("mass_matrix", p), p)
 
     def kinetic_energy(self, pose, twist) -> float:
-        """``T = twist . M twist / 2``, J."""
+        """``T = twist . M twist / 2``, J.
+
+        Raises:
+            NonFiniteInputError: a twist so large that ``T`` overflows (or not finite).
+        """
         p = self._pose(pose)
-        return self._call("kinetic_energy", p, self._vec("twist", twist, self.dof)).item()
+        v = self._vec("twist", twist, self.dof)
+        T = self._call("kinetic_energy", p, v)
+        return self._finite("kinetic energy", T, p, twist=v).item()
 
     def velocity_terms(self, pose, twist) -> np.ndarray:
         """h(x, xdot), (m,): the Coriolis and centrifugal wrench."""
         p = self._pose(pose)
-        h = self._call("velocity_terms", p, self._vec("twist", twist, self.dof)).ravel()
-        return self._finite("velocity terms", h, p)
+        v = self._vec("twist", twist, self.dof)
+        h = self._call("velocity_terms", p, v).ravel()
+        return self._finite("velocity terms", h, p, twist=v)
 
     def required_wrench(self, pose, twist, accel, friction: bool = True) -> np.ndarray:
         """The wrench the actuators must apply to the platform for the motion, (m,).
@@ -533,24 +549,31 @@ class Dynamics:
         v = self._vec("twist", twist, self.dof)
         a = self._vec("accel", accel, self.dof)
         name = "required_wrench" if friction else "rigid_wrench"
-        return self._finite("required wrench", self._call(name, p, v, a).ravel(), p)
+        return self._finite("required wrench", self._call(name, p, v, a).ravel(), p, twist=v,
+                            accel=a)  # fmt: skip
 
     def platform_wrench(self, pose, twist, accel) -> np.ndarray:
         """The wrench the branches apply to the platform alone for the motion, (m,)."""
         p = self._pose(pose)
         v = self._vec("twist", twist, self.dof)
         a = self._vec("accel", accel, self.dof)
-        return self._call("platform_wrench", p, v, a).ravel()
+        return self._finite("platform wrench", self._call("platform_wrench", p, v, a).ravel(),
+                            p, twist=v, accel=a)  # fmt: skip
 
     def actuated_rates(self, pose, twist) -> np.ndarray:
         """``qdot_a = J_a(x) twist`` of the actuated joints, (n,)."""
         p = self._pose(pose)
-        r = self._call("actuated_rates", p, self._vec("twist", twist, self.dof)).ravel()
-        return self._finite("joint rate", r, p)
+        v = self._vec("twist", twist, self.dof)
+        r = self._call("actuated_rates", p, v).ravel()
+        return self._finite("joint rate", r, p, twist=v)
 
     def actuated_friction(self, qdot) -> np.ndarray:
         """The drives' friction torque at joint rates ``qdot`` (smooth Coulomb + viscous)."""
-        return self._call("actuated_friction", self._vec("qdot", qdot, self.n)).ravel()
+        qd = self._vec("qdot", qdot, self.n)
+        tau_f = self._call("actuated_friction", qd).ravel()
+        if not np.all(np.isfinite(tau_f)):
+            raise NonFiniteInputError(f"the drives' friction overflows at qdot {qd.tolist()}")
+        return tau_f
 
     def inverse_dynamics(
         self,
@@ -611,7 +634,7 @@ class Dynamics:
         A = self.robot.wrench_matrix(p if self.dof == 3 else np.append(p, 0.0))
         lim = dist.torque_limits(limits, self.n)
         if friction:
-            qd = self._finite("joint rate", self.actuated_rates(p, v), p)
+            qd = self.actuated_rates(p, v)
             tau_f = self.actuated_friction(qd)
             lo, hi = self.drive_limits(lim.lo, lim.hi, qd)
         else:
@@ -651,16 +674,18 @@ class Dynamics:
             M = self.mass_matrix(p)
             A = self._call("wrench_matrix", p)
             h = self.velocity_terms(p, v)
-            acc = np.linalg.solve(M, A @ t - h)
-        return self._finite("acceleration", acc, p)
+            with np.errstate(over="ignore", invalid="ignore"):
+                acc = np.linalg.solve(M, A @ t - h)
+        return self._finite("acceleration", acc, p, twist=v, tau=t)
 
     def path_terms(self, pose, dpose, ddpose) -> tuple[np.ndarray, np.ndarray]:
         """``(a, b)`` with the frictionless wrench ``a sdd + b sd^2`` along a path ``x(s)``."""
         p = self._pose(pose)
-        a, b = self._num["path_terms"](
-            p, self._vec("dpose", dpose, self.dof), self._vec("ddpose", ddpose, self.dof)
-        )
-        return np.array(a).ravel(), np.array(b).ravel()
+        d1, d2 = self._vec("dpose", dpose, self.dof), self._vec("ddpose", ddpose, self.dof)
+        a, b = self._num["path_terms"](p, d1, d2)
+        a = self._finite("path term a", np.array(a).ravel(), p, dpose=d1)
+        b = self._finite("path term b", np.array(b).ravel(), p, dpose=d1, ddpose=d2)
+        return a, b
 
     def __repr__(self) -> str:
         return f"Dynamics({self.robot!r}, {self.params!r})"

@@ -41,7 +41,7 @@ voltage is part of the motor law's rate term. The bearings' friction is left to 
 
 from rppm_opt.planning.drive_limits import TAU_MAX, voltage_range
 from rppm_opt.planning.feedforward import FeedforwardTable, ModelFeedforward, feedforward_table
-from rppm_opt.planning.path import Path
+from rppm_opt.planning.path import MAX_GRID_INTERVALS, MIN_GRID_INTERVALS, Path
 from rppm_opt.planning.plan import Plan, PlanCheck, check_plan
 from rppm_opt.planning.point_to_point import MovePlanner, default_moves, plan_move
 from rppm_opt.planning.time_optimal import path_dynamics, plan_path
@@ -57,6 +57,8 @@ from rppm_opt.planning.trajectory import (
 )
 
 __all__ = [
+    "MAX_GRID_INTERVALS",
+    "MIN_GRID_INTERVALS",
     "START_POSES",
     "TAU_MAX",
     "FeedforwardTable",

@@ -23,7 +23,7 @@ from rppm_opt.errors import (
 )
 from rppm_opt.models.drives import DCMotor, MotorLaw
 from rppm_opt.models.joint_limits import JointLimits
-from rppm_opt.planning.path import _pose3
+from rppm_opt.planning.path import _pose3, _real
 from rppm_opt.problems.capability import zonotope_batch
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 from rppm_opt.problems.topp import (
@@ -54,7 +54,7 @@ def voltage_range(robot, voltage, motor: DCMotor | None = None) -> VoltageRange 
     if isinstance(voltage, VoltageRange):
         return voltage
     law = MotorLaw.of(motor or DCMotor.regular())
-    limit = 12.0 if voltage is True else float(voltage)
+    limit = 12.0 if voltage is True else _real(voltage, "the voltage range (V)")
     if not limit > 0:
         raise InvalidSettingError(f"the voltage range must be positive, got {voltage!r} V")
     return VoltageRange.uniform(law.volts_per_rad_s, law.volts_per_nm, limit, len(robot.actuated))

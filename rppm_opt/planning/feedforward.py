@@ -29,11 +29,17 @@ joint at which it happens, and the torques of the reachable fraction there.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from rppm_opt.errors import InvalidInputError, InvalidSettingError, NonFiniteInputError
+from rppm_opt.errors import (
+    InvalidInputError,
+    InvalidSettingError,
+    NonFiniteInputError,
+    NotNumericError,
+)
 from rppm_opt.planning.trajectory import (
     Hold,
     ThesisTrajectory,
@@ -60,6 +66,9 @@ __all__ = [
 #: calibrated machine from 0.01, 0.1, 0.3 and 1 rad/s, PID at 1x, 2x and 3x (a controller
 #: setting, tuned on the simulator; table in docs/guide/dynamics.md).
 PASSIVE_FRICTION_RATE = 0.3
+
+#: Most rows of a feed-forward table (about 2.8 h at 1 kHz).
+MAX_ROWS = 10**7
 
 #: Status of a table whose every cycle is within the torque limits.
 OK = "ok"
@@ -125,7 +134,8 @@ def trajectory_samples(trajectory: Trajectory, t) -> tuple[np.ndarray, np.ndarra
     kind = type(trajectory)
     if kind is TimeScaled:
         x, v, a = trajectory_samples(trajectory.inner, trajectory.speed * t)
-        return x, trajectory.speed * v, trajectory.speed**2 * a
+        k = trajectory.speed
+        return x, k * v, k * k * a
     if kind is ThesisTrajectory:
         return _thesis_samples(trajectory, t)
     if kind is WaypointTrajectory:
@@ -217,6 +227,15 @@ def feedforward_table(
     """
     robot = dynamics.robot
     m, n = dynamics.dof, dynamics.n
+    if isinstance(period, bool) or not isinstance(period, numbers.Real):
+        raise NotNumericError(f"period must be a number of seconds, got {period!r}")
+    if not (np.isfinite(period) and period > 0):
+        raise InvalidSettingError(f"period must be positive and finite, got {period!r} s")
+    if duration is not None and (isinstance(duration, bool)
+                                 or not isinstance(duration, numbers.Real)):  # fmt: skip
+        raise NotNumericError(f"duration must be a number of seconds, got {duration!r}")
+    if duration is not None and duration < 0:
+        raise InvalidSettingError(f"duration must be >= 0, got {duration!r} s")
     if passive_friction_rate is not None and not passive_friction_rate > 0:
         raise InvalidSettingError(
             f"passive_friction_rate must be positive or None, got {passive_friction_rate!r} rad/s"
@@ -226,6 +245,12 @@ def feedforward_table(
         raise InvalidInputError(
             f"give a duration for a trajectory without an end: {type(trajectory).__name__} "
             f"has duration {duration!r}"
+        )
+    rows = duration / period + 1
+    if rows > MAX_ROWS:
+        raise InvalidSettingError(
+            f"a table of {duration!r} s at a period of {period!r} s has {rows:.3g} rows, more "
+            f"than {MAX_ROWS:g}"
         )
     t = np.arange(round(duration / period) + 1) * period
     x, v, a = _samples(trajectory, t, m)

@@ -10,19 +10,33 @@ point on each (:meth:`Path.grid`), so that the dynamics are imposed on both side
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from rppm_opt.errors import (
+    InvalidSettingError,
     NonFiniteInputError,
+    NotNumericError,
     PathError,
     ShapeError,
 )
 from rppm_opt.planning.trajectory import ThesisTrajectory
 
-__all__ = ["Path"]
+__all__ = ["MAX_GRID_INTERVALS", "MIN_GRID_INTERVALS", "MIN_PATH_LENGTH", "Path"]
+
+#: Most grid (or collocation) intervals a planner takes; ``rppm-opt plan --grid`` has the same
+#: bound. Beyond it the problem is too large to solve in memory, not a finer answer.
+MAX_GRID_INTERVALS = 5000
+#: Fewest grid intervals of a path.
+MIN_GRID_INTERVALS = 2
+#: Shortest path, m of chord length (orientation counted at 0.1 m/rad): below it there is no
+#: motion to plan, and the solvers' tolerances would make up a duration.
+MIN_PATH_LENGTH = 1e-6
+#: Metres per radian of orientation in a path's chord length.
+CHORD_M_PER_RAD = 0.1
 
 
 # ----------------------------------------------------------------------------- paths
@@ -45,7 +59,8 @@ class Path:
         A breakpoint is where the second derivative jumps (a junction of two segments);
         the dynamics are imposed on both sides of it only if it is a grid point.
         """
-        s = np.linspace(0.0, 1.0, int(intervals) + 1)
+        intervals = _count(intervals, "grid intervals", MIN_GRID_INTERVALS, MAX_GRID_INTERVALS)
+        s = np.linspace(0.0, 1.0, intervals + 1)
         points = [*self.breakpoints, *self.reversals()]
         if not points:
             return s
@@ -92,7 +107,9 @@ class Path:
         At a breakpoint ``side="left"`` gives the limits from below (the segment that
         ends there), ``"right"`` those from above.
         """
-        s = np.atleast_1d(np.asarray(s, dtype=float))
+        s = np.atleast_1d(_numbers(s, "the path parameter"))
+        if s.size == 0:
+            raise PathError("the path parameter is empty: give one or more s in [0, 1]")
         if not np.all(np.isfinite(s)) or np.any(s < -1e-12) or np.any(s > 1 + 1e-12):
             raise PathError(f"the path parameter must lie in [0, 1], got {s.min()}..{s.max()}")
         if self.breakpoints:
@@ -113,6 +130,12 @@ class Path:
         """The straight line from ``start`` to ``end`` (orientation linear too)."""
         a, b = _pose3(start, "start"), _pose3(end, "end")
         d = b - a
+        chord = float(np.hypot(np.linalg.norm(d[:2]), CHORD_M_PER_RAD * d[2]))
+        if not chord >= MIN_PATH_LENGTH:
+            raise PathError(
+                f"the line from {a.tolist()} to {b.tolist()} has no length ({chord:.3g} m of "
+                f"chord < {MIN_PATH_LENGTH:g} m): there is no motion to plan"
+            )
 
         def ev(s):
             one = np.ones_like(s)[:, None]
@@ -130,13 +153,22 @@ class Path:
             angles: start and end angle of the centre on the circle, rad.
             phi: platform orientation at the start and the end, rad.
         """
-        c = np.asarray(centre, float).ravel()[:2]
-        r = float(radius)
+        c = _numbers(centre, "the arc centre").ravel()
+        if c.size != 2:
+            raise ShapeError(f"the arc centre must be (x, y), got {c.tolist()}")
+        r = _real(radius, "the arc radius")
         if not r > 0:
             raise PathError(f"the arc radius must be positive, got {radius!r}")
-        t0, t1 = map(float, angles)
-        p0, p1 = map(float, phi)
+        t0, t1 = _pair(angles, "the arc angles")
+        p0, p1 = _pair(phi, "the arc orientations phi")
         dt, dp = t1 - t0, p1 - p0
+        chord = float(np.hypot(r * dt, CHORD_M_PER_RAD * dp))
+        if not (np.isfinite(chord) and chord >= MIN_PATH_LENGTH):
+            raise PathError(
+                f"the arc about {c.tolist()} of radius {r!r} from {t0!r} to {t1!r} rad (phi "
+                f"{p0!r} to {p1!r}) has no length ({chord:.3g} m < {MIN_PATH_LENGTH:g} m): "
+                "there is no motion to plan"
+            )
 
         def ev(s):
             th = t0 + dt * s
@@ -149,13 +181,18 @@ class Path:
         return cls(ev, "arc")
 
     @classmethod
-    def waypoints(cls, poses: Sequence, length: float = 0.1) -> Path:
+    def waypoints(cls, poses: Sequence, length: float = CHORD_M_PER_RAD) -> Path:
         """A C2 cubic spline through poses, parametrised by chord length.
 
         Args:
             poses: two or more poses.
             length: metres per radian of orientation in the chord length.
         """
+        if poses is None or isinstance(poses, str | bytes):
+            raise NotNumericError(f"waypoints must be a list of poses, got {poses!r}")
+        length = _real(length, "length (m per rad)")
+        if not length > 0:
+            raise PathError(f"length must be positive (m per rad), got {length!r}")
         pts = np.array([_pose3(p, f"waypoint {k}") for k, p in enumerate(poses)])
         if len(pts) < 2:
             raise PathError(f"a path needs at least two waypoints, got {pts.tolist()}")
@@ -164,6 +201,11 @@ class Path:
         if np.any(steps <= 0):
             k = int(np.flatnonzero(steps <= 0)[0])
             raise PathError(f"waypoints {k} and {k + 1} coincide: {pts[k].tolist()}")
+        if not steps.sum() >= MIN_PATH_LENGTH:
+            raise PathError(
+                f"the waypoints {pts.tolist()} span no length ({steps.sum():.3g} m of chord "
+                f"< {MIN_PATH_LENGTH:g} m): there is no motion to plan"
+            )
         knots = np.concatenate([[0.0], np.cumsum(steps)]) / steps.sum()
         if len(pts) == 2:
             return cls.line(pts[0], pts[1])
@@ -212,8 +254,76 @@ class Path:
         return path
 
 
+def _numbers(value, name: str) -> np.ndarray:
+    """``value`` as a float array, or a named error for text, None or a ragged list."""
+    if value is None or isinstance(value, str | bytes | dict):
+        raise NotNumericError(f"{name} must be numbers, got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise NotNumericError(f"{name} must be numbers, got {value!r}") from None
+
+
+def _real(value, name: str) -> float:
+    """A finite real number (not text, not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise NotNumericError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise NonFiniteInputError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _pair(value, name: str) -> tuple[float, float]:
+    arr = _numbers(value, name).ravel()
+    if arr.size != 2:
+        raise ShapeError(f"{name} must be two numbers, got {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteInputError(f"{name} must be finite, got {value!r}")
+    return float(arr[0]), float(arr[1])
+
+
+def _count(value, name: str, lo: int, hi: int) -> int:
+    """An integer in ``[lo, hi]`` (an integral float is taken; text, a bool, NaN are not)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise NotNumericError(f"{name} must be an integer, got {value!r}")
+    if not (np.isfinite(value) and float(value).is_integer()):
+        raise InvalidSettingError(f"{name} must be an integer, got {value!r}")
+    n = int(value)
+    if not lo <= n <= hi:
+        raise InvalidSettingError(f"{name} must be {lo} to {hi}, got {value!r}")
+    return n
+
+
+def _path_grid(grid) -> np.ndarray:
+    """A grid of ``s``: two or more strictly increasing values in ``[0, 1]``."""
+    s = _numbers(grid, "the grid")
+    if s.ndim != 1 or s.size < 2:
+        raise ShapeError(f"the grid must be two or more values of s, got {np.asarray(grid)!r}")
+    if not np.all(np.isfinite(s)):
+        raise NonFiniteInputError(f"the grid is not finite: {s.tolist()}")
+    if np.any(np.diff(s) <= 0) or s[0] < 0 or s[-1] > 1:
+        raise PathError(f"the grid must increase strictly within [0, 1], got {s.tolist()}")
+    return s
+
+
+def _load(load, k: int) -> np.ndarray | None:
+    """A constant load wrench of ``k`` values (``(fx, fy, mz)``; the 5-bar takes ``(fx, fy)``
+    or ``(fx, fy, 0)``), finite; ``None`` stays ``None``."""
+    if load is None:
+        return None
+    w = _numbers(load, "the load")
+    if w.ndim > 1 or not (w.size == k or (k == 2 and w.size == 3 and w.ravel()[2] == 0)):
+        want = "(fx, fy, mz)" if k == 3 else "(fx, fy)"
+        raise ShapeError(f"the load must be {k} values {want}, got {np.asarray(load).tolist()!r}")
+    w = w.ravel()[:k]
+    if not np.all(np.isfinite(w)):
+        raise NonFiniteInputError(f"the load is not finite: {w.tolist()}")
+    return w
+
+
 def _pose3(p, name: str) -> np.ndarray:
-    arr = np.array([p.x, p.y, p.phi]) if hasattr(p, "x") else np.asarray(p, float).ravel()
+    arr = np.array([p.x, p.y, p.phi]) if hasattr(p, "x") else _numbers(p, name).ravel()
     if arr.size == 2:
         arr = np.append(arr, 0.0)
     if arr.size != 3:

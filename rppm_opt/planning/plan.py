@@ -21,7 +21,7 @@ from rppm_opt.errors import (
     PlanningError,
 )
 from rppm_opt.planning.drive_limits import _dynamics, min_max_ratio, required_voltage
-from rppm_opt.planning.path import Path, _pose3
+from rppm_opt.planning.path import Path, _count, _pose3
 from rppm_opt.planning.trajectory import Trajectory
 from rppm_opt.problems.limits import TorqueLimits
 from rppm_opt.problems.topp import (
@@ -33,6 +33,8 @@ __all__ = ["Plan", "PlanCheck", "check_plan"]
 
 #: A plan passes :func:`check_plan` when its ratios stay below 1 + this.
 CHECK_TOL = 1e-6
+#: Most instants per grid interval :func:`check_plan` takes.
+MAX_SAMPLES_PER_INTERVAL = 1000
 
 
 # ----------------------------------------------------------------------------- plans
@@ -247,7 +249,12 @@ def check_plan(plan: Plan, samples_per_interval: int = 8, start=None, goal=None)
     Raises:
         PlanningError: ``plan`` is not optimal (it has no motion to check).
         ShapeError, NonFiniteInputError: ``start`` or ``goal`` is not a finite pose.
+        InvalidSettingError, NotNumericError: ``samples_per_interval`` is not an integer
+            from 1 to :data:`MAX_SAMPLES_PER_INTERVAL`.
     """
+    samples_per_interval = _count(
+        samples_per_interval, "samples_per_interval", 1, MAX_SAMPLES_PER_INTERVAL
+    )
     if not plan.ok:
         raise PlanningError(f"only an optimal plan can be checked; this one is {plan.status}")
     robot = plan.robot

@@ -20,6 +20,8 @@ import casadi as ca
 import numpy as np
 
 from rppm_opt.errors import (
+    InvalidSettingError,
+    PlanningError,
     RPPMError,
 )
 from rppm_opt.models import Pose
@@ -35,7 +37,16 @@ from rppm_opt.planning.drive_limits import (
     _scale,
     voltage_range,
 )
-from rppm_opt.planning.path import _pose3
+from rppm_opt.planning.path import (
+    CHORD_M_PER_RAD,
+    MAX_GRID_INTERVALS,
+    MIN_PATH_LENGTH,
+    _count,
+    _load,
+    _numbers,
+    _pose3,
+    _real,
+)
 from rppm_opt.planning.plan import Plan, check_plan, stacked
 from rppm_opt.planning.time_optimal import _rescale, _Singular, _unchecked
 from rppm_opt.planning.trajectory import start_pose
@@ -44,6 +55,10 @@ from rppm_opt.problems.limits import TorqueLimits
 from rppm_opt.problems.ocp import MotionModel, MoveResult, PointToPoint
 
 __all__ = ["MovePlanner", "plan_move"]
+
+#: Longest fixed duration of a move, s (an hour: beyond it the collocation's time scale is
+#: meaningless for the machine, and its squares overflow).
+MAX_MOVE_DURATION = 3600.0
 
 
 # ----------------------------------------------------------------------------- moves
@@ -55,7 +70,8 @@ class MovePlanner:
         objective: ``"time"``, ``"energy"`` (with ``duration`` in :meth:`plan`) or
             ``"weighted"``.
         limits, voltage, motor, params, friction: as in :func:`plan_path`.
-        intervals: collocation intervals.
+        intervals: collocation intervals, 1 to
+            :data:`~rppm_opt.planning.path.MAX_GRID_INTERVALS`.
         weight: energy weight of ``"weighted"``, s/J.
         min_branch_sine: lower bound on every branch's ``|sin t2|`` along the move.
         travel: joint travel (:meth:`JointLimits.for_robot` by default; ``None``: free).
@@ -76,6 +92,10 @@ class MovePlanner:
         min_branch_sine: float = 0.1,
         travel: JointLimits | str | None = "default",
     ) -> None:
+        intervals = _count(intervals, "intervals", 1, MAX_GRID_INTERVALS)
+        min_branch_sine = _real(min_branch_sine, "min_branch_sine")
+        if not 0 <= min_branch_sine < 1:
+            raise InvalidSettingError(f"min_branch_sine must be in [0, 1), got {min_branch_sine!r}")
         self.robot = robot
         self.params = params
         dyn = _dynamics(robot, params)
@@ -141,14 +161,37 @@ class MovePlanner:
         check: bool = True,
         margin_iterations: int = 3,
     ) -> Plan:
-        """The optimal move from ``start`` to ``goal`` (poses), warm from the last one."""
+        """The optimal move from ``start`` to ``goal`` (poses), warm from the last one.
+
+        Raises:
+            the errors of :func:`plan_move`; PlanningError: a start and goal that coincide
+            (no move to plan); InvalidSettingError: a ``duration`` that is not positive or
+            above :data:`MAX_MOVE_DURATION`, a negative ``margin_iterations``.
+        """
         t0 = time.perf_counter()
         robot = self.robot
         k = robot.dof
+        if duration is not None:
+            duration = _real(duration, "duration (s)")
+            if not 0 < duration <= MAX_MOVE_DURATION:
+                raise InvalidSettingError(
+                    f"a move's duration must be positive and at most {MAX_MOVE_DURATION:g} s, "
+                    f"got {duration!r} s"
+                )
+        margin_iterations = _count(margin_iterations, "margin_iterations", 0, 100)
+        w = _load(load, k)
         _check_pose(robot, start, "start", self.min_branch_sine, self.travel)
         _check_pose(robot, goal, "goal", self.min_branch_sine, self.travel)
         x0, x1 = _pose3(start, "start")[:k], _pose3(goal, "goal")[:k]
-        w = None if load is None else np.asarray(load, float).ravel()[:k]
+        d = x1 - x0
+        chord = float(np.hypot(np.linalg.norm(d[:2]), CHORD_M_PER_RAD * d[2] if k == 3 else 0.0))
+        moving = any(v is not None and np.any(_numbers(v, name) != 0)
+                     for v, name in ((v_start, "v_start"), (v_goal, "v_goal")))  # fmt: skip
+        if chord < MIN_PATH_LENGTH and not moving:
+            raise PlanningError(
+                f"the start {x0.tolist()} and goal {x1.tolist()} coincide ({chord:.3g} m of chord "
+                f"< {MIN_PATH_LENGTH:g} m), at rest: there is no move to plan"
+            )
         # the limits must hold the load at rest at both ends, or no move exists
         for what, p in (("start", x0), ("goal", x1)):
             if w is not None:
@@ -238,6 +281,10 @@ def plan_move(robot, start, goal, objective: str = "time", limits: Any = TAU_MAX
         InvalidSettingError: an unknown ``objective``, a voltage range that is not
             positive.
         InvalidInputError: the ``"energy"`` objective without a ``duration``.
+        NotNumericError, InvalidSettingError: text where a number is expected, ``intervals``
+            not an integer from 1 to :data:`~rppm_opt.planning.path.MAX_GRID_INTERVALS`, a
+            ``duration`` not in ``(0, MAX_MOVE_DURATION]``.
+        PlanningError: a start and goal that coincide, at rest.
 
     Returns:
         A :class:`~rppm_opt.planning.plan.Plan`: limits that cannot hold the load at the

@@ -36,7 +36,15 @@ from rppm_opt.planning.drive_limits import (
     _scale,
     voltage_range,
 )
-from rppm_opt.planning.path import Path
+from rppm_opt.planning.path import (
+    MAX_GRID_INTERVALS,
+    MIN_GRID_INTERVALS,
+    Path,
+    _count,
+    _load,
+    _path_grid,
+    _real,
+)
 from rppm_opt.planning.plan import CHECK_TOL, Plan, PlanCheck, check_plan, stacked
 from rppm_opt.problems.distribution import distribute
 from rppm_opt.problems.topp import (
@@ -63,8 +71,11 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
     Raises:
         UnreachablePoseError, SingularPoseError: the path leaves the workspace or passes a
             singularity; the message says at which ``s``.
+        NotNumericError, ShapeError, PathError: ``grid`` is not two or more increasing
+            values of ``s`` in ``[0, 1]``; a ``load`` that is not ``dof`` numbers.
     """
-    s = np.asarray(grid, float)
+    s = _path_grid(grid)
+    load = _load(load, robot.dof)
     dyn = _dynamics(robot, params)
     k = robot.dof
     x, dx, ddx = path(s)
@@ -79,8 +90,7 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
     m, c = f.path_terms.map(N1)(x[:, :k].T, dx[:, :k].T, ddx[:, :k].T)
     J = stacked(f.actuated_jacobian.map(N1)(x[:, :k].T), N1)
     rate = np.einsum("njk,nk->nj", J, dx[:, :k])
-    base = np.zeros((N1, k)) if load is None else np.tile(np.asarray(load, float).ravel()[:k],
-                                                             (N1, 1))  # fmt: skip
+    base = np.zeros((N1, k)) if load is None else np.tile(load, (N1, 1))
     g = g_left = base
     m_left = c_left = None
     if friction:  # at a reversal (x' = 0) the direction on either side is -+ x''
@@ -124,7 +134,9 @@ def plan_path(
         limits: torque limits, N m (the thesis's 4.2 by default).
         voltage: ``None`` (torque limits only), a range in volts (``12``), ``True`` (12 V)
             or a :class:`~rppm_opt.problems.topp.VoltageRange`; the motor law of ``motor``.
-        grid: number of grid intervals ``N`` (about: the path's breakpoints are added).
+        grid: number of grid intervals ``N`` (about: the path's breakpoints are added),
+            an integer from :data:`~rppm_opt.planning.path.MIN_GRID_INTERVALS` to
+            :data:`~rppm_opt.planning.path.MAX_GRID_INTERVALS`.
         sdot_start, sdot_end: boundary path speeds (1/s).
         load: constant wrench the platform exerts on a payload, ``(fx, fy, mz)``.
         params: :class:`~rppm_opt.models.mass_params.MassParams` (the thesis's by default).
@@ -144,8 +156,12 @@ def plan_path(
 
     Raises:
         InvalidSettingError: an ``objective`` other than ``"time"``, a voltage range that
-            is not positive.
-        PathError: waypoints that make no path (fewer than two, two that coincide).
+            is not positive, a ``grid`` outside its bounds or not an integer, a negative
+            ``margin_iterations``, a ``min_branch_sine`` outside ``[0, 1)``.
+        NotNumericError: text or None where a number is expected (``grid``, a pose, ...).
+        PathError: waypoints that make no path (fewer than two, two that coincide, no
+            length).
+        ShapeError, NonFiniteInputError: a ``load`` that is not ``dof`` finite values.
         ShapeError, NonFiniteInputError: a waypoint that is not a finite pose.
         UnreachablePoseError, SingularPoseError: the path leaves the workspace, passes a
             singularity or comes closer to one than ``min_branch_sine`` (the message names
@@ -157,11 +173,17 @@ def plan_path(
         raise InvalidSettingError(f"a path has only the 'time' objective, got {objective!r}")
     if not isinstance(path, Path):
         path = Path.waypoints(path)
+    grid = _count(grid, "grid (intervals)", MIN_GRID_INTERVALS, MAX_GRID_INTERVALS)
+    margin_iterations = _count(margin_iterations, "margin_iterations", 0, 100)
+    min_branch_sine = _real(min_branch_sine, "min_branch_sine")
+    if not 0 <= min_branch_sine < 1:
+        raise InvalidSettingError(f"min_branch_sine must be in [0, 1), got {min_branch_sine!r}")
+    load = _load(load, robot.dof)
     t0 = time.perf_counter()
-    s = path.grid(int(grid))
+    s = path.grid(grid)
     dyn_model = _dynamics(robot, params)
-    x = path.poses(np.linspace(0, 1, 4 * int(grid) + 1))
-    for si, p in zip(np.linspace(0, 1, 4 * int(grid) + 1), x, strict=True):
+    x = path.poses(np.linspace(0, 1, 4 * grid + 1))
+    for si, p in zip(np.linspace(0, 1, 4 * grid + 1), x, strict=True):
         _check_path_pose(robot, p, si, min_branch_sine)
     pd = path_dynamics(robot, path, s, load, params, friction)
     lim, fc = _plan_limits(robot, limits, dyn_model, friction)

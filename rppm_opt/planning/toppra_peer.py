@@ -15,7 +15,7 @@ import numpy as np
 
 from rppm_opt.errors import RPPMError, require
 from rppm_opt.planning.drive_limits import TAU_MAX, _dynamics, _plan_limits
-from rppm_opt.planning.path import Path
+from rppm_opt.planning.path import Path, _load, _path_grid
 from rppm_opt.problems.capability import wrench_zonotope
 
 __all__ = ["toppra_parametrisation"]
@@ -37,18 +37,24 @@ def toppra_parametrisation(robot, path: Path, grid, limits: Any = TAU_MAX, *, lo
 
     Returns:
         ``(duration, sdot)`` on ``grid`` (``duration`` is ``inf`` when toppra fails).
+
+    Raises:
+        NotNumericError, ShapeError, PathError: ``grid`` is not two or more increasing
+            values of ``s`` in ``[0, 1]``; a ``load`` that is not ``dof`` numbers.
     """
     toppra = require("toppra", "dev", "the toppra peer (toppra_parametrisation)")
     algo = require("toppra.algorithm", "dev", "the toppra peer (toppra_parametrisation)")
     constraint = require("toppra.constraint", "dev", "the toppra peer (toppra_parametrisation)")
 
+    grid = _path_grid(grid)
+    load = _load(load, robot.dof)
     dyn = _dynamics(robot, params)
     lim, _ = _plan_limits(robot, limits, dyn, friction)
     k = robot.dof
     n = len(robot.actuated)
     rows = n * (n - 1) if k == 3 else 2 * n
     f = dyn.functions.rigid_wrench
-    w_load = np.zeros(k) if load is None else np.asarray(load, float).ravel()[:k]
+    w_load = np.zeros(k) if load is None else load
 
     class _Geometric(toppra.interpolator.AbstractGeometricPath):
         def __call__(self, ss, order=0):

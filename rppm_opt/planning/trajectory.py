@@ -28,13 +28,14 @@ feed-forward needs, and :meth:`Trajectory.scaled` runs the same path faster:
 
 from __future__ import annotations
 
+import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from rppm_opt.errors import PathError
+from rppm_opt.errors import NonFiniteInputError, NotNumericError, PathError
 
 __all__ = [
     "START_POSES",
@@ -46,6 +47,11 @@ __all__ = [
     "WaypointTrajectory",
     "start_pose",
 ]
+
+
+#: Bounds of :class:`TimeScaled`'s speed factor (beyond them its accelerations, ``speed^2``
+#: times the motion's, or its duration leave any machine's range).
+MIN_SPEED, MAX_SPEED = 1e-6, 1e6
 
 
 def _pose_cls():
@@ -243,11 +249,21 @@ class WaypointTrajectory(Trajectory):
     """
 
     def __init__(self, poses: Sequence, times: Sequence[float]) -> None:
-        pts = [
-            np.array([p.x, p.y, p.phi]) if hasattr(p, "x") else np.asarray(p, float) for p in poses
-        ]
-        self.points = np.array(pts, dtype=float)
-        self.times = np.asarray(times, dtype=float)
+        if isinstance(poses, str | bytes) or isinstance(times, str | bytes):
+            raise NotNumericError(f"poses and times must be numbers, got {poses!r}, {times!r}")
+        try:
+            pts = [np.array([p.x, p.y, p.phi]) if hasattr(p, "x") else np.asarray(p, float)
+                   for p in poses]  # fmt: skip
+            self.points = np.array(pts, dtype=float)
+            self.times = np.atleast_1d(np.asarray(times, dtype=float))
+        except (TypeError, ValueError):
+            raise NotNumericError(
+                f"poses and times must be numbers, got {poses!r}, {times!r}"
+            ) from None
+        if not (np.all(np.isfinite(self.points)) and np.all(np.isfinite(self.times))):
+            raise NonFiniteInputError(
+                f"waypoints and times must be finite: {self.points.tolist()}, {self.times.tolist()}"
+            )
         if self.points.shape != (len(self.times), 3) or len(self.times) < 2:
             raise PathError(
                 "need at least two waypoints (x, y, phi), one time per waypoint; got poses "
@@ -255,6 +271,8 @@ class WaypointTrajectory(Trajectory):
             )
         if np.any(np.diff(self.times) <= 0):
             raise PathError(f"waypoint times must increase strictly: {self.times.tolist()}")
+        if self.times[0] < 0:
+            raise PathError(f"waypoint times must start at t >= 0: {self.times.tolist()}")
         self.duration = float(self.times[-1])
 
     def sample(self, t: float) -> np.ndarray:
@@ -295,9 +313,16 @@ class TimeScaled(Trajectory):
     """
 
     def __init__(self, inner: Trajectory, speed: float) -> None:
+        if isinstance(speed, bool) or not isinstance(speed, numbers.Real):
+            raise NotNumericError(f"speed must be a number, got {speed!r}")
         speed = float(speed)
         if not (np.isfinite(speed) and speed > 0):
             raise PathError(f"speed must be a positive number, got {speed!r}")
+        if not MIN_SPEED <= speed <= MAX_SPEED:
+            raise PathError(
+                f"speed must be {MIN_SPEED:g} to {MAX_SPEED:g} times the motion's own, got "
+                f"{speed!r}"
+            )
         self.inner = inner
         self.speed = speed
         self.duration = inner.duration / speed

@@ -167,7 +167,7 @@ class PointToPoint:
         self.viscous = visc
         self.model = model
         self.objective = objective
-        self.intervals = int(intervals)
+        self.intervals = _checks.count(intervals, "intervals")
         self.voltage = voltage
         self.limits = torque_limits(limits, model.n)
         k, n, N = model.k, model.n, self.intervals
@@ -307,6 +307,8 @@ class PointToPoint:
         v0 = np.zeros(k) if v_start is None else _vec(v_start, k, "v_start")
         v1 = np.zeros(k) if v_goal is None else _vec(v_goal, k, "v_goal")
         w = np.zeros(k) if wrench is None else _vec(wrench, k, "wrench")
+        if duration is not None:
+            duration = _checks.setting(duration, "duration (s)")
         if self.objective == "energy" and duration is None:
             raise InvalidInputError(
                 f"the energy objective needs a fixed duration, got duration={duration!r}"

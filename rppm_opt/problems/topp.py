@@ -45,6 +45,7 @@ closed form); a point whose interval is empty cannot be passed at any speed.
 from __future__ import annotations
 
 import enum
+import numbers
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -54,7 +55,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from rppm_opt.errors import NonFiniteInputError, ShapeError
+from rppm_opt.errors import NonFiniteInputError, NotNumericError, ShapeError
 from rppm_opt.problems.capability import zonotope_batch
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 
@@ -343,8 +344,10 @@ def _times(s: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _boundary(sdot, name: str) -> float:
+    if isinstance(sdot, bool) or not isinstance(sdot, numbers.Real):
+        raise NotNumericError(f"{name} path speed must be a number, got {sdot!r}")
     v = float(sdot)
-    if not np.isfinite(v) or v < 0:
+    if not np.isfinite(v * v) or v < 0:
         raise NonFiniteInputError(f"{name} path speed must be finite and >= 0, got {sdot}")
     return v
 
