@@ -171,3 +171,7 @@ class MotorLaw:
 
     def voltage(self, qdot: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return self.volts_per_rad_s * np.asarray(qdot) + self.volts_per_nm * np.asarray(tau)
+
+    def voltage_symbolic(self, qdot, tau):
+        """:meth:`voltage` of CasADi symbols (the same expression, for a compiled cycle)."""
+        return self.volts_per_rad_s * qdot + self.volts_per_nm * tau

@@ -50,7 +50,6 @@ import reprlib
 import time
 from typing import Any, Literal
 
-import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
@@ -72,7 +71,7 @@ from rppm_opt.problems.distribution import (
 )
 from rppm_opt.problems.limits import torque_limits
 
-__all__ = ["DistributionSolver", "warm_facet_check"]
+__all__ = ["DistributionSolver"]
 
 #: Magnitudes of ``A`` and ``w`` the scalar closed form takes without rescaling.
 _SAFE = (2.0**-60, 2.0**60)
@@ -176,7 +175,8 @@ class DistributionSolver:
     def warm_span(self) -> tuple[int, ...] | None:
         """The joints (indices into the limits, i.e. the actuated order) that span the
         warm facet of the ``"zonotope"`` back-end, or None when there is none; the
-        symbolic form of the warm check (:func:`warm_facet_check`) takes them."""
+        symbolic form of the warm check (:func:`~rppm_opt.problems.minmax.warm_facet_check`)
+        takes them."""
         if self._facet is None:
             return None
         return tuple(self._moving[k] for k in self._facet)
@@ -720,70 +720,3 @@ class DistributionSolver:
         self._x = np.array(x, dtype=float)
         return _finish(A, w, self.limits, tau, Status.OPTIMAL, 1.0, iterations, t0, self.method,
                        self.backend, self.strict, "")  # fmt: skip
-
-
-def warm_facet_check(A, w, e_i, e_j, lo, hi) -> tuple:
-    """The warm facet check of :class:`DistributionSolver` (``"zonotope"``, min-max) in
-    CasADi symbols, for a compiled control cycle (:func:`rppm_opt.problems.minmax.warm_answer`
-    in numbers).
-
-    Args:
-        A: ``(m, n)`` wrench matrix (SX), ``m`` 2 or 3.
-        w: ``(m,)`` wrench (SX).
-        e_i, e_j: the warm facet's spanning joints (:attr:`DistributionSolver.warm_span`)
-            as one-hot vectors (SX inputs; ``e_j`` unused for ``m = 2``).
-        lo, hi: the torque limits (numbers, one per joint).
-
-    Returns:
-        ``(tau, s, ok)``: the torques, the ratio ``s`` and the flag that the facet is still
-        optimal: the same tests and tolerances as the numeric warm answer (another column
-        in the facet plane, a facet that does not face ``w``, a spanning joint out of its
-        range: not ok), and ``s <= 1``, since a wrench beyond reach goes to the solver for
-        its status and scaling. Locked joints (``lo = hi``) carry no torque; zero columns
-        none.
-    """
-    lo, hi = [float(v) for v in lo], [float(v) for v in hi]
-    n, m = len(lo), A.shape[0]
-    moving = [k for k in range(n) if hi[k] > lo[k]]
-    span = e_i + e_j if m == 3 else e_i
-    a = A @ e_i
-    if m == 3:
-        b = A @ e_j
-        nvec = ca.cross(a, b)
-    else:
-        nvec = ca.vertcat(-a[1], a[0])
-    nw = ca.dot(nvec, w)
-    flip = ca.if_else(nw < 0, -1.0, 1.0)
-    nvec, nw = flip * nvec, flip * nw
-    nn = ca.dot(nvec, nvec)
-    cop = minmax.COPLANAR_COS * minmax.COPLANAR_COS * nn
-    h, degenerate = ca.SX(0), ca.SX(0)
-    proj = {}
-    for k in moving:
-        ck = A[:, k]
-        pk = ca.dot(nvec, ck)
-        cc = ca.dot(ck, ck)
-        live = (1 - span[k]) * (cc != 0)
-        proj[k] = (pk, live)
-        degenerate = ca.fmax(degenerate, live * (pk * pk <= cop * cc))
-        h = h + live * ca.if_else(pk > 0, hi[k] * pk, lo[k] * pk)
-    s = nw / h
-    tau_off = ca.SX.zeros(n)
-    for k, (pk, live) in proj.items():
-        tau_off[k] = live * s * ca.if_else(pk > 0, hi[k], lo[k])
-    r = w - A @ tau_off
-    big = max(max(hi[k] for k in moving), -min(lo[k] for k in moving))
-    tol = minmax.RANGE_RTOL * s * big
-    ok = (1 - degenerate) * (h > 0) * (s <= 1.0 + CHECK_RTOL)
-    if m == 3:
-        alpha = flip * ca.dot(ca.cross(r, b), nvec) / nn
-        beta = flip * ca.dot(ca.cross(a, r), nvec) / nn
-        free = [(e_i, alpha), (e_j, beta)]
-    else:
-        free = [(e_i, ca.dot(a, r) / ca.dot(a, a))]
-    tau = tau_off
-    for e_k, t in free:
-        hi_k, lo_k = s * ca.dot(e_k, ca.DM(hi)), s * ca.dot(e_k, ca.DM(lo))
-        ok = ok * (t <= hi_k + tol) * (t >= lo_k - tol)
-        tau = tau + e_k * ca.fmin(ca.fmax(t, lo_k), hi_k)
-    return tau, s, ok

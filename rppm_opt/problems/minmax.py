@@ -50,6 +50,10 @@ from __future__ import annotations
 import math
 from fractions import Fraction
 
+import casadi as ca
+
+from rppm_opt.problems._checks import CHECK_RTOL
+
 __all__ = [
     "CONE",
     "COPLANAR_COS",
@@ -67,6 +71,7 @@ __all__ = [
     "solve",
     "walk3",
     "warm_answer",
+    "warm_facet_check",
 ]
 
 #: Columns whose unit cross product is below this are parallel (no facet of their own).
@@ -520,6 +525,73 @@ def warm_answer(cols, lo, hi, w, m: int, seed: tuple[int, ...]) -> Answer | None
             return None
         tau[i] = min(max(alpha, s * lo[i]), s * hi[i])
     return Answer("ok", s, tau, seed)
+
+
+def warm_facet_check(A, w, e_i, e_j, lo, hi) -> tuple:
+    """:func:`warm_answer`'s test of the warm facet in CasADi symbols, for a compiled
+    control cycle (the warm check of :class:`~rppm_opt.problems.distribution_solver.
+    DistributionSolver`, ``"zonotope"``, min-max; the same tests and tolerances).
+
+    Args:
+        A: ``(m, n)`` wrench matrix (SX), ``m`` 2 or 3.
+        w: ``(m,)`` wrench (SX).
+        e_i, e_j: the warm facet's spanning joints (``DistributionSolver.warm_span``)
+            as one-hot vectors (SX inputs; ``e_j`` unused for ``m = 2``).
+        lo, hi: the torque limits (numbers, one per joint).
+
+    Returns:
+        ``(tau, s, ok)``: the torques, the ratio ``s`` and the flag that the facet is still
+        optimal: the same tests and tolerances as the numeric warm answer (another column
+        in the facet plane, a facet that does not face ``w``, a spanning joint out of its
+        range: not ok), and ``s <= 1``, since a wrench beyond reach goes to the solver for
+        its status and scaling. Locked joints (``lo = hi``) carry no torque; zero columns
+        none.
+    """
+    lo, hi = [float(v) for v in lo], [float(v) for v in hi]
+    n, m = len(lo), A.shape[0]
+    moving = [k for k in range(n) if hi[k] > lo[k]]
+    span = e_i + e_j if m == 3 else e_i
+    a = A @ e_i
+    if m == 3:
+        b = A @ e_j
+        nvec = ca.cross(a, b)
+    else:
+        nvec = ca.vertcat(-a[1], a[0])
+    nw = ca.dot(nvec, w)
+    flip = ca.if_else(nw < 0, -1.0, 1.0)
+    nvec, nw = flip * nvec, flip * nw
+    nn = ca.dot(nvec, nvec)
+    cop = COPLANAR_COS * COPLANAR_COS * nn
+    h, degenerate = ca.SX(0), ca.SX(0)
+    proj = {}
+    for k in moving:
+        ck = A[:, k]
+        pk = ca.dot(nvec, ck)
+        cc = ca.dot(ck, ck)
+        live = (1 - span[k]) * (cc != 0)
+        proj[k] = (pk, live)
+        degenerate = ca.fmax(degenerate, live * (pk * pk <= cop * cc))
+        h = h + live * ca.if_else(pk > 0, hi[k] * pk, lo[k] * pk)
+    s = nw / h
+    tau_off = ca.SX.zeros(n)
+    for k, (pk, live) in proj.items():
+        tau_off[k] = live * s * ca.if_else(pk > 0, hi[k], lo[k])
+    r = w - A @ tau_off
+    big = max(max(hi[k] for k in moving), -min(lo[k] for k in moving))
+    tol = RANGE_RTOL * s * big
+    ok = (1 - degenerate) * (h > 0) * (s <= 1.0 + CHECK_RTOL)
+    if m == 3:
+        alpha = flip * ca.dot(ca.cross(r, b), nvec) / nn
+        beta = flip * ca.dot(ca.cross(a, r), nvec) / nn
+        free = [(e_i, alpha), (e_j, beta)]
+    else:
+        free = [(e_i, ca.dot(a, r) / ca.dot(a, a))]
+    tau = tau_off
+    for e_k, t in free:
+        hi_k, lo_k = s * ca.dot(e_k, ca.DM(hi)), s * ca.dot(e_k, ca.DM(lo))
+        ok = ok * (t <= hi_k + tol) * (t >= lo_k - tol)
+        tau = tau + e_k * ca.fmin(ca.fmax(t, lo_k), hi_k)
+    return tau, s, ok
 
 
 def facet3(r0, r1, r2, lo, hi, w0, w1, w2, i, j, others, tau, big):

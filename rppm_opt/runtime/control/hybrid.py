@@ -67,8 +67,8 @@ from rppm_opt.errors import InvalidSettingError, RPPMError, SafetyTripError, Sha
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.problems import DistributionSolver
 from rppm_opt.problems.distribution import REGULARISATION, Distribution, Status
-from rppm_opt.problems.distribution_solver import warm_facet_check
 from rppm_opt.problems.limits import torque_limits
+from rppm_opt.problems.minmax import warm_facet_check
 from rppm_opt.runtime.control.base import (
     ControlState,
     CycleLayout,
@@ -558,7 +558,7 @@ class HybridController(PIDController):
         tau = pd + force_term
         if self.feedforward == "model":  # added last, as PIDController.command does
             tau = tau + tau_ff
-        volts = self.volts_symbols(rate, tau)
+        volts = self.law.voltage_symbolic(rate, tau)
         return ca.Function(
             f"rppm_law_{self.name}",
             [tau_dist, A_v, pinv_v, e, edot, rate, tau_sensed, fi, use_force, start, tau_ff,

@@ -156,10 +156,6 @@ class PIDController(Controller):
         rate = c.qdot if self.feedforward == "measured" else c.qdotd
         return rate_d_new - c.qdot, rate, rate_d_new if model else rate_d
 
-    def volts_symbols(self, rate, tau):
-        """The motor law (:meth:`MotorLaw.voltage`) in symbols."""
-        return self.law.volts_per_rad_s * rate + self.law.volts_per_nm * tau
-
     def symbolic_law(self, c: CycleSymbols) -> SymbolicLaw:
         """:meth:`compute` in the cycle's symbols: ``Kp e + Kv edot + Ki I + tau_ff``, the
         integral advanced by ``e dt`` and clamped, then the motor law."""
@@ -171,7 +167,7 @@ class PIDController(Controller):
             integral = ca.fmin(ca.fmax(integral + c.e * self.period, -bound), bound)
         tau = g.kp * c.e + g.kv * edot + g.ki * integral + c.tau_ff
         return SymbolicLaw(
-            outputs={"tau": tau, "volts": self.volts_symbols(rate, tau)},
+            outputs={"tau": tau, "volts": self.law.voltage_symbolic(rate, tau)},
             state={"rate_d": rate_d, "integral": integral},
         )
 

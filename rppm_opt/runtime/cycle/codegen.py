@@ -39,6 +39,8 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from rppm_opt.runtime.log import write_atomically
+
 __all__ = [
     "CycleCacheWarning",
     "Loaded",
@@ -113,13 +115,11 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with tmp.open("wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+def _manifest(lib: Path, digest: str) -> bytes:
+    """The manifest that vouches for ``lib`` as the library of ``digest``."""
+    info = {"key": digest, "size": lib.stat().st_size, "sha256": _sha256(lib),
+            "casadi": ca.__version__}  # fmt: skip
+    return json.dumps(info).encode()
 
 
 _NO_MANIFEST = "it has no manifest"
@@ -160,11 +160,10 @@ def _build(functions: list[ca.Function], folder: Path, name: str, digest: str) -
             )  # fmt: skip
             with out.open("rb") as f:
                 os.fsync(f.fileno())
-            info = {"key": digest, "size": out.stat().st_size, "sha256": _sha256(out),
-                    "casadi": ca.__version__}  # fmt: skip
+            manifest_bytes = _manifest(out, digest)
             manifest.unlink(missing_ok=True)  # no manifest ever vouches for a half-replaced file
             os.replace(out, lib)  # atomic: a concurrent run sees all or nothing
-            _write_atomic(manifest, json.dumps(info).encode())
+            write_atomically(manifest, lambda f: f.write(manifest_bytes))
     except (OSError, subprocess.SubprocessError) as exc:
         return f"compiling failed ({type(exc).__name__}: {exc})"
     return None
@@ -252,9 +251,8 @@ def load(functions: list[ca.Function]) -> Loaded:
         if problem == _NO_MANIFEST:
             child = _check_in_child(functions, lib)
             if child is None:  # a library of this key from before manifests: keep it
-                info = {"key": digest, "size": lib.stat().st_size, "sha256": _sha256(lib),
-                        "casadi": ca.__version__}  # fmt: skip
-                _write_atomic(manifest, json.dumps(info).encode())
+                manifest_bytes = _manifest(lib, digest)
+                write_atomically(manifest, lambda f: f.write(manifest_bytes))
                 problem = None
             else:
                 problem = f"{problem}, and {child}"

@@ -13,7 +13,8 @@ from scipy.optimize import linprog
 import rppm_opt as ro
 from rppm_opt.models.drives import MotorLaw
 from rppm_opt.planning.trajectory import WaypointTrajectory, start_pose
-from rppm_opt.problems.distribution_solver import DistributionSolver, warm_facet_check
+from rppm_opt.problems.distribution_solver import DistributionSolver
+from rppm_opt.problems.minmax import warm_facet_check
 from rppm_opt.runtime import simulate
 from rppm_opt.runtime.control.base import Command, Controller, CycleLayout, SymbolicLaw
 from rppm_opt.runtime.control.hybrid import FaultPolicy, HybridController
