@@ -336,6 +336,31 @@ def test_minmax_backends_equal_lp(case, backend):
 @given(cases(), st.sampled_from(["pinv", "nonredundant", "qp"]))
 def test_other_methods_against_independent_references(case, method):
     """pinv / nonredundant equal numpy's solves, scaled to the limits; qp within its bound."""
+    _other_method_property(case, method)
+
+
+#: A case 4x the examples found (RPPM_HYPOTHESIS_EXAMPLES=600): pinv on a matrix scaled by
+#: 1e-150 with a subnormal wrench (6.5e-320), whose torques lose 2.5e-6 of their digits.
+#: (The same search found pinv's scale 2.7e-150 where a torque sits on the side of a zero
+#: limit and 0 is due; its printed inputs, rounded to 8 digits, do not reproduce it.)
+_PINV_EXTREMES = [
+    pytest.param(
+        [[0.12573022, -0.13210486], [0.64042265, 0.10490012]], [6.5197e-320, 4.7351e-320],
+        [-4.15971608, -4.15971608], [4.15971608, 4.15971608], id="subnormal-wrench",
+    ),
+]  # fmt: skip
+
+
+@pytest.mark.integration
+@pytest.mark.xfail(strict=True, reason="pinv at a 1e-150 scale: see _PINV_EXTREMES")
+@pytest.mark.parametrize("A, w, lo, hi", _PINV_EXTREMES)
+def test_pinv_at_extreme_scales_equals_the_reference(A, w, lo, hi):
+    """The property's pinv failure at 4x the examples, kept as a fixed case."""
+    case = (*(np.array(x, dtype=float) for x in (A, w, lo, hi)), 1e-150)
+    _other_method_property(case, "pinv")
+
+
+def _other_method_property(case, method):
     A, w, lo, hi, scale = case
     m, n = A.shape
     As = scale * A
