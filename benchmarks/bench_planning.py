@@ -3,12 +3,15 @@
 ``run()`` measures everything in one process and returns one flat dict (``rppm-opt bench
 --only planning --json`` prints it):
 
-- ``topp_ms``: Clarabel's solve of the time-optimal SOCP on the thesis path (6-bar, e1 s2 e2,
-  thesis masses, 4.2 N m less the drives' Coulomb friction) at ``grid`` intervals;
-  ``topp_build_ms`` the assembly of its matrices;
+- ``topp_ms``: Clarabel's solve of the time-optimal SOCP at ``grid`` intervals on the one
+  problem both solvers take as it is (``PEER_POSES``: a C2 spline through five poses around
+  the 6-bar's start pose, no breakpoints or reversals; 6-bar e1 s2 e2, thesis masses,
+  ideal drives, ``tau`` within 4.2 N m); ``topp_build_ms`` the assembly of its matrices;
 - ``topp_toppra_ms``: toppra (reachability analysis, seidel LPs) on the same problem and
   grid: the task-space dynamics as a ``SecondOrderConstraint`` with the zonotope facets;
-- ``topp_duration_s``, ``toppra_duration_s`` and their relative difference;
+- ``topp_duration_s``, ``toppra_duration_s`` and their relative difference (both raw
+  solutions on the grid; ``benchmarks/planning_convergence.py`` checks each between its
+  grid points and converges them in N);
 - ``move_build_ms``: building the point-to-point OCP (Opti, ``to_function``);
 - ``move_ipopt_ms``: a cold IPOPT solve of a 6-bar move (straight-line guess);
 - ``move_warm_ms``: a warm re-solve for a nearby goal, from the last solution.
@@ -29,7 +32,12 @@ from rppm_opt.planning.path import Path
 from rppm_opt.planning.point_to_point import MovePlanner
 from rppm_opt.planning.time_optimal import path_dynamics
 from rppm_opt.planning.toppra_peer import toppra_parametrisation
-from rppm_opt.problems.topp import PathDynamics, solve_topp
+from rppm_opt.problems.topp import solve_topp
+
+#: The peer comparison's path: a C2 spline through these poses (6-bar, m and rad); the same
+#: in ``benchmarks/planning_convergence.py``.
+PEER_POSES = [(0.27, 0.20, 0.0), (0.31, 0.24, 0.1), (0.34, 0.21, 0.0), (0.30, 0.18, -0.1),
+              (0.27, 0.22, 0.05)]  # fmt: skip
 
 
 def _best_of(fn, repeat: int) -> tuple[float, object]:
@@ -44,16 +52,16 @@ def _best_of(fn, repeat: int) -> tuple[float, object]:
 def run(preset: str = "6bar", grid: int = 200, repeat: int = 3) -> dict:
     """Measure the planners side by side (see the module docstring)."""
     robot = ro.RPPM.preset(preset)
-    path = Path.thesis(robot)
+    path = Path.waypoints(PEER_POSES)  # no breakpoints: toppra's path is this one
     s = path.grid(grid)
     pd = path_dynamics(robot, path, s)
-    # toppra's path is single-valued at the segment junctions: the same data for both
-    pd = PathDynamics(pd.s, pd.m, pd.c, pd.g, pd.A, pd.rate)
-    lim = _plan_limits(robot, 4.2, _dynamics(robot), True)[0]
+    lim = _plan_limits(robot, 4.2, _dynamics(robot), False)[0]
     _, res = _best_of(lambda: solve_topp(pd, lim), 1)
     t_topp = min(solve_topp(pd, lim).stats.solve_time for _ in range(repeat))
     t_build = res.stats.build_time
-    t_toppra, (dur_toppra, _) = _best_of(lambda: toppra_parametrisation(robot, path, s), 1)
+    t_toppra, (dur_toppra, _) = _best_of(
+        lambda: toppra_parametrisation(robot, path, s, friction=False), 1
+    )
     out = {
         "topp_ms": 1e3 * t_topp,
         "topp_build_ms": 1e3 * t_build,

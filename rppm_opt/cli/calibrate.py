@@ -3,8 +3,9 @@
 Runs :func:`rppm_opt.studies.lab.calibrate.calibrate` (the PID experiments, every run's figures
 cached in ``--cache``), the hybrid validation run and, unless ``--no-sweep``, the K_F sweep;
 prints the thesis's figures beside the simulated ones with the time of each maximum.
-``--clamp-sweep`` adds the hybrid validation run against the clamp of its force term
-(:func:`rppm_opt.studies.lab.calibrate.clamp_sweep`, four seeds, cached like the rest).
+``--clamp-sweep`` adds the 6-bar PID run against its integral's clamp and the hybrid
+validation run against its force term's clamp (two values the thesis does not state;
+:func:`rppm_opt.studies.lab.calibrate.clamp_sweep`, four seeds, cached like the rest).
 """
 
 from __future__ import annotations
@@ -25,16 +26,19 @@ def calibrate(
     cache: Annotated[Path, typer.Option(help="folder caching each run's figures")] = Path(
         "benchmarks/calibration"
     ),
-    sweep: Annotated[bool, typer.Option(help="run the hybrid K_F sweep too")] = True,
+    sweep: Annotated[
+        bool, typer.Option(help="the hybrid run's joint error against K_F too")
+    ] = True,
     png: Annotated[Path | None, typer.Option(help="write the K_F sweep figure here")] = None,
     clamp_sweep: Annotated[
-        bool, typer.Option(help="the hybrid run against its force term's clamp (4 seeds)")
+        bool, typer.Option(help="the PID and hybrid runs against their clamps (4 seeds)")
     ] = False,
     clamp_png: Annotated[
         Path | None, typer.Option(help="write the clamp sweep's figure here")
     ] = None,
 ) -> None:
     """Calibrate the simulated machine on the thesis's PID runs; validate on the hybrid."""
+    from rppm_opt.figures.lab import plot_kf_sweep
     from rppm_opt.studies.lab import calibrate as cal
 
     def progress(stage, cand, cost):
@@ -61,48 +65,52 @@ def calibrate(
         )
         print_thesis_figures(rows, console)
     if sweep:
-        s = cal.kf_sweep(plant=plant)
-        for kf, osc, reason in zip(s.kf, s.oscillation_nm, s.stop_reasons, strict=True):
-            console.print(f"K_F {kf:5.3f}: max |dtau_F| {osc:.3f} N m ({reason})", markup=False)
-        console.print(f"K_F boundary: {s.boundary:g}", markup=False)
+        s = cal.kf_sweep(plant=plant, cache_dir=cache)
+        console.print(
+            f"\nhybrid run against K_F (seed {s.seed}; thesis at 0.875: "
+            f"{s.thesis_joint_error:g} rad):",
+            markup=False,
+        )
+        for kf, err, reason in zip(s.kf, s.joint_error, s.stop_reasons, strict=True):
+            console.print(f"K_F {kf:6.3f} 1/s: max joint error {err:.4f} rad ({reason})",
+                          markup=False)  # fmt: skip
         if png is not None:
-            cal.plot_kf_sweep(s).savefig(png, dpi=120)
+            plot_kf_sweep(s).savefig(png, dpi=120)
             console.print(f"wrote {png}", markup=False)
     if clamp_sweep:
-        _print_clamp_sweep(cal, plant, cache, clamp_png)
+        for name in ("pid", "hybrid"):
+            out = None if clamp_png is None else clamp_png.with_name(
+                f"{clamp_png.stem}_{name}{clamp_png.suffix}")  # fmt: skip
+            _print_clamp_sweep(cal, plant, cache, out, name)
 
 
-def _print_clamp_sweep(cal, plant, cache: Path, png: Path | None) -> None:
-    """Each hybrid figure's simulated / thesis ratio per clamp (geometric mean over the
-    seeds, their range beneath), and on how many seeds every figure is within x2."""
+def _print_clamp_sweep(cal, plant, cache: Path, png: Path | None, experiment: str) -> None:
+    """Each figure's simulated / thesis ratio per clamp (geometric mean over the seeds,
+    their range beneath), and on how many seeds every figure is within its factor."""
     from rich.table import Table
 
-    sweep = cal.clamp_sweep(plant=plant, seeds=(0, 1, 2, 3), cache_dir=cache)
+    from rppm_opt.figures.lab import plot_clamp_sweep
+
+    sweep = cal.clamp_sweep(plant=plant, seeds=(0, 1, 2, 3), cache_dir=cache,
+                            experiment=experiment)  # fmt: skip
     r, gm = sweep.ratios(), sweep.mean_ratios()
     lo, hi = r.min(axis=1), r.max(axis=1)
+    what = "|K_F I| (hybrid run)" if experiment == "hybrid" else "|Ki I| (6-bar PID run)"
+    factor = cal.EXPERIMENTS[experiment].factor
     t = Table(
-        title=f"hybrid run against the clamp of |K_F I| (simulated / thesis; seeds "
+        title=f"{what} against its clamp (simulated / thesis; seeds "
         f"{', '.join(map(str, sweep.seeds))}: geometric mean, range)",
         title_justify="left",
     )
     t.add_column("clamp (N m)", justify="right")
     for q in sweep.quantities:
         t.add_column(q.replace("_error", "").replace("_", " "), justify="right")
-    t.add_column("seeds all within x2", justify="right")
+    t.add_column(f"seeds all within x{factor:g}", justify="right")
     within = sweep.within().sum(axis=1)
     for i, c in enumerate(sweep.clamps):
         cells = [f"{gm[i, k]:.2f}\n{lo[i, k]:.2f}-{hi[i, k]:.2f}" for k in range(r.shape[2])]
         t.add_row(f"{c:g}", *cells, f"{within[i]}/{r.shape[1]}")
     console.print(t)
-    slope, intercept = sweep.joint_error_fit()
-    thesis = next(f.value for f in cal.EXPERIMENTS["hybrid"].figures if f.quantity == "joint_error")
-    console.print(
-        f"max joint error = {slope:.4f} rad/N m x clamp + {intercept:.4f} rad (clamps from 1 N m, "
-        f"every seed; the PD balancing a clamped integral gives 1/Kp = 0.01); the thesis's "
-        f"{thesis:g} rad reads as a clamp of {(thesis - intercept) / slope:.2f} N m, a reading "
-        "of the validation run, not a calibration",
-        markup=False,
-    )
     if png is not None:
-        cal.plot_clamp_sweep(sweep).savefig(png, dpi=120)
+        plot_clamp_sweep(sweep).savefig(png, dpi=120)
         console.print(f"wrote {png}", markup=False)

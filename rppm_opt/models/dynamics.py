@@ -12,16 +12,26 @@ twist ``xdot``,
 
     T(x, \\dot x) = \\tfrac12 \\dot x^T M(x) \\dot x, \\qquad
     M(x) = \\sum_b m_b J_b^T J_b + I_b \\omega_b^T \\omega_b
-         + \\sum_{i \\in \\text{act}} N_i^2 J_{m,i} a_i^T a_i,
+         + \\sum_{i \\in \\text{act}} J_{m,i} r_i^T r_i,
 
 summed over the rigid bodies ``b`` (link 1 and link 2 of each branch, the elbow drive's
 housing where it rides on link 1, the platform or the 5-bar's end point): ``J_b`` is the
 Jacobian of the body's centre of mass, ``omega_b`` the row gradient of its angle, ``m_b``
 and ``I_b`` its mass and inertia about its centre of mass. Each actuated joint adds its
-rotor's inertia reflected through the gearhead, ``N^2 J_m``, with ``a_i = dq_i/dx`` (the
-usual reflected-inertia model: the rotor's own rotation with the link it rides on,
-``J_m omega_link``, is about 1e-4 of ``N^2 J_m`` and is left out, as the simulator's
-``armature`` does). Passive shoulders and elbows carry their link inertia like the others.
+rotor, ``J_m`` at its true angular velocity ``r_i xdot``: a shoulder drive sits on the base,
+its rotor turns at ``N qdot_s`` (``r = N a``, ``a = dq/dx``); an elbow drive rides on link 1,
+its rotor turns at ``omega_1 + N qdot_e`` (``r = N a + omega_1``; a planetary head turns its
+output the way its motor turns). Expanded, an elbow rotor's share of ``M`` is the reflected
+inertia ``N^2 J_m a^T a``, the rotor-link coupling ``N J_m (a^T omega_1 + omega_1^T a)`` (the
+term ``N J_m omega_1 qdot_e`` of ``T``, ``2 omega_1 / (N qdot_e)`` of the reflected term's)
+and ``J_m omega_1^T omega_1``. Measured against the energy summed link by link with the
+rotors at their true rates (``tests/models/test_rotor_coupling.py``, ``MassParams.thesis()``),
+a reflected-inertia model, which drops the last two, misses at most 0.39 % of the kinetic
+energy along the thesis trajectory on the 6-bar e1 s2 e2 (0.33 % on the 1-DOR s1 e1 s2 e2,
+0.31 % on the 8-bar with six drives; 0.15-0.28 % of the energy summed over the motion) and
+up to 0.70 % at random states. MuJoCo's joint ``armature`` is a reflected inertia alone,
+without this coupling (``tests/runtime/machines/test_plant_dynamics.py`` holds the plant
+against this model). Passive shoulders and elbows carry their link inertia like the others.
 
 Lagrange's equations with the actuator torques ``tau`` (output shaft) as generalised forces
 ``A(x) tau`` (power balance: ``A = (dq_a/dx)^T`` is the wrench matrix [$'*]) give
@@ -309,7 +319,8 @@ class Dynamics:
         The branches form a tree in joint space (shoulder and relative elbow angle ``q`` per
         branch, the platform in ``x``): a body of mass ``m_b`` with centre ``c_b(q)`` and
         angle ``theta_b(q)`` needs the generalised force ``m_b J_c^T c'' + I_b J_th^T
-        theta''`` (``c'' = J_c q'' + Jdot_c q'``), rotors ``N^2 J_m q_i''``; the closed
+        theta''`` (``c'' = J_c q'' + Jdot_c q'``), a rotor ``J_m J_r^T theta_r''`` with
+        ``theta_r`` its absolute angle (``N q_s``; ``q_s + N q_e`` on link 1); the closed
         chain's task-space wrench is its projection ``J_q^T (.)`` through ``J_q = dq/dx``,
         with ``q' = J_q xd`` and ``q'' = J_q xdd + Jdot_q xd``. This is Lagrange's ``M xdd
         + h`` (d'Alembert: ``J^T`` times the acceleration, whose ``Jdot`` terms make ``h``)
@@ -321,9 +332,7 @@ class Dynamics:
         qd = ca.SX.sym("qd", 2 * nb)
         qdd = ca.SX.sym("qdd", 2 * nb)
         gen = ca.SX.zeros(2 * nb)
-        names = []
         for k, j in enumerate(robot.branches):
-            names += [f"s{j}", f"e{j}"]
             t1, t2 = q[2 * k], q[2 * k + 1]
             base = ca.DM(g.bases[j - 1])
             l1 = float(g.links[j - 1, 0])
@@ -336,15 +345,20 @@ class Dynamics:
             if f"e{j}" in robot.actuated:
                 d = p.drive_body(j, l1)
                 parts.append((d.mass, base + rot(t1) @ ca.DM(d.com), t1, d.inertia))
+            # rotors (their mass is the drive's, on the axis): absolute angle = the housing's
+            # (the base's 0 for a shoulder drive, link 1's t1 for an elbow drive) + N q
+            for name, housing, joint in ((f"s{j}", 0.0, t1), (f"e{j}", t1, t2)):
+                if name in robot.actuated:
+                    i = DRIVES.index(name)
+                    n_gear, j_m = float(p.gear_ratio[i]), float(p.rotor_inertia[i])
+                    parts.append((0.0, base, housing + n_gear * joint, j_m))
             for mass, c, angle, inertia in parts:
-                jc = ca.jacobian(c, q)
-                gen += mass * (jc.T @ (jc @ qdd + ca.jtimes(jc @ qd, q, qd)))
+                if mass > 0.0:
+                    jc = ca.jacobian(c, q)
+                    gen += mass * (jc.T @ (jc @ qdd + ca.jtimes(jc @ qd, q, qd)))
                 if inertia > 0.0:
                     jw = ca.jacobian(angle, q)  # constant: the angle is linear in q
                     gen += inertia * (jw.T @ (jw @ qdd))
-        for name in robot.actuated:
-            i = names.index(name)
-            gen[i] += p.reflected_inertia(name) * qdd[i]
         q_x = ca.vertcat(*[q_all[3 * k + i] for k in range(nb) for i in (0, 1)])
         jq = ca.jacobian(q_x, x)
         qd_x = jq @ xd
@@ -379,7 +393,7 @@ class Dynamics:
         ``J_p^T (F_p sgn(J_p d))``, ``(N, m)`` for ``(N, m)`` poses and directions ``d`` (a
         twist, or ``dx/ds`` along a path travelled forwards): the exact sign, which the
         model's smooth ``tanh`` approaches once a bearing turns faster than
-        ``coulomb_velocity``. The bearings' viscous share is left out (about 1e-3 N m here).
+        ``coulomb_velocity``. The bearings' viscous share is :meth:`bearing_viscous_wrench`.
         ``rate_scale``: ``sgn(r)`` is ``tanh(r / rate_scale)`` instead (``d`` a twist; the
         model's own term is ``rate_scale = coulomb_velocity``).
         """
@@ -404,6 +418,30 @@ class Dynamics:
         else:
             raise InvalidSettingError(f"rate_scale must be positive, got {rate_scale!r} rad/s")
         return np.einsum("npm,np->nm", jp, fc * sgn)
+
+    def bearing_viscous_wrench(self, poses, twists) -> np.ndarray:
+        """The passive bearings' viscous friction as a wrench, ``J_p^T (b_p J_p xdot)``.
+
+        ``(N, m)`` for ``(N, m)`` poses and twists: the viscous share of the model's
+        ``friction_wrench`` (with :meth:`bearing_coulomb_wrench` at the model's smooth sign,
+        the whole of it). Linear in the twist, so along a path ``x(s)`` it is this wrench
+        of ``x'`` times ``sdot``.
+        """
+        x = np.atleast_2d(np.asarray(poses, dtype=float))
+        d = np.atleast_2d(np.asarray(twists, dtype=float))
+        if x.shape != d.shape or x.ndim != 2 or x.shape[1] < self.dof:
+            raise ShapeError(
+                f"poses and twists must both be (N, {self.dof}), got {x.shape} and {d.shape}"
+            )
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(d))):
+            raise NonFiniteInputError("poses or twists have non-finite values")
+        x, d = x[:, : self.dof], d[:, : self.dof]
+        bv = self.params.bearing_viscous[[BEARINGS.index(q) for q in self.passive]]
+        N = x.shape[0]
+        jp = np.asarray(self.functions.passive_jacobian.map(N)(x.T))
+        jp = jp.reshape(len(self.passive), self.dof, N, order="F").transpose(2, 0, 1)
+        rates = np.einsum("npm,nm->np", jp, d)
+        return np.einsum("npm,np->nm", jp, bv * rates)
 
     def drive_torque(self, tau, qdot, smooth: bool = True) -> np.ndarray:
         """The torque each drive must be commanded: ``(tau + tau_f(qdot)) / eta``.

@@ -44,7 +44,10 @@ BEARINGS = ("s1", "e1", "w1", "s2", "e2", "w2", "s3", "e3", "w3")
 
 #: The friction :meth:`MassParams.calibrated` gives the lab machine (sources and procedure
 #: there and in docs/guide/simulated-machine.md): per drive at the output, Coulomb N m and
-#: viscous N m s/rad; per passive wrist and per passive shoulder or elbow, Coulomb N m.
+#: viscous N m s/rad (fitted to the actuators-only PID run); per passive wrist and per
+#: passive shoulder or elbow, Coulomb N m (fitted to the 6-bar PID run). The hybrid run is
+#: fitted to nothing. Every candidate of the search and its cost:
+#: benchmarks/calibration/search.md (``python benchmarks/calibrate_machine.py``).
 CALIBRATED_FRICTION = {
     "gear_coulomb": 1.0,
     "gear_viscous": 0.5,

@@ -13,7 +13,9 @@ problems of :mod:`rppm_opt.problems.topp` and :mod:`rppm_opt.problems.ocp`:
   built once per :class:`MovePlanner` and re-solved warm.
 - :func:`check_plan`: an independent check of a plan between its grid points: on a fine
   re-sampling of the motion, the min-max distribution of the required wrench within the
-  torque limits, the voltages within range, the boundary poses met.
+  torque limits (bounded between the samples too), under the planners' friction convention
+  and under the model's own (``Dynamics.inverse_dynamics``), the voltages within range, the
+  boundary poses met.
 
 The package also holds the desired motion the loop follows: :mod:`.trajectory` (the
 thesis's test trajectory, waypoint profiles, holds, speed scaling) and :mod:`.feedforward`
@@ -35,8 +37,11 @@ Coulomb and viscous friction, through its gear efficiency ``eta``. The planners 
 ``eta lo + F_c <= tau + b qdot <= eta hi - F_c`` (Coulomb at its worst sign): viscous friction
 exactly in the IPOPT problems (``solve_topp_nlp``, the move OCP), conservatively in the
 convex TOPP (tangent bounds on ``sdot``, :func:`~rppm_opt.problems.topp.solve_topp`); its
-voltage is part of the motor law's rate term. The bearings' friction is left to the margin
-(plan at 90 % of the limits for a run).
+voltage is part of the motor law's rate term. The passive bearings' friction is a wrench:
+its Coulomb share at the exact sign of each bearing's rate (a constant along a path
+travelled forwards), its viscous share linear in the path speed, handled like the drives'
+(``PathDynamics.viscous``); the move OCP takes the model's own ``friction_wrench``. Every
+friction term of the model is in the planners and in :func:`check_plan`.
 """
 
 from rppm_opt.planning.drive_limits import TAU_MAX, voltage_range

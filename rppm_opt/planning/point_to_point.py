@@ -47,7 +47,7 @@ from rppm_opt.planning.path import (
     _pose3,
     _real,
 )
-from rppm_opt.planning.plan import Plan, check_plan, stacked
+from rppm_opt.planning.plan import SOLVE_MARGIN, Plan, check_plan, stacked
 from rppm_opt.planning.time_optimal import _rescale, _Singular, _unchecked
 from rppm_opt.planning.trajectory import start_pose
 from rppm_opt.problems.capability import wrench_zonotope
@@ -209,8 +209,8 @@ class MovePlanner:
         guess = initial
         for _ in range(margin_iterations + 1):
             res = self.problem.solve(
-                x0, x1, v_start, v_goal, w, duration, guess, limit_scale=scale,
-                voltage_scale=vscale,
+                x0, x1, v_start, v_goal, w, duration, guess,
+                limit_scale=scale * (1 - SOLVE_MARGIN), voltage_scale=vscale * (1 - SOLVE_MARGIN),
             )  # fmt: skip
             plan = self._move_plan(res, w, _scale(self.limits, scale))
             if not plan.ok or not check:

@@ -8,8 +8,11 @@ limits, an SOCP solved to its global optimum (:func:`~rppm_opt.problems.topp.sol
 and with ``voltage`` under the amplifiers' range as well (IPOPT from the SOCP's solution,
 :func:`~rppm_opt.problems.topp.solve_topp_nlp`). The limits bound the drives' commands, the
 drive convention of :mod:`rppm_opt.planning`'s docstring; the result is a
-:class:`~rppm_opt.planning.plan.Plan`, re-checked between its grid points and re-solved with
-scaled-down limits where the discretisation oversteps one.
+:class:`~rppm_opt.planning.plan.Plan`, re-checked between its grid points and re-solved
+where the discretisation oversteps a limit: by default with the limits also imposed at the
+instants the check found worst (``b`` is linear in ``s`` inside an interval, so those
+constraints are exact and convex), or with the limits scaled down locally or uniformly
+(``tightening``).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -45,7 +49,14 @@ from rppm_opt.planning.path import (
     _path_grid,
     _real,
 )
-from rppm_opt.planning.plan import CHECK_TOL, Plan, PlanCheck, check_plan, stacked
+from rppm_opt.planning.plan import (
+    CHECK_TOL,
+    SOLVE_MARGIN,
+    Plan,
+    PlanCheck,
+    check_plan,
+    stacked,
+)
 from rppm_opt.problems.distribution import distribute
 from rppm_opt.problems.topp import (
     PathDynamics,
@@ -66,7 +77,8 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
     With ``friction`` the passive bearings' Coulomb friction is in the constant term ``g``:
     along a path travelled forwards (``sdot >= 0``) each bearing turns with the sign of its
     ``dq/ds``, so that wrench (``Dynamics.bearing_coulomb_wrench`` along ``x'``) does not
-    depend on the speed.
+    depend on the speed; their viscous friction is ``PathDynamics.viscous``, the wrench
+    ``Dynamics.bearing_viscous_wrench`` of ``x'`` per unit ``sdot``.
 
     Raises:
         UnreachablePoseError, SingularPoseError: the path leaves the workspace or passes a
@@ -93,6 +105,7 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
     base = np.zeros((N1, k)) if load is None else np.tile(load, (N1, 1))
     g = g_left = base
     m_left = c_left = None
+    visc = dyn.bearing_viscous_wrench(x[:, :k], dx[:, :k]) if friction else None
     if friction:  # at a reversal (x' = 0) the direction on either side is -+ x''
         g = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx + 1e-6 * ddx)[:, :k])
     if path.breakpoints:
@@ -104,7 +117,7 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
     if friction:  # the direction from below (at a breakpoint: of the path's left side)
         g_left = base + dyn.bearing_coulomb_wrench(xl[:, :k], (dxl - 1e-6 * ddxl)[:, :k])
     return PathDynamics(s, np.asarray(m).T, np.asarray(c).T, g, A, rate, m_left, c_left,
-                        g_left)  # fmt: skip
+                        g_left, visc)  # fmt: skip
 
 
 def plan_path(
@@ -123,7 +136,8 @@ def plan_path(
     friction: bool = True,
     min_branch_sine: float = 0.05,
     check: bool = True,
-    margin_iterations: int = 6,
+    margin_iterations: int = 12,
+    tightening: str = "points",
 ) -> Plan:
     """The fastest motion along ``path`` within the torque limits (and voltage range).
 
@@ -145,9 +159,16 @@ def plan_path(
             :mod:`rppm_opt.planning`); False: ideal drives, ``tau`` within ``limits``.
         min_branch_sine: every branch's ``|sin t2|`` must stay above this along the path.
         check: re-check the plan between grid points (:func:`check_plan`) and, where the
-            discretisation oversteps a limit, re-solve with the limits scaled down.
+            discretisation oversteps a limit, re-solve (``tightening``).
         margin_iterations: most re-solves of that loop; a plan that still fails the check
             after them has status ``"iteration_limit"``.
+        tightening: how the re-solves respond to the check: ``"points"`` (the torque
+            limits also imposed, exactly, at the instant where the check found each
+            overstepped interval worst: more constraint points on the same grid),
+            ``"local"`` (the limits scaled down only at the grid points of the overstepped
+            intervals, by their ratio) or ``"uniform"`` (every limit scaled by the worst
+            ratio). The voltage range is scaled uniformly in every mode; with a voltage
+            range ``"points"`` acts as ``"local"`` (the NLP has no interior points).
 
     Returns:
         A :class:`Plan` (``status`` says whether it is optimal, and where it is not):
@@ -157,7 +178,8 @@ def plan_path(
     Raises:
         InvalidSettingError: an ``objective`` other than ``"time"``, a voltage range that
             is not positive, a ``grid`` outside its bounds or not an integer, a negative
-            ``margin_iterations``, a ``min_branch_sine`` outside ``[0, 1)``.
+            ``margin_iterations``, a ``min_branch_sine`` outside ``[0, 1)``, a
+            ``tightening`` other than ``"points"``, ``"local"`` or ``"uniform"``.
         NotNumericError: text or None where a number is expected (``grid``, a pose, ...).
         PathError: waypoints that make no path (fewer than two, two that coincide, no
             length).
@@ -171,6 +193,10 @@ def plan_path(
     """
     if objective != "time":
         raise InvalidSettingError(f"a path has only the 'time' objective, got {objective!r}")
+    if tightening not in ("points", "local", "uniform"):
+        raise InvalidSettingError(
+            f"tightening must be 'points', 'local' or 'uniform', got {tightening!r}"
+        )
     if not isinstance(path, Path):
         path = Path.waypoints(path)
     grid = _count(grid, "grid (intervals)", MIN_GRID_INTERVALS, MAX_GRID_INTERVALS)
@@ -190,27 +216,58 @@ def plan_path(
     vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn_model, friction)
     bv = dyn_model.drive_viscous if friction else None
     scale, vscale = 1.0, 1.0
+    point = np.ones(pd.size)  # local tightening: a factor per grid point
+    if tightening == "points" and vr is not None:
+        tightening = "local"
+    extra = np.empty(0)  # "points": constraint points inside intervals
     previous = None
     plan = None
+    ref = None  # the last solution's speeds: the re-solves take their viscous tangents there
     for _ in range(margin_iterations + 1):
-        lim_k = _scale(lim, scale)
-        vr_k = vr.scaled(vscale) if vr is not None else None
-        res = solve_topp(pd, lim_k, sdot_start, sdot_end, viscous=bv)
+        lim_k = _scale(lim, scale * (1 - SOLVE_MARGIN))
+        ps = None if np.all(point == 1.0) else point
+        vr_k = vr.scaled(vscale * (1 - SOLVE_MARGIN)) if vr is not None else None
+        inner = None
+        if extra.size:
+            idx = np.searchsorted(pd.s, extra, side="right") - 1
+            inner = (idx, _points(robot, path, extra, load, params, friction))
+        res = solve_topp(pd, lim_k, sdot_start, sdot_end, viscous=bv, sdot_ref=ref,
+                         point_scale=ps, interior=inner)  # fmt: skip
+        ref = res.sdot if res.ok else None
         if vr_k is not None and res.ok:
-            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res, viscous=bv)
-        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k, bv)
+            res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res, viscous=bv,
+                                 point_scale=ps)  # fmt: skip
+        plan = _path_plan(robot, path, pd, res, lim, vr, load, params, fc, lim_k, bv,
+                          torques=not check)  # fmt: skip
         if not plan.ok or not check:
             break
         chk = check_plan(plan)
-        plan = replace(plan, check=chk, margin=min(scale, vscale))
+        plan = replace(plan, check=chk, margin=min(scale * float(point.min()), vscale))
         if chk.ok:
             break
         try:
             before = (vscale, chk.max_voltage_ratio)
-            scale, vscale = _rescale(chk, scale, vscale, previous)
+            # where the intervals overstep, tighten there; the model's convention alone
+            # overstepped (its smooth friction), or the voltage: scale
+            local = max(chk.max_torque_ratio, chk.model_ratio) > 1 + CHECK_TOL
+            if tightening == "points" and local:
+                extra, stuck = _more_points(plan, chk, extra)
+                # a point there already, or the model's smooth friction alone oversteps
+                # (no point of the planner's convention helps): tighten those intervals
+                stuck |= chk.interval_model_ratios > np.maximum(chk.interval_ratios, 1 + CHECK_TOL)
+                if stuck.any():
+                    point = _tighten(chk, point, stuck)
+                _, vscale = _rescale(chk, 1.0, vscale, previous, torque=False)
+            elif tightening == "local" and local:
+                point = _tighten(chk, point)
+                _, vscale = _rescale(chk, 1.0, vscale, previous, torque=False)
+            else:
+                scale, vscale = _rescale(chk, scale, vscale, previous)
             previous = before
         except _Singular:
             break
+    if check and plan.ok:  # the torques of the plan returned (the re-solves need none)
+        plan = replace(plan, **_torques(robot, pd, plan, res, lim, vr, params, fc, bv))
     return replace(_unchecked(plan), solve_time=time.perf_counter() - t0)
 
 
@@ -248,8 +305,67 @@ def _unchecked(plan: Plan) -> Plan:
     )
 
 
+def _points(robot, path, s, load, params, friction) -> SimpleNamespace:
+    """The path's dynamics at the points ``s`` (one or more; a guard point at the end)."""
+    guard = np.append(s, 0.5 * (s[-1] + 1.0)) if s[-1] < 1.0 else s
+    pd = path_dynamics(robot, path, guard, load, params, friction)
+    E = s.size
+    return SimpleNamespace(s=pd.s[:E], m=pd.m[:E], c=pd.c[:E], g=pd.g[:E], A=pd.A[:E],
+                           rate=pd.rate[:E], viscous=pd.viscous[:E])  # fmt: skip
+
+
+def _more_points(plan: Plan, chk: PlanCheck, extra: np.ndarray):
+    """``extra`` and the path parameter where each overstepped interval is worst, and the
+    ``(N,)`` mask of the overstepped intervals that have a point there already.
+
+    Raises:
+        _Singular: the check found a rank-deficient wrench matrix (no point helps).
+    """
+    r = chk.interval_ratios
+    if r is None or not np.all(np.isfinite(r)):
+        raise _Singular
+    over = np.flatnonzero(r > 1 + CHECK_TOL)
+    tau = chk.interval_worst[over] - plan.t[over]
+    s_new = plan.s[over] + plan.sdot[over] * tau + 0.5 * plan.a[over] * tau**2
+    ds = plan.s[over + 1] - plan.s[over]
+    s_new = np.clip(s_new, plan.s[over] + 1e-6 * ds, plan.s[over + 1] - 1e-6 * ds)
+    stuck = np.zeros(r.size, dtype=bool)
+    if extra.size:
+        near = np.min(np.abs(s_new[:, None] - extra[None, :]), axis=1) < 1e-3 * ds
+        stuck[over[near]] = True
+        s_new = s_new[~near]
+    out = np.unique(np.concatenate([extra, s_new]))
+    keep = np.concatenate([[True], np.diff(out) > 1e-12])
+    return out[keep], stuck
+
+
+def _tighten(chk: PlanCheck, point: np.ndarray, only=None) -> np.ndarray:
+    """Scale the limits down at both ends of every interval the check found overstepped.
+
+    The ratio of an interval is the larger of the check's two (the planner's convention
+    bounded between samples, the model's). Each such grid point's factor is divided by the
+    largest ratio of the intervals it
+    bounds (a little more, so the re-solve lands inside); the rest keep theirs. ``only``:
+    an ``(N,)`` mask of the intervals to tighten (None: every overstepped one).
+
+    Raises:
+        _Singular: the check found a rank-deficient wrench matrix (no scale helps).
+    """
+    r = np.maximum(chk.interval_ratios, chk.interval_model_ratios)
+    if not np.all(np.isfinite(r)) or not np.isfinite(chk.max_voltage_ratio):
+        raise _Singular
+    over = np.where(r > 1 + CHECK_TOL, r * (1 + 1e-4), 1.0)
+    if only is not None:
+        over = np.where(only, over, 1.0)
+    at_point = np.ones(point.size)
+    at_point[:-1] = np.maximum(at_point[:-1], over)
+    at_point[1:] = np.maximum(at_point[1:], over)
+    return point / at_point
+
+
 def _rescale(chk: PlanCheck, scale: float, vscale: float,
-             previous: tuple[float, float] | None = None) -> tuple[float, float]:  # fmt: skip
+             previous: tuple[float, float] | None = None,
+             torque: bool = True) -> tuple[float, float]:  # fmt: skip
     """Scale the torque limits and the voltage range by what the check found overstepped.
 
     ``previous``: the voltage scale and voltage ratio of the re-solve before; the ratio's
@@ -261,8 +377,9 @@ def _rescale(chk: PlanCheck, scale: float, vscale: float,
     """
     if not (np.isfinite(chk.max_torque_ratio) and np.isfinite(chk.max_voltage_ratio)):
         raise _Singular
-    if chk.max_torque_ratio > 1 + CHECK_TOL:
-        scale /= chk.max_torque_ratio * (1 + 1e-4)
+    worst = max(chk.max_torque_ratio, chk.model_ratio)
+    if torque and worst > 1 + CHECK_TOL:
+        scale /= worst * (1 + 1e-4)
     r = chk.max_voltage_ratio
     if r > 1 + CHECK_TOL:
         k = 1.0  # d ln(ratio) / d ln(scale)
@@ -285,8 +402,27 @@ def _check_path_pose(robot, p, s, min_sine):
         )
 
 
+def _torques(robot, pd: PathDynamics, plan: Plan, res: TOPPResult, lim, vr, params, fc,
+             viscous) -> dict:  # fmt: skip
+    """The plan's torques and voltages at its grid points: the min-max distribution of the
+    required wrench (its viscous torques shifted, as in :func:`_path_plan`), or the NLP's
+    torques with a voltage range."""
+    sd = res.sdot
+    a_pt = np.append(res.a, res.a[-1])
+    rates = pd.rate * sd[:, None]
+    tau_v = np.zeros_like(rates) if viscous is None else viscous * rates
+    W_v = pd.wrench(a_pt, res.b) + np.einsum("nkj,nj->nk", pd.A, tau_v)
+    if vr is None:
+        tau = np.array([distribute(pd.A[i], W_v[i], lim).tau for i in range(pd.size)]) - tau_v
+    else:
+        tau = res.tau
+    law_v = vr or _drive_voltage(voltage_range(robot, True), _dynamics(robot, params),
+                                 viscous is not None)  # fmt: skip
+    return {"torques": tau, "voltages": law_v.voltage(rates, tau + fc * np.sign(rates))}
+
+
 def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, params, fc,
-               solved, viscous=None) -> Plan:  # fmt: skip
+               solved, viscous=None, torques: bool = True) -> Plan:  # fmt: skip
     k = robot.dof
     curve = limit_curve(pd, lim)
     if not res.ok:
@@ -309,13 +445,11 @@ def _path_plan(robot, path, pd: PathDynamics, res: TOPPResult, lim, vr, load, pa
     W_v = W + np.einsum("nkj,nj->nk", pd.A, tau_v)
     ratios, _ = _saturation(robot, pd.A, W_v, lim)
     _, sat = _saturation(robot, pd.A, W_v, solved)  # at the limits the solver saw
-    if vr is None:
-        tau = np.array([distribute(pd.A[i], W_v[i], lim).tau for i in range(pd.size)]) - tau_v
-    else:
-        tau = res.tau
-    law_v = vr or _drive_voltage(voltage_range(robot, True), _dynamics(robot, params),
-                                 viscous is not None)  # fmt: skip
-    volts = law_v.voltage(rates, tau + fc * np.sign(rates))
+    if torques:
+        tv = _torques(robot, pd, None, res, lim, vr, params, fc, viscous)
+        tau, volts = tv["torques"], tv["voltages"]
+    else:  # filled in for the plan returned
+        tau = volts = np.full((pd.size, len(robot.actuated)), np.nan)
     return Plan(
         "optimal", "", "path", res.duration, res.t, x, dx * sd[:, None],
         dx * a_pt[:, None] + ddx * res.b[:, None], tau, volts, lim, vr, sat, ratios, robot,

@@ -163,6 +163,9 @@ class PathDynamics:
             The end of each interval uses them.
         g_left: the constant term as a limit from below (``None``: ``g``); it differs where
             a bearing's friction changes sign with the path's direction (a reversal).
+        viscous: ``(N + 1, k)`` wrench per unit ``sdot`` (``None``: none), the passive
+            bearings' viscous friction along the path, ``J_p^T B_p J_p x'``: the full
+            wrench is ``m a + c b + viscous sdot + g``.
     """
 
     s: np.ndarray
@@ -174,6 +177,7 @@ class PathDynamics:
     m_left: np.ndarray | None = None
     c_left: np.ndarray | None = None
     g_left: np.ndarray | None = None
+    viscous: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         s = np.asarray(self.s, dtype=float)
@@ -195,6 +199,13 @@ class PathDynamics:
             if v.shape != (s.size, k):
                 raise ShapeError(f"{name} must have shape ({s.size}, {k}), got {v.shape}")
             out[name] = v
+        if self.viscous is None:
+            out["viscous"] = np.zeros((s.size, k))
+        else:
+            v = np.asarray(self.viscous, dtype=float)
+            if v.shape != (s.size, k):
+                raise ShapeError(f"viscous must have shape ({s.size}, {k}), got {v.shape}")
+            out["viscous"] = v
         if self.rate is not None:
             r = np.asarray(self.rate, dtype=float)
             if r.shape != (s.size, A.shape[2]):
@@ -230,7 +241,37 @@ class PathDynamics:
 
     def wrench(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``(N + 1, k)`` required wrenches for accelerations ``a`` and ``b = sdot^2``."""
-        return self.m * np.asarray(a)[:, None] + self.c * np.asarray(b)[:, None] + self.g
+        b = np.asarray(b)
+        sd = np.sqrt(np.maximum(b, 0.0))[:, None]
+        return self.m * np.asarray(a)[:, None] + self.c * b[:, None] + self.viscous * sd + self.g
+
+    def viscous_torque(self, drives=None) -> np.ndarray | None:
+        """``(N + 1, n)`` torque per unit ``sdot`` that the viscous friction takes off the
+        limits: the drives' ``b (dq/ds)`` (``drives``, N m s/rad per joint) plus a torque
+        ``t_v`` with ``A t_v = viscous`` (least squares; any solution serves, since the rest
+        of the torques stay free in ``A``'s null space). ``None`` when there is none.
+
+        The distributed torques are then ``tau = tau' + t_v sdot`` with ``A tau' = m a + c b
+        + g``: the bearings' viscous wrench becomes a term linear in ``sdot`` on the torques,
+        like the drives' own.
+        """
+        out = np.zeros((np.size(self.s), self.A.shape[2]))
+        any_ = False
+        if drives is not None and np.any(np.asarray(drives) != 0):
+            if self.rate is None:
+                raise ShapeError("viscous friction needs the joint rates dq/ds (PathDynamics.rate)")
+            out += np.asarray(drives, float)[None, :] * self.rate
+            any_ = True
+        if np.any(self.viscous != 0):
+            out += PathDynamics.bearing_torque(self)
+            any_ = True
+        return out if any_ else None
+
+    def bearing_torque(self) -> np.ndarray:
+        """``(N + 1, n)`` least-squares ``t_v`` with ``A t_v = viscous`` at every grid point."""
+        if not np.any(self.viscous != 0):
+            return np.zeros((np.size(self.s), self.A.shape[2]))
+        return np.einsum("njk,nk->nj", np.linalg.pinv(self.A), self.viscous)
 
 
 @dataclass(frozen=True, eq=False)
@@ -425,6 +466,8 @@ def solve_topp(
     viscous=None,
     sdot_ref=None,
     passes: int = 3,
+    point_scale=None,
+    interior=None,
 ) -> TOPPResult:
     """Minimum-time parametrisation under torque limits: the SOCP, solved by Clarabel.
 
@@ -438,7 +481,11 @@ def solve_topp(
     keeps ``lo <= tau + b qdot <= hi`` exactly. The tangents are taken at
     ``sdot_ref``, or (by default) at the solution of the previous of ``passes`` solves,
     the first without viscous friction; the bound tightens to the exact one as they agree.
-    :func:`solve_topp_nlp` takes viscous friction exactly.
+    The bearings' viscous wrench (``dyn.viscous``, linear in ``sdot`` too) becomes a torque
+    the same way: ``tau = tau' + t_v sdot`` with ``A t_v = dyn.viscous``
+    (:meth:`PathDynamics.viscous_torque`), so ``A tau' = m a + c b + g`` and the limits
+    bound ``tau' + (t_v + b dq/ds) sdot``, with the same tangents; the torques returned are
+    ``tau``. :func:`solve_topp_nlp` takes viscous friction exactly.
 
     Args:
         dyn: the path's dynamics on its grid (``dyn.rate`` needed with ``viscous``).
@@ -448,25 +495,68 @@ def solve_topp(
         viscous: ``(n,)`` viscous friction of each joint, N m s/rad (None: none).
         sdot_ref: ``(N + 1,)`` speeds at which to take the tangents (None: iterate).
         passes: solves when iterating the tangents (the first without viscous friction).
+        point_scale: ``(N + 1,)`` factors in ``(0, 1]`` that scale the limits about their
+            centre at each grid point (None: the limits everywhere); a planner tightens
+            only where its check between grid points found them overstepped.
+        interior: ``(idx, dyn_e)``: more constraint points inside the intervals ``idx``
+            (``(E,)``), ``dyn_e`` the path's dynamics at them (a :class:`PathDynamics`, or
+            any object with its arrays ``s m c g A rate viscous`` at the ``E`` points). With ``a``
+            constant on an interval, ``b = b_i + 2 a_i (s - s_i)`` is linear inside it, so
+            the torque limits hold exactly at those points too (a planner adds the points
+            its check between grid points found overstepped).
 
     Returns:
         A :class:`TOPPResult`; infeasible problems carry where and why.
     """
+    ps = _point_scale(point_scale, dyn.size)
     visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float), (dyn.n,))
-    if visc is not None and np.any(visc != 0) and sdot_ref is None:
-        if dyn.rate is None:
-            raise ShapeError("viscous friction needs the joint rates dq/ds (PathDynamics.rate)")
-        res = solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max)
+    cv = dyn.viscous_torque(visc)  # drives' and bearings' viscous torque per unit sdot
+    inner = None
+    if interior is not None:
+        e_idx, pe = interior
+        e_idx = np.asarray(e_idx, dtype=int)
+        E = np.size(pe.s)
+        if e_idx.shape != (E,) or np.any(e_idx < 0) or np.any(e_idx >= dyn.size - 1):
+            raise ShapeError(f"interior: {E} points need as many interval indices")
+        if np.any(pe.s <= dyn.s[e_idx]) or np.any(pe.s >= dyn.s[e_idx + 1]):
+            raise ShapeError("interior: every point must lie strictly inside its interval")
+        cv_e = PathDynamics.viscous_torque(pe, visc)
+        inner = (e_idx, pe, np.zeros((E, dyn.n)) if cv_e is None else cv_e)
+    if cv is not None and sdot_ref is None:
+        res = _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, None, None, ps, inner)
         for _ in range(max(passes, 2) - 1):
             if not res.ok:
                 return res
-            res = solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc,
-                             np.sqrt(res.b))  # fmt: skip
+            res = _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, cv, np.sqrt(res.b),
+                              ps, inner)  # fmt: skip
         return res
-    return _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref)
+    return _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, cv, sdot_ref, ps, inner)
 
 
-def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> TOPPResult:
+def _point_scale(point_scale, size: int) -> np.ndarray | None:
+    """``(size,)`` factors in ``(0, 1]``, or None."""
+    if point_scale is None:
+        return None
+    f = np.asarray(point_scale, dtype=float)
+    if f.shape != (size,) or not np.all((f > 0) & (f <= 1)):
+        raise ShapeError(f"point_scale must be {size} factors in (0, 1], got shape {f.shape}")
+    return f
+
+
+def _point_limits(lim: TorqueLimits, ps, pts) -> tuple[np.ndarray, np.ndarray]:
+    """``(len(pts), n)`` lower and upper limits at grid points ``pts``."""
+    lo, hi = np.tile(lim.lo, (len(pts), 1)), np.tile(lim.hi, (len(pts), 1))
+    if ps is None:
+        return lo, hi
+    c, f = lim.centre, ps[pts][:, None]
+    return c + (lo - c) * f, c + (hi - c) * f
+
+
+def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, cv, sdot_ref,
+                ps=None, interior=None) -> TOPPResult:  # fmt: skip
+    """One SOCP; ``cv``: ``(N + 1, n)`` viscous torque per unit ``sdot`` (tangents at
+    ``sdot_ref``), ``None``: no viscous friction in this pass; ``interior``: ``(idx, pe,
+    cv_e)``, constraint points inside intervals ``idx`` (their dynamics ``pe``)."""
     import clarabel
 
     lim = torque_limits(limits, dyn.n)
@@ -483,6 +573,13 @@ def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> 
     it0 = 4 * N + 2 + np.arange(N * n).reshape(N, n)
     it1 = it0 + N * n
     nx = 4 * N + 2 + 2 * N * n
+    if interior is not None:
+        e_idx, pe, cv_e = interior
+        E = e_idx.size
+        ite = nx + np.arange(E * n).reshape(E, n)
+        nx += E * n
+        delta = pe.s - dyn.s[e_idx]  # from the interval's start
+        lam = delta / ds[e_idx]
     rows, cols, vals, rhs = [], [], [], []
     row = 0
 
@@ -511,19 +608,27 @@ def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> 
         add(rr, cc, -dyn.A[pts])
         rhs.append(-g_.ravel())
         row += N * k
+    if interior is not None:  # b = b_i + 2 a_i (s - s_i) inside interval i: still linear
+        r = row + np.arange(E * k).reshape(E, k)
+        add(r, np.broadcast_to(ia[e_idx][:, None], (E, k)), pe.m + 2 * delta[:, None] * pe.c)
+        add(r, np.broadcast_to(ib[e_idx][:, None], (E, k)), pe.c)
+        add(np.broadcast_to(r[:, :, None], (E, k, n)),
+            np.broadcast_to(ite[:, None, :], (E, k, n)), -pe.A)  # fmt: skip
+        rhs.append(-pe.g.ravel())
+        row += E * k
     n_zero = row
     # nonnegative cone: tau <= hi, -tau <= -lo, -b <= 0, -e <= 0, optional b <= bmax
-    if visc is not None and sdot_ref is not None:
+    if cv is not None and sdot_ref is not None:
         u = np.asarray(sdot_ref, dtype=float)
         u = np.maximum(u, 1e-3 * max(float(u.max()), 1e-3))  # any u > 0 bounds sqrt(b)
-        cv = visc[None, :] * dyn.rate  # viscous torque per unit sdot, (N + 1, n)
     else:
         u = cv = None
     for it, pts in ((it0, np.arange(N)), (it1, np.arange(1, N + 1))):
-        for sign, bound in ((1.0, lim.hi), (-1.0, -lim.lo)):
+        lo_p, hi_p = _point_limits(lim, ps, pts)
+        for sign, bound in ((1.0, hi_p), (-1.0, -lo_p)):
             r = row + np.arange(N * n).reshape(N, n)
             add(r, it, sign)
-            rhs_k = np.tile(bound, (N, 1))
+            rhs_k = bound
             if cv is not None:
                 sc = sign * cv[pts]
                 # pushing towards this limit: sdot <= (u + b / u) / 2 (tangent of sqrt)
@@ -534,6 +639,30 @@ def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> 
                 add(r, np.broadcast_to(ie[pts][:, None], (N, n)), np.minimum(sc, 0.0))
             rhs.append(rhs_k.ravel())
             row += N * n
+    if interior is not None:
+        f_e = None if ps is None else np.minimum(ps[e_idx], ps[e_idx + 1])
+        lo_e, hi_e = _point_limits(lim, f_e, np.arange(E))
+        if u is not None:  # the tangent at the reference speed there
+            u_e = np.sqrt(np.maximum(u[e_idx] ** 2 + lam * (u[e_idx + 1] ** 2 - u[e_idx] ** 2),
+                                     0.0))  # fmt: skip
+            u_e = np.maximum(u_e, 1e-3 * max(float(u.max()), 1e-3))
+        for sign, bound in ((1.0, hi_e), (-1.0, -lo_e)):
+            r = row + np.arange(E * n).reshape(E, n)
+            add(r, ite, sign)
+            rhs_k = bound
+            if u is not None:
+                sc = sign * cv_e
+                c = np.maximum(sc, 0.0)
+                ue = u_e[:, None]
+                add(r, np.broadcast_to(ib[e_idx][:, None], (E, n)), c / (2 * ue))
+                add(r, np.broadcast_to(ia[e_idx][:, None], (E, n)), c * delta[:, None] / ue)
+                rhs_k = rhs_k - c * ue / 2
+                # sqrt(b) is concave along the interval: above the chord of the e's
+                h_ = np.minimum(sc, 0.0)
+                add(r, np.broadcast_to(ie[e_idx][:, None], (E, n)), h_ * (1 - lam)[:, None])
+                add(r, np.broadcast_to(ie[e_idx + 1][:, None], (E, n)), h_ * lam[:, None])
+            rhs.append(rhs_k.ravel())
+            row += E * n
     add(row + np.arange(N + 1), ib, -1.0)
     rhs.append(np.zeros(N + 1))
     row += N + 1
@@ -601,6 +730,9 @@ def _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, visc, sdot_ref) -> 
     b[0], b[-1] = b0, bN
     a = x[ia]
     tau0, tau1 = x[it0], x[it1]
+    if cv is not None:  # tau' + t_v sdot: the bearings' viscous wrench back in the torques
+        tv = dyn.bearing_torque() * np.sqrt(np.maximum(x[ib], 0.0))[:, None]  # as solved
+        tau0, tau1 = tau0 + tv[:-1], tau1 + tv[1:]
     tau = np.vstack([tau0, tau1[-1:]])
     t = _times(dyn.s, b)
     return TOPPResult(
@@ -630,12 +762,14 @@ def _topp_nlp(N: int, k: int, n: int, voltage: bool):
         "ds": opti.parameter(N),
         "v0": opti.parameter(),
         "vN": opti.parameter(),
-        "lo": opti.parameter(n),
-        "hi": opti.parameter(n),
+        "lo0": opti.parameter(n, N),
+        "hi0": opti.parameter(n, N),
+        "lo1": opti.parameter(n, N),
+        "hi1": opti.parameter(n, N),
         "bv": opti.parameter(n),
     }
     for end in (0, 1):
-        for name in ("m", "c", "g"):
+        for name in ("m", "c", "g", "d"):
             P[f"{name}{end}"] = opti.parameter(k, N)
         P[f"A{end}"] = opti.parameter(k * n, N)
         P[f"rate{end}"] = opti.parameter(n, N)
@@ -650,12 +784,13 @@ def _topp_nlp(N: int, k: int, n: int, voltage: bool):
     for end in (0, 1):
         b = vv[end] ** 2
         w = P[f"m{end}"] * ca.repmat(a.T, k, 1) + P[f"c{end}"] * ca.repmat(b.T, k, 1) + P[f"g{end}"]
+        w = w + P[f"d{end}"] * ca.repmat(vv[end].T, k, 1)  # the bearings' viscous friction
         Aw = 0
         for j in range(n):
             Aw = Aw + P[f"A{end}"][j * k : (j + 1) * k, :] * ca.repmat(tau[end][j, :], k, 1)
         opti.subject_to(ca.vec(Aw - w) == 0)
         drive = tau[end] + ca.repmat(P["bv"], 1, N) * P[f"rate{end}"] * ca.repmat(vv[end].T, n, 1)
-        opti.subject_to(opti.bounded(ca.repmat(P["lo"], 1, N), drive, ca.repmat(P["hi"], 1, N)))
+        opti.subject_to(opti.bounded(P[f"lo{end}"], drive, P[f"hi{end}"]))
         if voltage:
             volts = ca.repmat(P["kv"], 1, N) * P[f"rate{end}"] * ca.repmat(vv[end].T, n, 1)
             volts = volts + ca.repmat(P["kt"], 1, N) * tau[end]
@@ -687,12 +822,14 @@ def solve_topp_nlp(
     sdot_end: float = 0.0,
     initial: TOPPResult | None = None,
     viscous=None,
+    point_scale=None,
 ) -> TOPPResult:
     """Minimum-time parametrisation with torque limits and the voltage range (IPOPT).
 
     Viscous friction (``viscous``) is exact here: ``lo <= tau + b (dq/ds) sdot <= hi``
-    with ``sdot`` a variable. (Its share of the voltage is linear in the rate; a caller
-    folds it into ``voltage.volts_per_rad_s``.)
+    with ``sdot`` a variable, and so is the bearings' (``dyn.viscous sdot`` in the
+    wrench). (Its share of the voltage is linear in the rate; a caller folds it into
+    ``voltage.volts_per_rad_s``.)
 
     The variables are the path speed ``sdot`` at the grid points (so the voltages are
     linear in them), ``a`` per interval and the torques at both ends of each interval;
@@ -706,6 +843,7 @@ def solve_topp_nlp(
         sdot_start, sdot_end: boundary path speeds.
         initial: a starting point (a :class:`TOPPResult` on the same grid).
         viscous: ``(n,)`` viscous friction of each joint, N m s/rad (None: none).
+        point_scale: per grid point factors on the limits, as in :func:`solve_topp`.
 
     Returns:
         A :class:`TOPPResult` with the voltages when ``voltage`` is given.
@@ -718,8 +856,9 @@ def solve_topp_nlp(
     v0, vN = _boundary(sdot_start, "start"), _boundary(sdot_end, "end")
     if voltage is not None and dyn.rate is None:
         raise ShapeError("a voltage range needs the joint rates dq/ds (PathDynamics.rate)")
+    ps = _point_scale(point_scale, dyn.size)
     if initial is None:
-        initial = solve_topp(dyn, lim, v0, vN, viscous=visc)
+        initial = solve_topp(dyn, lim, v0, vN, viscous=visc, point_scale=ps)
     if not initial.ok:
         return initial
     t_build = time.perf_counter()
@@ -731,8 +870,10 @@ def solve_topp_nlp(
     opti.set_value(P["ds"], ds)
     opti.set_value(P["v0"], v0)
     opti.set_value(P["vN"], vN)
-    opti.set_value(P["lo"], lim.lo)
-    opti.set_value(P["hi"], lim.hi)
+    for end, pts in ((0, np.arange(N)), (1, np.arange(1, N + 1))):
+        lo_p, hi_p = _point_limits(lim, ps, pts)
+        opti.set_value(P[f"lo{end}"], lo_p.T)
+        opti.set_value(P[f"hi{end}"], hi_p.T)
     opti.set_value(P["bv"], visc)
     rate = dyn.rate if dyn.rate is not None else np.zeros((N + 1, n))
     for end, pts in ((0, slice(0, N)), (1, slice(1, N + 1))):
@@ -741,6 +882,7 @@ def solve_topp_nlp(
         # rows j*k:(j+1)*k hold column j of A
         opti.set_value(P[f"A{end}"], dyn.A[pts].transpose(2, 1, 0).reshape(n * k, N))
         opti.set_value(P[f"rate{end}"], rate[pts].T)
+        opti.set_value(P[f"d{end}"], dyn.viscous[pts].T)
     if voltage is None:
         opti.set_value(P["kv"], np.zeros(n))
         opti.set_value(P["kt"], np.zeros(n))

@@ -1,8 +1,18 @@
 """The closed chain's dynamics against physics it must obey, independently of its formulas.
 
-The independent reference is the kinetic energy summed body by body from finite-difference
-velocities of the kinematics (the robot's IDS angles and elbow/wrist points along a motion):
-the power the drives put in, ``tau . qdot``, must equal ``dT/dt`` on a frictionless machine.
+The independent reference is :class:`EnergyFD`: the kinetic energy summed body by body from
+finite-difference velocities of the kinematics (the robot's IDS angles and elbow/wrist
+points along a motion), each rotor at its true rate, its housing's plus N times its joint's.
+Three kinds of test hold the model against it:
+
+- the energy itself, ``v.M(x)v / 2`` (``test_mass_matrix_symmetric_positive_definite_and_energy``);
+- the whole wrench ``M a + h``, against Lagrange's equations of that energy by differences
+  (``test_rigid_wrench_equals_lagrange_equations_of_the_link_by_link_energy``);
+- the power balance ``tau . qdot = dT/dt``, which sees only the wrench's projection on the
+  velocity (``test_power_balance_..._velocity_projection``).
+
+``test_rigid_wrench_and_lagrange_form_of_the_model_energy_self_consistent`` is not one of
+them: it builds h from the model's own M and checks that the two forms agree.
 """
 
 from __future__ import annotations
@@ -77,7 +87,10 @@ class EnergyFD:
             com = np.asarray(x[:2]) + np.array([[c, -s], [s, c]]) @ p.platform_com
             bodies.append((p.platform_mass, com, x[2], p.platform_inertia))
         qa = np.array([q[n] for n in r.actuated])
-        return bodies, qa
+        # each rotor turns with its housing (the base, or link 1 for an elbow drive) plus N
+        # times its joint: (housing angle, joint angle) per actuated joint
+        housing = np.array([q[f"s{n[1]}"] if n[0] == "e" else 0.0 for n in r.actuated])
+        return bodies, qa, housing
 
     def energy_and_rates(self, path, t, h=1e-5):
         """T and the actuated joint rates at time ``t`` of ``path`` (central differences)."""
@@ -89,10 +102,45 @@ class EnergyFD:
             v = (8 * (b1[1] - b0[1]) - (b2[1] - bm[1])) / (12 * h)
             w = (8 * wrap_angle(b1[2] - b0[2]) - wrap_angle(b2[2] - bm[2])) / (12 * h)
             T += 0.5 * b1[0] * float(v @ v) + 0.5 * b1[3] * float(w) ** 2
-        qd = (8 * wrap_angle(ahead[1] - behind[1]) - wrap_angle(ahead2[1] - behind2[1])) / (12 * h)
-        for name, rate in zip(self.r.actuated, qd, strict=True):
-            T += 0.5 * self.p.reflected_inertia(name) * rate**2
+
+        def rate(i):
+            return (8 * wrap_angle(ahead[i] - behind[i]) - wrap_angle(ahead2[i] - behind2[i])) / (
+                12 * h
+            )
+
+        qd, housing = rate(1), rate(2)
+        for name, q_rate, h_rate in zip(self.r.actuated, qd, housing, strict=True):
+            k = DRIVES.index(name)
+            rotor = h_rate + self.p.gear_ratio[k] * q_rate  # the rotor's absolute rate
+            T += 0.5 * self.p.rotor_inertia[k] * rotor**2
         return T, qd
+
+    def energy(self, x, v):
+        """T at pose ``x`` and twist ``v`` (the bodies' velocities along ``x + v t``)."""
+        return self.energy_and_rates(lambda t: x + v * t, 0.0)[0]
+
+    def mass_matrix(self, x):
+        """M(x) from the energy alone, by polarisation: ``M_ij = T(e_i + e_j) - T(e_i) -
+        T(e_j)`` (unit twists)."""
+        e = np.eye(self.m)
+        t = [self.energy(x, e[i]) for i in range(self.m)]
+        M = np.diag(2.0 * np.array(t))
+        for i in range(self.m):
+            for j in range(i + 1, self.m):
+                M[i, j] = M[j, i] = self.energy(x, e[i] + e[j]) - t[i] - t[j]
+        return M
+
+    def lagrange_wrench(self, x, v, a, H=1e-4):
+        """Lagrange's equations of this energy, ``d/dt(dT/dv) - dT/dx = M a + Mdot v -
+        grad_x(v.Mv)/2``, by 4th-order differences of :meth:`mass_matrix` and :meth:`energy`
+        (no formula of the model's)."""
+
+        def d(f):  # d/de f(e) at e = 0
+            return (8 * (f(H) - f(-H)) - (f(2 * H) - f(-2 * H))) / (12 * H)
+
+        m_dot = d(lambda e: self.mass_matrix(x + e * v))
+        grad = [d(lambda e, k=k: self.energy(x + e * np.eye(self.m)[k], v)) for k in range(self.m)]
+        return self.mass_matrix(x) @ a + m_dot @ v - np.array(grad)
 
     def power_balance(self, x, v, a, H=1e-4):
         """(dT/dt, qdot_a) at t = 0 along x(t) = x + v t + a t^2 / 2."""
@@ -117,8 +165,11 @@ def _states(robot, n, seed):
 
 
 @pytest.mark.parametrize(("mech", "act"), CASES)
-def test_power_balance_inverse_dynamics(mech, act):
-    """tau . qdot = dT/dt at 200 random states: inverse-dynamics torques, frictionless machine."""
+def test_power_balance_inverse_dynamics_velocity_projection(mech, act):
+    """tau . qdot = dT/dt at 200 random states: inverse-dynamics torques, frictionless machine.
+
+    The power sees only ``w . xdot``, the wrench's projection on the velocity; the whole wrench
+    is held by ``test_rigid_wrench_equals_lagrange_equations_of_the_link_by_link_energy``."""
     robot = _robot(mech, act)
     params = MassParams.thesis().frictionless()
     dyn = robot.dynamics(params)
@@ -139,8 +190,9 @@ def test_power_balance_inverse_dynamics(mech, act):
 @pytest.mark.parametrize(
     ("mech", "act"), LAYOUTS[::2], ids=[f"{m}-{'-'.join(a)}" for m, a in LAYOUTS[::2]]
 )
-def test_power_balance_forward_dynamics(mech, act):
-    """Under random torques, forward_dynamics' acceleration keeps tau . qdot = dT/dt."""
+def test_power_balance_forward_dynamics_velocity_projection(mech, act):
+    """Under random torques, forward_dynamics' acceleration keeps tau . qdot = dT/dt (the
+    projection on the velocity only, as above)."""
     robot = _robot(mech, act)
     params = MassParams.thesis().frictionless()
     dyn = robot.dynamics(params)
@@ -203,13 +255,12 @@ def test_velocity_terms_quadratic_in_twist():
         assert np.all(dyn.velocity_terms(pose, np.zeros(3)) == 0)
 
 
-def lagrange_wrench(dyn, friction: bool = False):
+def lagrange_wrench_of_model_energy(dyn, friction: bool = False):
     """``(pose, twist, accel) -> M a + h`` (``+ w_f`` with ``friction``) with h from Lagrange's
-    equations of the kinetic energy, ``d/dt(dT/dxdot) - dT/dx``, differentiated by CasADi.
-    T is ``xdot' M xdot / 2`` with the model's M, so this checks that the body-by-body h is the
-    one M implies (its Christoffel terms); M itself is held against the link-by-link energy
-    of finite-difference velocities
-    (``test_mass_matrix_symmetric_positive_definite_and_energy``)."""
+    equations of the model's own kinetic energy, ``d/dt(dT/dxdot) - dT/dx``, differentiated
+    by CasADi. T is ``xdot' M xdot / 2`` with the model's M, so this is the model in another
+    form, not a reference: it shows that the body-by-body h is the one M implies (its
+    Christoffel terms). The physics is held by :class:`EnergyFD`."""
     import casadi as ca
 
     f, m = dyn.functions, dyn.dof
@@ -223,13 +274,14 @@ def lagrange_wrench(dyn, friction: bool = False):
 
 
 @pytest.mark.parametrize("mech, act", [LAYOUTS[0], LAYOUTS[5], LAYOUTS[7]])
-def test_rigid_wrench_equals_lagrange_equations_of_the_energy(mech, act):
-    """M a + h (a body-by-body projection of accelerations) equals Lagrange's equations
-    applied to the kinetic energy (:func:`lagrange_wrench`)."""
+def test_rigid_wrench_and_lagrange_form_of_the_model_energy_self_consistent(mech, act):
+    """Self-consistency of two forms of the model: M a + h (a body-by-body projection of
+    accelerations) equals Lagrange's equations applied to the model's own kinetic energy
+    (:func:`lagrange_wrench_of_model_energy`), to rounding."""
     robot = _robot(mech, act)
     dyn = robot.dynamics()
     m = dyn.dof
-    lagrange = lagrange_wrench(dyn)
+    lagrange = lagrange_wrench_of_model_energy(dyn)
     rng = np.random.default_rng(9)
     for pose in random_poses(robot, 40, seed=9):
         s = pose.as_array()[:m]
@@ -237,6 +289,27 @@ def test_rigid_wrench_equals_lagrange_equations_of_the_energy(mech, act):
         ref = np.array(lagrange(s, vv, aa)).ravel()
         got = dyn.required_wrench(s, vv, aa, friction=False)
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * max(1.0, abs(ref).max()))
+
+
+@pytest.mark.parametrize(("mech", "act"), LAYOUTS, ids=[f"{m}-{'-'.join(a)}" for m, a in LAYOUTS])
+def test_rigid_wrench_equals_lagrange_equations_of_the_link_by_link_energy(mech, act):
+    """The whole wrench M a + h against physics: Lagrange's equations of the kinetic energy
+    summed link by link (rotors at their true rates) from finite-difference velocities of the
+    kinematics (:meth:`EnergyFD.lagrange_wrench`), at 12 random states."""
+    robot = _robot(mech, act)
+    params = MassParams.thesis()
+    dyn = robot.dynamics(params)
+    fd = EnergyFD(robot, params)
+    rng = np.random.default_rng(9)
+    worst = 0.0
+    for pose in random_poses(robot, 12, seed=9, min_sine=0.25, min_inv_cond=0.05):
+        x = pose.as_array()[: robot.dof]
+        v, a = rng.normal(size=robot.dof) * 0.5, rng.normal(size=robot.dof)
+        ref = fd.lagrange_wrench(x, v, a)
+        got = dyn.required_wrench(x, v, a, friction=False)
+        worst = max(worst, np.abs(got - ref).max() / np.abs(ref).max())
+    # nested 4th-order differences: ~1e-7 of the wrench
+    assert worst < 1e-5
 
 
 def test_path_terms_match_time_parametrisation():

@@ -23,7 +23,7 @@ from rppm_opt.runtime import (
     SensorParams,
     simulate,
 )
-from tests.models.test_dynamics import lagrange_wrench
+from tests.models.test_dynamics import lagrange_wrench_of_model_energy
 
 SIX = ("e1", "s2", "e2")
 
@@ -116,20 +116,22 @@ def test_feedforward_thesis_trajectory_at_speed(speed):
 
 def test_hybrid_with_model_feedforward():
     """The thesis's hybrid law with model feed-forward (torque, and the platform's inertial
-    wrench as desired wrench) tracks a fast move far better than without."""
+    wrench as desired wrench) tracks a fast move better than without."""
     robot = ro.RPPM(mechanism="6bar", actuated=("s1", "e1", "s2", "e2"))
     traj = _move(robot, 0.6)
     policy = FaultPolicy(stale_cycles=None)  # noise-free cells never change at rest
-    # the ideal machine: the figures below were measured without backlash, cell lag or
-    # latency (on the calibrated machine: 0.033 rad without, 0.0094 rad with)
+    # the ideal machine: the figures below were measured without backlash, cell filter or
+    # latency (on the calibrated machine: 0.024 rad without, 0.013 rad with)
     kw = dict(duration=0.9, plant=PlantParams.ideal(), sensors=SensorParams.ideal(),
               overrun_burst=None)  # fmt: skip
     plain = simulate(robot, HybridController(policy=policy), traj, **kw)
     model = simulate(robot, HybridController(policy=policy, feedforward="model"), traj, **kw)
     assert model.stop_reason == "completed"
-    # measured: 0.023 rad without, 0.0016 rad with (the force loop no longer fights the
-    # platform's own inertial forces at the cells)
-    assert _joint_error(model, robot) < 0.25 * _joint_error(plain, robot)
+    # measured: 9.1e-4 rad without, 2.9e-4 rad with. (With the force integral read as a
+    # per-cycle sum, 1000x Eq. 3.14, it was 0.023 rad without, where that fast integral
+    # fought the platform's inertial forces at the cells, and 0.0016 rad with; Eq. 3.14 as
+    # written, K_F = 0.875 1/s, is slow enough that the plain run is 25x better itself.)
+    assert _joint_error(model, robot) < 0.5 * _joint_error(plain, robot)
 
 
 def test_torque_limit_exceeded_is_a_status_with_its_time():
@@ -231,12 +233,15 @@ def test_passive_friction_band_is_the_model_built_with_that_smoothing():
 
 
 @pytest.mark.parametrize("actuated", [SIX, ("s1", "e1", "s2", "e2")])
-def test_table_equals_per_sample_lagrange_reference(actuated):
-    """The batch table (vectorised trajectory sampling, one mapped call, body-by-body
-    dynamics) equals a per-sample evaluation with h from Lagrange's equations of the model's
-    kinetic energy (``tests.models.test_dynamics.lagrange_wrench``), the
-    trajectory called instant by instant and the distribution solved cycle by cycle, to
-    1e-12 (relative to the wrench's size, N m for the torques)."""
+def test_table_equals_per_sample_model_evaluation_self_consistent(actuated):
+    """Self-consistency of the batch against the model: the table (vectorised trajectory
+    sampling, one mapped call, body-by-body dynamics) equals a per-sample evaluation of the
+    same model in another form, h from Lagrange's equations of the model's own kinetic
+    energy (``tests.models.test_dynamics.lagrange_wrench_of_model_energy``), the trajectory
+    called instant by instant and the distribution solved cycle by cycle, to 1e-12 (relative
+    to the wrench's size, N m for the torques). It checks the batching, not the physics: the
+    model's wrench is held against the link-by-link energy in tests/models/test_dynamics.py
+    and against MuJoCo in tests/models/test_rotor_coupling.py."""
     from rppm_opt.problems import DistributionSolver, torque_limits
 
     robot = ro.RPPM(mechanism="6bar", actuated=actuated)
@@ -245,7 +250,7 @@ def test_table_equals_per_sample_lagrange_reference(actuated):
     tab = feedforward_table(
         dyn, traj, 2e-3, duration=29.5, efficiency=False, passive_friction_rate=None
     )  # the model's own friction term
-    w_ref = lagrange_wrench(dyn, friction=True)
+    w_ref = lagrange_wrench_of_model_energy(dyn, friction=True)
     solver = DistributionSolver(dyn.n, torque_limits(4.2, dyn.n), "minmax", n_rows=3)
     ks = range(0, tab.t.size, 7)
     for k in ks:

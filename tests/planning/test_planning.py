@@ -211,8 +211,9 @@ def test_plan_and_feedforward_ask_the_same_drive_torques():
     """One torque convention (Dynamics.drive_torque): a 90 % plan on the calibrated
     machine's masses and friction asks, at its grid points, the drive commands the model's
     feed-forward asks there (inverse_dynamics per instant), to 1e-6 N m wherever every joint
-    turns faster than 10 v_c (bearings' viscous friction off: the planners leave it to the
-    margin); and the feed-forward table of the whole plan stays within the limits."""
+    turns faster than 10 v_c (bearings' viscous friction off, as measured first); and the
+    feed-forward table of the whole plan (1 ms steps, the model's smooth friction) stays
+    within the limits, between the plan's grid points too."""
     from rppm_opt.planning.feedforward import feedforward_table
     from rppm_opt.runtime.machines.sim.plant import PlantParams
 

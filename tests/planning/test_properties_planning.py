@@ -4,20 +4,19 @@ Every example either raises a named :class:`~rppm_opt.errors.RPPMError` or gives
 that passes a check written here, independent of the code under test:
 
 - :func:`plan_path` (ideal drives): an optimal plan passes :func:`check_plan` at 20
-  samples per interval, and at its grid points the model's inverse dynamics (the required
-  wrench of the planned motion plus the load) distributed by an LP (HiGHS) is within
-  ``1 + 1e-6`` of the limits; the plan starts and ends on the path's ends, at rest;
-  (at 20 samples within 1e-3: a strict xfail below records a coarse plan that oversteps
-  by 5e-6 between the planner's own check points);
+  samples per interval (not the planner's own 16, whose ratio it bounds between them), and
+  at its grid points the model's inverse dynamics (the required wrench of the planned
+  motion plus the load) distributed by an LP (HiGHS) is within ``1 + 1e-6`` of the limits;
+  the plan starts and ends on the path's ends, at rest;
 - :class:`Path`: the first and second derivatives match central differences of the poses;
 - trajectories (:class:`WaypointTrajectory`, :class:`TimeScaled`): the pose at the start
   and at the end is the motion's first and last pose;
 - :class:`~rppm_opt.models.dynamics.Dynamics`: a kinetic energy is finite and equals
   ``v M v / 2`` of the mass matrix, or the call names the overflow;
 - :class:`MovePlanner` with random intervals and durations: an optimal move passes its own
-  check, stays within 1e-3 of the limits at 20 samples per interval (a strict xfail below
-  records a coarse move that oversteps by 1e-4 between the planner's check points) and
-  meets its start and goal.
+  check and the check at 20 samples per interval, and meets its start and goal;
+- three coarse plans that used to overstep between the planner's check points (when it
+  checked at 8 samples and settled on them) pass at 20.
 
 The examples are derandomized (the same each run). Example counts:
 ``RPPM_HYPOTHESIS_EXAMPLES`` scales the default counts (1 = as written); the ``slow``
@@ -115,11 +114,9 @@ def _check_path_plan(spec, grid, load):
         assert not np.isfinite(plan.duration)
         return
     assert 0 < plan.duration < 60
-    assert plan.check.ok  # the planner's own check (8 samples per interval)
-    chk = check_plan(plan, 20)
-    # at 20 samples a coarse grid over a reversal can overstep by 5e-6 between the
-    # planner's own check points (test_coarse_path_between_check_points below)
-    assert chk.max_torque_ratio <= 1 + 1e-3 and chk.boundary_error <= 1e-6, chk
+    assert plan.check.ok  # the planner's own check (16 samples per interval, bounded between)
+    chk = check_plan(plan, 20, between=False)
+    assert chk.ok and chk.boundary_error <= 1e-6, chk
     # the ends: on the path's ends, at rest
     x, v, _ = plan.state([0.0, plan.duration])
     ends = path.poses([0.0, 1.0])
@@ -141,11 +138,6 @@ def test_plan_path_passes_its_checks_or_names_the_fault(spec, grid, load):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="at 200 examples a 7-interval spline plan passes its planner's check (8 samples "
-    "per interval) and oversteps the limits by 0.35 % at 20 (test_coarse_spline_plan)",
-)
 @settings(max_examples=200, **COMMON)
 @given(paths(), grids, loads)
 def test_plan_path_passes_its_checks_or_names_the_fault_slow(spec, grid, load):
@@ -263,11 +255,9 @@ def test_moves_pass_their_checks_or_name_the_fault(six, intervals, duration, off
     if not plan.ok:
         assert plan.message and not np.isfinite(plan.duration)
         return
-    assert plan.check.ok  # the planner's own check (8 samples per interval)
-    chk = check_plan(plan, 20, start=start, goal=goal)
-    # at 20 samples a coarse collocation can overstep by 1e-4 between the planner's own
-    # check points (test_coarse_move_between_check_points below)
-    assert chk.max_torque_ratio <= 1 + 1e-3 and chk.boundary_error <= 1e-6, chk
+    assert plan.check.ok  # the planner's own check (16 samples per interval, bounded between)
+    chk = check_plan(plan, 20, start=start, goal=goal, between=False)
+    assert chk.ok and chk.boundary_error <= 1e-6, chk
     x, v, _ = plan.state([0.0, plan.duration])
     assert np.allclose(x, [start, goal], atol=1e-6)
     assert np.allclose(v, 0.0, atol=1e-6)
@@ -275,38 +265,26 @@ def test_moves_pass_their_checks_or_name_the_fault(six, intervals, duration, off
         assert plan.duration == pytest.approx(duration, rel=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a 5-interval move checked by its planner at 8 samples per interval oversteps "
-    "the limits by 1.2e-4 between those samples (check_plan at 20 finds it)",
-)
 def test_coarse_move_between_check_points(six):
+    """Overstepped by 1.2e-4 between the 8 samples its planner checked at, before."""
     start = (0.28, 0.22, 0.0)
     goal = (0.28, 0.22, 0.1875)
     plan = MovePlanner(six, intervals=5).plan(start, goal)
     assert plan.ok
-    assert check_plan(plan, 20, start=start, goal=goal).ok
+    assert check_plan(plan, 20, start=start, goal=goal, between=False).ok
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a 4-interval plan out and back along a spline, checked by its planner at 8 "
-    "samples per interval, oversteps the limits by 4.5e-6 between them",
-)
 def test_coarse_path_between_check_points(six):
+    """Out and back along a spline in 4 intervals: overstepped by 4.5e-6 before."""
     path = Path.waypoints([(0.3, 0.22, 0.0), (0.3, 0.25125, 0.0), (0.3, 0.22, 0.0)])
     plan = plan_path_(six, path, grid=4, friction=False)
     assert plan.ok
-    assert check_plan(plan, 20).ok
+    assert check_plan(plan, 20, between=False).ok
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a 7-interval spline plan, checked by its planner at 8 samples per interval, "
-    "oversteps the limits by 0.35 % between them (found by the slow profile)",
-)
 def test_coarse_spline_plan(six):
+    """A 7-interval spline plan: overstepped by 0.35 % before (found by the slow profile)."""
     pts = [(0.3, 0.22, 0.0), (0.3, 0.235625, 0.0), (0.3, 0.22, 0.03125)]
     plan = plan_path_(six, Path.waypoints(pts), grid=7, friction=False)
     assert plan.ok
-    assert check_plan(plan, 20).max_torque_ratio <= 1 + 1e-3
+    assert check_plan(plan, 20, between=False).ok

@@ -1,23 +1,21 @@
 """Hybrid position/force control with the optimal torque distribution in the loop.
 
-The thesis's hybrid law (Chapter 3), per actuated joint, with no position integrator (so
-that two integrators do not fight):
+The thesis's hybrid law (Chapter 3, Eq. 3.14), per actuated joint, with no position
+integrator (so that two integrators do not fight):
 
-    tau = Kp e + Kv edot + K_F * sum_k (tau_des - tau_sensed)_k,
+    tau = Kp e + Kv edot + tau_For,    tau_For = K_F integral((tau_des - tau_sensed) dt),
     V   = N K_emf qdot_ff + R_A / (N K_T) tau        (:class:`~rppm_opt.models.drives.MotorLaw`).
 
 The PD part and the motor law are the PID controller's (:class:`PIDController` with
 ``Ki = 0``); only the force term is new here.
 
-The force integral is a per-cycle sum (no ``dt``), so ``K_F`` is dimensionless (as a
-continuous integral gain it is ``K_F / period``, 875 1/s at 1 ms). This is the reading under
-which the thesis's "K_F = 0.875 works, above ~1 it is unstable" fits a discrete loop: if the
-sensed torque lags the command by one cycle, ``I_k = I_{k-1} + d - K_F I_{k-2}`` has the
-characteristic polynomial ``z^2 - z + K_F``, whose roots leave the unit circle at
-``K_F = 1``; with no lag (``z = 1 - K_F``) the bound is 2. The simulated cells see the torque
-within the same period, so the simulator tolerates more than the lab machine did (no
-divergence up to ``K_F = 2.5`` on the 6-bar, only growing noise). The integral is clamped,
-``|K_F I| <= force_limit_nm``.
+The force integral is read as Eq. 3.14 writes it, with the ``dt``, the same way as the PID's
+Eq. 3.10 (``integral += e * period``, :mod:`rppm_opt.runtime.control.pid`): at each cycle
+``I += (tau_des - tau_sensed) * period``, so ``K_F`` is in 1/s (thesis 0.875 1/s) and the
+force term ``K_F I`` in N m. With ``K_F`` = 0.875 1/s the force loop is slow (time constant
+about ``1 / K_F`` ~ 1.1 s against the sensed torque), far from any sampling limit of the
+1 kHz loop. The force term is clamped, ``|K_F I| <= force_limit_nm`` (an assumption: the
+thesis states no clamp; :class:`HybridGains`).
 
 Sensed torques. The load cells give the force each branch exerts on the platform at its
 wrist, ``F_j`` on global axes (``ControlState.wrist_forces``). In static equilibrium the
@@ -138,11 +136,12 @@ class HybridGains:
     Attributes:
         kp: N m/rad.
         kv: N m s/rad.
-        kf: force-integral gain per cycle (dimensionless; thesis 0.875, unstable above ~1).
-        force_limit_nm: clamp of the force term, ``|K_F I| <= force_limit_nm`` per joint.
-            The thesis states none; 4.2 N m (its Chapter 5 torque limit) is an assumption.
-            With zero desired force the integral runs into it, and the thesis experiment's
-            joint and pose errors follow it (:func:`rppm_opt.studies.lab.calibrate.clamp_sweep`).
+        kf: force-integral gain ``K_F`` of Eq. 3.14, 1/s (the integral of the torque error
+            over time, ``dt`` included; thesis 0.875).
+        force_limit_nm: clamp of the force term, ``|K_F I| <= force_limit_nm`` per joint,
+            N m. The thesis states no clamp: 4.2 N m (its Chapter 5 torque limit) is an
+            assumption of this project, not a thesis value; the hybrid run's sensitivity to
+            it is measured by :func:`rppm_opt.studies.lab.calibrate.clamp_sweep`.
     """
 
     kp: float = 100.0
@@ -467,6 +466,7 @@ class HybridController(PIDController):
             err = self._tau_des - tau_sensed
             if self.force_space == "internal" and self._pinv is not None:
                 err -= self._pinv @ (A @ err)  # keep the null-space (internal) part
+            err *= self.period  # Eq. 3.14: the integral of the torque error over time
             self.force_integral += err
             np.clip(self.force_integral, -self._flim, self._flim, out=self.force_integral)
             if self.planar:
@@ -545,7 +545,7 @@ class HybridController(PIDController):
         if self.force_space == "internal":
             err = err - pinv @ (A @ err)
         flim = float(self._flim)
-        fi_new = ca.if_else(use_force, _clip(fi + err, flim), fi)
+        fi_new = ca.if_else(use_force, _clip(fi + err * float(self.period), flim), fi)
         pd = g.kp * e + g.kv * edot + 0.0 * fi  # the PD of PIDController with Ki = 0
         if g.kf > 0.0:
             st = -pd
@@ -676,7 +676,8 @@ class HybridController(PIDController):
     def fused_key(self) -> tuple:
         return (
             type(self).__qualname__, self.name, self.feedforward, repr(self.law),
-            float(self._alpha), repr(self.hybrid_gains), self.method, self.force_space,
+            float(self._alpha), repr(self.hybrid_gains), self.period, self.method,
+            self.force_space,
             None if self.internal is None else tuple(self.internal.tolist()),
             tuple(self.torque_limits.lo.tolist()), tuple(self.torque_limits.hi.tolist()),
             self.policy.stale_cycles, self.policy.stale_tol_n, type(self.solver).__qualname__,

@@ -57,7 +57,13 @@ __all__ = ["PIDController", "PIDGains"]
 
 @dataclass(frozen=True)
 class PIDGains:
-    """PID gains at the output shaft (N m/rad, N m s/rad, N m/(rad s)); thesis defaults."""
+    """PID gains at the output shaft (N m/rad, N m s/rad, N m/(rad s)); thesis defaults.
+
+    ``integral_limit_nm``: the anti-windup clamp, ``Ki |integral| <= integral_limit_nm``
+    per joint, N m. The thesis states no clamp: 1.0 N m is an assumption of this project,
+    not a thesis value; the PID runs' sensitivity to it is measured by
+    :func:`rppm_opt.studies.lab.calibrate.clamp_sweep` (docs/guide/simulated-machine.md).
+    """
 
     kp: float = 100.0
     kv: float = 20.0

@@ -21,13 +21,16 @@ friction) are found by a small list of candidates that minimises the sum over th
 figures of ``log(simulated / thesis)^2`` (a ratio error, so a 4 V and a 4 mm figure weigh
 alike). Only the actuators-only and 6-bar PID runs enter it; the hybrid run is kept out and
 validates (within a factor 2). Every run's figures are cached on disk, keyed by the
-experiment and every parameter, so a repeated search costs nothing. The conditioners' lag is
-not visible in a PID run; it is set from the hybrid loop's stability boundary (:func:`kf_sweep`).
+experiment and every parameter, so a repeated search costs nothing. The load-cell
+conditioners are not calibrated: they are the data sheet's 220 Hz Butterworth filters
+(:class:`~rppm_opt.runtime.machines.sim.machine.SensorParams`).
 
-K_F sweep (:func:`kf_sweep`): the hybrid layout and law holding the start pose for each
-force gain; the loop is called unstable when the force term oscillates cycle to cycle by more than
-``threshold_nm`` (a limit cycle at the loop's Nyquist frequency, the signature of a
-delayed integrator whose gain is too high), or when the run trips.
+K_F sweep (:func:`kf_sweep`): the hybrid experiment (full trajectory) at each force gain,
+with its largest joint error: the thesis's remark that above K_F ~ 1 the position errors
+grow large is a statement about those errors, and this is how it is checked.
+
+Clamp sweep (:func:`clamp_sweep`): the PID runs against the PID's integral clamp and the
+hybrid run against its force term's clamp, two values the thesis does not state.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from rppm_opt.models.mass_params import MassParams
 from rppm_opt.planning.feedforward import PASSIVE_FRICTION_RATE
 from rppm_opt.planning.trajectory import Hold, ThesisTrajectory, start_pose
 from rppm_opt.runtime.control.hybrid import HybridController, HybridGains
-from rppm_opt.runtime.control.pid import PIDController
+from rppm_opt.runtime.control.pid import PIDController, PIDGains
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.machines.sim.machine import SensorParams, SimulatedMachine
 from rppm_opt.runtime.machines.sim.plant import PlantParams
@@ -55,12 +58,16 @@ from rppm_opt.studies.lab.experiments import (
 __all__ = [
     "CLAMPS",
     "FF_KEYS",
+    "KF_VALUES",
+    "KNOWN_MISMATCHES",
+    "PID_CLAMPS",
     "CalibrationResult",
     "ClampSweep",
     "ComparisonRow",
     "KFSweep",
     "Measured",
     "cached_figures",
+    "cached_run",
     "calibrate",
     "clamp_sweep",
     "compare",
@@ -128,6 +135,7 @@ def run_experiment(
     kf: float = 0.875,
     trajectory: str = "thesis",
     force_limit_nm: float = HybridGains.force_limit_nm,
+    integral_limit_nm: float = PIDGains.integral_limit_nm,
 ) -> Run:
     """Run the thesis experiment ``name`` (``"actuators"``, ``"pid"``, ``"hybrid"``).
 
@@ -140,6 +148,8 @@ def run_experiment(
         trajectory: ``"thesis"`` (the test trajectory) or ``"hold"`` (rest at the start).
         force_limit_nm: the hybrid's clamp of its force term (:class:`HybridGains`; the
             thesis does not state one, see :func:`clamp_sweep`).
+        integral_limit_nm: the PID's clamp of its integral term (:class:`PIDGains`; the
+            thesis does not state one either).
     """
     from rppm_opt.models import RPPM
 
@@ -155,7 +165,7 @@ def run_experiment(
         robot, start, seed=seed, plant=plant, sensors=sensors, coupled=exp.coupled
     )
     if exp.controller == "pid":
-        ctrl = PIDController()
+        ctrl = PIDController(PIDGains(integral_limit_nm=integral_limit_nm))
     else:
         ctrl = HybridController(HybridGains(kf=kf, force_limit_nm=force_limit_nm))
     loop = ControlLoop(
@@ -231,14 +241,34 @@ def _plain(value):
     return value
 
 
-def _key(name: str, plant, sensors, duration, seed, kf, force_limit_nm=None) -> str:
+def _key(
+    name: str, plant, sensors, duration, seed, kf, force_limit_nm=None, integral_limit_nm=None
+) -> str:
     """Digest of everything a run depends on: every field of the plant (masses, friction,
-    backlash, motor) and of the sensors, the run's length, seed, force gain and, when it is
-    not the default (so that older entries keep their keys), the hybrid's clamp."""
-    items = [name, _plain(plant), _plain(sensors), float(duration), int(seed), float(kf)]
+    backlash, motor) and of the sensors, the run's length, seed, force gain, the hybrid
+    law's reading (``RUN_VERSION``) and, when they are not the defaults, the hybrid's and
+    the PID's clamps."""
+    plain = _plain(plant)
+    if name == "actuators":  # bare actuators carry no link: no rotor rides on one
+        plain.pop("rotor_coupling", None)
+    items = [name, plain, _plain(sensors), float(duration), int(seed), float(kf)]
     if force_limit_nm is not None and force_limit_nm != HybridGains.force_limit_nm:
         items.append(float(force_limit_nm))
+    if integral_limit_nm is not None and integral_limit_nm != PIDGains.integral_limit_nm:
+        items.append(["integral_limit_nm", float(integral_limit_nm)])
+    if name == "hybrid":
+        items.append(["law", RUN_VERSION])
     return _digest(items)
+
+
+#: Stop reasons of a run cut short from outside (Ctrl-C, SIGTERM): its figures describe the
+#: interruption, not the machine, and are never cached.
+INTERRUPTED = ("interrupted", "terminated")
+
+#: The hybrid law's reading the cached hybrid runs were made with: Eq. 3.14 with its
+#: ``dt`` (``K_F`` in 1/s). Part of each hybrid run's cache key, so that no run of the
+#: earlier per-cycle reading is ever read back as one of this law.
+RUN_VERSION = "eq3.14-dt"
 
 
 def _digest(items) -> str:
@@ -261,21 +291,40 @@ def cached_figures(
     kf: float = 0.875,
     cache_dir: Path | str | None = None,
     force_limit_nm: float = HybridGains.force_limit_nm,
+    integral_limit_nm: float = PIDGains.integral_limit_nm,
 ) -> dict[str, Measured]:
     """:func:`measured_figures` of :func:`run_experiment`, cached as JSON in ``cache_dir``."""
+    return cached_run(name, plant, sensors, duration, seed, kf, cache_dir, force_limit_nm,
+                      integral_limit_nm)[0]  # fmt: skip
+
+
+def cached_run(
+    name: str,
+    plant: PlantParams | None = None,
+    sensors: SensorParams | None = None,
+    duration: float = 59.0,
+    seed: int = 0,
+    kf: float = 0.875,
+    cache_dir: Path | str | None = None,
+    force_limit_nm: float = HybridGains.force_limit_nm,
+    integral_limit_nm: float = PIDGains.integral_limit_nm,
+) -> tuple[dict[str, Measured], str]:
+    """:func:`cached_figures` with the run's stop reason."""
     plant = plant or PlantParams()
     sensors = sensors or SensorParams()
     path = None
     if cache_dir is not None:
-        key = _key(name, plant, sensors, duration, seed, kf, force_limit_nm)
+        key = _key(name, plant, sensors, duration, seed, kf, force_limit_nm, integral_limit_nm)
         path = Path(cache_dir) / f"{name}-{key}.json"
         if path.exists():
             data = json.loads(path.read_text())
-            return {k: Measured(**v) for k, v in data["figures"].items()}
+            figs = {k: Measured(**v) for k, v in data["figures"].items()}
+            return figs, data.get("stop_reason", "completed")
     run = run_experiment(name, plant, sensors, duration, seed, kf,
-                         force_limit_nm=force_limit_nm)  # fmt: skip
+                         force_limit_nm=force_limit_nm,
+                         integral_limit_nm=integral_limit_nm)  # fmt: skip
     figs = measured_figures(run)
-    if path is not None:
+    if path is not None and run.stop_reason not in INTERRUPTED:
         data = {
             "experiment": name,
             "plant": _plain(plant),
@@ -284,11 +333,13 @@ def cached_figures(
             "seed": seed,
             "kf": kf,
             "force_limit_nm": force_limit_nm,
+            "integral_limit_nm": integral_limit_nm,
+            "law": RUN_VERSION if name == "hybrid" else None,
             "stop_reason": run.stop_reason,
             "figures": {k: asdict(v) for k, v in figs.items()},
         }
         _store(path, data)
-    return figs
+    return figs, run.stop_reason
 
 
 def ratio_cost(rows: list[ComparisonRow]) -> float:
@@ -298,12 +349,22 @@ def ratio_cost(rows: list[ComparisonRow]) -> float:
 
 @dataclass
 class CalibrationResult:
-    """What :func:`calibrate` found: the best parameters, and every candidate tried."""
+    """What :func:`calibrate` found: the best parameters, and every candidate tried.
+
+    Attributes:
+        best: the chosen parameters (:func:`machine_params`'s arguments).
+        cost: their cost.
+        rows: their comparison rows (both PID runs).
+        candidates: every candidate scored, with its cost, in order.
+        trail: ``(pass, stage, candidate, cost)`` of each entry of ``candidates`` (passes
+            and stages from 1).
+    """
 
     best: dict
     cost: float
     rows: list[ComparisonRow]
     candidates: list[tuple[dict, float]] = field(default_factory=list)
+    trail: list[tuple[int, int, dict, float]] = field(default_factory=list)
 
 
 #: The calibration's candidates. Stage 1, the actuators alone: every (gear_coulomb N m,
@@ -390,17 +451,21 @@ def calibrate(
     result = CalibrationResult({}, np.inf, [])
     held = dict(grid["start"])
 
+    current_pass = [0]
+
     def score(stage, name, cand, duration, rows_before=()):
         figs = cached_figures(name, machine_params(**cand), sensors, duration, seed,
                               cache_dir=cache_dir)  # fmt: skip
         rows = list(rows_before) + compare(name, figs)
         cost = ratio_cost(rows)
         result.candidates.append((cand, cost))
+        result.trail.append((current_pass[0], stage, cand, cost))
         if progress is not None:
             progress(stage, cand, cost)
         return cost, rows
 
-    for _ in range(max(1, passes)):
+    for k in range(max(1, passes)):
+        current_pass[0] = k + 1
         best1, cost1, rows1 = None, np.inf, []
         for fr, damp in grid["friction"]:
             cand = {"gear_coulomb": fr, "gear_viscous": damp, **held}
@@ -420,81 +485,106 @@ def calibrate(
     return result
 
 
+#: The thesis figures the calibrated machine does not reproduce within their factor on every
+#: sensor seed 0-3, as ``(experiment, quantity)``; the reasons, with the evidence, are in
+#: docs/guide/simulated-machine.md ("What does not match"). Nothing was fitted to them.
+KNOWN_MISMATCHES: frozenset[tuple[str, str]] = frozenset({("hybrid", "y_error")})
+
+
+#: The force gains of :func:`kf_sweep`, 1/s (0.875: the thesis's).
+KF_VALUES = (0.25, 0.5, 0.875, 1.0, 2.0, 10.0, 100.0, 875.0)
+
+
 @dataclass
 class KFSweep:
-    """The hybrid loop's behaviour against its force gain.
+    """The hybrid experiment against its force gain.
 
     Attributes:
-        kf: the gains tried.
-        oscillation_nm: per gain, the largest cycle-to-cycle change of the force term, N m.
+        kf: the gains tried, 1/s.
+        rows: per gain, :func:`compare`'s rows of the hybrid run.
         stop_reasons: per gain, how the run ended.
-        threshold_nm: the oscillation above which the loop counts as unstable.
+        seed: the sensors' seed.
     """
 
     kf: np.ndarray
-    oscillation_nm: np.ndarray
+    rows: list[list[ComparisonRow]]
     stop_reasons: list[str]
-    threshold_nm: float
+    seed: int = 0
+
+    def figure(self, quantity: str) -> np.ndarray:
+        """Per gain, the run's largest ``quantity`` (a :func:`measured_figures` key)."""
+        return np.array([next(r.sim for r in rs if r.quantity == quantity) for rs in self.rows])
 
     @property
-    def unstable(self) -> np.ndarray:
-        """Per gain: oscillation above the threshold, or the run tripped."""
-        trips = np.array([r != "completed" for r in self.stop_reasons])
-        return (self.oscillation_nm > self.threshold_nm) | trips
+    def joint_error(self) -> np.ndarray:
+        """Per gain, the largest joint error of the run, rad."""
+        return self.figure("joint_error")
 
     @property
-    def boundary(self) -> float:
-        """The smallest unstable gain (NaN when none was)."""
-        bad = np.flatnonzero(self.unstable)
-        return float(self.kf[bad[0]]) if bad.size else float("nan")
+    def thesis_joint_error(self) -> float:
+        """The thesis's largest joint error of the hybrid run (at K_F = 0.875), rad."""
+        return next(r.thesis for r in self.rows[0] if r.quantity == "joint_error")
 
 
 def kf_sweep(
-    kf_values=(0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0),
+    kf_values=KF_VALUES,
     plant: PlantParams | None = None,
     sensors: SensorParams | None = None,
-    duration: float = 1.5,
-    settle_s: float = 0.5,
-    threshold_nm: float = 1.0,
     seed: int = 0,
+    duration: float = 59.0,
+    cache_dir: Path | str | None = None,
+    progress=None,
 ) -> KFSweep:
-    """The hybrid experiment's layout and law at each force gain, holding the start pose.
+    """The hybrid experiment (the thesis trajectory, ``duration`` s) at each force gain.
 
-    Holding is where the thesis's zero-force loop is most exposed: nothing but the cells'
-    noise and the homing errors' internal forces excites it, so a growing oscillation is
-    the loop's own. The oscillation is measured after ``settle_s`` (the bumpless start).
+    The thesis reports that above K_F ~ 1 the position errors grew large: a statement
+    about the hybrid run's position errors, so the sweep measures them (the largest joint
+    error of each run, and every other figure in ``rows``). Runs are cached as
+    :func:`cached_figures`.
+
+    Args:
+        kf_values: the force gains, 1/s.
+        plant, sensors: the machine (default: the calibrated one).
+        seed: the sensors' seed.
+        duration: run length, s.
+        cache_dir: the runs' cache.
+        progress: ``callback(kf, rows, stop_reason)`` after each run.
     """
     kfs = np.asarray(kf_values, dtype=float)
-    osc, reasons = np.zeros(kfs.size), []
-    for k, kf in enumerate(kfs):
-        run = run_experiment("hybrid", plant, sensors, duration, seed, kf=float(kf),
-                             trajectory="hold")  # fmt: skip
-        frame = run.log
-        cols = [c for c in frame.columns if c.startswith("tau_force_")]
-        tf = frame.loc[frame.t >= settle_s, cols].dropna(axis=1, how="all").fillna(0.0)
-        tf = tf.to_numpy()
-        osc[k] = float(np.abs(np.diff(tf, axis=0)).max()) if len(tf) > 1 else np.inf
-        reasons.append(run.stop_reason)
-    return KFSweep(kfs, osc, reasons, threshold_nm)
+    rows, reasons = [], []
+    for kf in kfs:
+        figs, reason = cached_run("hybrid", plant, sensors, duration, seed, float(kf),
+                                  cache_dir=cache_dir)  # fmt: skip
+        rows.append(compare("hybrid", figs))
+        reasons.append(reason)
+        if progress is not None:
+            progress(float(kf), rows[-1], reason)
+    return KFSweep(kfs, rows, reasons, int(seed))
 
 
 #: Clamps of the hybrid's force term tried by :func:`clamp_sweep`, N m (4.2: the default).
-CLAMPS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.2, 6.0)
+CLAMPS = (0.5, 1.0, 2.0, 4.2, 8.0)
+
+#: Clamps of the PID's integral term tried by :func:`clamp_sweep`, N m (1.0: the default).
+PID_CLAMPS = (0.25, 0.5, 1.0, 2.0, 4.0)
 
 
 @dataclass
 class ClampSweep:
-    """The hybrid validation run against the clamp of its force term.
+    """A thesis run against the clamp of its controller's integral term.
 
     Attributes:
         clamps: the clamps tried, N m.
         seeds: the sensor seeds run at each clamp.
         rows: ``rows[i][k]``: :func:`compare`'s rows of clamp ``i``, seed ``k``.
+        experiment: the run (``"hybrid"``: the force term's clamp; ``"pid"`` or
+            ``"actuators"``: the PID's integral clamp).
     """
 
     clamps: np.ndarray
     seeds: tuple[int, ...]
     rows: list[list[list[ComparisonRow]]]
+    experiment: str = "hybrid"
 
     @property
     def quantities(self) -> list[str]:
@@ -509,59 +599,61 @@ class ClampSweep:
         """(clamp, figure) geometric mean of :meth:`ratios` over the seeds."""
         return np.exp(np.log(self.ratios()).mean(axis=1))
 
-    def joint_error_fit(self, min_clamp: float = 1.0) -> tuple[float, float]:
-        """Least-squares line through the runs' largest joint error against the clamp, over
-        every seed at clamps from ``min_clamp``: ``(slope rad/N m, intercept rad)``. The PD
-        balancing a clamped integral predicts a slope of ``1 / Kp``."""
-        k = self.quantities.index("joint_error")
-        use = self.clamps >= min_clamp
-        e = np.array([[rs[k].sim for rs in per_seed] for per_seed in self.rows])[use]
-        c = np.repeat(self.clamps[use], e.shape[1])
-        slope, intercept = np.polyfit(c, e.ravel(), 1)
-        return float(slope), float(intercept)
-
     def within(self) -> np.ndarray:
-        """(clamp, seed): every figure within its factor."""
+        """(clamp, seed): every figure within its experiment's factor."""
         return np.array([[all(r.within for r in rs) for rs in per_seed] for per_seed in self.rows])
 
 
 def clamp_sweep(
-    clamps=CLAMPS,
+    clamps=None,
     plant: PlantParams | None = None,
     sensors: SensorParams | None = None,
     seeds=(0,),
     cache_dir: Path | str | None = None,
     progress=None,
+    experiment: str = "hybrid",
 ) -> ClampSweep:
-    """The hybrid validation run (full 59 s) at each clamp of the force term.
+    """A thesis run at each clamp of its controller's integral, the other settings as run.
 
-    The thesis states the law and K_F but no limit on the force integral. With zero desired
-    force the integral has no stiffness in the directions the platform can move in: it sums
-    the platform's sensed inertial force every cycle (``K_F m a`` per cycle, of the order of
-    ``K_F m v / T`` ~ tens of N m over a motion) and any bias the cells keep after the tare,
-    so it runs into whatever clamp it has, and the PD holds the joints ``clamp / Kp`` off.
-    The run's joint and pose errors therefore measure the clamp; this sweep shows how much
-    (docs/guide/simulated-machine.md). Each run's figures are cached as :func:`cached_figures`.
+    Neither integral's clamp is a thesis value (the thesis states no clamp, leak or
+    anti-windup): the PID's ``integral_limit_nm`` = 1.0 N m and the hybrid's
+    ``force_limit_nm`` = 4.2 N m are this project's assumptions, and this sweep shows how
+    much the thesis runs' figures depend on them (docs/guide/simulated-machine.md). Each
+    run's figures are cached as :func:`cached_figures`.
 
     Args:
-        clamps: values of :attr:`HybridGains.force_limit_nm`, N m.
+        clamps: the clamps, N m (None: :data:`CLAMPS` for the hybrid run,
+            :data:`PID_CLAMPS` for the PID runs).
         plant, sensors: the machine (default: the calibrated one).
         seeds: sensor seeds (homing errors, cell offsets, noise) run at each clamp.
         cache_dir: the figures' cache.
         progress: ``callback(clamp, seed, rows)`` after each run.
+        experiment: ``"hybrid"`` (:attr:`HybridGains.force_limit_nm`), ``"pid"`` or
+            ``"actuators"`` (:attr:`PIDGains.integral_limit_nm`; the actuators' run over its
+            first 40 s, as calibrated).
     """
+    if experiment not in EXPERIMENTS:
+        raise InvalidSettingError(
+            f"unknown experiment {experiment!r}: choose one of {sorted(EXPERIMENTS)}"
+        )
+    if clamps is None:
+        clamps = CLAMPS if experiment == "hybrid" else PID_CLAMPS
     values = np.asarray(clamps, dtype=float)
+    if values.size == 0 or not np.all(np.isfinite(values) & (values > 0.0)):
+        raise InvalidSettingError(f"clamps must be finite and > 0, got {values.tolist()!r}")
+    duration = 40.0 if experiment == "actuators" else 59.0
     rows = []
     for c in values:
         per_seed = []
         for seed in seeds:
-            figs = cached_figures("hybrid", plant, sensors, 59.0, int(seed),
-                                  cache_dir=cache_dir, force_limit_nm=float(c))  # fmt: skip
-            per_seed.append(compare("hybrid", figs))
+            which = "force_limit_nm" if experiment == "hybrid" else "integral_limit_nm"
+            figs = cached_figures(experiment, plant, sensors, duration, int(seed),
+                                  cache_dir=cache_dir, **{which: float(c)})  # fmt: skip
+            per_seed.append(compare(experiment, figs))
             if progress is not None:
                 progress(float(c), int(seed), per_seed[-1])
         rows.append(per_seed)
-    return ClampSweep(values, tuple(int(s) for s in seeds), rows)
+    return ClampSweep(values, tuple(int(s) for s in seeds), rows, experiment)
 
 
 #: The figures of :func:`feedforward_comparison`, run-summary keys.
@@ -631,6 +723,8 @@ def feedforward_comparison(
                         _plain(plant), _plain(sensors), int(seed)]  # fmt: skip
             if ff == "model":  # the feed-forward's own setting (older rows: the model's band)
                 settings.append(["passive_friction_rate", PASSIVE_FRICTION_RATE])
+            if controller == "hybrid":
+                settings.append(["law", RUN_VERSION])
             path = None
             if cache_dir is not None:
                 path = Path(cache_dir) / f"feedforward-{_digest(settings)}.json"
@@ -654,7 +748,7 @@ def feedforward_comparison(
             row.update({k: s[k] for k in FF_EXTRA if k in s})
             row["wall_s"] = time.perf_counter() - t0
             rows.append(row)
-            if path is not None:
+            if path is not None and row["stop"] not in INTERRUPTED:
                 _store(path, {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
                               "seed": seed, "row": row})  # fmt: skip
             if progress is not None:

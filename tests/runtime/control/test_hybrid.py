@@ -31,7 +31,7 @@ from rppm_opt.runtime.machines.sim.machine import Faults, SensorParams
 from rppm_opt.runtime.machines.sim.plant import PlantParams
 from rppm_opt.studies.lab.experiments import THESIS_HYBRID
 
-# The ideal machine (rigid gears, light friction, no cell lag or latency): these tests check
+# The ideal machine (rigid gears, light friction, no cell filter or latency): these tests check
 # the hybrid law against exact statics and its pre-calibration figures; the calibrated
 # machine's hybrid run is in tests/studies/lab/test_calibrate.py.
 IDEAL = {"plant": PlantParams.ideal(), "sensors": SensorParams.uncalibrated()}

@@ -1,15 +1,20 @@
-"""The simulated machine that errs like the lab: backlash, cell lag, latency, calibration."""
+"""The simulated machine that errs like the lab: backlash, latency, calibration."""
 
 import numpy as np
 import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import PlantParameterError
-from rppm_opt.models.drives import MotorLaw
 from rppm_opt.planning.trajectory import start_pose
 from rppm_opt.runtime.machines.sim.machine import SensorParams, SimulatedMachine
 from rppm_opt.runtime.machines.sim.plant import Plant, PlantParams
-from rppm_opt.studies.lab.calibrate import EXPERIMENTS, compare, kf_sweep, measured_figures
+from rppm_opt.studies.lab.calibrate import (
+    EXPERIMENTS,
+    KNOWN_MISMATCHES,
+    compare,
+    kf_sweep,
+    measured_figures,
+)
 from rppm_opt.studies.lab.calibrate import run_experiment as run_thesis_experiment
 
 BACKLASH = 0.01
@@ -56,28 +61,7 @@ def test_rigid_gear_has_no_motor_side_and_reads_the_output():
     assert "m_e1" not in plant.xml
 
 
-def test_cells_lag_the_true_force_by_a_first_order_step_response():
-    """A step in the true wrist force reaches the sensed one as 1 - exp(-t/T)."""
-    robot = ro.RPPM.thesis()
-    start = start_pose(robot)
-    tc = 0.02
-    plant = Plant(robot, PlantParams.frictionless(), start, cell_lag_s=tc)
-    motor = plant.params.motor
-    tau_cmd = np.array([0.6, -0.4, 0.3, 0.5, -0.2, 0.35])
-    volts = MotorLaw.of(motor).voltage(np.zeros(6), tau_cmd)
-    tau = motor.output_torque(motor.steady_current(volts, np.zeros(6)))
-    plant.external_wrench[:] = -robot.wrench_matrix(start) @ tau  # the platform stays at rest
-    plant.amplifiers_on = True
-    plant.volts[:] = volts
-    plant.advance(0.02)  # the current settles (L/R = 0.2 ms); the true force is static
-    final = plant.wrist_forces
-    assert np.abs(final).max() > 1.0
-    plant._sensed_forces[:] = 0.0  # a cell switched on now: the step
-    for k in (1, 2, 3):
-        plant.advance(tc)
-        expected = (1.0 - np.exp(-k)) * final
-        assert np.allclose(plant.sensed_wrist_forces, expected, atol=0.01 * np.abs(final).max())
-        assert np.allclose(plant.wrist_forces, final, atol=1e-3 * np.abs(final).max())
+# The conditioners' Butterworth filter: tests/runtime/machines/test_sim_conditioner.py.
 
 
 def test_voltages_reach_the_motors_one_cycle_after_they_are_written():
@@ -101,11 +85,11 @@ def test_voltages_reach_the_motors_one_cycle_after_they_are_written():
 
 
 def test_impossible_machine_parameters_are_named_errors():
-    """Negative backlash, friction or lag are refused with the field and value named."""
+    """Negative backlash, a bad filter or latency are refused with the field and value named."""
     with pytest.raises(PlantParameterError, match=r"backlash_rad.*-0\.1"):
         PlantParams(backlash_rad=-0.1)
-    with pytest.raises(PlantParameterError, match="cell_lag_s"):
-        SensorParams(cell_lag_s=float("nan"))
+    with pytest.raises(PlantParameterError, match="cell_filter_hz"):
+        SensorParams(cell_filter_hz=float("nan"))
     with pytest.raises(PlantParameterError, match="latency_cycles"):
         SensorParams(latency_cycles=3)
 
@@ -194,7 +178,7 @@ def test_run_cache_key_covers_every_machine_parameter():
     for name in ("backlash_rad", "gear_timeconst", "hub_inertia", "timestep"):
         other = replace(plant, **{name: getattr(plant, name) * 1.5 + 1e-4})
         assert _key("pid", other, sensors, 59.0, 0, 0.875) != base, name
-    assert _key("pid", plant, replace(sensors, cell_lag_s=0.02), 59.0, 0, 0.875) != base
+    assert _key("pid", plant, replace(sensors, cell_filter_hz=22.0), 59.0, 0, 0.875) != base
     assert _key("pid", plant, sensors, 59.0, 1, 0.875) != base
     # the hybrid's clamp: a new key unless it is the default (older entries keep theirs)
     assert _key("hybrid", plant, sensors, 59.0, 0, 0.875, 4.2) == _key(
@@ -203,72 +187,81 @@ def test_run_cache_key_covers_every_machine_parameter():
     assert _key("hybrid", plant, sensors, 59.0, 0, 0.875, 2.0) != _key(
         "hybrid", plant, sensors, 59.0, 0, 0.875
     )
+    # the PID's clamp likewise
+    assert _key("pid", plant, sensors, 59.0, 0, 0.875, None, 1.0) == base
+    assert _key("pid", plant, sensors, 59.0, 0, 0.875, None, 2.0) != base
 
 
-@pytest.mark.parametrize("clamp", [1.0, 2.0])
-def test_zero_force_integral_parks_the_joints_clamp_over_kp_off(clamp):
-    """Why the hybrid run's pose errors measure the force integral's clamp: holding still on
-    a frictionless machine, the zero-force integral sums what the cells keep after the tare
-    in directions the free platform can move in, runs into its clamp, and the PD holds the
-    joint where ``Kp e = -K_F I`` (the joint's net torque zero), ``clamp / Kp`` off."""
-    run = run_thesis_experiment(
-        "hybrid", plant=PlantParams.frictionless(), duration=3.0, trajectory="hold",
-        force_limit_nm=clamp,
-    )  # fmt: skip
+def test_sweeps_refuse_bad_settings_by_name():
+    """An unknown experiment or a clamp that is not a positive number is a named error."""
+    from rppm_opt.errors import InvalidSettingError
+    from rppm_opt.studies.lab.calibrate import clamp_sweep
+
+    with pytest.raises(InvalidSettingError, match="'pidd'"):
+        clamp_sweep(experiment="pidd")
+    with pytest.raises(InvalidSettingError, match=r"clamps.*-1\.0"):
+        clamp_sweep(clamps=(1.0, -1.0))
+
+
+def test_hybrid_force_term_is_the_logged_torque_error_integrated_over_time():
+    """On a run of the hybrid experiment (the calibrated machine holding its start pose,
+    a clamp it never reaches), each cycle's force term is the last one plus ``K_F dt``
+    times the logged ``tau_des - tau_sensed`` of that cycle: Eq. 3.14 with its ``dt``,
+    checked against the run's own log summed independently of the controller."""
+    kf, period = 0.875, 1e-3
+    run = run_thesis_experiment("hybrid", duration=1.0, trajectory="hold", force_limit_nm=50.0)
     assert run.stop_reason == "completed"
-    end = run.log[run.log.t > 2.5]
+    log = run.log
     joints = EXPERIMENTS["hybrid"].actuated
-    e = np.array([(end[f"qd_{j}"] - end[f"q_{j}"]).mean() for j in joints])
-    force = np.array([end[f"tau_force_{j}"].mean() for j in joints])
-    kp = 100.0
-    assert np.all(np.abs(force) <= clamp + 1e-12)
-    at_clamp = np.abs(force) > 0.99 * clamp
-    assert at_clamp.sum() >= 2  # the integral has run into its clamp on most joints
-    assert np.allclose(kp * e, -force, atol=0.02)  # net torque ~0: the PD balances it
-    assert np.allclose(np.abs(e[at_clamp]), clamp / kp, rtol=0.02)
+    force = log[[f"tau_force_{j}" for j in joints]].to_numpy()
+    err = (log[[f"tau_des_{j}" for j in joints]].to_numpy()
+           - log[[f"tau_sensed_{j}" for j in joints]].to_numpy())  # fmt: skip
+    assert np.isfinite(err).all() and np.abs(force).max() < 50.0  # never clamped
+    t = log.t.to_numpy()
+    assert np.allclose(np.diff(t), period, atol=1e-9)
+    expected = force[0] + kf * period * np.cumsum(err[1:], axis=0)  # from the bumpless start
+    assert np.allclose(force[1:], expected, rtol=0.0, atol=1e-9)
+    assert np.abs(force[-1] - force[0]).max() > 1e-4  # the cells moved it: a real check
 
 
 # -- the calibrated machine against the thesis (full runs) ---------------------------------
 
 
-#: Hybrid figures the calibrated machine does not reproduce within x2 (measured x2.8 and
-#: x3.6) at the force integral's default clamp, 4.2 N m, a value the thesis does not state:
-#: the zero-force integral runs into its clamp and the PD parks the joints clamp / Kp off;
-#: both fit from a clamp of about 1.5 N m down (``clamp_sweep``; docs/guide/
-#: simulated-machine.md, "What does not match").
-HYBRID_MISMATCH = ("x_error", "orientation_error")
-
-
-def _rows(name):
-    run = run_thesis_experiment(name, duration=40.0 if name == "actuators" else 59.0)
+def _rows(name, seed=0, **kw):
+    run = run_thesis_experiment(name, duration=40.0 if name == "actuators" else 59.0,
+                                seed=seed, **kw)  # fmt: skip
     assert run.stop_reason == "completed"
     return compare(name, measured_figures(run))
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
 @pytest.mark.parametrize("name", ["actuators", "pid", "hybrid"])
-def test_calibrated_machine_reproduces_the_thesis_figures(name):
-    """Each PID figure within a factor 1.5 of the thesis (calibration experiments), each
-    hybrid figure within a factor 2 (validation, not used in the calibration), but the two
-    known hybrid mismatches (tested apart)."""
-    rows = _rows(name)
-    skip = HYBRID_MISMATCH if name == "hybrid" else ()
-    bad = [(r.quantity, round(r.ratio, 2)) for r in rows if not r.within and r.quantity not in skip]
-    assert not bad, f"{name}: outside x{EXPERIMENTS[name].factor}: {bad}"
+def test_calibrated_machine_reproduces_the_thesis_figures(name, seed):
+    """On each of four sensor seeds: each PID figure within a factor 1.5 of the thesis
+    (calibration experiments, fitted on seed 0), each hybrid figure within a factor 2
+    (validation, never fitted), but the known mismatches (tested apart)."""
+    rows = _rows(name, seed)
+    bad = [(r.quantity, round(r.ratio, 2)) for r in rows
+           if not r.within and (name, r.quantity) not in KNOWN_MISMATCHES]  # fmt: skip
+    assert not bad, f"{name}, seed {seed}: outside x{EXPERIMENTS[name].factor}: {bad}"
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="hybrid x and orientation ~3x the thesis's at clamp 4.2")
-def test_calibrated_machine_reproduces_the_hybrid_pose_errors():
-    """The hybrid run's x and orientation errors within a factor 2 of the thesis (known to
-    fail: it flags the day the machine or the hybrid law's reading is fixed)."""
-    rows = [r for r in _rows("hybrid") if r.quantity in HYBRID_MISMATCH]
+@pytest.mark.xfail(strict=True, reason="hybrid y error 0.40-0.60x the thesis's over seeds 0-3")
+def test_calibrated_machine_reproduces_the_hybrid_y_error_on_every_seed():
+    """The hybrid run's y error within a factor 2 of the thesis on seeds 1 and 3 (known to
+    fail: 0.40x and 0.44x; it flags the day the machine or the law's reading changes it)."""
+    rows = [r for s in (1, 3) for r in _rows("hybrid", s) if r.quantity == "y_error"]
     assert all(r.within for r in rows)
 
 
 @pytest.mark.slow
-def test_hybrid_goes_unstable_for_force_gains_above_about_one():
-    """The K_F sweep on the calibrated machine: 0.875 stable, boundary between 0.5 and 3."""
-    sweep = kf_sweep((0.5, 0.875, 1.0, 1.5, 2.0, 2.5, 3.0))
-    assert not sweep.unstable[list(sweep.kf).index(0.875)]
-    assert 0.5 < sweep.boundary <= 3.0
+def test_hybrid_position_errors_grow_with_the_force_gain_above_about_one():
+    """The thesis's remark, as a position-error statement: on the calibrated machine the
+    hybrid run's largest joint error at K_F = 2 and 10 1/s exceeds the one at the thesis's
+    0.875 1/s (by more than 10 % and by more than half), and every run completes."""
+    sweep = kf_sweep((0.875, 2.0, 10.0))
+    assert all(r == "completed" for r in sweep.stop_reasons)
+    e = sweep.joint_error
+    assert e[1] > 1.1 * e[0] and e[2] > 1.5 * e[0], e

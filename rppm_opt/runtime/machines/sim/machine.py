@@ -9,8 +9,9 @@ err the way the real ones do (:class:`SensorParams`):
   so the gear backlash (mechanics of the plant) is between the joint and what the loop senses;
   quantised to 274,432 counts per output revolution; the homing offset is off by a seeded
   uniform error within +-1.25e-2 rad (the IR sensor's mounting error);
-- load cells: the conditioners' bandwidth as a first-order lag of time constant
-  ``cell_lag_s`` (integrated in the plant's physics step), per-channel gain error, offset
+- load cells: the conditioners' 2-pole Butterworth low-pass, DC to ``cell_filter_hz``
+  (220 Hz, their data sheet; integrated exactly in the plant's physics step), per-channel
+  gain error, offset
   and Gaussian noise, the conditioner's +-8 V saturation and the 16-bit A/D's quantisation;
 - one cycle of latency between read and write (``latency_cycles``): the lab's boards latch
   the encoders and apply the voltages together (docs/reference.md section 6), so the voltages
@@ -50,11 +51,13 @@ from rppm_opt.runtime.machines.scaling import (
 )
 from rppm_opt.runtime.machines.sim.plant import Plant, PlantParams
 
-__all__ = ["Faults", "SensorParams", "SimulatedMachine"]
+__all__ = ["CONDITIONER_FILTER_HZ", "Faults", "SensorParams", "SimulatedMachine"]
 
 
-#: Calibrated sensor values (rppm_opt.studies.lab.calibrate, docs/guide/simulated-machine.md).
-CALIBRATED_SENSORS = {"cell_lag_s": 5e-3}
+#: The load-cell conditioners' -3 dB frequency, Hz: their data sheet's 2-pole Butterworth,
+#: DC to 220 Hz (the thesis's hardware appendix; docs/reference.md section 6). A source,
+#: not a calibration.
+CONDITIONER_FILTER_HZ = 220.0
 
 
 @dataclass(frozen=True)
@@ -69,9 +72,9 @@ class SensorParams:
         cell_offset_n: bound of the uniform zero offset per channel, N (same source).
         cell_gain_error: bound of the uniform relative gain error per channel (same source).
         power_up_counts: bound of the arbitrary encoder count at power-up.
-        cell_lag_s: time constant of the conditioners' first-order lag, s. Calibrated
-            against the thesis's hybrid stability observation (K_F = 0.875 stable, unstable
-            above about 1), not against any of the hybrid run's figures.
+        cell_filter_hz: -3 dB frequency of the conditioners' 2-pole Butterworth low-pass,
+            Hz (0: no filter): 220 Hz, the data sheet's (:data:`CONDITIONER_FILTER_HZ`),
+            about 1.0 ms of group delay at low frequency.
         latency_cycles: control cycles between the read a command is computed from and the
             write that applies it: 1 on the lab's boards (encoders latched and voltages
             written together each cycle, docs/reference.md section 6), 0 ideal.
@@ -82,7 +85,7 @@ class SensorParams:
     cell_offset_n: float = 0.2
     cell_gain_error: float = 0.01
     power_up_counts: int = 100_000
-    cell_lag_s: float = CALIBRATED_SENSORS["cell_lag_s"]
+    cell_filter_hz: float = CONDITIONER_FILTER_HZ
     latency_cycles: int = 1
 
     def __post_init__(self) -> None:
@@ -90,9 +93,10 @@ class SensorParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0.0):
                 raise PlantParameterError(f"SensorParams.{name} must be >= 0, got {value!r}")
-        if not (np.isfinite(self.cell_lag_s) and self.cell_lag_s >= 0.0):
+        if not (np.isfinite(self.cell_filter_hz) and self.cell_filter_hz >= 0.0):
             raise PlantParameterError(
-                f"SensorParams.cell_lag_s must be >= 0, got {self.cell_lag_s!r}"
+                f"SensorParams.cell_filter_hz must be >= 0 (0: no filter), "
+                f"got {self.cell_filter_hz!r}"
             )
         if self.latency_cycles not in (0, 1):
             raise PlantParameterError(
@@ -102,12 +106,12 @@ class SensorParams:
     @classmethod
     def uncalibrated(cls) -> SensorParams:
         """The sensor model of the ideal machine: homing error, cell offset, gain error and
-        noise, but no conditioner lag and no read-write latency."""
-        return cls(cell_lag_s=0.0, latency_cycles=0)
+        noise, but no conditioner filter and no read-write latency."""
+        return cls(cell_filter_hz=0.0, latency_cycles=0)
 
     @classmethod
     def ideal(cls) -> SensorParams:
-        """No errors beyond quantisation: no lag, no latency, no homing error, no noise."""
+        """No errors beyond quantisation: no filter, no latency, no homing error, no noise."""
         return cls(0.0, 0.0, 0.0, 0.0, 0, 0.0, 0)
 
     def cell_error_bound(self, force_n: float, sigmas: float = 5.0) -> float:
@@ -276,8 +280,13 @@ class SimulatedMachine(BoardMachine):
         self.robot = robot
         self.rng = np.random.default_rng(seed)
         self.sensors = sensors or SensorParams()
-        lag = self.sensors.cell_lag_s
-        self.plant = Plant(robot, plant or PlantParams(), start, coupled=coupled, cell_lag_s=lag)
+        self.plant = Plant(
+            robot,
+            plant or PlantParams(),
+            start,
+            coupled=coupled,
+            cell_filter_hz=self.sensors.cell_filter_hz,
+        )
         self.faults = faults or Faults()
         self.external_wrench = external_wrench
         self.physical_limits = JointLimits.for_robot(robot)

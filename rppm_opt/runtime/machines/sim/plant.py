@@ -17,10 +17,11 @@ Actuated joints carry the motor and its gearhead. With gear backlash (``backlash
 the default machine) the motor side is a body of its own: a hinge ``m_<joint>`` on the same
 axis as the output joint, in the same parent body (the base for a shoulder, link 1 for an
 elbow, which carries the elbow motor), whose angle is the rotor angle referred to the output
-(rotor angle / N). It carries the reflected rotor inertia N^2 J_m as its armature, the
-gearhead's dry friction (``frictionloss``) and viscous damping, and the motor torque
-``eta N K_T I`` from :class:`rppm_opt.models.drives.DCMotor` (current integrated exactly over
-each physics step). The motor side drives the output through a dead zone of width
+(rotor angle / N). It carries the rotor's inertia (N^2 J_m as its armature; for an elbow
+drive the rotor-link coupling as well, :func:`_armature`), the gearhead's dry friction
+(``frictionloss``) and viscous damping, and the motor torque ``eta N K_T I`` from
+:class:`rppm_opt.models.drives.DCMotor` (current integrated exactly over each physics
+step). The motor side drives the output through a dead zone of width
 ``backlash_rad``: a fixed tendon ``q_m - q`` with range ``[-b/2, b/2]`` is limited, so MuJoCo's
 limit constraint acts only once the play is taken up and does nothing inside it. The
 encoder sits on the motor side (:attr:`Plant.motor_angles`), as on the lab machine.
@@ -33,9 +34,10 @@ rings at every reversal), it needs no Python in the physics step, and its force 
 exactly zero inside the dead zone. Its stiffness is set by ``gear_timeconst`` (MuJoCo
 ``solref``); with ``solimp`` 0.95-0.99 a 1 N m load compresses it by a few microradians.
 
-With ``backlash_rad = 0`` the gear is rigid: no motor body, the reflected rotor inertia is
-the output joint's armature and the gear friction acts on the output joint (the ideal
-machine, :meth:`PlantParams.ideal`).
+With ``backlash_rad = 0`` the gear is rigid: no motor body, the rotor's inertia is the
+output joint's armature (and, for an elbow drive, the coupling on links 1 and 2,
+:func:`_armature`) and the gear friction acts on the output joint (the ideal machine,
+:meth:`PlantParams.ideal`).
 
 Passive joints (shoulders, elbows) have bearing friction; the passive wrists have no joint
 (the connects leave their rotation free), so their friction acts on a fixed tendon measuring
@@ -69,13 +71,22 @@ from rppm_opt.models.mass_params import (
     BEARINGS,
     CALIBRATED_FRICTION,
     DRIVES,
+    Body,
     MassParams,
     composite,
 )
 
 mujoco = require("mujoco", "sim", "the simulated machine (rppm_opt.runtime.machines.sim)")
 
-__all__ = ["CALIBRATED", "CALIBRATED_BACKLASH_RAD", "Plant", "PlantParams", "calibrated_mass"]
+__all__ = [
+    "CALIBRATED",
+    "CALIBRATED_BACKLASH_RAD",
+    "ConditionerFilter",
+    "Plant",
+    "PlantParams",
+    "calibrated_mass",
+    "conditioner_filter",
+]
 
 #: Full width of the calibrated machine's gear dead zone at the output, rad: the best of
 #: rigid to the datasheet's 1 deg bound (1.75e-2 rad) on the PID run on the 6-bar, which
@@ -137,6 +148,9 @@ class PlantParams:
             docs/reference.md section 6).
         timestep: physics step, s.
         constraint_timeconst: stiffness of the loop-closure constraints (MuJoCo solref), s.
+        rotor_coupling: the elbow drives' rotors at their true angular velocity, with the
+            link they ride on (as the model, :mod:`rppm_opt.models.dynamics`); False: a
+            reflected inertia alone (MuJoCo's plain armature), for comparison.
     """
 
     motor: DCMotor | None = None
@@ -147,6 +161,7 @@ class PlantParams:
     amplifier_limit_v: float = 12.0
     timestep: float = 2.5e-4
     constraint_timeconst: float = 2e-3
+    rotor_coupling: bool = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.backlash_rad) and self.backlash_rad >= 0.0):
@@ -203,6 +218,54 @@ class PlantParams:
         return self.backlash_rad > 0.0
 
 
+@dataclass(frozen=True)
+class ConditionerFilter:
+    """A load-cell conditioner's low-pass in discrete state space, one channel.
+
+    ``x[k+1] = ad x[k] + bd u[k+1]`` and ``y[k+1] = c x[k+1]``: the continuous filter
+    integrated exactly over one physics step for an input held constant across it (the
+    wrist force of the step just taken). ``rest``: the state at rest at a unit input,
+    ``-A^-1 B`` (DC gain 1, so ``c @ rest = 1``).
+
+    Attributes:
+        ad: (2, 2) state transition over one step.
+        bd: (2, 1) input map over one step.
+        c: (1, 2) output map.
+        rest: (2, 1) rest state per unit input.
+    """
+
+    ad: np.ndarray
+    bd: np.ndarray
+    c: np.ndarray
+    rest: np.ndarray
+
+
+def conditioner_filter(cutoff_hz: float, dt: float) -> ConditionerFilter:
+    """The conditioners' 2-pole Butterworth low-pass (-3 dB at ``cutoff_hz``, unit DC gain),
+    as the data sheet gives it (docs/reference.md section 6: DC to 220 Hz), discretised by a
+    zero-order hold over the physics step ``dt`` (exact for a piecewise-constant input).
+
+    Its low-frequency group delay is ``sqrt(2) / (2 pi cutoff_hz)``, 1.02 ms at 220 Hz.
+    """
+    from scipy.linalg import expm, solve
+    from scipy.signal import butter, tf2ss
+
+    if not (np.isfinite(cutoff_hz) and cutoff_hz > 0.0):
+        raise PlantParameterError(f"cutoff_hz must be > 0, got {cutoff_hz!r}")
+    if not (np.isfinite(dt) and dt > 0.0):
+        raise PlantParameterError(f"dt must be > 0, got {dt!r}")
+    b, a = butter(2, 2.0 * np.pi * cutoff_hz, btype="low", analog=True)
+    A, B, C, D = tf2ss(b, a)
+    if np.any(D != 0.0):  # a strictly proper low-pass; the step below relies on it
+        raise PlantParameterError(f"the conditioner filter must be strictly proper, D = {D!r}")
+    # exact discretisation: expm of the augmented matrix [[A, B], [0, 0]] dt
+    n = A.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n:] = A, B
+    e = expm(aug * dt)
+    return ConditionerFilter(e[:n, :n], e[:n, n:], np.asarray(C), -solve(A, B))
+
+
 def _diag(i_z: float) -> str:
     """Diagonal inertia of a planar body with inertia ``i_z`` about z (and y)."""
     return f"{i_z / 10:.9g} {i_z:.9g} {i_z:.9g}"
@@ -219,13 +282,44 @@ def _inertial(body) -> str:
 def _rotor(name: str, params: PlantParams, pos: str) -> str:
     """Motor-side body of actuated joint ``name`` (with backlash): rotor hinge ``m_<name>``."""
     mp, k = params.mass, DRIVES.index(name)
-    arm, fr, damp = mp.reflected_inertia(name), mp.gear_coulomb[k], mp.gear_viscous[k]
+    arm, fr, damp = _armature(params, name), mp.gear_coulomb[k], mp.gear_viscous[k]
+    i_z = 1e-8 + _rotor_on_link(params, name)  # an elbow's rotor rides on link 1 (its N J_m)
     return (
         f'<body name="rotor_{name}" pos="{pos}">'
         f'<joint name="m_{name}" type="hinge" axis="0 0 1" '
         f'armature="{arm:.9g}" frictionloss="{fr:.9g}" damping="{damp:.9g}"/>'
-        f'<inertial pos="0 0 0" mass="1e-3" diaginertia="1e-8 1e-8 1e-8"/></body>'
+        f'<inertial pos="0 0 0" mass="1e-3" diaginertia="{_diag(i_z)}"/></body>'
     )
+
+
+def _rotor_on_link(params: PlantParams, name: str) -> float:
+    """``N J_m`` for an elbow drive's rotor, 0 for a shoulder's (see :func:`_armature`)."""
+    mp, k = params.mass, DRIVES.index(name)
+    coupled = params.rotor_coupling and name[0] == "e"
+    return float(mp.gear_ratio[k] * mp.rotor_inertia[k]) if coupled else 0.0
+
+
+def _armature(params: PlantParams, name: str) -> float:
+    """The armature of drive ``name``'s joint: the rotor at its true angular velocity.
+
+    A shoulder drive's rotor sits on the base and turns at ``N qdot``: its energy is the
+    reflected inertia ``N^2 J_m`` as MuJoCo's armature. An elbow drive's rotor rides on
+    link 1 and turns at ``omega_1 + N qdot_e`` (the model's, :mod:`rppm_opt.models.dynamics`),
+    which an armature alone misses (the rotor-link coupling ``N J_m omega_1 qdot_e``). With
+    ``omega_2 = omega_1 + qdot_e`` the identity
+
+        J_m (omega_1 + N qdot_e)^2
+            = N J_m omega_2^2 - (N - 1) J_m omega_1^2 + N (N - 1) J_m qdot_e^2
+
+    gives it exactly: ``N J_m`` on the body the joint turns (link 2, or the motor-side body
+    with backlash), ``-(N - 1) J_m`` on link 1 and ``N (N - 1) J_m`` as the armature.
+    Without ``params.rotor_coupling``: ``N^2 J_m`` for every drive.
+    """
+    mp, k = params.mass, DRIVES.index(name)
+    if not _rotor_on_link(params, name):
+        return mp.reflected_inertia(name)
+    n, j_m = float(mp.gear_ratio[k]), float(mp.rotor_inertia[k])
+    return n * (n - 1.0) * j_m
 
 
 def _tendons(robot, params: PlantParams, coupled: bool) -> str:
@@ -269,7 +363,7 @@ def build_xml(robot, params: PlantParams, coupled: bool = True) -> str:
     def joint(name: str) -> str:
         if name in actuated and not p.motor_side:
             k = DRIVES.index(name)
-            arm, fr, damp = mp.reflected_inertia(name), mp.gear_coulomb[k], mp.gear_viscous[k]
+            arm, fr, damp = _armature(p, name), mp.gear_coulomb[k], mp.gear_viscous[k]
         else:  # a passive joint, or the output bearing of a gearhead with play
             k = BEARINGS.index(name)
             arm, fr, damp = 0.0, mp.bearing_coulomb[k], mp.bearing_viscous[k]
@@ -311,10 +405,18 @@ def build_xml(robot, params: PlantParams, coupled: bool = True) -> str:
     for j in robot.branches:
         a1, a2 = g.links[j - 1]
         bx, by = g.bases[j - 1]
-        parts = [mp.link_body(j, 1)]
+        parts, parts2 = [mp.link_body(j, 1)], [mp.link_body(j, 2)]
         if f"e{j}" in actuated:  # the elbow drive rides on link 1, at the elbow axis
             parts.append(mp.drive_body(j, a1))
-        b1, b2 = composite(parts), mp.link_body(j, 2)
+            # its rotor at its true rate (_armature): -(N - 1) J_m on link 1, and N J_m on
+            # link 2 when the gear is rigid (with play, on the motor-side body)
+            n_j_m = _rotor_on_link(p, f"e{j}")
+            if n_j_m:
+                j_m = float(mp.rotor_inertia[DRIVES.index(f"e{j}")])
+                parts.append(Body(0.0, (a1, 0.0), j_m - n_j_m))
+            if n_j_m and not p.motor_side:
+                parts2.append(Body(0.0, (0.0, 0.0), n_j_m))
+        b1, b2 = composite(parts), composite(parts2)
         bodies.append(
             f"""
     {rotor(f"s{j}", f"{bx:.12g} {by:.12g} 0")}
@@ -382,19 +484,30 @@ class Plant:
         params: physical parameters.
         start: initial platform pose; every joint is set from ``robot.ik(start)``.
         coupled: False for the actuators alone (no links, no platform; see the module).
-        cell_lag_s: time constant of the load-cell conditioners' first-order lag, s (0: none);
-            :attr:`sensed_wrist_forces` is the lagged force, integrated exactly per step.
+        cell_filter_hz: -3 dB frequency of the load-cell conditioners' 2-pole Butterworth
+            low-pass, Hz (0: none); :attr:`sensed_wrist_forces` is the filtered force,
+            integrated exactly per physics step (:func:`conditioner_filter`).
     """
 
     def __init__(
-        self, robot, params: PlantParams, start, coupled: bool = True, cell_lag_s: float = 0.0
+        self,
+        robot,
+        params: PlantParams,
+        start,
+        coupled: bool = True,
+        cell_filter_hz: float = 0.0,
     ) -> None:
         self.robot = robot
         self.params = params
         self.coupled = coupled
-        if not (np.isfinite(cell_lag_s) and cell_lag_s >= 0.0):
-            raise PlantParameterError(f"cell_lag_s must be >= 0, got {cell_lag_s!r}")
-        self.cell_lag_s = float(cell_lag_s)
+        if not (np.isfinite(cell_filter_hz) and cell_filter_hz >= 0.0):
+            raise PlantParameterError(f"cell_filter_hz must be >= 0, got {cell_filter_hz!r}")
+        self.cell_filter_hz = float(cell_filter_hz)
+        self._filter = (
+            conditioner_filter(self.cell_filter_hz, params.timestep)
+            if self.cell_filter_hz > 0.0
+            else None
+        )
         self.xml = build_xml(robot, params, coupled)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
@@ -425,6 +538,8 @@ class Plant:
         self.external_wrench = np.zeros(len(platform))
         self._wrist_forces = np.zeros((len(robot.branches), 2))
         self._sensed_forces = np.zeros((len(robot.branches), 2))
+        # the conditioners' filter state, one 2-vector per channel (rows: the two states)
+        self._filter_state = np.zeros((2, 2 * len(robot.branches)))
         self.reset(start)
 
     # -- state -------------------------------------------------------------------------
@@ -442,7 +557,14 @@ class Plant:
         mujoco.mj_forward(self.model, self.data)
         self._rows = self._efc_rows()
         self._update_wrist_forces()
+        self.settle_cells()
+
+    def settle_cells(self) -> None:
+        """Put the conditioners' filters at rest at the present wrist forces (their steady
+        state: the sensed force equals the true one)."""
         self._sensed_forces[:] = self._wrist_forces
+        if self._filter is not None:
+            self._filter_state[:] = self._filter.rest @ self._wrist_forces.reshape(1, -1)
 
     @property
     def time(self) -> float:
@@ -486,7 +608,8 @@ class Plant:
 
     @property
     def sensed_wrist_forces(self) -> np.ndarray:
-        """:attr:`wrist_forces` through the conditioners' first-order lag (``cell_lag_s``)."""
+        """:attr:`wrist_forces` through the conditioners' Butterworth filters
+        (``cell_filter_hz``; the true force when there is none)."""
         return self._sensed_forces.copy()
 
     @property
@@ -514,7 +637,9 @@ class Plant:
         m, d, motor = self.model, self.data, self.params.motor
         steps = max(1, round(duration / m.opt.timestep))
         dt = m.opt.timestep
-        lag = np.exp(-dt / self.cell_lag_s) if self.cell_lag_s > 0.0 else 0.0
+        filt, state = self._filter, self._filter_state
+        u = self._wrist_forces.reshape(1, -1)  # a view: follows each step's forces
+        sensed = self._sensed_forces.reshape(1, -1)
         lim = self.params.amplifier_limit_v
         volts = np.clip(self.volts, -lim, lim)
         for _ in range(steps):
@@ -529,6 +654,9 @@ class Plant:
                 d.qfrc_applied[self._plat_v] += self.external_wrench
             mujoco.mj_step(m, d)
             self._update_wrist_forces()
-            # exact first-order lag over the step for a force held constant across it
-            self._sensed_forces *= lag
-            self._sensed_forces += (1.0 - lag) * self._wrist_forces
+            if filt is None:
+                self._sensed_forces[:] = self._wrist_forces
+                continue
+            # the filter's exact step for a force held constant across it (zero-order hold)
+            state[:] = filt.ad @ state + filt.bd @ u
+            np.matmul(filt.c, state, out=sensed)
