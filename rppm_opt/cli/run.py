@@ -228,7 +228,11 @@ def run_command(
 def run(
     preset: Annotated[str, typer.Option(help="a named layout (see `presets`)")] = "6bar",
     controller: Annotated[
-        str, typer.Option(help="pid or hybrid (thesis law, min-max distribution)")
+        str,
+        typer.Option(
+            help="pid, hybrid (the thesis's laws), ctc (computed torque), preload (ctc with "
+            "an internal preload), hybrid-internal (force loop on the internal forces), mpc"
+        ),
     ] = "pid",
     trajectory: Annotated[str, typer.Option(help="thesis or hold")] = "thesis",
     duration: Annotated[

@@ -22,7 +22,10 @@ from rppm_opt.models.joint_limits import JointLimits
 from rppm_opt.planning.feedforward import ModelFeedforward
 from rppm_opt.planning.trajectory import Hold, ThesisTrajectory, Trajectory, start_pose
 from rppm_opt.runtime.control.base import FEEDFORWARDS, Controller
+from rppm_opt.runtime.control.ctc import CTCController, PreloadController
 from rppm_opt.runtime.control.hybrid import HybridController
+from rppm_opt.runtime.control.hybrid_internal import HybridInternalController
+from rppm_opt.runtime.control.mpc import MPCController
 from rppm_opt.runtime.control.pid import PIDController
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.machines.base import Machine
@@ -32,7 +35,14 @@ if TYPE_CHECKING:
     from rppm_opt.runtime.machines.sim.machine import Faults, SensorParams
     from rppm_opt.runtime.machines.sim.plant import PlantParams
 
-__all__ = ["make_controller", "make_machine", "make_trajectory", "run_on_bus", "simulate"]
+__all__ = [
+    "controller_names",
+    "make_controller",
+    "make_machine",
+    "make_trajectory",
+    "run_on_bus",
+    "simulate",
+]
 
 
 def _simulated(robot, name, *, start, seed, plant, sensors, faults, external_wrench, **_):
@@ -57,7 +67,14 @@ _MACHINES = {"sim": _simulated, "canopen-virtual": _on_bus, "canopen": _on_bus}
 MACHINES = tuple(_MACHINES)
 
 
-_CONTROLLERS: dict[str, type[Controller]] = {"pid": PIDController, "hybrid": HybridController}
+_CONTROLLERS: dict[str, type[Controller]] = {
+    "pid": PIDController,
+    "hybrid": HybridController,
+    "ctc": CTCController,
+    "preload": PreloadController,
+    "hybrid-internal": HybridInternalController,
+    "mpc": MPCController,
+}
 
 
 def make_controller(controller: str | Controller, feedforward: str | None = None) -> Controller:
@@ -83,6 +100,11 @@ def make_controller(controller: str | Controller, feedforward: str | None = None
             f"unknown controller {controller!r}: choose one of {sorted(_CONTROLLERS)}"
         ) from None
     return cls() if feedforward is None else cls(feedforward=feedforward)
+
+
+def controller_names() -> tuple[str, ...]:
+    """The names :func:`make_controller` (and ``simulate(controller=...)``) takes."""
+    return tuple(sorted(_CONTROLLERS))
 
 
 def register_controller(name: str, cls: type[Controller]) -> None:
@@ -253,6 +275,7 @@ def simulate(
     traj = make_trajectory(robot, trajectory, start, speed)
     if duration is not None and speed != 1.0:
         duration = duration / speed
+    ctrl.require_run(robot, period, motor, traj.starting_at(start), duration)
     if getattr(ctrl, "feedforward", None) == "model" and not isinstance(traj, ModelFeedforward):
         horizon = duration if duration is not None else traj.duration
         traj = ModelFeedforward(

@@ -130,6 +130,12 @@ class Controller(ABC):
     def compute(self, state: ControlState, desired: Desired) -> Command:
         """Torques and voltages for this cycle."""
 
+    def require_run(self, robot, period: float, motor: DCMotor, trajectory, duration=None):
+        """A check of the whole run before the machine is touched (``simulate`` calls it
+        with the trajectory as the run will follow it): raise a named error when the run
+        cannot be done as asked (a preload that cannot be held, say). Nothing by default."""
+        return None
+
     def run_summary(self, log) -> dict:
         """Controller-specific figures of merit from the run's log (added to the summary)."""
         return {}
