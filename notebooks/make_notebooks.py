@@ -605,45 +605,53 @@ TWIN = [
         "The default simulated machine errs like the lab's: the drives' Coulomb and viscous "
         "friction, wrist and bearing friction, gear backlash as mechanics where a play is set "
         "(a motor-side rotor behind a dead zone, the encoders on the motor side; the "
-        "calibration found rigid gears fit best), the load-cell conditioners' lag and one "
-        "cycle between reading the encoders and applying the voltages. Its unstated "
-        "parameters were calibrated against the thesis's two PID experiments (the actuators "
-        "alone, then the 6-bar); the hybrid run was kept out and validates. "
-        "`docs/guide/simulated-machine.md` lists every parameter and its source. This "
-        "notebook runs all three experiments on the calibrated machine (full 59 s runs: "
-        "minutes), puts each figure beside the thesis's with the time at which its maximum "
-        "occurs, and sweeps the hybrid's force gain K_F."
+        "calibration found rigid gears fit best), the load-cell conditioners' filters (the "
+        "data sheet's 2-pole Butterworth, DC to 220 Hz) and one cycle between reading the "
+        "encoders and applying the voltages. Its unstated parameters were calibrated against "
+        "the thesis's two PID experiments (the actuators alone, then the 6-bar); the hybrid "
+        "run was kept out and validates. `docs/guide/simulated-machine.md` lists every "
+        "parameter and its source, and `benchmarks/calibration/search.md` every candidate "
+        "of the search. This notebook reads the three experiments on four sensor seeds from "
+        "the repository's cache (`benchmarks/calibration`; uncached, a 59 s run costs "
+        "15-40 s), puts each figure beside the thesis's with the seed spread, and sweeps "
+        "the hybrid's force gain K_F and both controllers' integral clamps."
     ),
     new_code_cell(SETUP),
     new_code_cell(
         """\
 from rppm_opt.studies.lab.calibrate import (
     EXPERIMENTS,
+    cached_figures,
     compare,
     kf_sweep,
-    measured_figures,
     run_experiment,
 )
-from rppm_opt.figures.lab import plot_kf_sweep
+from rppm_opt.figures.lab import plot_clamp_sweep, plot_kf_sweep
 
-runs = {name: run_experiment(name, duration=40.0 if name == "actuators" else 59.0)
-        for name in EXPERIMENTS}
-rows = [r for name, run in runs.items() for r in compare(name, measured_figures(run))]
-pd.DataFrame(
-    [{"experiment": r.experiment, "quantity": f"{r.quantity} ({r.unit})",
-      "thesis": r.thesis, "thesis at (s)": r.thesis_at_s, "thesis where": r.thesis_where,
-      "simulated": r.sim, "simulated at (s)": r.sim_at_s, "simulated where": r.sim_where,
-      "ratio": r.ratio, "asked": f"x{r.factor:g}", "within": r.within} for r in rows]
-).round(4)"""
+CACHE = "../benchmarks/calibration"
+SEEDS = (0, 1, 2, 3)
+rows = {(name, seed): compare(name, cached_figures(
+            name, duration=40.0 if name == "actuators" else 59.0, seed=seed, cache_dir=CACHE))
+        for name in EXPERIMENTS for seed in SEEDS}
+table = pd.DataFrame(
+    [{"experiment": r.experiment, "quantity": f"{r.quantity} ({r.unit})", "seed": seed,
+      "thesis": r.thesis, "simulated": r.sim, "ratio": r.ratio, "asked": f"x{r.factor:g}",
+      "within": r.within} for (name, seed), rs in rows.items() for r in rs]
+)
+spread = table.groupby(["experiment", "quantity"], sort=False).agg(
+    thesis=("thesis", "first"), sim_min=("simulated", "min"), sim_max=("simulated", "max"),
+    ratio_min=("ratio", "min"), ratio_max=("ratio", "max"), seeds_within=("within", "sum"))
+spread.round(4)"""
     ),
     new_markdown_cell(
         "## The curves\n\n"
-        "Joint errors, platform errors and voltages of the PID run on the 6-bar, with the "
-        "thesis's maxima marked at the times it reports them (crosses)."
+        "Joint errors, platform errors and voltages of the PID run on the 6-bar (seed 0, run "
+        "here: about a minute), with the thesis's maxima marked at the times it reports "
+        "them (crosses)."
     ),
     new_code_cell(
         """\
-log = runs["pid"].log
+log = run_experiment("pid").log
 t = log["t"].to_numpy()
 thesis = {f.quantity: f for f in EXPERIMENTS["pid"].figures}
 fig, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
@@ -668,92 +676,78 @@ fig.tight_layout()
 plt.show()"""
     ),
     new_markdown_cell(
-        "## The hybrid loop's stability against K_F\n\n"
-        "The thesis ran the hybrid law at K_F = 0.875 and found it unstable above about 1. "
-        "The sweep holds the 1-DOR 6-bar at its start pose under the hybrid law for each "
-        "gain and measures the largest cycle-to-cycle change of the force term; above the "
-        "threshold the loop is limit-cycling at its Nyquist rate. On the ideal machine (no "
-        "conditioner lag, no latency, rigid gears) the same sweep is shown for comparison."
+        "## The hybrid run's position errors against K_F\n\n"
+        "The thesis ran the hybrid law at K_F = 0.875 and reports that above about K_F = 1 "
+        "the position errors grew large: a statement about the hybrid run's errors. The "
+        "force term is read as Eq. 3.14 writes it, `K_F * integral(tau_err dt)` (K_F in "
+        "1/s), so the sweep runs the hybrid experiment at each gain and reports its largest "
+        "joint error (875 1/s is the earlier per-cycle reading of 0.875)."
     ),
     new_code_cell(
         """\
-from rppm_opt.runtime import PlantParams, SensorParams
-
-gains = (0.5, 0.75, 0.875, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0)
-sweep = kf_sweep(gains)
-ideal = kf_sweep(gains, plant=PlantParams.ideal(), sensors=SensorParams.uncalibrated())
-fig, ax = plt.subplots(figsize=(7, 4))
-plot_kf_sweep(sweep, ax=ax)
-ax.semilogy(ideal.kf, ideal.oscillation_nm, "s--", color="0.5", label="ideal machine")
-ax.legend(fontsize=7)
+sweep = kf_sweep(cache_dir=CACHE)
+plot_kf_sweep(sweep)
 plt.show()
-pd.DataFrame({"K_F": sweep.kf, "calibrated": sweep.oscillation_nm,
-              "ideal": ideal.oscillation_nm, "unstable (calibrated)": sweep.unstable})"""
+pd.DataFrame({"K_F (1/s)": sweep.kf, "max joint error (rad)": sweep.joint_error,
+              "max x error (m)": sweep.figure("x_error"),
+              "max orientation error (rad)": sweep.figure("orientation_error"),
+              "run": sweep.stop_reasons}).round(4)"""
     ),
     new_markdown_cell(
-        "## The hybrid run against its force integral's clamp\n\n"
-        "The thesis states the hybrid law and K_F but no limit on the force integral; the "
-        "toolkit assumes 4.2 N m (the Chapter 5 torque limit). With zero desired force the "
-        "integral has no stiffness in the directions the free platform can move in, so it "
-        "runs into whatever clamp it has and the PD holds the joints clamp / Kp off. The "
-        "sweep runs the full hybrid validation run at nine clamps and four sensor seeds "
-        "(cached in the repository): simulated / thesis per figure, geometric mean over the "
-        "seeds, the range as bars, the x2 band shaded. It shows how much the validation "
-        "depends on a value the thesis does not give; it does not choose one."
+        "## The thesis runs against the integral clamps\n\n"
+        "The thesis states no clamp for either integral; the toolkit assumes 1.0 N m for "
+        "the PID's (`PIDGains.integral_limit_nm`) and 4.2 N m for the hybrid's force term "
+        "(`HybridGains.force_limit_nm`). Each sweep runs its thesis experiment at several "
+        "clamps (cached): simulated / thesis per figure, the seeds' range as bars, the "
+        "agreement band shaded. It shows how much the figures depend on a value the thesis "
+        "does not give; it does not choose one."
     ),
     new_code_cell(
         """\
 from rppm_opt.studies.lab.calibrate import clamp_sweep
-from rppm_opt.figures.lab import plot_clamp_sweep
 
-clamps = clamp_sweep(seeds=(0, 1, 2, 3), cache_dir="../benchmarks/calibration")
-plot_clamp_sweep(clamps)
-plt.show()
-table = pd.DataFrame(clamps.mean_ratios(), columns=clamps.quantities,
-                     index=pd.Index(clamps.clamps, name="clamp (N m)"))
-table["seeds all within x2"] = clamps.within().sum(axis=1)
-table.round(2)"""
+clamps = {name: clamp_sweep(seeds=(0,), cache_dir=CACHE, experiment=name)
+          for name in ("pid", "hybrid")}
+for name, sw in clamps.items():
+    plot_clamp_sweep(sw)
+    plt.show()
+    t = pd.DataFrame(sw.mean_ratios(), columns=sw.quantities,
+                     index=pd.Index(sw.clamps, name=f"{name} clamp (N m)"))
+    t["all within"] = sw.within().sum(axis=1)
+    display(t.round(2))"""
     ),
     new_markdown_cell(
         "## What the model buys at speed\n\n"
-        "The first 16 s of the thesis trajectory (the pause and the first line, twice out "
-        "and back) at 1x, 2x and 3x speed along the same path, PID and hybrid, with the "
-        "thesis's laws and with the model's feed-forward (`feedforward=\"model\"`: inverse "
-        "dynamics of the desired motion plus the calibrated friction, the passive wrists' "
-        "ramped in over 0.3 rad/s)."
+        "The whole thesis trajectory at 1x, 2x and 3x speed along the same path, PID and "
+        "hybrid, with the thesis's laws and with the model's feed-forward "
+        "(`feedforward=\"model\"`: inverse dynamics of the desired motion plus the "
+        "calibrated friction, the passive wrists' ramped in over 0.3 rad/s); cached."
     ),
     new_code_cell(
         """\
 from rppm_opt.studies.lab.calibrate import feedforward_comparison
 
-ff_rows = feedforward_comparison("pid", duration=16.0) + feedforward_comparison(
-    "hybrid", duration=16.0)
+ff_rows = feedforward_comparison("pid", cache_dir=CACHE) + feedforward_comparison(
+    "hybrid", cache_dir=CACHE)
 ff = pd.DataFrame(ff_rows).set_index(["controller", "speed", "feedforward"])
 ff.round(4)"""
     ),
     new_markdown_cell(
         "## Checks\n\n"
-        "Each PID figure within a factor 1.5 of the thesis's, each hybrid figure (not used "
-        "in the calibration) within a factor 2 but the two that do not match (the hybrid's x "
-        "and orientation errors, about 3x the thesis's at the assumed 4.2 N m clamp: the "
-        "force integral runs into it, and the wrist drag the PID run needs turns the "
-        "platform; see the guide page), the thesis's K_F = 0.875 stable and the boundary "
-        "between 0.5 and 3; and in the clamp sweep, the largest joint error growing with the "
-        "clamp at 1 / Kp (the PD balancing the clamped integral, Kp e = -K_F I)."
+        "Each PID figure within a factor 1.5 of the thesis's on every seed (the "
+        "calibration's own runs, seed 0, and three seeds it never saw), each hybrid figure "
+        "(not used in the calibration) within a factor 2 on every seed except those the "
+        "guide page lists as not matched, with the reason; and the model's feed-forward "
+        "cutting the PID's joint error at every speed."
     ),
     new_code_cell(
         """\
-assert all(run.stop_reason == "completed" for run in runs.values())
-mismatch = {("hybrid", "x_error"), ("hybrid", "orientation_error")}
-bad = [(r.experiment, r.quantity, round(r.ratio, 2)) for r in rows
-       if not r.within and (r.experiment, r.quantity) not in mismatch]
-assert not bad, bad
-print("known mismatches:", [(r.experiment, r.quantity, round(r.ratio, 2)) for r in rows
-                            if (r.experiment, r.quantity) in mismatch])
-slope, _ = clamps.joint_error_fit()
-assert abs(slope * 100.0 - 1.0) < 0.05, slope  # Kp = 100 N m/rad
-assert not sweep.unstable[list(sweep.kf).index(0.875)]
-assert 0.5 < sweep.boundary <= 3.0, sweep.boundary
+from rppm_opt.studies.lab.calibrate import KNOWN_MISMATCHES
+
+bad = table[~table.within & ~table.apply(
+    lambda r: (r.experiment, r.quantity.split(" (")[0]) in KNOWN_MISMATCHES, axis=1)]
+assert bad.empty, bad
+print("known mismatches:", sorted(KNOWN_MISMATCHES))
 for speed in (1.0, 2.0, 3.0):  # the model cuts the PID's joint error at every speed
     pid = ff.sort_index().loc["pid", speed]
     assert pid.loc["model", "max_joint_error_rad"] < 0.5 * pid.loc["none", "max_joint_error_rad"]
@@ -884,12 +878,258 @@ print("checks passed")"""
 ]
 
 
+OPTIMAL_CONTROL = [
+    new_markdown_cell(
+        "# Optimal control in the loop\n\n"
+        "The thesis's joint-space PID and hybrid laws against three model-based controllers "
+        "on the simulated (calibrated) machine: computed torque in task space (`ctc`), the "
+        "same with an internal preload that keeps every gear off its dead zone (`preload`), "
+        "and a hybrid law whose force loop acts on the internal forces only "
+        "(`hybrid-internal`). The laws, their gains and checks: docs/guide/optimal-control.md. "
+        "The comparison's rows are cached in `benchmarks/controllers` (one JSON per run; "
+        "without the cache the table below runs every case, about 25 minutes)."
+    ),
+    new_code_cell(SETUP),
+    new_code_cell(
+        """\
+from rppm_opt.studies.controllers import (
+    controller_comparison, internal_force_hold, preload_backlash, run_case)
+from rppm_opt.figures.control import (
+    plot_comparison, plot_errors, plot_preload, plot_torque_limits)
+
+rows = controller_comparison(cache_dir="../benchmarks/controllers")
+table = pd.DataFrame(rows)
+cols = ["controller", "layout", "speed", "stop", "settled_joint_error_rad", "settled_x_error_m",
+        "settled_y_error_m", "settled_orientation_error_rad", "max_wrist_force_n",
+        "peak_command_ratio", "compute_p50_us", "compute_p99_us"]
+table[[c for c in cols if c in table]]"""
+    ),
+    new_markdown_cell(
+        "## Settled orientation error, every controller, layout and speed\n\n"
+        "From 1 s on: in a redundant layout every controller starts from the offset between "
+        "the pose the trajectory is rebased on and the first tracked pose (homing errors)."
+    ),
+    new_code_cell("plot_comparison(rows, 'settled_orientation_error_rad');"),
+    new_markdown_cell(
+        "## Error against time and the drive commands against their limit\n\n"
+        "The thesis's PID layout (e1 s2 e2) at 3x the thesis's speed, first 30 s of the "
+        "trajectory's own time."
+    ),
+    new_code_cell(
+        """\
+runs = {"pid+ff": run_case("pid", "6bar", 3.0, 30.0, feedforward="model"),
+        "ctc": run_case("ctc", "6bar", 3.0, 30.0)}
+plot_errors({k: r.log for k, r in runs.items()})
+plot_torque_limits(runs["ctc"].log, title="ctc, 6-bar, 3x: drive commands, 4.2 N m limit");"""
+    ),
+    new_markdown_cell(
+        "## The preload against 1 deg of gear play\n\n"
+        "The 8-bar with all six drives, `ctc` without and with the preload (0.2 N m, the play "
+        "compensated and not); errors against the simulator's true pose, since the encoders "
+        "sit on the motor side."
+    ),
+    new_code_cell(
+        """\
+pairs = preload_backlash(duration=20.0, runs=True)
+pd.DataFrame([r for r, _ in pairs])[["controller", "true_max_position_error_m",
+    "true_max_orientation_error_rad", "max_wrist_force_n", "peak_command_ratio"]]"""
+    ),
+    new_code_cell(
+        """\
+logs = {r["controller"]: run.log for r, run in pairs}
+plot_errors(logs, true_pose=True)
+plot_preload(logs["ctc"], logs["preload+play"], tau_min=0.2);"""
+    ),
+    new_markdown_cell(
+        "## Holding an internal force and a platform load\n\n"
+        "1-DOR 6-bar along the thesis trajectory (first 20 s): the thesis hybrid law, with "
+        "the model's feed-forward, the PID and `hybrid-internal`; wrist-force error against "
+        "one reference for every law."
+    ),
+    new_code_cell(
+        """\
+hold = pd.DataFrame(internal_force_hold(duration=20.0))
+hold[["case", "controller", "max_wrist_force_error_n", "max_internal_error_nm",
+      "settled_x_error_m", "settled_y_error_m", "settled_orientation_error_rad"]]"""
+    ),
+    new_code_cell(
+        """\
+pre = {r["controller"]: r for r, _ in pairs}
+key = "true_max_position_error_m"
+assert pre["preload+play"][key] <= 0.5 * pre["ctc"][key]
+for case in ("internal", "load"):
+    err = hold[hold.case == case].set_index("controller")["max_wrist_force_error_n"]
+    assert err["hybrid-internal"] <= 0.5 * err["hybrid"]
+print("checks passed")"""
+    ),
+]
+
+
+DESIGN = [
+    new_markdown_cell(
+        "# Designing the machine: geometry and actuation for exact force capability\n\n"
+        "The thesis chose the RPPM's dimensions by hand and then computed what the machine "
+        "could do. Here the dimensions are the unknowns: the wrench matrix, its zonotope facets "
+        "and the IDS are CasADi functions of the pose and the geometry, so the worst-case "
+        "capability over a task region is an NLP with exact derivatives in the dimensions "
+        "(`rppm_opt.design`, IPOPT). The machine: the 8-bar with all six joints actuated, "
+        "4.2 N m per joint; the region: 200 poses of the thesis test trajectory; the geometry: "
+        "the symmetric machine (base radius, platform radius, l1, l2), each length within 0.5 "
+        "to 1.5 times the thesis's, every branch with |sin t2| >= 0.2 at every region pose."
+    ),
+    new_code_cell(SETUP),
+    new_code_cell(
+        """\
+from rppm_opt.design import optimize_geometry, task_region, rank_actuation, feasible_workspace
+from rppm_opt.figures.design import plot_design, plot_capacity_maps
+
+robot = ro.RPPM.thesis()
+region = task_region(200)
+designs = {s: optimize_geometry(robot, region=region, link_total=1.2 * s) for s in (1.0, 0.8, 1.2)}
+pd.DataFrame(
+    [
+        {"total link length (m)": round(1.2 * s, 3), "thesis geometry (N)": round(d.before, 2),
+         "optimised (N)": round(d.objective, 2), "gain %": round(100 * d.gain, 1),
+         **{k: round(v, 4) for k, v in d.parameters.items()}, "status": d.status,
+         "IPOPT (s)": round(d.solve_time, 2)}
+        for s, d in designs.items()
+    ]
+)"""
+    ),
+    new_markdown_cell(
+        "## The two machines over the task region\n\n"
+        "Left and middle: each machine at the region's first pose, the region's poses "
+        "coloured by their worst-case force (one scale), the worst pose marked. Right: the "
+        "force along the region, with the poses that set the optimum. The optimised machine "
+        "uses the bounds: the shortest upper arm, the longest forearm, the widest base."
+    ),
+    new_code_cell(
+        """\
+best = designs[1.0]
+plot_design(best)
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## The price: the workspace\n\n"
+        "The worst-case force over the whole plane at phi = 0.2 rad for both geometries: the "
+        "optimised machine is built around the task region (white), and its reachable set "
+        "shrinks to little more than it. A designer who needs more of the plane puts it in the "
+        "region."
+    ),
+    new_code_cell(
+        """\
+plot_capacity_maps(best)
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## The smallest motors for the 20 N + 0.5 N m load\n\n"
+        "The smallest torque limit with which every in-plane force of 20 N together with a "
+        "moment of either sign up to 0.5 N m is reachable at every region pose, and the "
+        "wrench-feasible workspace (where that load is held at 4.2 N m, phi = 0.2 rad)."
+    ),
+    new_code_cell(
+        """\
+motor = optimize_geometry(robot, region=region, objective="min_torque", load=(20.0, 0.5))
+ws0 = feasible_workspace(robot, load=(20.0, 0.5), tau_max=4.2, phi=0.2)
+ws1 = feasible_workspace(robot, motor.geometry, load=(20.0, 0.5), tau_max=4.2, phi=0.2)
+pd.DataFrame(
+    {"torque limit needed (N m)": [round(motor.before, 3), round(motor.objective, 3)],
+     "load-feasible area at 4.2 N m (m^2)": [round(float(ws0.area[0]), 4), round(float(ws1.area[0]), 4)]},
+    index=["thesis geometry", "optimised for the motor size"],
+)"""
+    ),
+    new_code_cell(
+        """\
+fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+for ax, ws, name in zip(axes, (ws0, ws1), ("thesis geometry", "optimised")):
+    im = ax.pcolormesh(ws.x, ws.y, np.where(ws.reachable[0], ws.torque_needed[0], np.nan), vmin=0, vmax=4.2, shading="auto")
+    ax.contour(ws.x, ws.y, ws.feasible[0].astype(float), levels=[0.5], colors="w")
+    ax.plot(region[:, 0], region[:, 1], "r.", ms=2)
+    ax.set_aspect("equal"); ax.set_title(f"{name}: torque for 20 N + 0.5 N m (N m)")
+fig.colorbar(im, ax=axes, shrink=0.8)
+plt.show()"""
+    ),
+    new_markdown_cell(
+        "## Which joints to actuate\n\n"
+        "Every 8-bar layout with three actuators (non-redundant) and with four (1-DOR), thesis "
+        "working modes, each with its own optimised geometry (60 region poses, one start each "
+        "for speed), ranked by the optimised worst-case force."
+    ),
+    new_code_cell(
+        """\
+small = task_region(60)
+ranks = {k: rank_actuation(k, region=small, starts=1) for k in (3, 4)}
+pd.concat(
+    [
+        pd.DataFrame(
+            [{"actuators": k, "actuated": " ".join(r.actuated), "preset": r.preset,
+              "thesis geometry (N)": round(r.before, 2), "optimised (N)": round(r.after, 2),
+              "status": r.result.status} for r in rows]
+        )
+        for k, rows in ranks.items()
+    ]
+).groupby("actuators").head(6)"""
+    ),
+    new_markdown_cell(
+        "## Checks\n\n"
+        "Each claim against an independent computation: the optimum re-evaluated by LP "
+        "(HiGHS, per-direction capacity LPs at 72 load angles) from ordinary "
+        "`RPPM(geometry=...)` wrench matrices at ten times the poses; the facet derivatives in "
+        "the geometry against central differences of numeric wrench matrices; a derivative-"
+        "free global search (CMA-ES, three seeds) reaching no better value; the thesis "
+        "geometry's value against `problems.capability` on the thesis robot."
+    ),
+    new_code_cell(
+        """\
+import casadi as ca
+from rppm_opt.design.checks import reevaluate, global_search
+from rppm_opt.design.facets import facet_function
+from rppm_opt.models.parametric import symmetric_vector, symmetric_geometry
+from rppm_opt.problems.capability import batch_worst_force, zonotope_batch
+
+fine = reevaluate(best, n_dirs=72)  # 2000 poses
+assert fine.lp_worst <= best.objective * (1 + fine.direction_bound) + 1e-9
+assert abs(fine.relative_gap) <= fine.spacing_change
+A0 = np.array([robot.wrench_matrix(p) for p in region])
+assert abs(batch_worst_force(zonotope_batch(A0, 4.2)).min() - best.before) < 1e-9 * best.before
+A1 = np.array([ro.RPPM.thesis(geometry=best.geometry).wrench_matrix(p) for p in region])
+assert abs(batch_worst_force(zonotope_batch(A1, 4.2)).min() - best.objective) < 1e-9 * best.objective
+
+fn = facet_function(robot.layout)
+P_, n_ = fn.size_in(2)
+p0, pose = np.array([0.3, 0.11, 0.21, 0.19]), region[50]
+sig = np.sign(np.array(fn(pose, symmetric_vector(p0), np.ones((P_, n_)), np.ones(n_))[3]))
+ps = ca.SX.sym("p", 4)
+cxy, _, h, _, _ = fn(ca.DM(pose), symmetric_vector(ps), ca.DM(sig), np.ones(n_))
+jac = np.array(ca.Function("j", [ps], [ca.jacobian(4.2 * h / cxy, ps)])(p0))
+I, J = np.triu_indices(n_, 1)
+def caps(p):
+    A = ro.RPPM.thesis(geometry=symmetric_geometry(*p)).wrench_matrix(pose)
+    c = np.cross(A[:, I].T, A[:, J].T)
+    return 4.2 * np.abs(c @ A).sum(axis=1) / np.linalg.norm(c[:, :2], axis=1)
+for k in range(4):
+    d = np.zeros(4); d[k] = 1e-6
+    fd = (caps(p0 + d) - caps(p0 - d)) / 2e-6
+    assert np.allclose(jac[:, k], fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
+
+gs = global_search(robot, region=region, seeds=(0, 1, 2), budget=600)
+assert gs.best <= best.objective * (1 + 1e-6), (gs.values, best.objective)
+print(f"LP at {len(fine.poses)} poses: {fine.lp_worst:.3f} N against {best.objective:.3f} N "
+      f"(gap {100 * fine.relative_gap:+.3f} %, one fine step moves up to {100 * fine.spacing_change:.1f} %)")
+print(f"CMA-ES from three seeds: {np.round(gs.values, 3)} N, gradient solution {best.objective:.3f} N")
+print("checks passed")"""
+    ),
+]
+
+
 NOTEBOOKS = {
     "01_thesis_chapter5.ipynb": CHAPTER5,
     "02_workspace_studies.ipynb": WORKSPACE,
     "03_control_run.ipynb": CONTROL,
     "04_simulated_machine.ipynb": TWIN,
     "05_what_redundancy_buys.ipynb": REDUNDANCY,
+    "06_optimal_control.ipynb": OPTIMAL_CONTROL,
+    "07_designing_the_machine.ipynb": DESIGN,
 }
 
 

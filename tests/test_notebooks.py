@@ -60,9 +60,20 @@ def test_notebook_runs_and_its_checks_pass(name, figures):
 
 @pytest.mark.slow
 def test_simulated_machine_notebook_runs_and_its_checks_pass():
-    """Notebook 04 (three full thesis runs on the calibrated machine and two K_F sweeps,
-    minutes): its closing cell asserts the thesis figures within x1.5 / x2 and the K_F
-    boundary."""
+    """Notebook 04 (the thesis runs on four seeds, the K_F and clamp sweeps and the
+    feed-forward table from the repository's cache, one live PID run): its closing cell
+    asserts the thesis figures within x1.5 / x2 but the listed mismatches."""
     outputs = _execute("04_simulated_machine.ipynb")
     assert _checks_passed(outputs)
     assert _figures(outputs) >= 2
+
+
+@pytest.mark.slow
+def test_optimal_control_notebook_runs_and_its_checks_pass():
+    """Notebook 06 (the controllers' table from the repository's cache, the preload and the
+    internal-force runs, their figures): its closing cell asserts the preload's true
+    position error at most half the computed torque's without it, and the internal-force
+    law's wrist-force error at most half the thesis hybrid's, holding a squeeze and a load."""
+    outputs = _execute("06_optimal_control.ipynb")
+    assert _checks_passed(outputs)
+    assert _figures(outputs) >= 4

@@ -34,7 +34,7 @@ CORE = {"casadi", "numpy", "scipy", "osqp", "qpsolvers", "clarabel", "daqp", "hi
 
 #: Every optional module: what the extras bring.
 OPTIONAL = ("mujoco", "matplotlib", "typer", "rich", "pandas", "pyarrow", "xarray", "h5netcdf",
-            "h5py", "can", "canopen", "dask", "distributed", "toppra")  # fmt: skip
+            "h5py", "can", "canopen", "dask", "distributed", "toppra", "cmaes")  # fmt: skip
 
 BLOCK = f"""
 import sys

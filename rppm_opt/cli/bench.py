@@ -22,9 +22,28 @@ from rppm_opt.cli._common import (
 )
 from rppm_opt.errors import OptionValueError, SourceCheckoutError
 
-BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen", "planning", "paced")
+BENCHMARKS = (
+    "problems",
+    "runtime",
+    "hybrid",
+    "control",
+    "sweep",
+    "canopen",
+    "planning",
+    "design",
+    "paced",
+)
 #: run without ``--only``; ``paced`` takes a minute of wall clock, so it runs when asked
-DEFAULT_BENCHMARKS = ("problems", "runtime", "hybrid", "sweep", "canopen", "planning")
+DEFAULT_BENCHMARKS = (
+    "problems",
+    "runtime",
+    "hybrid",
+    "control",
+    "sweep",
+    "canopen",
+    "planning",
+    "design",
+)
 
 
 def load_benchmark(name: str):

@@ -12,6 +12,8 @@ imports nothing of rppm_opt but :mod:`rppm_opt.errors` (the one link to
 - :mod:`.screws`: planar screws and the reciprocal product.
 - :mod:`.robot`: :class:`~rppm_opt.models.robot.RPPM`, a layout with its compiled
   functions (IDS, FDS, the wrench matrix, conditioning).
+- :mod:`.parametric`: the IDS and the wrench matrix as CasADi functions of the pose and
+  the geometry (for design), and the symmetric machine's four parameters.
 - :mod:`.tracking`: the control loop's forward displacement, Gauss-Newton from the last pose.
 - :mod:`.joint_limits`: the joints' blocked travel.
 - :mod:`.drives`: the DC motor through its gearhead and the thesis's motor law.

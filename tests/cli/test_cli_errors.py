@@ -223,6 +223,10 @@ JSON_FAILURES = {
         (["--voltage", "abc"], "--voltage", "abc", "not a number"),
         (["--path", "circle"], "--path", "circle", "thesis"),
     ],
+    "design": [
+        (["--link-scale", "-1"], "--link-scale", -1.0, "positive multiple"),
+        (["--tau-max", "abc"], "--tau-max", "abc", "not a number"),
+    ],
     "feedforward": [
         (["--controller", "pdq"], "--controller", "pdq", "pid"),
         (["--duration", "0"], "--duration", 0.0, "(0, 59]"),
