@@ -125,7 +125,7 @@ def run_command(
     CANopen against simulated nodes on python-can's virtual bus) or ``"canopen"`` (a real
     bus described by the TOML file ``config``). ``plant``: ``"calibrated"`` (the default
     simulated machine, calibrated against the thesis's PID runs) or ``"ideal"`` (rigid
-    gears, light friction, no cell lag or latency), for ``sim`` and ``canopen-virtual``.
+    gears, light friction, no cell filter or latency), for ``sim`` and ``canopen-virtual``.
     Every setting is checked before the run starts; a bad one ends the command with a
     message naming the option and quoting its value (exit code 2).
     """
