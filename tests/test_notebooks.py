@@ -77,3 +77,15 @@ def test_optimal_control_notebook_runs_and_its_checks_pass():
     outputs = _execute("06_optimal_control.ipynb")
     assert _checks_passed(outputs)
     assert _figures(outputs) >= 4
+
+
+@pytest.mark.slow
+def test_design_notebook_runs_and_its_checks_pass():
+    """Notebook 07 (the thesis 8-bar's geometry optimised, the motor-size design, the
+    layouts ranked; the machines, their capacity maps and load-feasible areas drawn): its
+    closing cell holds the optimum against HiGHS LPs at 10x the poses, both values against
+    the closed form of ordinary RPPM wrench matrices, the facet derivatives against central
+    differences and the gradient solution against CMA-ES from three seeds."""
+    outputs = _execute("07_designing_the_machine.ipynb")
+    assert _checks_passed(outputs)
+    assert _figures(outputs) >= 3
