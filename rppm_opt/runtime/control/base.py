@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from rppm_opt.errors import InvalidSettingError
 from rppm_opt.models.drives import DCMotor
 
 __all__ = [
@@ -48,6 +49,7 @@ __all__ = [
     "FusedIO",
     "NamedArrays",
     "SymbolicLaw",
+    "positive_setting",
 ]
 
 #: Feed-forward settings of the controllers: the rate in the motor law's back-EMF term
@@ -288,3 +290,15 @@ class FusedIO:
     desired: NamedArrays
     params: NamedArrays
     functions: dict[str, Any]
+
+
+def positive_setting(value, what: str) -> float:
+    """``value`` as a positive, finite float; otherwise :class:`InvalidSettingError` naming
+    ``what`` and quoting the value (a controller's gains, bandwidths, horizons)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InvalidSettingError(f"{what} must be a positive number, got {value!r}") from None
+    if not (np.isfinite(v) and v > 0.0):
+        raise InvalidSettingError(f"{what} must be positive and finite, got {value!r}")
+    return v

@@ -95,6 +95,7 @@ from rppm_opt.runtime.control.base import (
     FusedIO,
     NamedArrays,
     SymbolicLaw,
+    positive_setting,
 )
 from rppm_opt.runtime.log import nanmax, percentiles
 
@@ -131,16 +132,6 @@ _PER_JOINT = ("tau_dist",)
 X = {name: k for k, name in enumerate(_SCALARS)}
 
 
-def _positive(value, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InvalidSettingError(f"{what} must be a positive number, got {value!r}") from None
-    if not (np.isfinite(v) and v > 0.0):
-        raise InvalidSettingError(f"{what} must be positive and finite, got {value!r}")
-    return v
-
-
 @dataclass(frozen=True)
 class CTCGains:
     """Task-space gains by a stated rule: critically damped at ``bandwidth_hz``.
@@ -154,8 +145,8 @@ class CTCGains:
     damping: float = 1.0
 
     def __post_init__(self) -> None:
-        _positive(self.bandwidth_hz, "CTCGains.bandwidth_hz")
-        _positive(self.damping, "CTCGains.damping")
+        positive_setting(self.bandwidth_hz, "CTCGains.bandwidth_hz")
+        positive_setting(self.damping, "CTCGains.damping")
 
     @property
     def wn(self) -> float:
@@ -192,7 +183,7 @@ class PreloadSpec:
     play_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        _positive(self.tau_min, "PreloadSpec.tau_min")
+        positive_setting(self.tau_min, "PreloadSpec.tau_min")
         if not (np.isfinite(self.play_rad) and self.play_rad >= 0.0):
             raise InvalidSettingError(
                 f"PreloadSpec.play_rad must be >= 0 and finite, got {self.play_rad!r}"
@@ -367,9 +358,9 @@ class CTCController(Controller):
         self.mass = mass
         self.limits_spec = limits
         self.feedforward = feedforward
-        self.rate_cutoff_hz = _positive(rate_cutoff_hz, "rate_cutoff_hz")
+        self.rate_cutoff_hz = positive_setting(rate_cutoff_hz, "rate_cutoff_hz")
         if passive_friction_rate is not None:
-            _positive(passive_friction_rate, "passive_friction_rate")
+            positive_setting(passive_friction_rate, "passive_friction_rate")
         self.passive_friction_rate = passive_friction_rate
         self.backend = backend
         self.solver = None

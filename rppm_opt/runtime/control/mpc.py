@@ -88,6 +88,7 @@ from rppm_opt.runtime.control.base import (
     Desired,
     FusedIO,
     SymbolicLaw,
+    positive_setting,
 )
 from rppm_opt.runtime.control.ctc import CTCController, CTCGains, DesiredMemory
 from rppm_opt.runtime.log import nanmax, percentiles
@@ -122,16 +123,6 @@ _SCALARS = (
 )
 X = {name: k for k, name in enumerate(_SCALARS)}
 _EVENTS_KEPT = 5
-
-
-def _positive(value, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InvalidSettingError(f"{what} must be a positive number, got {value!r}") from None
-    if not (np.isfinite(v) and v > 0.0):
-        raise InvalidSettingError(f"{what} must be positive and finite, got {value!r}")
-    return v
 
 
 class MPCController(Controller):
@@ -210,9 +201,9 @@ class MPCController(Controller):
                 f"{constrained_stages!r}"
             )
         self.constrained_stages = int(constrained_stages)
-        self.step = _positive(step, "the MPC stage length step (s)")
-        self.bandwidth_hz = _positive(bandwidth_hz, "the MPC bandwidth_hz")
-        self.budget_us = _positive(budget_us, "the MPC budget_us")
+        self.step = positive_setting(step, "the MPC stage length step (s)")
+        self.bandwidth_hz = positive_setting(bandwidth_hz, "the MPC bandwidth_hz")
+        self.budget_us = positive_setting(budget_us, "the MPC budget_us")
         self.solver_name = solver
         self.mass = mass
         self.limits_spec = limits
