@@ -61,6 +61,10 @@ def plan(
         float | None, float_option("amplifier range, V (default: torque limits only)")
     ] = None,
     grid: Annotated[int, int_option("grid intervals of a path")] = 200,
+    solver: Annotated[
+        str,
+        typer.Option(help="a path's torque-limited solver: socp (Clarabel) or reachability"),
+    ] = "socp",
     png: Annotated[
         Path | None,
         typer.Option(help="write PNG_phase.png (paths) and PNG_torques.png with this prefix"),
@@ -74,7 +78,7 @@ def plan(
     from rppm_opt.planning.path import MAX_GRID_INTERVALS
     from rppm_opt.planning.path import Path as GeoPath
     from rppm_opt.planning.point_to_point import MovePlanner
-    from rppm_opt.planning.time_optimal import plan_path
+    from rppm_opt.planning.time_optimal import TOPP_SOLVERS, plan_path
     from rppm_opt.planning.trajectory import start_pose
 
     with computing():
@@ -82,6 +86,8 @@ def plan(
             raise OptionValueError("--path", path, f"choose one of {', '.join(PATHS)}")
         if grid < 4 or grid > MAX_GRID_INTERVALS:
             raise OptionValueError("--grid", grid, f"give 4 to {MAX_GRID_INTERVALS} intervals")
+        if solver not in TOPP_SOLVERS:
+            raise OptionValueError("--solver", solver, f"choose one of {', '.join(TOPP_SOLVERS)}")
         if voltage is not None and not (np.isfinite(voltage) and voltage > 0):
             raise OptionValueError("--voltage", voltage, "give a positive range in volts")
         robot = robot_from_options(preset, mechanism, actuated, modes)
@@ -92,14 +98,15 @@ def plan(
         if path == "thesis":
             with about("--start", start):
                 geo = GeoPath.thesis(robot, start=None if start is None else _as_pose(a))
-            result = plan_path(robot, geo, limits=limits, voltage=voltage, grid=grid)
+            result = plan_path(robot, geo, limits=limits, voltage=voltage, grid=grid,
+                               solver=solver)  # fmt: skip
         else:
             if goal is None:
                 raise OptionValueError("--goal", None, f"--path {path} needs a goal")
             b = _pose("--goal", goal, None)
             if path == "line":
                 result = plan_path(robot, GeoPath.line(a, b), limits=limits, voltage=voltage,
-                                   grid=grid)  # fmt: skip
+                                   grid=grid, solver=solver)  # fmt: skip
             else:
                 result = MovePlanner(robot, limits=limits, voltage=voltage).plan(a, b)
         written = []

@@ -57,7 +57,7 @@ from rppm_opt.planning.plan import (
     check_plan,
     stacked,
 )
-from rppm_opt.problems.distribution import distribute
+from rppm_opt.problems.reachability import distribute_along, solve_topp_ra
 from rppm_opt.problems.topp import (
     PathDynamics,
     TOPPResult,
@@ -66,7 +66,10 @@ from rppm_opt.problems.topp import (
     solve_topp_nlp,
 )
 
-__all__ = ["path_dynamics", "plan_path"]
+__all__ = ["TOPP_SOLVERS", "path_dynamics", "plan_path"]
+
+#: The torque-limited time-optimal solvers of :func:`plan_path` (``solver=``).
+TOPP_SOLVERS = {"reachability": solve_topp_ra, "socp": solve_topp}
 
 
 # ----------------------------------------------------------------------------- paths
@@ -138,6 +141,7 @@ def plan_path(
     check: bool = True,
     margin_iterations: int = 12,
     tightening: str = "points",
+    solver: str = "socp",
 ) -> Plan:
     """The fastest motion along ``path`` within the torque limits (and voltage range).
 
@@ -169,6 +173,14 @@ def plan_path(
             intervals, by their ratio) or ``"uniform"`` (every limit scaled by the worst
             ratio). The voltage range is scaled uniformly in every mode; with a voltage
             range ``"points"`` acts as ``"local"`` (the NLP has no interior points).
+        solver: the torque-limited problem's solver, on the same discretisation:
+            ``"socp"`` (:func:`~rppm_opt.problems.topp.solve_topp`, Clarabel, the global
+            optimum) or ``"reachability"``
+            (:func:`~rppm_opt.problems.reachability.solve_topp_ra`: controllable sets on the
+            capability set's facets and a greedy pass, no iterative solver; 20-35x faster
+            per solve, up to 0.13 % slower at ``grid=200`` on the thesis path, the gap
+            falling as the grid refines; docs/guide/planning.md). With a voltage range
+            the NLP starts from either.
 
     Returns:
         A :class:`Plan` (``status`` says whether it is optimal, and where it is not):
@@ -179,7 +191,8 @@ def plan_path(
         InvalidSettingError: an ``objective`` other than ``"time"``, a voltage range that
             is not positive, a ``grid`` outside its bounds or not an integer, a negative
             ``margin_iterations``, a ``min_branch_sine`` outside ``[0, 1)``, a
-            ``tightening`` other than ``"points"``, ``"local"`` or ``"uniform"``.
+            ``tightening`` other than ``"points"``, ``"local"`` or ``"uniform"``, a
+            ``solver`` other than ``"reachability"`` or ``"socp"``.
         NotNumericError: text or None where a number is expected (``grid``, a pose, ...).
         PathError: waypoints that make no path (fewer than two, two that coincide, no
             length).
@@ -197,6 +210,11 @@ def plan_path(
         raise InvalidSettingError(
             f"tightening must be 'points', 'local' or 'uniform', got {tightening!r}"
         )
+    if solver not in TOPP_SOLVERS:
+        raise InvalidSettingError(
+            f"solver must be one of {', '.join(map(repr, TOPP_SOLVERS))}, got {solver!r}"
+        )
+    topp = TOPP_SOLVERS[solver]
     if not isinstance(path, Path):
         path = Path.waypoints(path)
     grid = _count(grid, "grid (intervals)", MIN_GRID_INTERVALS, MAX_GRID_INTERVALS)
@@ -231,8 +249,9 @@ def plan_path(
         if extra.size:
             idx = np.searchsorted(pd.s, extra, side="right") - 1
             inner = (idx, _points(robot, path, extra, load, params, friction))
-        res = solve_topp(pd, lim_k, sdot_start, sdot_end, viscous=bv, sdot_ref=ref,
-                         point_scale=ps, interior=inner)  # fmt: skip
+        opts = {"torques": vr is not None} if topp is solve_topp_ra else {}
+        res = topp(pd, lim_k, sdot_start, sdot_end, viscous=bv, sdot_ref=ref,
+                   point_scale=ps, interior=inner, **opts)  # fmt: skip
         ref = res.sdot if res.ok else None
         if vr_k is not None and res.ok:
             res = solve_topp_nlp(pd, lim_k, vr_k, sdot_start, sdot_end, initial=res, viscous=bv,
@@ -411,9 +430,8 @@ def _torques(robot, pd: PathDynamics, plan: Plan, res: TOPPResult, lim, vr, para
     a_pt = np.append(res.a, res.a[-1])
     rates = pd.rate * sd[:, None]
     tau_v = np.zeros_like(rates) if viscous is None else viscous * rates
-    W_v = pd.wrench(a_pt, res.b) + np.einsum("nkj,nj->nk", pd.A, tau_v)
     if vr is None:
-        tau = np.array([distribute(pd.A[i], W_v[i], lim).tau for i in range(pd.size)]) - tau_v
+        tau = distribute_along(pd.A, pd.wrench(a_pt, res.b), lim, shift=tau_v)
     else:
         tau = res.tau
     law_v = vr or _drive_voltage(voltage_range(robot, True), _dynamics(robot, params),
