@@ -65,6 +65,12 @@ def plan(
         str,
         typer.Option(help="a path's torque-limited solver: socp (Clarabel) or reachability"),
     ] = "socp",
+    jerk: Annotated[
+        float | None, float_option("bound on a path's jerk d^3s/dt^3, 1/s^3 (jerk-limited plan)")
+    ] = None,
+    torque_rate: Annotated[
+        float | None, float_option("bound on the drives' torque rate, N m/s (non-redundant)")
+    ] = None,
     png: Annotated[
         Path | None,
         typer.Option(help="write PNG_phase.png (paths) and PNG_torques.png with this prefix"),
@@ -75,6 +81,7 @@ def plan(
     import numpy as np
 
     from rppm_opt.figures.plan import phase_plane_figure, torque_figure
+    from rppm_opt.planning.jerk import plan_path_jerk
     from rppm_opt.planning.path import MAX_GRID_INTERVALS
     from rppm_opt.planning.path import Path as GeoPath
     from rppm_opt.planning.point_to_point import MovePlanner
@@ -95,18 +102,26 @@ def plan(
         if png is not None:
             png = output_path("--png", png)
         a = _pose("--start", start, tuple(start_pose(robot)))
+        bounded = jerk is not None or torque_rate is not None
+        if bounded and path == "move":
+            raise OptionValueError("--jerk", jerk, "jerk and torque-rate bounds are for paths")
+
+        def along(geo):
+            kw = {"limits": limits, "voltage": voltage, "grid": grid, "solver": solver}
+            if bounded:
+                return plan_path_jerk(robot, geo, jerk=jerk, torque_rate=torque_rate, **kw)
+            return plan_path(robot, geo, **kw)
+
         if path == "thesis":
             with about("--start", start):
                 geo = GeoPath.thesis(robot, start=None if start is None else _as_pose(a))
-            result = plan_path(robot, geo, limits=limits, voltage=voltage, grid=grid,
-                               solver=solver)  # fmt: skip
+            result = along(geo)
         else:
             if goal is None:
                 raise OptionValueError("--goal", None, f"--path {path} needs a goal")
             b = _pose("--goal", goal, None)
             if path == "line":
-                result = plan_path(robot, GeoPath.line(a, b), limits=limits, voltage=voltage,
-                                   grid=grid, solver=solver)  # fmt: skip
+                result = along(GeoPath.line(a, b))
             else:
                 result = MovePlanner(robot, limits=limits, voltage=voltage).plan(a, b)
         written = []
@@ -126,6 +141,7 @@ def plan(
         "status": result.status,
         "message": result.message,
         "duration_s": result.duration,
+        "unlimited_duration_s": getattr(result, "unlimited_duration", None),
         "infeasible_at": result.infeasible_at,
         "grid_points": int(result.t.size),
         "margin": result.margin,
@@ -146,6 +162,11 @@ def plan(
     rows = [
         ("status", result.status),
         ("duration (s)", result.duration),
+        *(
+            [("without the jerk / torque-rate bound (s)", out["unlimited_duration_s"])]
+            if out["unlimited_duration_s"] is not None
+            else []
+        ),
         ("grid points", out["grid_points"]),
         ("limit margin after the fine check", result.margin),
         ("solve time, with the checks (s)", result.solve_time),

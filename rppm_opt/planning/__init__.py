@@ -7,7 +7,10 @@ problems of :mod:`rppm_opt.problems.topp` and :mod:`rppm_opt.problems.ocp`:
   and second derivatives: a line, an arc, a C2 spline through waypoints, or the path of the
   thesis's test trajectory without its pauses (:meth:`Path.thesis`).
 - :func:`plan_path`: the fastest motion along a path under the torque limits (an SOCP,
-  globally optimal) and, with ``voltage``, the amplifiers' range (IPOPT from the SOCP).
+  globally optimal; or by reachability on the capability set's facets, ``solver=``) and,
+  with ``voltage``, the amplifiers' range (IPOPT from the SOCP).
+- :func:`plan_path_jerk`: the same with a bound on the path jerk or on the drives' torque
+  rate (a second stage from :func:`plan_path`'s solution, IPOPT), checked the same way.
 - :func:`plan_move`: a free-time point-to-point move (direct collocation, IPOPT), with the
   joint travel and a distance from the singularities as path constraints; the problem is
   built once per :class:`MovePlanner` and re-solved warm.
@@ -23,8 +26,9 @@ thesis's test trajectory, waypoint profiles, holds, speed scaling) and :mod:`.fe
 
 Modules: :mod:`.path` (paths), :mod:`.plan` (plans and their check), :mod:`.drive_limits`
 (the drives' torque and voltage limits a plan keeps), :mod:`.time_optimal` (path
-following), :mod:`.point_to_point` (moves), :mod:`.toppra_peer` (the same problem solved by
-toppra, an independent peer), :mod:`.trajectory`, :mod:`.feedforward`.
+following), :mod:`.jerk` (jerk and torque-rate limits), :mod:`.point_to_point` (moves),
+:mod:`.toppra_peer` (the same problem solved by toppra, an independent peer),
+:mod:`.trajectory`, :mod:`.feedforward`.
 
 A :class:`Plan` is a trajectory with exact twists and accelerations, so
 ``simulate(robot, trajectory=plan, feedforward="model")`` runs it on the simulated machine
@@ -46,6 +50,7 @@ friction term of the model is in the planners and in :func:`check_plan`.
 
 from rppm_opt.planning.drive_limits import TAU_MAX, voltage_range
 from rppm_opt.planning.feedforward import FeedforwardTable, ModelFeedforward, feedforward_table
+from rppm_opt.planning.jerk import JerkPlan, measure_motion, min_jerk_duration, plan_path_jerk
 from rppm_opt.planning.path import MAX_GRID_INTERVALS, MIN_GRID_INTERVALS, Path
 from rppm_opt.planning.plan import Plan, PlanCheck, check_plan
 from rppm_opt.planning.point_to_point import MovePlanner, default_moves, plan_move
@@ -68,6 +73,7 @@ __all__ = [
     "TAU_MAX",
     "FeedforwardTable",
     "Hold",
+    "JerkPlan",
     "ModelFeedforward",
     "MovePlanner",
     "Path",
@@ -80,9 +86,12 @@ __all__ = [
     "check_plan",
     "default_moves",
     "feedforward_table",
+    "measure_motion",
+    "min_jerk_duration",
     "path_dynamics",
     "plan_move",
     "plan_path",
+    "plan_path_jerk",
     "start_pose",
     "toppra_parametrisation",
     "voltage_range",

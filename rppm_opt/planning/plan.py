@@ -12,6 +12,7 @@ passes when every ratio stays below ``1 + CHECK_TOL``.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -245,6 +246,26 @@ class Plan(Trajectory):
             raise PlanningError(f"a {self.status} plan has no motion: {self.message}")
 
 
+_MAPS: OrderedDict = OrderedDict()
+_MAPS_KEPT = 64
+
+
+def mapped(fn, N: int):
+    """``fn.map(N)``, built once per function and size (the last :data:`_MAPS_KEPT` kept):
+    a plan's check and its re-solves evaluate the same model functions on the same sample
+    counts again and again, and building a map costs about as much as evaluating it."""
+    key = (id(fn), int(N))
+    hit = _MAPS.get(key)
+    if hit is not None and hit[0] is fn:
+        _MAPS.move_to_end(key)
+        return hit[1]
+    out = fn.map(int(N))
+    _MAPS[key] = (fn, out)
+    if len(_MAPS) > _MAPS_KEPT:
+        _MAPS.popitem(last=False)
+    return out
+
+
 def stacked(out, N: int) -> np.ndarray:
     """``(N, r, c)`` matrices from a mapped CasADi function's ``(r, c N)`` output."""
     arr = np.asarray(out)
@@ -317,11 +338,11 @@ def check_plan(plan: Plan, samples_per_interval: int = DEFAULT_SAMPLES, start=No
     t = (plan.t[:-1, None] + h[:, None] * sub[None, :]).ravel()
     x, v, u = plan.state(t)
     N = t.size
-    W = np.asarray(f.rigid_wrench.map(N)(x.T, v.T, u.T)).T
+    W = np.asarray(mapped(f.rigid_wrench, N)(x.T, v.T, u.T)).T
     if plan.load is not None:
         W = W + plan.load
-    A = stacked(f.wrench_matrix.map(N)(x.T), N)
-    rates = np.asarray(f.actuated_rates.map(N)(x.T, v.T)).T
+    A = stacked(mapped(f.wrench_matrix, N)(x.T), N)
+    rates = np.asarray(mapped(f.actuated_rates, N)(x.T, v.T)).T
     vr = plan.voltage
     Wc = None
     # the direction of motion at each sample, from inside its interval (at a reversal the
@@ -362,8 +383,8 @@ def check_plan(plan: Plan, samples_per_interval: int = DEFAULT_SAMPLES, start=No
             tf = (plan.t[:-1][turn, None] + h[turn, None] * fine[None, :]).ravel()
             xf, vf, uf = plan.state(tf)
             Nf = tf.size
-            Af = stacked(f.wrench_matrix.map(Nf)(xf.T), Nf)
-            rf = np.asarray(f.actuated_rates.map(Nf)(xf.T, vf.T)).T
+            Af = stacked(mapped(f.wrench_matrix, Nf)(xf.T), Nf)
+            rf = np.asarray(mapped(f.actuated_rates, Nf)(xf.T, vf.T)).T
             mf = _model_ratios(plan, dyn, xf, vf, uf, Af, rf).reshape(-1, FINE_SAMPLES)
             model_int[turn] = np.maximum(model_int[turn], mf.max(axis=1))
     else:
@@ -392,7 +413,7 @@ def check_plan(plan: Plan, samples_per_interval: int = DEFAULT_SAMPLES, start=No
 def _passive_rates(dyn, x, v) -> np.ndarray:
     """``(N, p)`` rates of the passive joints."""
     N = x.shape[0]
-    jp = np.asarray(dyn.functions.passive_jacobian.map(N)(x.T))
+    jp = np.asarray(mapped(dyn.functions.passive_jacobian, N)(x.T))
     jp = jp.reshape(len(dyn.passive), dyn.dof, N, order="F").transpose(2, 0, 1)
     return np.einsum("npm,nm->np", jp, v)
 
@@ -402,10 +423,10 @@ def _model_ratios(plan, dyn, x, v, u, A, rates) -> np.ndarray:
     f = dyn.functions
     N = x.shape[0]
     fc = dyn.drive_coulomb
-    W = np.asarray(f.required_wrench.map(N)(x.T, v.T, u.T)).T
+    W = np.asarray(mapped(f.required_wrench, N)(x.T, v.T, u.T)).T
     if plan.load is not None:
         W = W + plan.load
-    tau_f = np.asarray(f.actuated_friction.map(N)(rates.T)).T
+    tau_f = np.asarray(mapped(f.actuated_friction, N)(rates.T)).T
     W = W + np.einsum("nkj,nj->nk", A, tau_f)
     command = TorqueLimits(plan.limits.lo - fc, plan.limits.hi + fc)
     return min_max_ratio(A, W, command)[0]

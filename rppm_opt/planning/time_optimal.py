@@ -55,6 +55,7 @@ from rppm_opt.planning.plan import (
     Plan,
     PlanCheck,
     check_plan,
+    mapped,
     stacked,
 )
 from rppm_opt.problems.reachability import distribute_along, solve_topp_ra
@@ -102,8 +103,8 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
             raise type(exc)(f"the path at s = {s[i]:.4g}: {exc}") from None
     f = dyn.functions
     N1 = s.size
-    m, c = f.path_terms.map(N1)(x[:, :k].T, dx[:, :k].T, ddx[:, :k].T)
-    J = stacked(f.actuated_jacobian.map(N1)(x[:, :k].T), N1)
+    m, c = mapped(f.path_terms, N1)(x[:, :k].T, dx[:, :k].T, ddx[:, :k].T)
+    J = stacked(mapped(f.actuated_jacobian, N1)(x[:, :k].T), N1)
     rate = np.einsum("njk,nk->nj", J, dx[:, :k])
     base = np.zeros((N1, k)) if load is None else np.tile(load, (N1, 1))
     g = g_left = base
@@ -113,7 +114,7 @@ def path_dynamics(robot, path: Path, grid, load=None, params=None,
         g = base + dyn.bearing_coulomb_wrench(x[:, :k], (dx + 1e-6 * ddx)[:, :k])
     if path.breakpoints:
         xl, dxl, ddxl = path(s, side="left")
-        ml, cl = f.path_terms.map(N1)(xl[:, :k].T, dxl[:, :k].T, ddxl[:, :k].T)
+        ml, cl = mapped(f.path_terms, N1)(xl[:, :k].T, dxl[:, :k].T, ddxl[:, :k].T)
         m_left, c_left = np.asarray(ml).T, np.asarray(cl).T
     else:
         xl, dxl, ddxl = x, dx, ddx

@@ -1,0 +1,44 @@
+"""The compiled kernels and their plain-Python fallback give the same answers."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from rppm_opt.problems import kernels
+
+SCRIPT = """
+import json, numpy as np
+from rppm_opt.problems import kernels
+from rppm_opt.problems.reachability import solve_topp_ra
+from rppm_opt.problems.topp import PathDynamics
+N = 40
+s = np.linspace(0, 1, N + 1)
+m = np.column_stack([0.6 + 0.2 * np.sin(3 * s), 0.1 * s])
+c = np.column_stack([0.3 * np.cos(2 * s), 0.05 + 0 * s])
+A = np.tile(np.array([[1.0, 0.0, 1.0], [0.0, 1.0, 0.0]]), (N + 1, 1, 1))
+res = solve_topp_ra(PathDynamics(s, m, c, np.zeros((N + 1, 2)), A), 1.0)
+print(json.dumps({"backend": kernels.backend(), "b": res.b.tolist(), "T": res.duration}))
+"""
+
+
+def _run(pure: bool) -> dict:
+    env = dict(os.environ)
+    env.pop(kernels.PURE_PYTHON_ENV, None)
+    if pure:
+        env[kernels.PURE_PYTHON_ENV] = "1"
+    out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+                         text=True, check=True, timeout=300)  # fmt: skip
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(not kernels.COMPILED, reason="numba (the fast extra) is not installed")
+def test_the_fallback_is_plain_python_with_the_same_answer():
+    compiled, pure = _run(False), _run(True)
+    assert compiled["backend"] == "numba" and pure["backend"] == "python"
+    assert pure["T"] == pytest.approx(compiled["T"], rel=1e-13)
+    assert pure["b"] == pytest.approx(compiled["b"], rel=1e-12, abs=1e-15)
