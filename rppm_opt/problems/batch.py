@@ -1,11 +1,19 @@
 """Pose sweeps, the robot-agnostic part: batched wrench zonotopes and a chunk runner.
 
 A sweep evaluates the force capability of many wrench matrices at once, stacked as an
-``(N, m, n)`` array (one ``m x n`` wrench matrix per pose), with the batched closed form of
-:mod:`rppm_opt.problems.capability` (:func:`~rppm_opt.problems.capability.zonotope_batch`
-and the ``batch_*`` reductions). The single-pose functions ``capacity``,
-``moment_capacity`` and ``worst_force`` are that same code on a batch of one, so a sweep
-point and a single call give identical numbers.
+``(N, m, n)`` array (one ``m x n`` wrench matrix per pose), in one of two forms:
+
+- the per-pose kernels (:func:`capability_kernel`, :func:`inverse_condition_arrays`;
+  :mod:`rppm_opt.problems.kernels`: numba when installed, the same Python otherwise): the
+  facets of :func:`~rppm_opt.problems.capability.zonotope_batch` with the same scaling,
+  error-free cross products, tests and tolerances, one pose at a time, so that nothing of
+  size ``(N, K, n)`` is formed; the default when numba is installed;
+- the vectorised numpy path: :func:`~rppm_opt.problems.capability.zonotope_batch` and the
+  ``batch_*`` reductions of :mod:`rppm_opt.problems.capability`. The single-pose functions
+  ``capacity``, ``moment_capacity`` and ``worst_force`` are that code on a batch of one.
+
+Both give the same facets and agree to rounding (the tests compare them with each other,
+with the single-pose functions and with LPs, and each compiled kernel with its Python).
 
 A wrench matrix that is not finite, or whose moving columns span fewer than ``m``
 directions (relative singular-value threshold of the unit columns,
@@ -23,6 +31,7 @@ progress bar; the library draws none), returning results in chunk order.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -31,14 +40,22 @@ from typing import Any
 import numpy as np
 
 from rppm_opt.errors import ShapeError
+from rppm_opt.problems import kernels
 from rppm_opt.problems.capability import (
+    DIRECTION_RTOL,
+    FLAT_RTOL,
+    LINE_RTOL,
+    PARALLEL_RTOL,
     ZonotopeBatch,
+    _capacity_directions,
+    _limits,
     batch_capacity,
     batch_max_moment,
     batch_worst_force,
     stack_matrices,
     zonotope_batch,
 )
+from rppm_opt.problems.kernels import kernel
 
 __all__ = [
     "STATUS_ATTRS",
@@ -50,6 +67,9 @@ __all__ = [
     "batch_inverse_condition",
     "batch_max_moment",
     "batch_worst_force",
+    "capability_arrays",
+    "capability_kernel",
+    "inverse_condition_arrays",
     "map_chunks",
     "zonotope_batch",
 ]
@@ -89,10 +109,23 @@ STATUS_ATTRS = {
 }
 
 
-def batch_inverse_condition(A: Any, moment_scale: float = 1.0) -> np.ndarray:
+def batch_inverse_condition(
+    A: Any, moment_scale: float = 1.0, compiled: bool | None = None
+) -> np.ndarray:
     """Smallest over largest singular value of each ``A`` with its moment row divided by
-    ``moment_scale`` (a length): ``(N,)``; 0 for non-finite or wide-row matrices."""
-    A = stack_matrices(A).copy()
+    ``moment_scale`` (a length): ``(N,)``; 0 for non-finite or wide-row matrices.
+
+    ``compiled``: None runs the kernel :func:`_inverse_condition_kernel` when numba is
+    installed (:data:`rppm_opt.problems.kernels.COMPILED`) and numpy's batched SVD
+    otherwise; True / False force one of them (the kernel runs as Python without numba).
+    Both give the singular values to rounding.
+    """
+    A = stack_matrices(A)
+    if _use_kernel(compiled):
+        out = np.zeros(len(A))
+        cols = np.ascontiguousarray(np.swapaxes(A, 1, 2))
+        return inverse_condition_arrays(cols, moment_scale, np.ones(len(A), np.bool_), out)
+    A = A.copy()
     _, m, n = A.shape
     finite = np.all(np.isfinite(A), axis=(1, 2))
     A[~finite] = 0.0
@@ -103,6 +136,23 @@ def batch_inverse_condition(A: Any, moment_scale: float = 1.0) -> np.ndarray:
         ic = sv[:, -1] / sv[:, 0]
     good = finite & (sv[:, 0] > 0.0) & (n >= m)
     return np.where(good, ic, 0.0)
+
+
+def inverse_condition_arrays(
+    cols: np.ndarray, moment_scale: float, run: np.ndarray, out: np.ndarray
+) -> np.ndarray:
+    """The kernel behind :func:`batch_inverse_condition`, in place on checked arrays.
+
+    ``cols`` ``(N, n, m)`` C-contiguous: the columns of each matrix; ``out[p]`` is written
+    where ``run[p]`` and kept elsewhere; returns ``out``.
+    """
+    _inverse_condition_kernel(
+        np.ascontiguousarray(cols, dtype=float),
+        float(moment_scale),
+        np.ascontiguousarray(run, dtype=np.bool_),
+        out,
+    )
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,13 +176,92 @@ class BatchCapability:
     degenerate: np.ndarray
 
 
-def batch_capability(A: Any, limits: Any, directions: Any) -> BatchCapability:
-    """Every capability a sweep reports, for a ``(N, 3, n)`` stack of wrench matrices."""
+_PURE_MOMENTS = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+
+
+def _use_kernel(compiled: bool | None) -> bool:
+    return kernels.COMPILED if compiled is None else bool(compiled)
+
+
+def batch_capability(
+    A: Any, limits: Any, directions: Any, compiled: bool | None = None
+) -> BatchCapability:
+    """Every capability a sweep reports, for a ``(N, 3, n)`` stack of wrench matrices.
+
+    Args:
+        A: ``(N, 3, n)`` wrench matrices (one ``(3, n)`` matrix is a batch of one).
+        limits: Torque limits shared by every pose (they must contain zero torque).
+        directions: ``(D, 3)`` capacity directions (or one ``(3,)`` direction).
+        compiled: None runs the per-pose kernel :func:`capability_kernel` when numba is
+            installed (:data:`rppm_opt.problems.kernels.COMPILED`) and the vectorised numpy
+            path (:func:`zonotope_batch` and the ``batch_*`` reductions) otherwise; True /
+            False force one of them. Both form the same facets with the same arithmetic
+            and agree to rounding.
+    """
+    if not _use_kernel(compiled):
+        return _batch_capability_numpy(A, limits, directions)
+    A = stack_matrices(A)
+    if A.shape[1] != 3:
+        raise ShapeError("batch_capability needs 3-row wrench matrices (fx, fy, mz)")
+    lim = _limits(limits, A.shape[2])
+    lim.require_zero()
+    d = np.ascontiguousarray(_capacity_directions(directions, 3))
+    N = len(A)
+    cols = np.ascontiguousarray(np.swapaxes(A, 1, 2))
+    cap, scalars, degenerate = capability_arrays(cols, lim.lo, lim.hi, d, np.ones(N, np.bool_))
+    return BatchCapability(
+        capacity=cap,
+        worst_force=scalars[:, 0],
+        moment_ccw=scalars[:, 1],
+        moment_cw=scalars[:, 2],
+        max_moment_ccw=scalars[:, 3],
+        max_moment_cw=scalars[:, 4],
+        degenerate=degenerate,
+    )
+
+
+def capability_arrays(
+    cols: np.ndarray, lo: np.ndarray, hi: np.ndarray, directions: np.ndarray, run: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel behind :func:`batch_capability`, on arrays already checked.
+
+    Args:
+        cols: ``(N, n, 3)`` C-contiguous: the columns of each wrench matrix (``A`` with its
+            last two axes swapped).
+        lo, hi: ``(n,)`` torque limits, containing zero.
+        directions: ``(D, 3)`` non-zero finite capacity directions.
+        run: ``(N,)`` bool: the poses to evaluate (the others keep NaN values).
+
+    Returns:
+        ``capacity`` ``(N, D)``; ``scalars`` ``(N, 5)``: worst force at ``mz = 0``, pure
+        moment ccw / cw, largest moment ccw / cw; ``degenerate`` ``(N,)``. NaN wherever
+        ``run`` is False or the pose is degenerate.
+    """
+    N = cols.shape[0]
+    cap = np.full((N, directions.shape[0]), np.nan)
+    scalars = np.full((N, 5), np.nan)
+    degenerate = np.zeros(N, np.bool_)
+    dirs = np.ascontiguousarray(np.vstack([directions, _PURE_MOMENTS]), dtype=float)
+    capability_kernel(
+        cols,
+        np.ascontiguousarray(lo, dtype=float),
+        np.ascontiguousarray(hi, dtype=float),
+        dirs,
+        0.0,
+        np.ascontiguousarray(run, dtype=np.bool_),
+        cap,
+        scalars,
+        degenerate,
+    )
+    return cap, scalars, degenerate
+
+
+def _batch_capability_numpy(A: Any, limits: Any, directions: Any) -> BatchCapability:
     Z = zonotope_batch(A, limits)
     if Z.dim != 3:
         raise ShapeError("batch_capability needs 3-row wrench matrices (fx, fy, mz)")
     cap = batch_capacity(Z, directions)
-    moments = batch_capacity(Z, np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]))
+    moments = batch_capacity(Z, _PURE_MOMENTS)
     top, bottom = batch_max_moment(Z)
     return BatchCapability(
         capacity=cap,
@@ -143,6 +272,307 @@ def batch_capability(A: Any, limits: Any, directions: Any) -> BatchCapability:
         max_moment_cw=bottom,
         degenerate=~Z.ok,
     )
+
+
+# --------------------------------------------------------------------------- kernels
+# The per-pose form of zonotope_batch and the batch_* reductions (numba when installed, the
+# same Python otherwise): the same column scaling by powers of two, the same error-free
+# cross products, the same tests and tolerances, in the same order, one pose at a time, so
+# that nothing of size (N, K, n) is ever formed. Singular values come from one-sided
+# (Hestenes) Jacobi rotations instead of LAPACK: both are accurate to a few ulps of the
+# largest singular value.
+
+_SPLIT = 134217729.0  # 2**27 + 1, as in rppm_opt.problems.capability
+_JACOBI_EPS = float(np.finfo(float).eps)
+_JACOBI_SWEEPS = 60
+#: det(G) / trace(G)^3 of the unit columns' Gram matrix above which sigma_min / sigma_max
+#: exceeds 1e-6 (far above FLAT_RTOL, beyond any rounding of the determinant), so that
+#: the singular values need not be computed.
+_GRAM_SAFE = 1e-12
+
+
+@kernel
+def _pow2_scaled(a0, a1, a2, e):  # pragma: no cover - compiled
+    """``(a0, a1, a2) * 2**-e``, exactly (``math.ldexp`` each where ``2**-e`` is not a
+    normal number)."""
+    if -1021 <= e <= 1021:
+        f = math.ldexp(1.0, -e)
+        return a0 * f, a1 * f, a2 * f
+    return math.ldexp(a0, -e), math.ldexp(a1, -e), math.ldexp(a2, -e)
+
+
+@kernel
+def singular_extremes(g):  # pragma: no cover - compiled
+    """Largest and smallest singular value of ``g`` ``(k, n)``, ``k <= n``, entries below 1
+    in magnitude (one-sided Jacobi on its rows; ``g`` is overwritten)."""
+    k, n = g.shape
+    for _ in range(_JACOBI_SWEEPS):
+        rotated = False
+        for a in range(k - 1):
+            for b in range(a + 1, k):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for i in range(n):
+                    x = g[a, i]
+                    y = g[b, i]
+                    alpha += x * x
+                    beta += y * y
+                    gamma += x * y
+                if gamma == 0.0 or abs(gamma) <= _JACOBI_EPS * math.sqrt(alpha) * math.sqrt(beta):
+                    continue
+                diff = beta - alpha
+                if abs(diff) > 1e150 * abs(gamma):
+                    t = gamma / diff  # 1 / (2 zeta) for a huge zeta, without overflow
+                else:
+                    zeta = diff / (2.0 * gamma)
+                    t = math.copysign(1.0, zeta) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                if t == 0.0:  # a rotation below rounding: the pair is orthogonal
+                    continue
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(n):
+                    x = g[a, i]
+                    y = g[b, i]
+                    g[a, i] = c * x - s * y
+                    g[b, i] = s * x + c * y
+                rotated = True
+        if not rotated:
+            break
+    smax = 0.0
+    smin = np.inf
+    for a in range(k):
+        ss = 0.0
+        for i in range(n):
+            ss += g[a, i] * g[a, i]
+        sv = math.sqrt(ss)
+        smax = max(smax, sv)
+        smin = min(smin, sv)
+    return smax, smin
+
+
+@kernel
+def _inverse_condition_kernel(cols, moment_scale, run, out):  # pragma: no cover - compiled
+    """``out[p]`` = the inverse condition number of ``cols[p].T`` (see
+    :func:`batch_inverse_condition`) where ``run[p]``."""
+    N, n, m = cols.shape
+    g = np.empty((m, n))
+    for p in range(N):
+        if not run[p]:
+            continue
+        finite = True
+        for i in range(n):
+            for r in range(m):
+                if not np.isfinite(cols[p, i, r]):
+                    finite = False
+        if not finite or n < m:
+            out[p] = 0.0
+            continue
+        big = 0.0
+        for i in range(n):
+            for r in range(m):
+                v = cols[p, i, r]
+                if m == 3 and r == 2:
+                    v = v / moment_scale
+                g[r, i] = v
+                big = max(big, abs(v))
+        if not big > 0.0 or not np.isfinite(big):
+            out[p] = 0.0
+            continue
+        e = math.frexp(big)[1]
+        for i in range(n):
+            for r in range(m):
+                g[r, i] = math.ldexp(g[r, i], -e)
+        smax, smin = singular_extremes(g)
+        out[p] = smin / smax if smax > 0.0 else 0.0
+
+
+@kernel
+def capability_kernel(cols, lo, hi, dirs, mz, run, cap, scalars, degenerate):  # pragma: no cover
+    """Facets and capability of each pose ``p`` with ``run[p]``, in place.
+
+    ``cols`` ``(N, n, 3)``: the wrench matrices' columns; ``dirs`` ``(D + 2, 3)``: the
+    capacity directions followed by the pure moments ``(0, 0, 1)`` and ``(0, 0, -1)``;
+    ``mz``: the moment of the worst-force slice. Writes ``cap`` ``(N, D)``, ``scalars``
+    ``(N, 5)`` (worst force, pure moments ccw / cw, largest moments ccw / cw) and
+    ``degenerate`` (left as they are where the pose is degenerate or not run).
+    """
+    N, n, _ = cols.shape
+    D = dirs.shape[0] - 2
+    K = n * (n - 1) // 2
+    s = np.empty((n, 3))
+    na = np.empty(n)
+    gen = np.empty(n, np.bool_)
+    unit = np.empty((3, n))
+    U = np.empty((K, 3))
+    keep = np.empty(K, np.bool_)
+    h_pos = np.empty(K)
+    h_neg = np.empty(K)
+    c3 = np.empty(3)
+    dn = np.empty((D + 2, 3))
+    dscale = np.empty(D + 2)
+    for k in range(D + 2):
+        sc = max(abs(dirs[k, 0]), abs(dirs[k, 1]), abs(dirs[k, 2]))
+        dscale[k] = sc
+        for r in range(3):
+            dn[k, r] = dirs[k, r] / sc
+    for p in range(N):
+        if not run[p]:
+            continue
+        finite = True
+        for i in range(n):
+            for r in range(3):
+                if not np.isfinite(cols[p, i, r]):
+                    finite = False
+        if not finite:
+            degenerate[p] = True
+            continue
+        # generators; columns scaled by a power of two to a largest entry in [0.5, 1)
+        n_gen = 0
+        for i in range(n):
+            a0 = cols[p, i, 0]
+            a1 = cols[p, i, 1]
+            a2 = cols[p, i, 2]
+            gen[i] = hi[i] > lo[i] and (a0 != 0.0 or a1 != 0.0 or a2 != 0.0)
+            e = math.frexp(max(abs(a0), abs(a1), abs(a2)))[1]
+            s0, s1, s2 = _pow2_scaled(a0, a1, a2, e)
+            s[i, 0] = s0
+            s[i, 1] = s1
+            s[i, 2] = s2
+            norm = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            na[i] = norm
+            if gen[i] and norm > 0.0:
+                n_gen += 1
+                unit[0, i] = s0 / norm
+                unit[1, i] = s1 / norm
+                unit[2, i] = s2 / norm
+            else:
+                unit[0, i] = 0.0
+                unit[1, i] = 0.0
+                unit[2, i] = 0.0
+        # full rank: the unit generating columns span the three rows (sigma_min / sigma_max
+        # above FLAT_RTOL). Their Gram matrix bounds that ratio from below by
+        # sqrt(det / trace^3); only where the bound is not far above FLAT_RTOL are the
+        # singular values computed.
+        if n_gen < 3:
+            degenerate[p] = True
+            continue
+        g00 = g01 = g02 = g11 = g12 = g22 = 0.0
+        for i in range(n):
+            u0 = unit[0, i]
+            u1 = unit[1, i]
+            u2 = unit[2, i]
+            g00 += u0 * u0
+            g01 += u0 * u1
+            g02 += u0 * u2
+            g11 += u1 * u1
+            g12 += u1 * u2
+            g22 += u2 * u2
+        det = (
+            g00 * (g11 * g22 - g12 * g12)
+            - g01 * (g01 * g22 - g12 * g02)
+            + g02 * (g01 * g12 - g11 * g02)
+        )
+        trace = g00 + g11 + g22
+        if not det > _GRAM_SAFE * trace * trace * trace:
+            smax, smin = singular_extremes(unit)
+            if not (smax > 0.0 and smin > FLAT_RTOL * max(smax, 1e-300)):
+                degenerate[p] = True
+                continue
+        # candidate facet normals: error-free cross products of the scaled column pairs
+        k = 0
+        for i in range(n):
+            for j in range(i + 1, n):
+                for r in range(3):
+                    # component r of s_i x s_j is u v - w z
+                    if r == 0:
+                        u, v, w, z = s[i, 1], s[j, 2], s[i, 2], s[j, 1]
+                    elif r == 1:
+                        u, v, w, z = s[i, 2], s[j, 0], s[i, 0], s[j, 2]
+                    else:
+                        u, v, w, z = s[i, 0], s[j, 1], s[i, 1], s[j, 0]
+                    # two_product(u, v) and two_product(w, z) (Dekker's splitting)
+                    p1 = u * v
+                    su = _SPLIT * u
+                    sv = _SPLIT * v
+                    uh = su - (su - u)
+                    vh = sv - (sv - v)
+                    ul = u - uh
+                    vl = v - vh
+                    e1 = ((uh * vh - p1) + uh * vl + ul * vh) + ul * vl
+                    q1 = w * z
+                    sw = _SPLIT * w
+                    sz = _SPLIT * z
+                    wh = sw - (sw - w)
+                    zh = sz - (sz - z)
+                    wl = w - wh
+                    zl = z - zh
+                    f1 = ((wh * zh - q1) + wh * zl + wl * zh) + wl * zl
+                    c3[r] = (p1 - q1) + (e1 - f1)
+                e = math.frexp(max(abs(c3[0]), abs(c3[1]), abs(c3[2])))[1]
+                t0, t1, t2 = _pow2_scaled(c3[0], c3[1], c3[2], e)
+                norm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+                ok = norm > 0.0 and gen[i] and gen[j]
+                # |a x b| / (|a| |b|): the sine of the angle between the columns
+                ok = ok and math.ldexp(norm, e) / (na[i] * na[j]) > PARALLEL_RTOL
+                keep[k] = ok
+                if ok:
+                    U[k, 0] = t0 / norm
+                    U[k, 1] = t1 / norm
+                    U[k, 2] = t2 / norm
+                else:
+                    U[k, 0] = 0.0
+                    U[k, 1] = 0.0
+                    U[k, 2] = 0.0
+                # offsets of the facet pair +U and -U (support values)
+                hp = 0.0
+                hn = 0.0
+                for q in range(n):
+                    proj = U[k, 0] * cols[p, q, 0] + U[k, 1] * cols[p, q, 1]
+                    proj = proj + U[k, 2] * cols[p, q, 2]
+                    hp += max(hi[q] * proj, lo[q] * proj)
+                    hn += max(hi[q] * -proj, lo[q] * -proj)
+                h_pos[k] = hp
+                h_neg[k] = hn
+                k += 1
+        # capacities: the nearest facet crossing each direction
+        for dd in range(D + 2):
+            best = np.inf
+            for k in range(K):
+                if not keep[k]:
+                    continue
+                nd = U[k, 0] * dn[dd, 0] + U[k, 1] * dn[dd, 1] + U[k, 2] * dn[dd, 2]
+                if nd > DIRECTION_RTOL:
+                    best = min(best, h_pos[k] / nd)
+                elif -nd > DIRECTION_RTOL:
+                    best = min(best, h_neg[k] / -nd)
+            if dd < D:
+                cap[p, dd] = best / dscale[dd]
+            else:
+                scalars[p, 1 + dd - D] = best / dscale[dd]
+        # worst force: the nearest facet line of the slice at mz
+        worst = np.inf
+        flat_bad = False
+        for k in range(K):
+            if not keep[k]:
+                continue
+            nxy = math.sqrt(U[k, 0] * U[k, 0] + U[k, 1] * U[k, 1])
+            bp = h_pos[k] - U[k, 2] * mz
+            bn = h_neg[k] - -U[k, 2] * mz
+            if nxy > LINE_RTOL:
+                worst = min(worst, bp / nxy, bn / nxy)
+            elif bp < 0.0 or bn < 0.0:
+                flat_bad = True
+        scalars[p, 0] = 0.0 if flat_bad else max(worst, 0.0)
+        # largest moments: support values along +mz and -mz
+        top = 0.0
+        bottom = 0.0
+        for q in range(n):
+            pz = cols[p, q, 2]
+            top += max(hi[q] * pz, lo[q] * pz)
+            bottom += max(-hi[q] * pz, -lo[q] * pz)
+        scalars[p, 3] = top
+        scalars[p, 4] = bottom
 
 
 def _is_dask_client(executor: Any) -> bool:

@@ -725,15 +725,7 @@ def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
         directions: ``(D, m)`` wrench directions, used as given (unit directions give N
             or N m), or one ``(m,)`` direction.
     """
-    d = _checks.as_float_array(directions, "directions")
-    if d.ndim == 1:
-        d = d[None]
-    if d.ndim != 2 or d.shape[1] != Z.dim or d.shape[0] == 0:
-        raise ShapeError(f"directions must have shape (D, {Z.dim}), got {d.shape}")
-    if not np.all(np.isfinite(d)):
-        raise NonFiniteInputError(f"directions are not finite: {d.tolist()}")
-    if np.any(~np.any(d, axis=1)):
-        raise InvalidInputError(f"directions must be non-zero: {d.tolist()}")
+    d = _capacity_directions(directions, Z.dim)
     scale = np.max(np.abs(d), axis=1)
     nd = Z.normals @ (d / scale[:, None]).T
     up = (nd > DIRECTION_RTOL) & Z.valid[..., None]
@@ -742,6 +734,20 @@ def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:
     with np.errstate(over="ignore"):  # a tiny direction: a capacity beyond the floats
         cap = np.min(t, axis=1) / scale
     return np.where(Z.ok[:, None], cap, np.nan)
+
+
+def _capacity_directions(directions: Any, m: int) -> np.ndarray:
+    """``(D, m)`` finite non-zero capacity directions (one ``(m,)`` direction is D = 1)."""
+    d = _checks.as_float_array(directions, "directions")
+    if d.ndim == 1:
+        d = d[None]
+    if d.ndim != 2 or d.shape[1] != m or d.shape[0] == 0:
+        raise ShapeError(f"directions must have shape (D, {m}), got {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise NonFiniteInputError(f"directions are not finite: {d.tolist()}")
+    if np.any(~np.any(d, axis=1)):
+        raise InvalidInputError(f"directions must be non-zero: {d.tolist()}")
+    return d
 
 
 def batch_worst_force(Z: ZonotopeBatch, mz: float = 0.0) -> np.ndarray:

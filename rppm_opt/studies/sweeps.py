@@ -5,9 +5,12 @@ the chunk runner) lives in :mod:`rppm_opt.problems.batch`, which knows nothing o
 
 For every layout (a :class:`SweepCase`: mechanism, actuated joints, working modes, torque
 limits) and every pose of a grid or list, :func:`sweep` evaluates the robot's compiled
-CasADi functions batched over a chunk of poses (``casadi.Function.map``: the same SX
-expressions that :meth:`RPPM.wrench_matrix` and :meth:`RPPM.ik` evaluate one pose at a
-time) and reports, as an :class:`xarray.Dataset`:
+CasADi functions batched over a chunk of poses (``casadi.Function.map`` through its buffer
+interface: the same SX expressions that :meth:`RPPM.wrench_matrix` and :meth:`RPPM.ik`
+evaluate one pose at a time, first ``cos t2`` alone to find the poses in reach, then the
+rest at those poses only), then the capability of every pose with the per-pose kernels of
+:mod:`rppm_opt.problems.batch` (numba when installed; the vectorised numpy path
+otherwise, or with ``compiled=False``), and reports, as an :class:`xarray.Dataset`:
 
 - ``status``: ok / unreachable / singular / degenerate
   (:class:`~rppm_opt.problems.batch.PoseStatus`); capability values are NaN exactly where
@@ -38,11 +41,14 @@ from __future__ import annotations
 
 import functools
 import json
+import math
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 import rppm_opt
@@ -55,8 +61,11 @@ from rppm_opt.problems.batch import (
     PoseStatus,
     batch_capability,
     batch_inverse_condition,
+    capability_arrays,
+    inverse_condition_arrays,
     map_chunks,
 )
+from rppm_opt.problems.kernels import COMPILED, kernel
 from rppm_opt.problems.limits import torque_limits
 
 xr = require("xarray", "studies", "the pose sweeps (rppm_opt.studies.sweeps)")
@@ -137,7 +146,11 @@ class SweepCase:
         cls, name: str, tau_max: Any = 4.2, modes: Any = None, label: str | None = None, **kw
     ) -> SweepCase:
         """A named preset (:data:`rppm_opt.models.PRESETS`) labelled by its name."""
-        robot = RPPM.preset(name, modes=modes, **kw)
+        try:
+            key = tuple(modes) if isinstance(modes, list | tuple) else modes
+            robot = _preset_robot(name, key, **kw)
+        except TypeError:  # an unhashable argument: build it afresh
+            robot = RPPM.preset(name, modes=modes, **kw)
         return cls.from_robot(robot, tau_max, label if label is not None else name)
 
     @classmethod
@@ -176,6 +189,12 @@ class SweepCase:
         }
 
 
+@functools.lru_cache(maxsize=32)
+def _preset_robot(name: str, modes: Any, **kw) -> RPPM:
+    """The robot of a preset, built once per process (a case only reads its layout)."""
+    return RPPM.preset(name, modes=modes, **kw)
+
+
 def _robot_key(case: SweepCase) -> tuple:
     """What the robot of ``case`` is built from (the key of :func:`_evaluator`'s cache)."""
     return (
@@ -190,7 +209,20 @@ def _robot_key(case: SweepCase) -> tuple:
 
 
 class _Evaluator:
-    """A robot and its compiled functions mapped over chunks of poses (cached per size)."""
+    """A robot and its compiled functions mapped over blocks of poses.
+
+    :meth:`kinematics` evaluates, through CasADi's buffer interface (no conversion of
+    CasADi matrices), one function of the pose whose outputs are the robot's own
+    ``wrench_matrix`` and ``ik`` expressions with their common subexpressions shared
+    (``casadi.cse``: the same operations on the same values, so the same numbers), mapped
+    over :attr:`BLOCK` poses at a time (one mapped function and its buffers per thread);
+    :meth:`reach` does the same for ``cos t2`` alone. :meth:`mapped` is the robot's
+    functions mapped one by one over a whole chunk (cached per size: the numpy path of
+    :func:`evaluate_poses`, as sweeps ran before the kernels).
+    """
+
+    #: Poses per mapped call of :meth:`kinematics` and :meth:`reach`.
+    BLOCK = 1024
 
     def __init__(self, key: tuple) -> None:
         mechanism, actuated, modes, branches, locked, geometry, tol = key
@@ -211,12 +243,72 @@ class _Evaluator:
             ]
         )
         self._maps: dict[tuple[str, int], Any] = {}
+        pose = ca.SX.sym("pose", 3)
+        a_mat, arms, cos2 = r.functions.wrench_matrix.function(pose)
+        q = r.functions.ik.function(pose)[0]
+        outs = ca.cse([ca.densify(o) for o in (a_mat, arms, cos2, q)])
+        self.kinematics_function = ca.Function(
+            "sweep_kinematics", [pose], outs, ["pose"], ["A", "relative_arms", "cos_t2", "q"]
+        )
+        #: ``cos_t2`` alone (the same expressions): which poses are in reach at all.
+        self.reach_function = ca.Function(
+            "sweep_reach", [pose], [ca.densify(cos2)], ["pose"], ["cos_t2"]
+        )
+        self._local = threading.local()
 
     def mapped(self, name: str, n: int):
         key = (name, n)
         if key not in self._maps:
             self._maps[key] = getattr(self.robot.functions, name).function.map(n)
         return self._maps[key]
+
+    def _blocks(self, name: str) -> tuple[Any, np.ndarray, list[np.ndarray]]:
+        """This thread's ``(run, arg, results)`` of ``name`` mapped over :attr:`BLOCK`."""
+        blocks = getattr(self._local, "blocks", None)
+        if blocks is None:
+            blocks = self._local.blocks = {}
+        if name not in blocks:
+            f = getattr(self, name).map(self.BLOCK)
+            buf, run = f.buffer()
+            arg = np.zeros(f.nnz_in(0))
+            res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+            buf.set_arg(0, memoryview(arg))
+            for i, r in enumerate(res):
+                buf.set_res(i, memoryview(r))
+            blocks[name] = (buf, run, arg, res)
+        return blocks[name][1:]
+
+    def _evaluate(self, name: str, poses: np.ndarray, widths: tuple[int, ...]):
+        """Outputs of ``name`` at ``poses`` ``(3, N)``, block by block: ``(N, width)``
+        arrays (the last block is padded with its first pose and the padding dropped)."""
+        run, arg, res = self._blocks(name)
+        n, B = poses.shape[1], self.BLOCK
+        outs = [np.empty((n, w)) for w in widths]
+        flat = np.ascontiguousarray(poses.T)  # one pose after the other: column-major (3, N)
+        for a in range(0, n, B):
+            b = min(a + B, n)
+            block = arg.reshape(B, 3)
+            block[: b - a] = flat[a:b]
+            block[b - a :] = flat[a]
+            run()
+            for o, r, w in zip(outs, res, widths, strict=True):
+                o[a:b] = r.reshape(B, w)[: b - a]
+        return outs
+
+    def reach(self, poses: np.ndarray) -> np.ndarray:
+        """``cos_t2`` ``(N, nb)`` at ``poses`` ``(3, N)`` (:attr:`reach_function`)."""
+        return self._evaluate("reach_function", poses, (len(self.robot.branches),))[0]
+
+    def kinematics(self, poses: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(cols, arms, cos2, q)`` at ``poses`` ``(3, N)``: the wrench matrices' columns
+        ``(N, n, 3)`` (``A`` with its last two axes swapped), ``relative_arms`` ``(N, 2 nb)``,
+        ``cos_t2`` ``(N, nb)`` and the joint angles ``(N, 3 nb)``, all new arrays."""
+        r = self.robot
+        n_act, nb = len(r.actuated), len(r.branches)
+        cols, arms, cos2, q = self._evaluate(
+            "kinematics_function", poses, (3 * n_act, 2 * nb, nb, len(r.joints))
+        )
+        return cols.reshape(-1, n_act, 3), arms, cos2, q
 
 
 @functools.lru_cache(maxsize=32)
@@ -231,6 +323,7 @@ class _Options:
     joint_limits: JointLimits
     base_clearance: float | None
     capability: bool = True
+    compiled: bool | None = None
 
 
 def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
@@ -252,15 +345,140 @@ def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     return np.where(inside, 0.0, dist)
 
 
+@kernel
+def _collision_free_kernel(poses, offsets, bases, clearance, out):  # pragma: no cover
+    """``out[p]`` &= every base is at least ``clearance`` from the platform triangle of
+    pose ``p`` (outside it): :func:`_point_triangle_distance` one pose at a time."""
+    N = poses.shape[1]
+    tx = np.empty(3)
+    ty = np.empty(3)
+    for p in range(N):
+        c = math.cos(poses[2, p])
+        s = math.sin(poses[2, p])
+        for k in range(3):
+            tx[k] = poses[0, p] + c * offsets[k, 0] - s * offsets[k, 1]
+            ty[k] = poses[1, p] + s * offsets[k, 0] + c * offsets[k, 1]
+        for j in range(bases.shape[0]):
+            px = bases[j, 0]
+            py = bases[j, 1]
+            n_pos = 0
+            n_neg = 0
+            dist = np.inf
+            for k in range(3):
+                ux = tx[k]
+                uy = ty[k]
+                vx = tx[(k + 1) % 3]
+                vy = ty[(k + 1) % 3]
+                ex = vx - ux
+                ey = vy - uy
+                wx = px - ux
+                wy = py - uy
+                cr = ex * wy - ey * wx
+                if cr >= 0.0:
+                    n_pos += 1
+                if cr <= 0.0:
+                    n_neg += 1
+                t = (wx * ex + wy * ey) / (ex * ex + ey * ey)
+                t = min(max(t, 0.0), 1.0)
+                dx = px - (ux + t * ex)
+                dy = py - (uy + t * ey)
+                dist = min(dist, math.sqrt(dx * dx + dy * dy))
+            if n_pos == 3 or n_neg == 3:
+                dist = 0.0
+            if not dist >= clearance:
+                out[p] = False
+
+
 def evaluate_poses(case: SweepCase, poses: np.ndarray, options: _Options) -> dict[str, np.ndarray]:
     """Every sweep quantity at ``poses`` ``(3, N)`` for one case (the chunk function).
 
     Never raises for a bad pose: unreachable, singular and degenerate poses get a status
-    code and NaN values.
+    code and NaN values. ``options.compiled`` (None: whether numba is installed,
+    :data:`rppm_opt.problems.kernels.COMPILED`) chooses between two evaluations that give
+    the same values to rounding:
+
+    - the kernels: ``cos t2`` alone at every pose (which poses are in reach), then one
+      mapped CasADi function for the wrench matrix, arms and joint angles at the poses in
+      reach only, then the per-pose kernels
+      (:func:`~rppm_opt.problems.batch.capability_arrays`,
+      :func:`~rppm_opt.problems.batch.inverse_condition_arrays`, the collision check);
+    - the numpy path (False): the robot's functions mapped one by one over every pose,
+      then :func:`~rppm_opt.problems.batch.batch_capability`'s vectorised reductions.
     """
     ev = _evaluator(_robot_key(case))
-    robot = ev.robot
     poses = np.ascontiguousarray(poses, dtype=float)
+    if COMPILED if options.compiled is None else options.compiled:
+        return _evaluate_kernels(ev, case, poses, options)
+    return _evaluate_numpy(ev, case, poses, options)
+
+
+_SCALARS = ("worst_force", "moment_ccw", "moment_cw", "max_moment_ccw", "max_moment_cw")
+
+
+def _evaluate_kernels(
+    ev: _Evaluator, case: SweepCase, poses: np.ndarray, options: _Options
+) -> dict[str, np.ndarray]:
+    robot = ev.robot
+    n_pose = poses.shape[1]
+    unreachable = np.any(np.abs(ev.reach(poses)) > 1.0 + REACH_TOL, axis=1)
+    idx = np.flatnonzero(~unreachable)
+    sub = np.ascontiguousarray(poses[:, idx])
+    cols, arms, cos2, q = ev.kinematics(sub)
+    n = len(idx)
+    act_arms = arms[:, ev.columns]
+    singular = np.any(np.abs(act_arms) < robot.singular_tol, axis=1) | ~np.all(
+        np.isfinite(act_arms), axis=1
+    )
+    status = np.where(singular, PoseStatus.SINGULAR, PoseStatus.OK).astype(np.int8)
+    # conditioning, as RPPM.conditioning
+    with np.errstate(invalid="ignore"):
+        sine = np.min(np.sqrt(np.clip(1.0 - cos2**2, 0.0, 1.0)), axis=1)
+    ic = inverse_condition_arrays(
+        cols, robot.characteristic_length, np.ones(n, np.bool_), np.zeros(n)
+    )
+    # joint limits
+    blocked = options.joint_limits.blocked_mask(robot.joints, q)
+    within = ~blocked.any(axis=1)
+    blocked_bits = (blocked * (1 << np.arange(len(robot.joints)))).sum(axis=1)
+    # platform-base collision
+    clear = np.ones(n, dtype=bool)
+    if options.base_clearance is not None:
+        g = robot.geometry
+        bases = np.ascontiguousarray(g.bases[[j - 1 for j in robot.branches]], dtype=float)
+        offsets = np.ascontiguousarray(g.wrist_offsets, dtype=float)
+        _collision_free_kernel(sub, offsets, bases, options.base_clearance, clear)
+    # capability
+    dirs = np.array(options.directions)
+    if options.capability:
+        lo, hi = case.limits
+        cap, values, degenerate = capability_arrays(cols, lo, hi, dirs, status == PoseStatus.OK)
+        status[degenerate] = PoseStatus.DEGENERATE
+    else:
+        cap, values = np.full((n, len(dirs)), np.nan), np.full((n, len(_SCALARS)), np.nan)
+
+    def spread(values: np.ndarray, fill: Any, dtype: Any = float) -> np.ndarray:
+        full = np.full((n_pose, *values.shape[1:]), fill, dtype=dtype)
+        full[idx] = values
+        return full
+
+    out = {
+        "branch_sine": spread(sine, np.nan),
+        "inverse_condition": spread(ic, np.nan),
+        "within_joint_limits": spread(within, False, bool),
+        "blocked_joints": spread(blocked_bits, 0, np.int16),
+        "collision_free": spread(clear, False, bool),
+        "capacity": spread(cap, np.nan),
+    }
+    for i, k in enumerate(_SCALARS):
+        out[k] = spread(values[:, i], np.nan)
+    out["status"] = spread(status, PoseStatus.UNREACHABLE, np.int8)
+    return out
+
+
+def _evaluate_numpy(
+    ev: _Evaluator, case: SweepCase, poses: np.ndarray, options: _Options
+) -> dict[str, np.ndarray]:
+    robot = ev.robot
     n_pose = poses.shape[1]
     n_act = len(robot.actuated)
     a_flat, arms, cos2 = ev.mapped("wrench_matrix", n_pose)(poses)
@@ -285,7 +503,7 @@ def evaluate_poses(case: SweepCase, poses: np.ndarray, options: _Options) -> dic
     out["branch_sine"] = np.where(reach, sine, np.nan)
     ic = np.full(n_pose, np.nan)
     if reach.any():
-        ic[reach] = batch_inverse_condition(A[reach], robot.characteristic_length)
+        ic[reach] = batch_inverse_condition(A[reach], robot.characteristic_length, False)
     out["inverse_condition"] = ic
 
     # joint limits
@@ -321,7 +539,7 @@ def evaluate_poses(case: SweepCase, poses: np.ndarray, options: _Options) -> dic
     if options.capability:
         ok = status == PoseStatus.OK
         if ok.any():
-            bc = batch_capability(A[ok], case.limits, np.array(options.directions))
+            bc = batch_capability(A[ok], case.limits, np.array(options.directions), False)
             idx = np.flatnonzero(ok)
             status[idx[bc.degenerate]] = PoseStatus.DEGENERATE
             cap[ok] = bc.capacity
@@ -419,6 +637,7 @@ def sweep(
     chunk_size: int = 20_000,
     executor: Any = None,
     progress: Callable[[int, int], Any] | None = None,
+    compiled: bool | None = None,
 ) -> xr.Dataset:
     """Sweep capability, reachability and conditioning over poses for one or more layouts.
 
@@ -441,6 +660,10 @@ def sweep(
             ``dask.distributed.Client``; chunks of every layout are spread over it.
         progress: ``progress(done, total)`` in poses, or None (see
             :func:`~rppm_opt.problems.batch.map_chunks`).
+        compiled: How each chunk is evaluated (see :func:`evaluate_poses`): None, the
+            per-pose kernels where numba is installed (decided in the process that runs the
+            chunk) and the numpy path elsewhere; False, the numpy path; True, the kernels
+            (as plain Python, slowly, without numba). The values agree to rounding.
 
     Returns:
         A dataset with dimensions ``layout`` and ``(phi, y, x)`` (grid) or ``pose`` (list),
@@ -465,7 +688,13 @@ def sweep(
     jl = joint_limits if joint_limits is not None else JointLimits.thesis(cases[0].geometry)
     dir_names, dirs = _directions(directions)
     clearance = None if base_clearance is None else float(base_clearance)
-    options = _Options(tuple(tuple(map(float, d)) for d in dirs), jl, clearance, capability)
+    options = _Options(
+        tuple(tuple(map(float, d)) for d in dirs),
+        jl,
+        clearance,
+        capability,
+        None if compiled is None else bool(compiled),
+    )
 
     if poses is not None:
         P = np.atleast_2d(np.asarray(poses, dtype=float))

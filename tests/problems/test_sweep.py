@@ -24,19 +24,20 @@ def _stack(n_cols: int, count: int, seed: int) -> np.ndarray:
 
 
 @pytest.mark.integration
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernel", "numpy"])
 @pytest.mark.parametrize("n_cols", [3, 4, 6])
 @pytest.mark.parametrize(
     "limits", [4.2, (np.array([-1.0, -2.0, -0.5, -3.0, -1.0, -2.0]), 1.5)], ids=["sym", "asym"]
 )
-def test_batch_equals_lp(n_cols, limits):
-    """Every batched value equals an LP formulated in the test (capacities, pure and
-    largest moments to 1e-9, the worst-case force to 1e-7 against a refined LP minimum
-    over the load angle)."""
+def test_batch_equals_lp(n_cols, limits, compiled):
+    """Every batched value, from the per-pose kernel or the numpy path, equals an LP
+    formulated in the test (capacities, pure and largest moments to 1e-9, the worst-case
+    force to 1e-7 against a refined LP minimum over the load angle)."""
     if isinstance(limits, tuple):
         limits = (limits[0][:n_cols], limits[1])
     A = _stack(n_cols, 3, seed=n_cols)
     lo, hi = bounds_of(limits, n_cols)
-    bc = batch_capability(A, limits, DIRS)
+    bc = batch_capability(A, limits, DIRS, compiled=compiled)
     assert not bc.degenerate.any()
     for i in range(len(A)):
         for k, d in enumerate(DIRS):
@@ -69,11 +70,13 @@ def test_degenerate_matrices_marked_not_raised():
             assert cap[i, k] == pytest.approx(lp_capacity(A[i], lo, hi, d), rel=1e-9)
 
 
-def test_inverse_condition_is_reciprocal_condition_number():
-    """batch_inverse_condition equals 1 / numpy's 2-norm condition number of the scaled A."""
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernel", "numpy"])
+def test_inverse_condition_is_reciprocal_condition_number(compiled):
+    """batch_inverse_condition (kernel or numpy's SVD) equals 1 / numpy's 2-norm condition
+    number of the scaled A."""
     A = _stack(6, 10, seed=11)
     scale = 0.1155
-    ic = batch_inverse_condition(A, scale)
+    ic = batch_inverse_condition(A, scale, compiled=compiled)
     for i in range(len(A)):
         B = A[i].copy()
         B[2] /= scale
