@@ -32,8 +32,11 @@ def test_jerk_limited_plan_keeps_its_bound_and_is_slower():
 
 @pytest.mark.parametrize(
     ("args", "name"),
-    [(["--solver", "ipopt"], "--solver"), (["--jerk", "-3"], "-3"),
-     (["--path", "move", "--jerk", "10"], "--jerk")],  # fmt: skip
+    [
+        (["--solver", "ipopt"], "--solver"),
+        (["--jerk", "-3"], "-3"),
+        (["--path", "move", "--jerk", "10"], "--jerk"),
+    ],
 )
 def test_bad_bounds_are_named(args, name):
     res = runner.invoke(app, ["plan", *LINE, *args])
