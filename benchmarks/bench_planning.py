@@ -27,11 +27,13 @@ import time
 import numpy as np
 
 import rppm_opt as ro
-from rppm_opt.planning.drive_limits import _dynamics, _plan_limits
+from rppm_opt.planning.drive_limits import _dynamics, _plan_limits, min_max_ratio
 from rppm_opt.planning.path import Path
 from rppm_opt.planning.point_to_point import MovePlanner
 from rppm_opt.planning.time_optimal import path_dynamics
 from rppm_opt.planning.toppra_peer import toppra_parametrisation
+from rppm_opt.problems.kernels import backend
+from rppm_opt.problems.reachability import solve_topp_ra
 from rppm_opt.problems.topp import solve_topp
 
 #: The peer comparison's path: a C2 spline through these poses (6-bar, m and rad); the same
@@ -47,6 +49,77 @@ def _best_of(fn, repeat: int) -> tuple[float, object]:
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
+
+
+def _timed(fn, repeat: int) -> tuple[dict, object]:
+    """p50 / p99 / max wall time (ms) of ``repeat`` calls, and the last result."""
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    ms = 1e3 * np.asarray(times)
+    return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
+            "max": float(ms.max())}, out  # fmt: skip
+
+
+def resampled_ratio(robot, path, s, b, per: int = 10) -> float:
+    """Worst min-max torque ratio of a profile ``b = sdot^2`` on grid ``s`` between and at
+    its grid points, found independently of every planner: ``per`` samples inside each
+    interval (``b`` linear in ``s`` there, ``sddot`` constant), the path's dynamics
+    evaluated afresh at each sample and the ratio as the wrench zonotope's gauge
+    (closed form, checked against HiGHS LPs in tests/problems)."""
+    lam = (np.arange(per + 1) / per)[None, :]
+    ss = (s[:-1, None] + lam * np.diff(s)[:, None]).ravel()
+    a = np.diff(b) / (2 * np.diff(s))
+    bb = (b[:-1, None] + lam * np.diff(b)[:, None]).ravel()
+    aa = np.repeat(a, per + 1)
+    pd = path_dynamics(robot, path, np.unique(ss))
+    order = np.searchsorted(pd.s, ss)
+    w = pd.m[order] * aa[:, None] + pd.c[order] * bb[:, None] + pd.g[order]
+    lim = _plan_limits(robot, 4.2, _dynamics(robot), False)[0]
+    ratio, _, _ = min_max_ratio(pd.A[order], w, lim)
+    return float(np.max(ratio))
+
+
+def topp_figures(robot, path, grid: int, repeat: int = 20) -> dict:
+    """Reachability TOPP, the SOCP and toppra on one problem and grid, side by side."""
+    s = path.grid(grid)
+    lim = _plan_limits(robot, 4.2, _dynamics(robot), False)[0]
+    pd = path_dynamics(robot, path, s)
+    solve_topp_ra(pd, lim)  # numba's kernels loaded once per process
+    ra_t, ra = _timed(lambda: solve_topp_ra(pd, lim, torques=False), repeat)
+    ra_tau_t, _ = _timed(lambda: solve_topp_ra(pd, lim), max(repeat // 4, 3))
+    # from the path itself: its dynamics on the grid (CasADi maps, the wrench matrices pose
+    # by pose), then the profile, as toppra's time includes its constraints' evaluation
+    ra_path_t, _ = _timed(
+        lambda: solve_topp_ra(path_dynamics(robot, path, s), lim, torques=False), 5
+    )
+    socp_t, socp = _timed(lambda: solve_topp(pd, lim), max(repeat // 4, 3))
+    socp_solve = 1e3 * socp.stats.solve_time
+    tp_t, (dur_tp, sd_tp) = _timed(
+        lambda: toppra_parametrisation(robot, path, s, friction=False), 3
+    )
+    n = f"N{grid}"
+    return {
+        f"topp_ra_{n}_ms": ra_t,
+        f"topp_ra_torques_{n}_ms": ra_tau_t,
+        f"topp_ra_from_path_{n}_ms": ra_path_t,
+        f"topp_ra_from_path_vs_toppra_speedup_{n}": tp_t["p50"] / ra_path_t["p50"],
+        f"topp_socp_{n}_ms": socp_t,
+        f"topp_socp_solve_{n}_ms": socp_solve,
+        f"topp_toppra_{n}_ms": tp_t,
+        f"topp_ra_vs_toppra_speedup_{n}": tp_t["p50"] / ra_t["p50"],
+        f"topp_ra_vs_socp_speedup_{n}": socp_t["p50"] / ra_t["p50"],
+        f"topp_ra_duration_{n}_s": ra.duration,
+        f"topp_socp_duration_{n}_s": socp.duration,
+        f"topp_toppra_duration_{n}_s": dur_tp,
+        f"topp_ra_vs_socp_rel_diff_{n}": abs(ra.duration / socp.duration - 1.0),
+        f"topp_ra_worst_ratio_resampled_{n}": resampled_ratio(robot, path, s, ra.b),
+        f"topp_socp_worst_ratio_resampled_{n}": resampled_ratio(robot, path, s, socp.b),
+        f"topp_toppra_worst_ratio_resampled_{n}": resampled_ratio(robot, path, s, sd_tp**2),
+        f"topp_kernels_{n}": backend(),
+    }
 
 
 def run(preset: str = "6bar", grid: int = 200, repeat: int = 3) -> dict:
@@ -71,6 +144,12 @@ def run(preset: str = "6bar", grid: int = 200, repeat: int = 3) -> dict:
         "topp_vs_toppra_rel_diff": abs(res.duration / dur_toppra - 1.0),
         "topp_grid_points": int(s.size),
     }
+    for n in (200, 1000):
+        out.update(topp_figures(robot, path, n))
+    out["topp_targets_met"] = bool(
+        all(out[f"topp_ra_vs_toppra_speedup_N{n}"] >= 50 for n in (200, 1000))
+        and all(out[f"topp_ra_vs_socp_rel_diff_N{n}"] <= 1e-3 for n in (200, 1000))
+    )
     t0 = time.perf_counter()
     planner = MovePlanner(robot)
     _ = planner.problem  # the OCP is built on first use
@@ -83,6 +162,9 @@ def run(preset: str = "6bar", grid: int = 200, repeat: int = 3) -> dict:
     out["move_warm_ms"] = 1e3 * warm.stats.solve_time
     out["move_warm_iterations"] = warm.stats.iterations
     out["move_duration_s"] = cold.duration
+    import jerk as jerk_bench  # benchmarks/jerk.py: the jerk-limited planner
+
+    out.update({f"jerk_{k}": v for k, v in jerk_bench.run().items()})
     out["targets_met"] = bool(out["topp_vs_toppra_rel_diff"] <= 0.01 and cold.ok and warm.ok)
     return out
 

@@ -134,7 +134,7 @@ def min_max_ratio(A: np.ndarray, W: np.ndarray, lim: TorqueLimits):
     the min-max LP ``min max_i ratio_i(tau)`` s.t. ``A tau = w``. ``inf`` at a degenerate
     (rank-deficient) matrix.
     """
-    Z = zonotope_batch(A, lim)
+    Z = zonotope_batch(A, lim, compiled=True)
     nw = np.einsum("nkm,nm->nk", Z.normals, W)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(Z.valid & (Z.offsets > 0), nw / Z.offsets, -np.inf)

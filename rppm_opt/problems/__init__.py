@@ -20,6 +20,10 @@ functions and never imports :mod:`rppm_opt.models` or anything above it.
   robot-agnostic part of a pose sweep) and a chunk runner.
 - :mod:`~rppm_opt.problems.topp`: time-optimal path following with the torques as
   variables (an SOCP; with a voltage range, an NLP).
+- :mod:`~rppm_opt.problems.reachability`: the same time-optimal problem by reachability on
+  the capability set's facets (controllable sets and a greedy pass, no iterative solver).
+- :mod:`~rppm_opt.problems.kernels`: the loops that do not vectorise, compiled by numba when
+  it is installed and plain Python otherwise.
 - :mod:`~rppm_opt.problems.ocp`: free-time point-to-point motion as a direct collocation
   OCP (IPOPT).
 - ``_checks``: the input validation and the tolerances every problem shares.

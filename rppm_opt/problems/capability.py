@@ -53,7 +53,7 @@ from rppm_opt.errors import (
     SolverError,
     TorqueLimitError,
 )
-from rppm_opt.problems import _checks
+from rppm_opt.problems import _checks, kernels
 from rppm_opt.problems.backends.base import HIGHS_OPTIONS
 from rppm_opt.problems.limits import TorqueLimits, torque_limits
 from rppm_opt.problems.linear import nonredundant_torques, pinv_torques
@@ -685,10 +685,12 @@ def stack_matrices(A: Any) -> np.ndarray:
     return arr
 
 
-def _zonotope_batch(A: np.ndarray, lim: TorqueLimits) -> ZonotopeBatch:
+def _zonotope_batch(A: np.ndarray, lim: TorqueLimits, compiled: bool = False) -> ZonotopeBatch:
     m = A.shape[1]
     finite = np.all(np.isfinite(A), axis=(1, 2))
     A = np.where(finite[:, None, None], A, 0.0)
+    if compiled and m == 3 and kernels.COMPILED and A.shape[2] >= 2:
+        return _zonotope_batch_compiled(A, lim)
     gen = _generators(A, lim)
     ok = finite & (_rank(A, gen) >= m)
     U, keep = _candidate_normals(A, gen)
@@ -699,7 +701,26 @@ def _zonotope_batch(A: np.ndarray, lim: TorqueLimits) -> ZonotopeBatch:
     return ZonotopeBatch(A, lim, normals, _offsets(normals, A, lim), valid, ok)
 
 
-def zonotope_batch(A: Any, limits: Any) -> ZonotopeBatch:
+def _zonotope_batch_compiled(A: np.ndarray, lim: TorqueLimits) -> ZonotopeBatch:
+    """The same facets by :func:`rppm_opt.problems.batch.facets_kernel` (numba): the same
+    scaling, cross products, tests and tolerances, pose by pose (non-finite poses zeroed)."""
+    from rppm_opt.problems.batch import facets_kernel
+
+    N, _, n = A.shape
+    K = n * (n - 1) // 2
+    U = np.zeros((N, K, 3))
+    keep = np.zeros((N, K), dtype=bool)
+    h_pos, h_neg = np.zeros((N, K)), np.zeros((N, K))
+    ok = np.zeros(N, dtype=bool)
+    cols = np.ascontiguousarray(np.swapaxes(A, 1, 2))
+    facets_kernel(cols, np.ascontiguousarray(lim.lo, float), np.ascontiguousarray(lim.hi, float),
+                  U, keep, h_pos, h_neg, ok)  # fmt: skip
+    return ZonotopeBatch(A, lim, np.concatenate([U, -U], axis=1),
+                         np.concatenate([h_pos, h_neg], axis=1),
+                         np.concatenate([keep, keep], axis=1), ok)  # fmt: skip
+
+
+def zonotope_batch(A: Any, limits: Any, *, compiled: bool = False) -> ZonotopeBatch:
     """Facets of the reachable wrench set of every matrix in a stack (hyperplane shifting).
 
     Args:
@@ -707,6 +728,11 @@ def zonotope_batch(A: Any, limits: Any) -> ZonotopeBatch:
             Non-finite entries are allowed and make that pose degenerate.
         limits: Torque limits shared by all poses (scalar, per joint, ``(lower, upper)``);
             they must contain zero torque (capacities are measured from the zero wrench).
+        compiled: compute the facets with the numba kernel of
+            :func:`rppm_opt.problems.batch.facets_kernel` (three rows; without numba, this
+            code): the same facets, the offsets summed in another order (they may differ by
+            rounding, e.g. ``3e-15`` where this code gives an exact 0), several times
+            faster. The planners use it; the capability functions keep this code.
 
     Returns:
         The batch of H-representations; see :class:`ZonotopeBatch`.
@@ -714,7 +740,7 @@ def zonotope_batch(A: Any, limits: Any) -> ZonotopeBatch:
     A = stack_matrices(A)
     lim = _limits(limits, A.shape[2])
     lim.require_zero()
-    return _zonotope_batch(A, lim)
+    return _zonotope_batch(A, lim, compiled)
 
 
 def batch_capacity(Z: ZonotopeBatch, directions: Any) -> np.ndarray:

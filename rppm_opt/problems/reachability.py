@@ -285,7 +285,7 @@ def stage_rows(dyn: PathDynamics, limits: Any, *, cv=None, sdot_ref=None, point_
         Z: the facets of ``dyn.A`` (:func:`zonotope_batch`), if already computed.
     """
     lim = torque_limits(limits, dyn.n)
-    Z = zonotope_batch(dyn.A, lim) if Z is None else Z
+    Z = zonotope_batch(dyn.A, lim, compiled=True) if Z is None else Z
     N = dyn.size - 1
     ds = np.diff(dyn.s)
     F = Z.normals  # zeros where a candidate facet does not exist
@@ -339,7 +339,7 @@ def _with_interior(dyn, lim, interior, point_scale, alpha, beta, r, ok, u):
     if E == 0:
         return alpha, beta, r, ok
     N = dyn.size - 1
-    Ze = zonotope_batch(pe.A, lim)
+    Ze = zonotope_batch(pe.A, lim, compiled=True)
     if not Ze.ok.all():
         i = int(np.flatnonzero(~Ze.ok)[0])
         raise ShapeError(f"interior point {i} (s = {pe.s[i]:.6g}) has a rank-deficient wrench "
@@ -418,7 +418,7 @@ def solve_topp_ra(
             raise ShapeError("interior: every point must lie strictly inside its interval")
         cv_e = PathDynamics.viscous_torque(pe, visc)
         inner = (e_idx, pe, np.zeros((E, dyn.n)) if cv_e is None else cv_e)
-    Z = zonotope_batch(dyn.A, lim)
+    Z = zonotope_batch(dyn.A, lim, compiled=True)
     N = dyn.size - 1
     if not Z.ok.all() or (sdot_max is not None and bN > float(sdot_max) ** 2 * (1 + FEAS_RTOL)):
         where, why = _diagnose(dyn, lim, b0, bN)

@@ -42,3 +42,28 @@ def test_the_fallback_is_plain_python_with_the_same_answer():
     assert compiled["backend"] == "numba" and pure["backend"] == "python"
     assert pure["T"] == pytest.approx(compiled["T"], rel=1e-13)
     assert pure["b"] == pytest.approx(compiled["b"], rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.skipif(not kernels.COMPILED, reason="numba (the fast extra) is not installed")
+def test_compiled_facets_equal_the_numpy_facets():
+    """zonotope_batch(..., compiled=True) on random, scaled, rank-deficient and non-finite
+    matrices: the same normals, masks and degenerate poses; offsets to rounding."""
+    import numpy as np
+
+    from rppm_opt.problems.capability import zonotope_batch
+
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(300, 3, 6)) * np.exp(rng.uniform(-20, 20, size=(300, 1, 1)))
+    A[10, :, 1] = 2.5 * A[10, :, 0]  # a parallel pair
+    A[11, 2, :] = 0.0  # rank 2
+    A[12, 0, 3] = np.nan
+    A[13, :, 4] = 0.0  # a zero column
+    for limits in (4.2, ([0.0] * 6, [4.2] * 6), ([-1, -2, 0, -4.2, -3, -1], [2, 1, 1, 4.2, 0, 3])):
+        ref = zonotope_batch(A, limits)
+        out = zonotope_batch(A, limits, compiled=True)
+        np.testing.assert_array_equal(out.ok, ref.ok)
+        np.testing.assert_array_equal(out.valid, ref.valid)
+        np.testing.assert_array_equal(out.normals, ref.normals)
+        scale = np.abs(ref.offsets).max(axis=1, keepdims=True) + 1e-300
+        assert np.max(np.abs(out.offsets - ref.offsets) / scale) < 1e-13
+    assert not ref.ok[11] and not ref.ok[12] and ref.ok[13]
