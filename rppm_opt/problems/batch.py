@@ -43,15 +43,15 @@ from rppm_opt.errors import ShapeError
 from rppm_opt.problems import kernels
 from rppm_opt.problems.capability import (
     DIRECTION_RTOL,
-    FLAT_RTOL,
     LINE_RTOL,
-    PARALLEL_RTOL,
     ZonotopeBatch,
     _capacity_directions,
     _limits,
     batch_capacity,
     batch_max_moment,
     batch_worst_force,
+    pose_facets,
+    singular_extremes,
     stack_matrices,
     zonotope_batch,
 )
@@ -282,74 +282,6 @@ def _batch_capability_numpy(A: Any, limits: Any, directions: Any) -> BatchCapabi
 # (Hestenes) Jacobi rotations instead of LAPACK: both are accurate to a few ulps of the
 # largest singular value.
 
-_SPLIT = 134217729.0  # 2**27 + 1, as in rppm_opt.problems.capability
-_JACOBI_EPS = float(np.finfo(float).eps)
-_JACOBI_SWEEPS = 60
-#: det(G) / trace(G)^3 of the unit columns' Gram matrix above which sigma_min / sigma_max
-#: exceeds 1e-6 (far above FLAT_RTOL, beyond any rounding of the determinant), so that
-#: the singular values need not be computed.
-_GRAM_SAFE = 1e-12
-
-
-@kernel
-def _pow2_scaled(a0, a1, a2, e):  # pragma: no cover - compiled
-    """``(a0, a1, a2) * 2**-e``, exactly (``math.ldexp`` each where ``2**-e`` is not a
-    normal number)."""
-    if -1021 <= e <= 1021:
-        f = math.ldexp(1.0, -e)
-        return a0 * f, a1 * f, a2 * f
-    return math.ldexp(a0, -e), math.ldexp(a1, -e), math.ldexp(a2, -e)
-
-
-@kernel
-def singular_extremes(g):  # pragma: no cover - compiled
-    """Largest and smallest singular value of ``g`` ``(k, n)``, ``k <= n``, entries below 1
-    in magnitude (one-sided Jacobi on its rows; ``g`` is overwritten)."""
-    k, n = g.shape
-    for _ in range(_JACOBI_SWEEPS):
-        rotated = False
-        for a in range(k - 1):
-            for b in range(a + 1, k):
-                alpha = 0.0
-                beta = 0.0
-                gamma = 0.0
-                for i in range(n):
-                    x = g[a, i]
-                    y = g[b, i]
-                    alpha += x * x
-                    beta += y * y
-                    gamma += x * y
-                if gamma == 0.0 or abs(gamma) <= _JACOBI_EPS * math.sqrt(alpha) * math.sqrt(beta):
-                    continue
-                diff = beta - alpha
-                if abs(diff) > 1e150 * abs(gamma):
-                    t = gamma / diff  # 1 / (2 zeta) for a huge zeta, without overflow
-                else:
-                    zeta = diff / (2.0 * gamma)
-                    t = math.copysign(1.0, zeta) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
-                if t == 0.0:  # a rotation below rounding: the pair is orthogonal
-                    continue
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                s = c * t
-                for i in range(n):
-                    x = g[a, i]
-                    y = g[b, i]
-                    g[a, i] = c * x - s * y
-                    g[b, i] = s * x + c * y
-                rotated = True
-        if not rotated:
-            break
-    smax = 0.0
-    smin = np.inf
-    for a in range(k):
-        ss = 0.0
-        for i in range(n):
-            ss += g[a, i] * g[a, i]
-        sv = math.sqrt(ss)
-        smax = max(smax, sv)
-        smin = min(smin, sv)
-    return smax, smin
-
 
 @kernel
 def _inverse_condition_kernel(cols, moment_scale, run, out):  # pragma: no cover - compiled
@@ -385,131 +317,6 @@ def _inverse_condition_kernel(cols, moment_scale, run, out):  # pragma: no cover
                 g[r, i] = math.ldexp(g[r, i], -e)
         smax, smin = singular_extremes(g)
         out[p] = smin / smax if smax > 0.0 else 0.0
-
-
-@kernel
-def pose_facets(cols, p, lo, hi, s, na, gen, unit, U, keep, h_pos, h_neg):  # pragma: no cover
-    """The facets of pose ``p``'s zonotope (``cols`` ``(N, n, 3)``), in place: unit normals
-    ``U`` ``(K, 3)`` of the column pairs, ``keep`` where they exist, the offsets ``h_pos`` of
-    ``+U`` and ``h_neg`` of ``-U``; ``s, na, gen, unit`` are work arrays. The arithmetic of
-    :func:`~rppm_opt.problems.capability.zonotope_batch`. Returns False where the pose is
-    degenerate (non-finite, or its generating columns do not span the three rows)."""
-    n = cols.shape[1]
-    c3 = np.empty(3)
-    finite = True
-    for i in range(n):
-        for r in range(3):
-            if not np.isfinite(cols[p, i, r]):
-                finite = False
-    if not finite:
-        return False
-    # generators; columns scaled by a power of two to a largest entry in [0.5, 1)
-    n_gen = 0
-    for i in range(n):
-        a0 = cols[p, i, 0]
-        a1 = cols[p, i, 1]
-        a2 = cols[p, i, 2]
-        gen[i] = hi[i] > lo[i] and (a0 != 0.0 or a1 != 0.0 or a2 != 0.0)
-        e = math.frexp(max(abs(a0), abs(a1), abs(a2)))[1]
-        s0, s1, s2 = _pow2_scaled(a0, a1, a2, e)
-        s[i, 0] = s0
-        s[i, 1] = s1
-        s[i, 2] = s2
-        norm = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-        na[i] = norm
-        if gen[i] and norm > 0.0:
-            n_gen += 1
-            unit[0, i] = s0 / norm
-            unit[1, i] = s1 / norm
-            unit[2, i] = s2 / norm
-        else:
-            unit[0, i] = 0.0
-            unit[1, i] = 0.0
-            unit[2, i] = 0.0
-    # full rank: the unit generating columns span the three rows (sigma_min / sigma_max
-    # above FLAT_RTOL). Their Gram matrix bounds that ratio from below by
-    # sqrt(det / trace^3); only where the bound is not far above FLAT_RTOL are the
-    # singular values computed.
-    if n_gen < 3:
-        return False
-    g00 = g01 = g02 = g11 = g12 = g22 = 0.0
-    for i in range(n):
-        u0 = unit[0, i]
-        u1 = unit[1, i]
-        u2 = unit[2, i]
-        g00 += u0 * u0
-        g01 += u0 * u1
-        g02 += u0 * u2
-        g11 += u1 * u1
-        g12 += u1 * u2
-        g22 += u2 * u2
-    det = (
-        g00 * (g11 * g22 - g12 * g12)
-        - g01 * (g01 * g22 - g12 * g02)
-        + g02 * (g01 * g12 - g11 * g02)
-    )
-    trace = g00 + g11 + g22
-    if not det > _GRAM_SAFE * trace * trace * trace:
-        smax, smin = singular_extremes(unit)
-        if not (smax > 0.0 and smin > FLAT_RTOL * max(smax, 1e-300)):
-            return False
-    # candidate facet normals: error-free cross products of the scaled column pairs
-    k = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            for r in range(3):
-                # component r of s_i x s_j is u v - w z
-                if r == 0:
-                    u, v, w, z = s[i, 1], s[j, 2], s[i, 2], s[j, 1]
-                elif r == 1:
-                    u, v, w, z = s[i, 2], s[j, 0], s[i, 0], s[j, 2]
-                else:
-                    u, v, w, z = s[i, 0], s[j, 1], s[i, 1], s[j, 0]
-                # two_product(u, v) and two_product(w, z) (Dekker's splitting)
-                p1 = u * v
-                su = _SPLIT * u
-                sv = _SPLIT * v
-                uh = su - (su - u)
-                vh = sv - (sv - v)
-                ul = u - uh
-                vl = v - vh
-                e1 = ((uh * vh - p1) + uh * vl + ul * vh) + ul * vl
-                q1 = w * z
-                sw = _SPLIT * w
-                sz = _SPLIT * z
-                wh = sw - (sw - w)
-                zh = sz - (sz - z)
-                wl = w - wh
-                zl = z - zh
-                f1 = ((wh * zh - q1) + wh * zl + wl * zh) + wl * zl
-                c3[r] = (p1 - q1) + (e1 - f1)
-            e = math.frexp(max(abs(c3[0]), abs(c3[1]), abs(c3[2])))[1]
-            t0, t1, t2 = _pow2_scaled(c3[0], c3[1], c3[2], e)
-            norm = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            ok = norm > 0.0 and gen[i] and gen[j]
-            # |a x b| / (|a| |b|): the sine of the angle between the columns
-            ok = ok and math.ldexp(norm, e) / (na[i] * na[j]) > PARALLEL_RTOL
-            keep[k] = ok
-            if ok:
-                U[k, 0] = t0 / norm
-                U[k, 1] = t1 / norm
-                U[k, 2] = t2 / norm
-            else:
-                U[k, 0] = 0.0
-                U[k, 1] = 0.0
-                U[k, 2] = 0.0
-            # offsets of the facet pair +U and -U (support values)
-            hp = 0.0
-            hn = 0.0
-            for q in range(n):
-                proj = U[k, 0] * cols[p, q, 0] + U[k, 1] * cols[p, q, 1]
-                proj = proj + U[k, 2] * cols[p, q, 2]
-                hp += max(hi[q] * proj, lo[q] * proj)
-                hn += max(hi[q] * -proj, lo[q] * -proj)
-            h_pos[k] = hp
-            h_neg[k] = hn
-            k += 1
-    return True
 
 
 @kernel
@@ -584,27 +391,6 @@ def capability_kernel(cols, lo, hi, dirs, mz, run, cap, scalars, degenerate):  #
             bottom += max(-hi[q] * pz, -lo[q] * pz)
         scalars[p, 3] = top
         scalars[p, 4] = bottom
-
-
-@kernel
-def facets_kernel(cols, lo, hi, U, keep, h_pos, h_neg, ok):  # pragma: no cover - compiled
-    """:func:`pose_facets` of every pose of ``cols`` ``(N, n, 3)``: ``U`` ``(N, K, 3)``,
-    ``keep``, ``h_pos``, ``h_neg`` ``(N, K)`` and ``ok`` ``(N,)``, in place (zeros and False
-    where a pose is degenerate)."""
-    N, n, _ = cols.shape
-    s = np.empty((n, 3))
-    na = np.empty(n)
-    gen = np.empty(n, np.bool_)
-    unit = np.empty((3, n))
-    for p in range(N):
-        ok[p] = pose_facets(cols, p, lo, hi, s, na, gen, unit, U[p], keep[p], h_pos[p], h_neg[p])
-        if not ok[p]:
-            for k in range(U.shape[1]):
-                keep[p, k] = False
-                h_pos[p, k] = 0.0
-                h_neg[p, k] = 0.0
-                for r in range(3):
-                    U[p, k, r] = 0.0
 
 
 def _is_dask_client(executor: Any) -> bool:

@@ -8,7 +8,7 @@ import pytest
 
 import rppm_opt as ro
 from rppm_opt.errors import RankDeficientError
-from rppm_opt.problems import batch
+from rppm_opt.problems import batch, capability
 from rppm_opt.problems.batch import PoseStatus, batch_capability
 from rppm_opt.problems.capability import (
     capacity,
@@ -230,9 +230,11 @@ def test_sweep_in_python_equals_compiled(monkeypatch):
     compiled sweep bit for bit."""
     poses = [[0.25, 0.18, -np.pi / 12], [2.0, 2.0, 0.0], [0.3, 0.1, 0.3], [0.05, 0.03, 0.0]]
     fast = sweeps.sweep(LAYOUTS, poses=poses, progress=False, compiled=True)
-    for name in ("capability_kernel", "_inverse_condition_kernel", "singular_extremes"):
+    for name in ("capability_kernel", "_inverse_condition_kernel", "singular_extremes",
+                 "pose_facets"):  # fmt: skip
         monkeypatch.setattr(batch, name, python_of(getattr(batch, name)))
-    monkeypatch.setattr(batch, "_pow2_scaled", python_of(batch._pow2_scaled))
+    for name in ("_pow2_scaled", "singular_extremes"):  # what pose_facets calls
+        monkeypatch.setattr(capability, name, python_of(getattr(capability, name)))
     monkeypatch.setattr(sweeps, "_collision_free_kernel", python_of(sweeps._collision_free_kernel))
     slow = sweeps.sweep(LAYOUTS, poses=poses, progress=False, compiled=True)
     xr.testing.assert_identical(fast, slow)
