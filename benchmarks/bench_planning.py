@@ -1,4 +1,4 @@
-"""Benchmarks of the motion planners: the TOPP SOCP against toppra, IPOPT moves cold and warm.
+"""Benchmarks of the motion planners: TOPP by reachability and SOCP against toppra, moves, jerk.
 
 ``run()`` measures everything in one process and returns one flat dict (``rppm-opt bench
 --only planning --json`` prints it):
@@ -12,9 +12,15 @@
 - ``topp_duration_s``, ``toppra_duration_s`` and their relative difference (both raw
   solutions on the grid; ``benchmarks/planning_convergence.py`` checks each between its
   grid points and converges them in N);
-- ``move_build_ms``: building the point-to-point OCP (Opti, ``to_function``);
-- ``move_ipopt_ms``: a cold IPOPT solve of a 6-bar move (straight-line guess);
-- ``move_warm_ms``: a warm re-solve for a nearby goal, from the last solution.
+- ``topp_{ra,socp,toppra}_N{200,1000}_ms`` (p50 / p99 / max): the reachability TOPP on the
+  facets (``solve_topp_ra``, from the path's dynamics; ``topp_ra_from_path_*`` with them
+  computed from the path; ``topp_ra_torques_*`` with the torques distributed), the SOCP
+  (build and solve; ``topp_socp_solve_*`` Clarabel's solve alone) and toppra, side by
+  side on the same problem and grid, their durations, the reachability's speed-ups and its
+  difference from the SOCP, and each profile's worst torque ratio resampled at 10 instants
+  per interval with the path's dynamics evaluated afresh (``resampled_ratio``);
+- the point-to-point move, cold and warm (``move_*``, ``benchmarks/moves.py``) and the
+  jerk-limited planner (``jerk_*``, ``benchmarks/jerk.py``).
 
 Run it directly: ``python benchmarks/bench_planning.py``.
 """
@@ -29,7 +35,6 @@ import numpy as np
 import rppm_opt as ro
 from rppm_opt.planning.drive_limits import _dynamics, _plan_limits, min_max_ratio
 from rppm_opt.planning.path import Path
-from rppm_opt.planning.point_to_point import MovePlanner
 from rppm_opt.planning.time_optimal import path_dynamics
 from rppm_opt.planning.toppra_peer import toppra_parametrisation
 from rppm_opt.problems.kernels import backend
@@ -150,22 +155,13 @@ def run(preset: str = "6bar", grid: int = 200, repeat: int = 3) -> dict:
         all(out[f"topp_ra_vs_toppra_speedup_N{n}"] >= 50 for n in (200, 1000))
         and all(out[f"topp_ra_vs_socp_rel_diff_N{n}"] <= 1e-3 for n in (200, 1000))
     )
-    t0 = time.perf_counter()
-    planner = MovePlanner(robot)
-    _ = planner.problem  # the OCP is built on first use
-    out["move_build_ms"] = 1e3 * (time.perf_counter() - t0)
-    a, b, c = ro.Pose(0.28, 0.22, 0.0), ro.Pose(0.32, 0.24, 0.1), ro.Pose(0.32, 0.25, 0.08)
-    cold = planner.plan(a, b, check=False, initial="line")
-    warm = planner.plan(a, c, check=False)
-    out["move_ipopt_ms"] = 1e3 * cold.stats.solve_time
-    out["move_ipopt_iterations"] = cold.stats.iterations
-    out["move_warm_ms"] = 1e3 * warm.stats.solve_time
-    out["move_warm_iterations"] = warm.stats.iterations
-    out["move_duration_s"] = cold.duration
+    import moves  # benchmarks/moves.py: the point-to-point OCP, cold and warm
+
+    out.update(moves.run(preset))
     import jerk as jerk_bench  # benchmarks/jerk.py: the jerk-limited planner
 
     out.update({f"jerk_{k}": v for k, v in jerk_bench.run().items()})
-    out["targets_met"] = bool(out["topp_vs_toppra_rel_diff"] <= 0.01 and cold.ok and warm.ok)
+    out["targets_met"] = bool(out["topp_targets_met"] and out["move_targets_met"])
     return out
 
 

@@ -5,7 +5,10 @@ collocation (:class:`~rppm_opt.problems.ocp.PointToPoint`, IPOPT), minimising th
 energy at a given duration or a weighted sum, with the torque limits (and optionally the
 voltage range) through the wrench zonotope, the joint travel and a distance from the
 singularities as path constraints. :class:`MovePlanner` builds the problem once per robot
-and objective and re-solves it warm; :func:`plan_move` is the one-shot form, and
+and objective (one IPOPT solver for every start and goal: the data enter as bounds; the
+node functions' derivatives as generated C where a compiler is present) and re-solves it
+warm, from the last solution's primal and dual values with IPOPT's warm-start options (a
+nearby goal in a handful of iterations); :func:`plan_move` is the one-shot form, and
 :func:`default_moves` gives short moves around the thesis's start pose for tests and
 benchmarks.
 """
@@ -75,6 +78,13 @@ class MovePlanner:
         weight: energy weight of ``"weighted"``, s/J.
         min_branch_sine: lower bound on every branch's ``|sin t2|`` along the move.
         travel: joint travel (:meth:`JointLimits.for_robot` by default; ``None``: free).
+        codegen: ``"auto"``, ``True`` or ``False``: the OCP's node derivatives as compiled
+            C (cached on disk) or in CasADi's virtual machine
+            (:class:`~rppm_opt.problems.ocp.PointToPoint`); the same answers.
+
+    A plan warm from the last one lands on the local optimum continued from it; a cold
+    solve from the straight line (``initial="line"``) can land on a neighbouring one of
+    the collocation (a torque switch a node earlier or later, ~1e-4 of the duration).
     """
 
     def __init__(
@@ -91,18 +101,26 @@ class MovePlanner:
         friction: bool = True,
         min_branch_sine: float = 0.1,
         travel: JointLimits | str | None = "default",
+        codegen: bool | str = "auto",
     ) -> None:
         intervals = _count(intervals, "intervals", 1, MAX_GRID_INTERVALS)
         min_branch_sine = _real(min_branch_sine, "min_branch_sine")
         if not 0 <= min_branch_sine < 1:
             raise InvalidSettingError(f"min_branch_sine must be in [0, 1), got {min_branch_sine!r}")
+        if not (codegen == "auto" or isinstance(codegen, bool)):
+            raise InvalidSettingError(f"codegen must be 'auto', True or False, got {codegen!r}")
         self.robot = robot
         self.params = params
         dyn = _dynamics(robot, params)
+        self._dyn = dyn
         self.limits, self.fc = _plan_limits(robot, limits, dyn, friction)
         vr = _drive_voltage(voltage_range(robot, voltage, motor), dyn, friction)
         self.voltage = vr
         self.viscous = dyn.drive_viscous if friction and np.any(dyn.drive_viscous) else None
+        # the motor law's voltages of a plan without a voltage range (for its report)
+        self._law_v = vr or _drive_voltage(
+            voltage_range(robot, True), dyn, self.viscous is not None
+        )
         self.friction = bool(friction)
         self.travel = JointLimits.for_robot(robot) if travel == "default" else travel
         self.min_branch_sine = float(min_branch_sine)
@@ -116,7 +134,7 @@ class MovePlanner:
         )  # fmt: skip
         self._settings = dict(
             intervals=intervals, objective=objective, weight=weight, voltage=vr,
-            copper_loss=copper, viscous=self.viscous,
+            copper_loss=copper, viscous=self.viscous, codegen=codegen,
         )  # fmt: skip
         self._problem: PointToPoint | None = None
 
@@ -242,15 +260,16 @@ class MovePlanner:
                         res.u, res.tau, res.voltages, lim, vr, ((),) * res.t.size,
                         np.full(res.t.size, np.nan), robot, w, infeasible_at=res.infeasible_at,
                         stats=res.stats, params=self.params)  # fmt: skip
-        dyn = _dynamics(robot, self.params)
+        dyn = self._dyn
         N1 = res.t.size
         A = stacked(dyn.functions.wrench_matrix.map(N1)(res.x.T), N1)
         rates = np.asarray(dyn.functions.actuated_rates.map(N1)(res.x.T, res.v.T)).T
         tau_v = 0.0 if self.viscous is None else self.viscous * rates
         W = np.einsum("nij,nj->ni", A, res.tau + tau_v)  # shifted by the viscous torques
-        ratios, _ = _saturation(robot, A, W, lim)
-        _, sat = _saturation(robot, A, W, solved)
-        law_v = vr or _drive_voltage(voltage_range(robot, True), dyn, self.viscous is not None)
+        ratios, sat = _saturation(robot, A, W, lim)
+        if not (np.array_equal(solved.lo, lim.lo) and np.array_equal(solved.hi, lim.hi)):
+            _, sat = _saturation(robot, A, W, solved)
+        law_v = self._law_v
         volts = law_v.voltage(rates, res.tau + self.fc * np.sign(rates))
         return Plan("optimal", "", "move", res.duration, res.t, res.x, res.v, res.u, res.tau,
                     volts, lim, vr, sat, ratios, robot, w, stats=res.stats, energy=res.energy,
@@ -268,7 +287,7 @@ def plan_move(robot, start, goal, objective: str = "time", limits: Any = TAU_MAX
     A :class:`MovePlanner` is built on the first call for a robot and these settings and
     kept, so later calls re-solve the same problem warm. Options of
     :class:`MovePlanner` (``intervals``, ``weight``, ``min_branch_sine``, ``travel``,
-    ``params``, ``motor``, ``friction``) and of :meth:`MovePlanner.plan` (``v_start``,
+    ``params``, ``motor``, ``friction``, ``codegen``) and of :meth:`MovePlanner.plan` (``v_start``,
     ``v_goal``, ``load``, ``duration``, ``check``) are passed on.
 
     Raises:

@@ -12,12 +12,26 @@ written in, with the same answers (the tests run both).
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Callable
+from pathlib import Path
 
-__all__ = ["COMPILED", "PURE_PYTHON_ENV", "backend", "kernel", "python_of"]
+__all__ = [
+    "CACHE_ENV",
+    "COMPILED",
+    "PURE_PYTHON_ENV",
+    "backend",
+    "c_compiler",
+    "cache_root",
+    "kernel",
+    "python_of",
+]
 
-#: Set to 1 to run every kernel as plain Python (numba installed or not).
+#: Set to 1 to run every kernel as plain Python (numba installed or not); the generated C
+#: of the move planner's node functions is off too.
 PURE_PYTHON_ENV = "RPPM_OPT_PURE_PYTHON"
+#: Where compiled code is kept (the fused cycles, the move planner's node functions).
+CACHE_ENV = "RPPM_OPT_CACHE"
 
 
 def _numba():
@@ -50,3 +64,25 @@ def kernel(fn: Callable) -> Callable:
 def python_of(fn: Callable) -> Callable:
     """The plain-Python function behind a :func:`kernel` (``fn`` itself when not compiled)."""
     return getattr(fn, "py_func", fn)
+
+
+def cache_root() -> Path:
+    """The compiled-code cache: ``$RPPM_OPT_CACHE``, else ``$XDG_CACHE_HOME/rppm_opt`` or
+    ``~/.cache/rppm_opt``."""
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "rppm_opt"
+
+
+def c_compiler() -> str | None:
+    """The C compiler: ``$CC``, else gcc, cc or clang on the path; None without one."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    for name in ("gcc", "cc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None

@@ -1,4 +1,4 @@
-"""Free-time point-to-point motion: a direct collocation OCP solved by IPOPT.
+"""Free-time point-to-point motion: a direct collocation OCP solved by IPOPT, cold or warm.
 
 States are the pose ``x`` and the twist ``v`` (``k`` components each), controls the ``n``
 actuator torques. On ``N`` intervals of length ``h = T / N`` (``T`` a decision variable) the
@@ -20,19 +20,33 @@ a constant wrench the platform must exert on a payload or tool), with
 
 Objectives: ``"time"`` (``T``), ``"energy"`` (copper loss ``int sum_j r_j tau_j^2 dt`` at a
 fixed duration) or ``"weighted"`` (``T + weight * energy``). The problem is built once per
-:class:`PointToPoint` and turned into a :class:`casadi.Function` with ``Opti.to_function``;
-every :meth:`PointToPoint.solve` calls it with new boundary values and an initial guess
-(the last solution by default: a warm start).
+:class:`PointToPoint` as one NLP (:func:`casadi.nlpsol`, IPOPT, exact Hessian) whose data
+(start and goal, twists, torque and voltage limits, load, duration) are all bounds, so every
+:meth:`PointToPoint.solve` reuses it. The node constraints are one function of a node's
+``(x, v, u, tau)``; their Jacobian and Lagrangian Hessian are taken per node and mapped
+(block-diagonal), as generated C compiled once and cached on disk when a compiler is
+present (CasADi's virtual machine otherwise: the same numbers, ~4x slower). A solve from
+the last solution (the default) starts IPOPT from its primal and dual values with
+:data:`WARM_START_OPTIONS`: a goal a few mm or mrad away takes a handful of iterations
+rather than the ~30 of a cold solve from the straight line. The collocation has
+neighbouring local optima (a torque switch a node earlier or later, ~1e-4 of the
+duration); a warm re-solve follows the one of the last solution.
 
 Reference: Kelly, "An introduction to trajectory optimization: how to do your own direct
 collocation", SIAM Review 59(4), 2017 (trapezoidal collocation); Andersson et al.,
-"CasADi", Math. Prog. Comp. 11, 2019 (Opti).
+"CasADi", Math. Prog. Comp. 11, 2019; Waechter and Biegler, "On the implementation of an
+interior-point filter line-search algorithm", Math. Prog. 106, 2006 (IPOPT, warm starts).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import subprocess
+import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -40,6 +54,7 @@ import numpy as np
 
 from rppm_opt.errors import InvalidInputError, InvalidSettingError, NonFiniteInputError, ShapeError
 from rppm_opt.problems import _checks
+from rppm_opt.problems.kernels import PURE_PYTHON_ENV, c_compiler, cache_root
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.problems.topp import (
     IPOPT_OPTIONS,
@@ -52,6 +67,25 @@ from rppm_opt.problems.topp import (
 __all__ = ["MotionModel", "MoveResult", "PointToPoint"]
 
 OBJECTIVES = ("time", "energy", "weighted")
+
+#: IPOPT's options for a re-solve from the last solution's primal and dual values: the
+#: barrier parameter starts near its final value and the start is barely pushed off the
+#: bounds, so the interior point stays where the last solution was (a nearby goal then
+#: takes a handful of iterations instead of the ~30 of a cold solve).
+WARM_START_OPTIONS = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.mu_init": 1e-9,
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_bound_frac": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_frac": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    # the linear solver's analysis is redone every solve: without MC64 scaling and with
+    # AMD ordering it costs less (~20 % of a warm solve of the 6-bar's move)
+    "ipopt.mumps_pivot_order": 0,
+    "ipopt.mumps_permuting_scaling": 0,
+    "ipopt.mumps_scaling": 0,
+}
 
 
 @dataclass(frozen=True)
@@ -100,7 +134,9 @@ class MoveResult:
         duration: ``T``, s.
         energy: copper loss over the motion, J (with the model's weights).
         infeasible_at: time of the worst violation when not optimal (``None`` otherwise).
-        stats: solver statistics.
+        stats: solver statistics (``solver`` ``"ipopt (warm)"`` for a warm start).
+        extras: the solver's multipliers ``lam_x`` and ``lam_g`` (a later warm start's
+            duals).
     """
 
     status: MotionStatus
@@ -139,6 +175,11 @@ class PointToPoint:
         viscous: ``(n,)`` viscous friction of the drives, N m s/rad: the bounds then hold
             ``lo <= tau + b qdot <= hi`` (exact: ``qdot`` is the model's joint rates of the
             state). None: none.
+        codegen: ``"auto"`` (the node functions' derivatives as generated C, compiled
+            once and cached on disk, when a C compiler is present and
+            ``RPPM_OPT_PURE_PYTHON`` is not set; CasADi's virtual machine otherwise),
+            ``True`` (the same) or ``False`` (always the virtual machine). The answers are
+            the same; the compiled ones ~4x faster.
     """
 
     def __init__(
@@ -153,6 +194,7 @@ class PointToPoint:
         duration_bounds: tuple[float, float] = (0.02, 30.0),
         options: dict | None = None,
         viscous: Any = None,
+        codegen: bool | str = "auto",
     ) -> None:
         if objective not in OBJECTIVES:
             raise InvalidSettingError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
@@ -170,98 +212,156 @@ class PointToPoint:
         self.intervals = _checks.count(intervals, "intervals")
         self.voltage = voltage
         self.limits = torque_limits(limits, model.n)
-        k, n, N = model.k, model.n, self.intervals
-        self.k, self.n = k, n
+        self.k, self.n = model.k, model.n
+        n = model.n
         r = np.ones(n) if copper_loss is None else np.broadcast_to(copper_loss, (n,)).astype(float)
         self.copper_loss = r
+        self.duration_bounds = (float(duration_bounds[0]), float(duration_bounds[1]))
+        self.codegen = _codegen_setting(codegen)
         t0 = time.perf_counter()
-        opti = ca.Opti()
-        X, V, U = (opti.variable(k, N + 1) for _ in range(3))
-        TAU = opti.variable(n, N + 1)
-        T = opti.variable()
-        p = {
-            "x0": opti.parameter(k),
-            "v0": opti.parameter(k),
-            "x1": opti.parameter(k),
-            "v1": opti.parameter(k),
-            "w": opti.parameter(k),
-            "lo": opti.parameter(n),
-            "hi": opti.parameter(n),
-            "vmax": opti.parameter(),
-            "T": opti.parameter(),
-        }
-        h = T / N
-        opti.subject_to(V[:, 1:] == V[:, :-1] + h / 2 * (U[:, :-1] + U[:, 1:]))
-        opti.subject_to(
-            X[:, 1:] == X[:, :-1] + h * V[:, :-1] + h**2 / 6 * (2 * U[:, :-1] + U[:, 1:])
-        )
-        Mm = model.mass_matrix.map(N + 1)(X)
-        Hm = model.velocity_terms.map(N + 1)(X, V)
-        Am = model.wrench_matrix.map(N + 1)(X)
-        if model.friction_wrench is not None:
-            Hm = Hm + model.friction_wrench.map(N + 1)(X, V)
-        for i in range(N + 1):
-            Mi = Mm[:, i * k : (i + 1) * k]
-            Ai = Am[:, i * n : (i + 1) * n]
-            opti.subject_to(Mi @ U[:, i] + Hm[:, i] + p["w"] == Ai @ TAU[:, i])
-        drive = TAU
-        if visc is not None:
-            Qv = model.joint_rates.map(N + 1)(X, V)
-            drive = TAU + ca.repmat(ca.DM(visc), 1, N + 1) * Qv
-        opti.subject_to(
-            opti.bounded(ca.repmat(p["lo"], 1, N + 1), drive, ca.repmat(p["hi"], 1, N + 1))
-        )
-        if voltage is not None:
-            Q = model.joint_rates.map(N + 1)(X, V)
-            volts = ca.repmat(ca.DM(voltage.volts_per_rad_s), 1, N + 1) * Q
-            volts = volts + ca.repmat(ca.DM(voltage.volts_per_nm), 1, N + 1) * TAU
-            vmax = ca.repmat(p["vmax"], n, N + 1)
-            opti.subject_to(opti.bounded(-vmax, volts, vmax))
-        if model.path_constraints is not None:
-            opti.subject_to(ca.vec(model.path_constraints.map(N + 1)(X)) >= 0)
-        opti.subject_to(X[:, 0] == p["x0"])
-        opti.subject_to(V[:, 0] == p["v0"])
-        opti.subject_to(X[:, -1] == p["x1"])
-        opti.subject_to(V[:, -1] == p["v1"])
-        lo_T, hi_T = duration_bounds
-        wq = np.ones(N + 1)
-        wq[[0, -1]] = 0.5
-        energy = h * ca.sum2(ca.DM(wq).T * ca.sum1(ca.repmat(ca.DM(r), 1, N + 1) * TAU**2))
-        if objective == "energy":
-            opti.subject_to(p["T"] == T)
-            opti.minimize(energy)
-        else:
-            opti.subject_to(opti.bounded(lo_T, T, hi_T))
-            # a tiny torque regulariser makes the redundant distribution unique
-            reg = 1e-6 * h * ca.sumsqr(TAU)
-            opti.minimize((T + reg) if objective == "time" else T + weight * energy)
-        # a limited-memory Hessian: the model's second derivatives cost more than the
-        # extra iterations (measured on the RPPM: ~2x faster per solve)
-        opts = dict(IPOPT_OPTIONS)
-        opts["ipopt.hessian_approximation"] = "limited-memory"
-        opts.update(options or {})
-        opti.solver("ipopt", opts)
-        # placeholder values: with the parameters' default zeros CasADi would count the
-        # torque and voltage bounds as equalities when it builds the solver (and warn)
-        opti.set_value(p["lo"], -np.ones(n))
-        opti.set_value(p["hi"], np.ones(n))
-        opti.set_value(p["vmax"], 1.0)
-        opti.set_value(p["T"], 1.0)
-        names = ["x0", "v0", "x1", "v1", "w", "lo", "hi", "vmax", "T"]
-        self._function = opti.to_function(
-            "point_to_point",
-            [p[q] for q in names] + [X, V, U, TAU, T],
-            [X, V, U, TAU, T, energy],
-            [*names, "X", "V", "U", "TAU", "T0"],
-            ["X_opt", "V_opt", "U_opt", "TAU_opt", "T_opt", "energy"],
-        )
+        self._build(r, weight, options)
         self.build_time = time.perf_counter() - t0
         self._last: MoveResult | None = None
 
+    # ------------------------------------------------------------------------- the NLP
+    def _node_constraints(self, z):
+        """The constraints at one node of ``z = (x, v, u, tau)``: dynamics, drive, voltage,
+        path (in this order; their bounds are set per solve)."""
+        m, k = self.model, self.k
+        x, v, u, tau = z[:k], z[k : 2 * k], z[2 * k : 3 * k], z[3 * k :]
+        h = m.velocity_terms(x, v)
+        if m.friction_wrench is not None:
+            h = h + m.friction_wrench(x, v)
+        parts = [m.mass_matrix(x) @ u + h - m.wrench_matrix(x) @ tau]
+        drive = tau
+        if self.viscous is not None:
+            drive = tau + ca.DM(self.viscous) * m.joint_rates(x, v)
+        parts.append(drive)
+        if self.voltage is not None:
+            q = m.joint_rates(x, v)
+            parts.append(ca.DM(self.voltage.volts_per_rad_s) * q
+                         + ca.DM(self.voltage.volts_per_nm) * tau)  # fmt: skip
+        if m.path_constraints is not None:
+            parts.append(m.path_constraints(x))
+        return ca.vertcat(*parts)
+
+    def _build(self, r, weight, options) -> None:
+        """The NLP in node-major order ``(z_0, ..., z_N, T)``, ``z_i = (x_i, v_i, u_i, tau_i)``:
+        the node constraints (the model: dynamics, limits, path) and their exact first and
+        second derivatives as functions of one node, mapped over the nodes (generated C
+        when asked and a compiler is present); collocation and objective over the whole
+        vector. Every datum of a solve (boundary values, limits, load, duration) enters as a
+        bound, so one solver serves every start and goal."""
+        k, n, N = self.k, self.n, self.intervals
+        N1, nz = N + 1, 3 * k + n
+        self._nz = nz
+        z = ca.SX.sym("z", nz)
+        c = self._node_constraints(z)
+        nc = c.numel()
+        self._nc = nc
+        lam = ca.SX.sym("lam", nc)
+        node = ca.Function("rppm_ocp_node", [z], [c])
+        # common subexpressions: 38 % fewer instructions in the Jacobian for 70 ms of build;
+        # in the Hessian only 19 % for 320 ms (the 6-bar), so not there
+        node_jac = ca.Function("rppm_ocp_node_jac", [z], [ca.cse(ca.jacobian(c, z))])
+        node_hess = ca.Function("rppm_ocp_node_hess", [z, lam],
+                                [ca.triu(ca.hessian(ca.dot(lam, c), z)[0])])  # fmt: skip
+        self.compiled = False
+        if self.codegen:
+            loaded = _compiled([node_jac, node_hess])
+            if loaded is not None:
+                node_jac, node_hess = loaded
+                self.compiled = True
+        # collocation and objective: cheap, in SX over the whole vector
+        xs = ca.SX.sym("x", nz * N1 + 1)
+        Zs, Ts = ca.reshape(xs[:-1], nz, N1), xs[-1]
+        X, V, U, TAU = Zs[:k, :], Zs[k : 2 * k, :], Zs[2 * k : 3 * k, :], Zs[3 * k :, :]
+        h = Ts / N
+        cv = V[:, 1:] - V[:, :-1] - h / 2 * (U[:, :-1] + U[:, 1:])
+        cx = X[:, 1:] - X[:, :-1] - h * V[:, :-1] - h**2 / 6 * (2 * U[:, :-1] + U[:, 1:])
+        coll = ca.vec(ca.vertcat(cv, cx))
+        wq = np.ones(N1)
+        wq[[0, -1]] = 0.5
+        energy = h * ca.sum2(ca.DM(wq).T * ca.sum1(ca.repmat(ca.DM(r), 1, N1) * TAU**2))
+        if self.objective == "energy":
+            f = energy
+        elif self.objective == "time":
+            # a tiny torque regulariser makes the redundant distribution unique
+            f = Ts + 1e-6 * h * ca.sumsqr(TAU)
+        else:
+            f = Ts + weight * energy
+        self._energy = ca.Function("energy", [xs], [energy])
+        lc, sg = ca.SX.sym("lc", coll.numel()), ca.SX.sym("sigma")
+        rest = ca.Function("rest", [xs], [f, coll])
+        rest_jac = ca.Function("rest_jac", [xs], [ca.jacobian(coll, xs)])
+        rest_grad = ca.Function("rest_grad", [xs], [f, ca.gradient(f, xs)])
+        rest_h = ca.triu(ca.hessian(sg * f + ca.dot(lc, coll), xs)[0])
+        rest_hess = ca.Function("rest_hess", [xs, sg, lc], [rest_h])
+        # the NLP's functions in MX: the node functions mapped, block-diagonal derivatives
+        x = ca.MX.sym("x", nz * N1 + 1)
+        Z = ca.reshape(x[:-1], nz, N1)
+        f_mx, coll_mx = rest(x)
+        g = ca.vertcat(ca.vec(node.map(N1)(Z)), coll_mx)
+        p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        # the mapped blocks side by side hold the block-diagonal matrix's nonzeros in its
+        # own (column-major) order: a sparsity cast, no copy
+        sp_j = ca.horzcat(ca.diagcat(*[node_jac.sparsity_out(0)] * N1),
+                                   ca.Sparsity(nc * N1, 1))  # fmt: skip
+        sp_h = ca.diagcat(*[node_hess.sparsity_out(0)] * N1, ca.Sparsity(1, 1))
+        J = ca.vertcat(ca.sparsity_cast(node_jac.map(N1)(Z), sp_j), rest_jac(x))
+        Hn = node_hess.map(N1)(Z, ca.reshape(lam_g[: nc * N1], nc, N1))
+        H = ca.sparsity_cast(Hn, sp_h) + rest_hess(x, lam_f, lam_g[nc * N1 :])
+        derivatives = {
+            "jac_g": ca.Function("nlp_jac_g", [x, p], [g, J], ["x", "p"], ["g", "jac_g_x"]),
+            "grad_f": ca.Function("nlp_grad_f", [x, p], list(rest_grad(x)), ["x", "p"],
+                                  ["f", "grad_f_x"]),
+            "hess_lag": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [H],
+                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+        }  # fmt: skip
+        self._nlp = {"x": x, "f": f_mx, "g": g}
+        opts = dict(IPOPT_OPTIONS)
+        opts.update(derivatives)
+        opts.update(options or {})
+        self._solver = ca.nlpsol("point_to_point", "ipopt", self._nlp, opts)
+        warm = dict(opts)
+        warm.update(WARM_START_OPTIONS)
+        self._warm_solver = ca.nlpsol("point_to_point_warm", "ipopt", self._nlp, warm)
+        self._ng = g.numel()
+
     @property
     def function(self) -> ca.Function:
-        """The solve as a :class:`casadi.Function` (boundary values + guess -> solution)."""
-        return self._function
+        """The cold solver (:func:`casadi.nlpsol`, IPOPT): bounds and guess -> solution."""
+        return self._solver
+
+    def _bounds(self, x0, v0, x1, v1, w, lo, hi, vmax, duration):
+        """Variable and constraint bounds of one solve (every datum is a bound)."""
+        k, N, nz, nc = self.k, self.intervals, self._nz, self._nc
+        nx = nz * (N + 1) + 1
+        lbx, ubx = np.full(nx, -np.inf), np.full(nx, np.inf)
+        for off, val in ((0, x0), (k, v0), (nz * N, x1), (nz * N + k, v1)):
+            lbx[off : off + k] = val
+            ubx[off : off + k] = val
+        if duration is not None:
+            lbx[-1] = ubx[-1] = duration
+        else:
+            lbx[-1], ubx[-1] = self.duration_bounds
+        lb = [-w, lo]
+        ub = [-w, hi]
+        if self.voltage is not None:
+            lb.append(np.full(self.n, -vmax))
+            ub.append(np.full(self.n, vmax))
+        npath = nc - k - self.n - (self.n if self.voltage is not None else 0)
+        lb.append(np.zeros(npath))
+        ub.append(np.full(npath, np.inf))
+        ncoll = self._ng - nc * (N + 1)
+        lbg = np.concatenate([np.tile(np.concatenate(lb), N + 1), np.zeros(ncoll)])
+        ubg = np.concatenate([np.tile(np.concatenate(ub), N + 1), np.zeros(ncoll)])
+        return {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
+    def _pack(self, X, V, U, TAU, T) -> np.ndarray:
+        N1 = self.intervals + 1
+        Z = np.vstack([np.asarray(a, float).reshape(-1, N1) for a in (X, V, U, TAU)])
+        return np.concatenate([Z.ravel(order="F"), [float(T)]])
 
     def initial_guess(self, start, goal, duration: float) -> tuple[np.ndarray, ...]:
         """A minimum-jerk straight line from ``start`` to ``goal`` in ``duration``."""
@@ -298,7 +398,10 @@ class PointToPoint:
                 values.
             duration: the fixed ``T`` of ``"energy"``; the initial guess's ``T`` otherwise.
             initial: ``None`` (the last solution when there is one, else a straight
-                line), ``"line"`` (a straight line) or a :class:`MoveResult`.
+                line), ``"line"`` (a straight line) or a :class:`MoveResult` (its primal
+                and, from this problem, dual values: a warm start with
+                :data:`WARM_START_OPTIONS`; a failed warm solve is repeated cold from the
+                straight line, which then decides the result).
             limit_scale: scale of the torque limits about their centre (1: as given).
             voltage_scale: scale of the voltage range.
         """
@@ -314,13 +417,18 @@ class PointToPoint:
                 f"the energy objective needs a fixed duration, got duration={duration!r}"
             )
         guess = initial if initial is not None else self._last
+        warm = None
         if isinstance(guess, MoveResult) and guess.ok:
-            X, V, U = guess.x.T, guess.v.T, guess.u.T
-            TAU, T0 = guess.tau.T, guess.duration
+            X, V, U, TAU = (_resampled(a, self.intervals + 1).T
+                            for a in (guess.x, guess.v, guess.u, guess.tau))  # fmt: skip
+            T0 = guess.duration
             if not np.allclose(X[:, 0], x0) or not np.allclose(X[:, -1], x1):
                 # shift the last motion onto the new boundary values (keep its timing)
                 s = np.linspace(0.0, 1.0, self.intervals + 1)
                 X = X + (x0 - X[:, 0])[:, None] * (1 - s) + (x1 - X[:, -1])[:, None] * s
+            lam_x, lam_g = guess.extras.get("lam_x"), guess.extras.get("lam_g")
+            if lam_x is not None and lam_g is not None and lam_g.size == self._ng:
+                warm = (lam_x, lam_g)
         else:
             T0 = duration if duration is not None else 0.5
             X, V, U, TAU, T0 = self.initial_guess(x0, x1, T0)
@@ -330,12 +438,29 @@ class PointToPoint:
         c = self.limits.centre
         lo = c + (self.limits.lo - c) * limit_scale
         hi = c + (self.limits.hi - c) * limit_scale
+        bounds = self._bounds(x0, v0, x1, v1, w, lo, hi, vmax, duration)
+        z0 = self._pack(X, V, U, TAU, T0)
+        z0[-1] = np.clip(z0[-1], bounds["lbx"][-1], bounds["ubx"][-1])
         t0 = time.perf_counter()
-        out = self._function(x0, v0, x1, v1, w, lo, hi, vmax, T0, X, V, U, TAU, T0)
+        if warm is not None:
+            # primal and dual start from the last solution, a small barrier parameter
+            solver = self._warm_solver
+            out = solver(x0=z0, lam_x0=warm[0], lam_g0=warm[1], **bounds)
+        else:
+            solver = self._solver
+            out = solver(x0=z0, **bounds)
         elapsed = time.perf_counter() - t0
-        st = self._function.stats()
+        st = solver.stats()
         text = str(st.get("return_status", "unknown"))
-        stats = SolverStats("ipopt", int(st.get("iter_count", 0)), elapsed, self.build_time, text)
+        name = "ipopt (warm)" if warm is not None else "ipopt"
+        stats = SolverStats(name, int(st.get("iter_count", 0)), elapsed, self.build_time, text)
+        zopt = np.asarray(out["x"]).ravel()
+        extras = {"lam_x": np.asarray(out["lam_x"]).ravel(),
+                  "lam_g": np.asarray(out["lam_g"]).ravel()}  # fmt: skip
+        Zs = zopt[:-1].reshape(self._nz, self.intervals + 1, order="F")
+        k = self.k
+        out = [Zs[:k], Zs[k : 2 * k], Zs[2 * k : 3 * k], Zs[3 * k :], zopt[-1],
+               float(self._energy(zopt))]  # fmt: skip
         Xs, Vs, Us, TAUs = (np.asarray(o).reshape(-1, self.intervals + 1) for o in out[:4])
         T = float(out[4])
         energy = float(out[5])
@@ -361,7 +486,18 @@ class PointToPoint:
             energy,
             where,
             stats,
+            extras,
         )
+        if warm is not None and not res.ok:
+            # a warm start that fails (a goal too far from the last one) is not the last
+            # word: the cold solve from the straight line decides the status
+            again = self.solve(start, goal, v_start, v_goal, wrench, duration, "line",
+                               limit_scale, voltage_scale)  # fmt: skip
+            s2 = again.stats
+            its = int(st.get("iter_count", 0)) + s2.iterations
+            total = elapsed + s2.solve_time
+            stats = SolverStats(s2.solver, its, total, self.build_time, s2.return_status)
+            return replace(again, stats=stats)
         if res.ok:
             self._last = res
         return res
@@ -400,6 +536,70 @@ class PointToPoint:
             f"IPOPT: {text}; worst violated: {name} by {float(arr[i]):.3g} at t = {t[i]:.3g} s "
             f"(node {i} of {N1 - 1})"
         )
+
+
+def _codegen_setting(codegen) -> bool:
+    if codegen == "auto":
+        return os.environ.get(PURE_PYTHON_ENV, "") in ("", "0")
+    if isinstance(codegen, bool | np.bool_):
+        return bool(codegen)
+    raise InvalidSettingError(f"codegen must be 'auto', True or False, got {codegen!r}")
+
+
+#: Compiled node functions of this process, by the hash of their C source.
+_LOADED: dict[str, list[ca.Function]] = {}
+
+
+def _compiled(functions: list[ca.Function]) -> list[ca.Function] | None:
+    """``functions`` as generated C, compiled once (``-O0``: a node's Hessian is one long
+    function, and optimising it costs ~10x the compile for ~10 % of speed) and cached under
+    the hash of the source; checked against the originals on one seeded input. None
+    without a compiler, when compiling fails or the compiled answers differ."""
+    cg = ca.CodeGenerator("rppm_ocp_node.c")
+    for f in functions:
+        cg.add(f)
+    src = cg.dump()
+    key = hashlib.sha256((ca.__version__ + src).encode()).hexdigest()[:24]
+    if key in _LOADED:
+        return _LOADED[key]
+    folder = cache_root() / "ocp"
+    lib = folder / f"node_{key}.so"
+    if not lib.exists():
+        cc = c_compiler()
+        if cc is None:
+            return None
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                c_file, out = Path(tmp) / "node.c", Path(tmp) / lib.name
+                c_file.write_text(src)
+                subprocess.run([cc, "-O0", "-fPIC", "-shared", str(c_file), "-o", str(out), "-lm"],
+                               check=True, capture_output=True, timeout=300)  # fmt: skip
+                os.replace(out, lib)  # atomic: a concurrent build sees all or nothing
+        except (OSError, subprocess.SubprocessError):
+            return None
+    try:
+        loaded = [ca.external(f.name(), str(lib)) for f in functions]
+    except RuntimeError:
+        return None
+    rng = np.random.default_rng(0)
+    for f, g in zip(functions, loaded, strict=True):
+        args = [ca.DM(0.1 * rng.standard_normal(f.size_in(i))) for i in range(f.n_in())]
+        for a, b in zip(f.call(args), g.call(args), strict=True):
+            if not np.allclose(
+                np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12, equal_nan=True
+            ):
+                return None
+    _LOADED[key] = loaded
+    return loaded
+
+
+def _resampled(a: np.ndarray, N1: int) -> np.ndarray:
+    """``(M, c)`` node values on ``N1`` evenly spaced nodes (linear; the same when M = N1)."""
+    if a.shape[0] == N1:
+        return a
+    s, s_new = np.linspace(0.0, 1.0, a.shape[0]), np.linspace(0.0, 1.0, N1)
+    return np.column_stack([np.interp(s_new, s, a[:, j]) for j in range(a.shape[1])])
 
 
 def _stacked(out, N: int) -> np.ndarray:

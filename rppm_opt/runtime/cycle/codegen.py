@@ -39,6 +39,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from rppm_opt.problems.kernels import CACHE_ENV, c_compiler, cache_root
 from rppm_opt.runtime.log import write_atomically
 
 __all__ = [
@@ -56,24 +57,14 @@ _CFLAGS = ("-O2", "-fPIC", "-shared")
 
 
 def cache_dir() -> Path:
-    """Where compiled cycles are kept: ``$RPPM_OPT_CACHE``, else the user cache directory."""
-    env = os.environ.get("RPPM_OPT_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "rppm_opt" / "cycles"
+    """Where compiled cycles are kept: ``$RPPM_OPT_CACHE``, else ``cycles`` in the user
+    cache directory (:func:`rppm_opt.problems.kernels.cache_root`)."""
+    root = cache_root()
+    return root if os.environ.get(CACHE_ENV) else root / "cycles"
 
 
-def compiler() -> str | None:
-    """The C compiler: ``$CC``, else gcc, cc or clang on the path; None without one."""
-    cc = os.environ.get("CC")
-    if cc:
-        return shutil.which(cc)
-    for name in ("gcc", "cc", "clang"):
-        path = shutil.which(name)
-        if path:
-            return path
-    return None
+#: The C compiler: ``$CC``, else gcc, cc or clang on the path; None without one.
+compiler = c_compiler
 
 
 def key(functions: list[ca.Function]) -> str:
