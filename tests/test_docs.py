@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +11,6 @@ import pytest
 import rppm_opt as ro
 
 ROOT = Path(ro.__file__).resolve().parent.parent
-DOCS = ROOT / "docs"
 
 pytest.importorskip("sphinx")
 pytest.importorskip("myst_parser")
@@ -21,15 +18,12 @@ pytest.importorskip("furo")
 
 
 @pytest.fixture(scope="module")
-def html(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("html")
-    proc = subprocess.run(
-        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS),
-         str(out)],
-        capture_output=True, text=True, cwd=ROOT, timeout=900, check=False,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    return out
+def html(background) -> Path:
+    """``sphinx -W --keep-going -b html docs/`` into a temporary folder (started by
+    tests/conftest.py as soon as collection ends, so that it runs beside the other tests)."""
+    build = background("docs")
+    assert build.returncode == 0, build.stderr[-4000:]
+    return build.out
 
 
 def test_docs_build_with_warnings_as_errors(html):

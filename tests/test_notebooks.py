@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,14 @@ def _execute(name: str) -> list:
     )
     client.execute()
     return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+
+
+def _executed(background, name: str) -> list:
+    """The outputs of ``name`` run top to bottom on a fresh kernel by nbclient, in the child
+    that tests/conftest.py started as soon as collection ended."""
+    run = background(name)
+    assert run.returncode == 0, run.stderr[-4000:]
+    return json.loads(run.out.read_text())
 
 
 def _figures(outputs: list) -> int:
@@ -50,10 +59,10 @@ def _checks_passed(outputs: list) -> bool:
         pytest.param("03_control_run.ipynb", 5, marks=pytest.mark.slow),
     ],
 )
-def test_notebook_runs_and_its_checks_pass(name, figures):
+def test_notebook_runs_and_its_checks_pass(background, name, figures):
     """Each notebook runs top to bottom; its closing cell asserts its claims against
     independent references (LP optimum, thesis figures, single-pose calls, Monte Carlo)."""
-    outputs = _execute(name)
+    outputs = _executed(background, name)
     assert _checks_passed(outputs)
     assert _figures(outputs) >= figures
 

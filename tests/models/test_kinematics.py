@@ -140,23 +140,36 @@ def test_two_branch_minimal_sensing_gives_both_circle_solutions(mechanism, modes
 
 
 def _brute_force_three_circles(robot, sensed, n_starts=400, seed=0):
-    """Distinct poses solving the three circle equations, from many least-squares starts."""
+    """Distinct poses solving the three circle equations, from many least-squares starts
+    (residuals and their exact Jacobian in closed form, all circles at once)."""
     g = robot.geometry
     cons = robot._constraints(sensed)
+    offsets = np.array([g.wrist_offsets[k.branch - 1] for k in cons])  # (3, 2)
+    centres = np.array([k.centre for k in cons])
+    radii = np.array([k.radius for k in cons])
+
+    def wrists(x):
+        c, s = np.cos(x[2]), np.sin(x[2])
+        rotated = offsets @ np.array([[c, s], [-s, c]])  # each row R(phi) o_k
+        return x[:2] + rotated - centres, rotated
 
     def residual(x):
-        c, s = np.cos(x[2]), np.sin(x[2])
-        r = np.array([[c, -s], [s, c]])
-        return [
-            np.hypot(*(x[:2] + r @ g.wrist_offsets[k.branch - 1] - k.centre)) - k.radius
-            for k in cons
-        ]
+        d, _ = wrists(x)
+        return np.hypot(d[:, 0], d[:, 1]) - radii
+
+    def jacobian(x):
+        d, rotated = wrists(x)
+        u = d / np.hypot(d[:, 0], d[:, 1])[:, None]
+        turned = np.c_[-rotated[:, 1], rotated[:, 0]]  # d(R(phi) o_k)/dphi
+        return np.c_[u, np.sum(u * turned, axis=1)]
 
     rng = np.random.default_rng(seed)
     found: list[np.ndarray] = []
     for _ in range(n_starts):
         x0 = [rng.uniform(-0.2, 0.7), rng.uniform(-0.3, 0.7), rng.uniform(-np.pi, np.pi)]
-        sol = least_squares(residual, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        sol = least_squares(
+            residual, x0, jac=jacobian, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
+        )
         if np.max(np.abs(sol.fun)) < 1e-10:
             x = sol.x.copy()
             x[2] = _wrap(x[2])

@@ -8,6 +8,7 @@ not taken from the library). Example counts: ``RPPM_HYPOTHESIS_EXAMPLES``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -77,6 +78,17 @@ LAYOUTS = {
 }
 
 
+@functools.cache
+def _jumpy_motion_and_lps(layout: str):
+    """The 600 jumpy thesis cycles and each cycle's LP reference under ``layout``'s limits,
+    computed once for the two tests that run the motion (the arrays are only read)."""
+    lo, hi = (np.array(x) for x in LAYOUTS[layout])
+    As, ws = _thesis_motion(600, seed=11)
+    for a in (*As, *ws):
+        a.flags.writeable = False
+    return As, ws, [_reference(A, w, lo, hi) for A, w in zip(As, ws, strict=True)]
+
+
 @pytest.mark.integration
 @pytest.mark.parametrize("layout", list(LAYOUTS))
 def test_every_cycle_of_a_jumpy_thesis_motion_equals_the_lp(layout):
@@ -84,11 +96,10 @@ def test_every_cycle_of_a_jumpy_thesis_motion_equals_the_lp(layout):
     cycle, with the torques producing the wrench within the limits, through warm, walk and
     full paths."""
     lo, hi = (np.array(x) for x in LAYOUTS[layout])
-    As, ws = _thesis_motion(600, seed=11)
+    As, ws, refs = _jumpy_motion_and_lps(layout)
     into, full = DistributionSolver(6, (lo, hi)), DistributionSolver(6, (lo, hi))
     paths = dict.fromkeys(PATHS, 0)
-    for A, w in zip(As, ws, strict=True):
-        ref = _reference(A, w, lo, hi)
+    for A, w, ref in zip(As, ws, refs, strict=True):
         res = _Into(into, A, w)
         paths[res.path] += 1
         _check_against_lp(res, A, w, lo, hi, 1.0, ref, f"solve_into/{res.path}")
@@ -482,17 +493,17 @@ def test_one_reused_buffer_gives_the_answers_of_fresh_ones(layout):
     bit for bit the answer (and the path, and the counters) of a solver given a fresh
     buffer every cycle."""
     lo, hi = (np.array(x) for x in LAYOUTS[layout])
-    As, ws = _thesis_motion(600, seed=11)
+    As, ws, refs = _jumpy_motion_and_lps(layout)
     reused, fresh = DistributionSolver(6, (lo, hi)), DistributionSolver(6, (lo, hi))
     tau = np.empty(6)
-    for A, w in zip(As, ws, strict=True):
+    for A, w, ref in zip(As, ws, refs, strict=True):
         status, ratio, scale = reused.solve_into(A, w, tau)
         res = _Into(fresh, A, w)
         assert (status, ratio, scale, reused.last_path) == (
             res.status, res.max_ratio, res.scale, res.path,
         )  # fmt: skip
         np.testing.assert_array_equal(tau, res.tau)
-        _check_against_lp(res, A, w, lo, hi, 1.0, _reference(A, w, lo, hi), res.path)
+        _check_against_lp(res, A, w, lo, hi, 1.0, ref, res.path)
     counters = ("warm_hits", "cold_solves", "walk_hits", "full_solves", "general_solves")
     assert [getattr(reused, c) for c in counters] == [getattr(fresh, c) for c in counters]
 

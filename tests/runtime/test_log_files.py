@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -153,16 +154,44 @@ def _event(where, events: list[str]) -> str:
     return where
 
 
+KILL_TEST = "test_a_kill_during_the_final_write_loses_no_flushed_row"
+
+
+@pytest.fixture(scope="module")
+def killed(request, reference, tmp_path_factory):
+    """The selected kill cases' children, two at a time (each child waits for this process
+    at every step, so where it is killed does not depend on what runs beside it): case ->
+    (its folder, its events, or what went wrong driving it)."""
+    ref_events, _ = reference
+    selected = {
+        item.callspec.params["case"]
+        for item in request.session.items
+        if getattr(item, "originalname", None) == KILL_TEST and item.path == request.path
+    }
+
+    def one(case):
+        out = tmp_path_factory.mktemp("killed")
+        try:
+            return out, _stepped_child(out, _event(KILLS[case][0], ref_events))
+        except Exception as exc:  # the case's test raises it
+            return out, exc
+
+    cases = [c for c in KILLS if c in selected]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(zip(cases, pool.map(one, cases), strict=True))
+
+
 @pytest.mark.parametrize("case", list(KILLS))
-def test_a_kill_during_the_final_write_loses_no_flushed_row(tmp_path, reference, case):
+def test_a_kill_during_the_final_write_loses_no_flushed_row(killed, reference, case):
     """SIGKILL at each step of writing log.parquet: read_log gives every row the run had
     flushed (all of them: the stream is brought up to date before the final write), with
     the unkilled run's values, and says whether they came from the stream or the final
     file; until the rename, no partial log.parquet is there under its name."""
-    ref_events, ref = reference
-    where, source = KILLS[case]
-    kill_at = _event(where, ref_events)
-    events = _stepped_child(tmp_path, kill_at)
+    _, ref = reference
+    source = KILLS[case][1]
+    tmp_path, events = killed[case]
+    if isinstance(events, Exception):
+        raise events
     rows = int(next(e for e in events if e.startswith("start ")).split()[1])
     assert rows == len(ref) == round(DURATION * 1e3) + 1
 

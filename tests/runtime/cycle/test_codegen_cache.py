@@ -11,6 +11,8 @@ import os
 import shutil
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -71,46 +73,136 @@ def built(tmp_path_factory):
     return cache, reference
 
 
-@pytest.fixture
-def cache(built, tmp_path):
-    """A copy of the built cache for one test to damage, and the gains' libraries in it."""
-    template, reference = built
-    copy = tmp_path / "cycles"
-    shutil.copytree(template, copy)
+def _found(folder):
+    """The gains' libraries in a cache folder: gain -> (library, manifest)."""
     found = {}
-    for note in copy.glob("*.kp"):
+    for note in folder.glob("*.kp"):
         kp = float(note.read_text())
-        (lib,) = copy.glob(f"*/{note.stem}.so")
+        (lib,) = folder.glob(f"*/{note.stem}.so")
         found[kp] = (lib, lib.with_suffix(".json"))
-    return copy, found, reference
+    return found
 
 
-def test_a_built_library_has_a_manifest_that_vouches_for_it(cache):
+def _garble(kind):
+    def garble(found):
+        lib, _ = found[100.0]
+        data = lib.read_bytes()
+        lib.write_bytes({"truncated": data[: len(data) // 3], "empty": b"",
+                         "garbage": b"\x7fELF" * 99}[kind])  # fmt: skip
+        return {}
+
+    return garble
+
+
+def _other_gains(with_manifest):
+    def swap(found):
+        (lib, manifest), (other, other_manifest) = found[100.0], found[50.0]
+        shutil.copy(other, lib)
+        if with_manifest:
+            shutil.copy(other_manifest, manifest)
+        else:
+            manifest.unlink()
+        return {}
+
+    return swap
+
+
+def _manifest_removed(found):
+    lib, manifest = found[100.0]
+    manifest.unlink()
+    return {"stamp": lib.stat().st_mtime_ns}
+
+
+def _emptied_without_compiler(found):
+    found[100.0][0].write_bytes(b"")
+    return {"env": {"CC": "no-such-compiler"}}
+
+
+#: What each test does to its copy of the built cache before its run: scenario -> a function
+#: of the copy's libraries that damages them and returns what the test needs to know.
+SCENARIOS = {
+    "sound": lambda found: {},
+    **{kind: _garble(kind) for kind in ("truncated", "empty", "garbage")},
+    "other gains, their manifest": _other_gains(True),
+    "other gains, no manifest": _other_gains(False),
+    "from before manifests": _manifest_removed,
+    "no compiler": _emptied_without_compiler,
+}
+
+
+@dataclass
+class Scenario:
+    """One test's copy of the built cache, as damaged, and the run on it (or its error)."""
+
+    folder: object
+    found: dict
+    reference: dict
+    facts: dict
+    run: dict | Exception | None = None
+
+    def result(self) -> dict:
+        if isinstance(self.run, Exception):
+            raise self.run
+        return self.run
+
+
+@pytest.fixture(scope="module")
+def scenarios(request, built, tmp_path_factory):
+    """The selected tests' scenarios: each a copy of the built cache, damaged as the test
+    says, and a compiled run on it in a child, two children at a time (each has its own
+    cache folder): scenario -> :class:`Scenario`."""
+    template, reference = built
+    selected = [
+        name
+        for name in SCENARIOS
+        if any(
+            item.path == request.path and item.callspec.params.get("scenario") == name
+            for item in request.session.items
+            if hasattr(item, "callspec")
+        )
+    ]
+    out = {}
+    for name in selected:
+        copy = tmp_path_factory.mktemp("cycles")
+        shutil.copytree(template, copy, dirs_exist_ok=True)
+        found = _found(copy)
+        out[name] = Scenario(copy, found, reference, SCENARIOS[name](found))
+
+    def run(case: Scenario):
+        try:
+            case.run = _run(case.folder, **case.facts.get("env", {}))
+        except Exception as exc:  # the scenario's test raises it
+            case.run = exc
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        list(pool.map(run, out.values()))
+    return out
+
+
+@pytest.mark.parametrize("scenario", ["sound"])
+def test_a_built_library_has_a_manifest_that_vouches_for_it(scenarios, scenario):
     """The manifest beside a built library holds its key, size and SHA-256 (read back from
     the file itself), and the next run loads it without a warning."""
-    folder, found, reference = cache
-    lib, manifest = found[100.0]
+    case = scenarios[scenario]
+    lib, manifest = case.found[100.0]
     info = json.loads(manifest.read_text())
     assert info["size"] == lib.stat().st_size
     assert info["sha256"] == hashlib.sha256(lib.read_bytes()).hexdigest()
     assert lib.parent.name.endswith(info["key"])
-    again = _run(folder)
+    again = case.result()
     assert again["cycle"] == "fused-c" and not again["warned"] and not again["notes"]
-    assert again["volts"] == reference[100.0]
+    assert again["volts"] == case.reference[100.0]
 
 
-@pytest.mark.parametrize("damage", ["truncated", "empty", "garbage"])
-def test_a_damaged_library_is_rebuilt_not_opened(cache, damage):
+@pytest.mark.parametrize("scenario", ["truncated", "empty", "garbage"])
+def test_a_damaged_library_is_rebuilt_not_opened(scenarios, scenario):
     """A truncated, empty or garbage library at the cache path is never opened (a truncated
     one kills the process that maps it): the run rebuilds it, says so in its summary and as
     a warning, and runs compiled with the same commands."""
-    folder, found, reference = cache
-    lib, manifest = found[100.0]
-    data = lib.read_bytes()
-    lib.write_bytes({"truncated": data[: len(data) // 3], "empty": b"",
-                     "garbage": b"\x7fELF" * 99}[damage])  # fmt: skip
-    run = _run(folder)
-    assert run["cycle"] == "fused-c" and run["volts"] == reference[100.0]
+    case = scenarios[scenario]
+    lib, manifest = case.found[100.0]
+    run = case.result()
+    assert run["cycle"] == "fused-c" and run["volts"] == case.reference[100.0]
     (note,) = run["notes"]
     assert "rebuilding" in note and str(lib) in note
     assert run["warned"] == [note]
@@ -119,46 +211,39 @@ def test_a_damaged_library_is_rebuilt_not_opened(cache, damage):
     )
 
 
-@pytest.mark.parametrize("with_manifest", [True, False])
-def test_a_library_of_other_gains_under_this_key_is_refused(cache, with_manifest):
+@pytest.mark.parametrize("scenario", ["other gains, their manifest", "other gains, no manifest"])
+def test_a_library_of_other_gains_under_this_key_is_refused(scenarios, scenario):
     """A library built for other gains, copied under this key (with its own manifest, or
     none), is refused: by the manifest's key, or by a child process that compares its
     answers with the in-process cycle's. The run rebuilds and gives the true commands."""
-    folder, found, reference = cache
-    (lib, manifest), (other, other_manifest) = found[100.0], found[50.0]
-    shutil.copy(other, lib)
-    if with_manifest:
-        shutil.copy(other_manifest, manifest)
-    else:
-        manifest.unlink()
-    run = _run(folder)
+    case = scenarios[scenario]
+    run = case.result()
     (note,) = run["notes"]
+    with_manifest = scenario == "other gains, their manifest"
     assert ("manifest is for key" in note) if with_manifest else ("differs" in note)
-    assert run["cycle"] == "fused-c" and run["volts"] == reference[100.0]
+    assert run["cycle"] == "fused-c" and run["volts"] == case.reference[100.0]
 
 
-def test_a_sound_library_from_before_manifests_is_kept(cache):
+@pytest.mark.parametrize("scenario", ["from before manifests"])
+def test_a_sound_library_from_before_manifests_is_kept(scenarios, scenario):
     """A library of this key without a manifest that answers as the in-process cycle does
     (checked in a child) is kept as it is: no rebuild, no warning, a manifest written."""
-    folder, found, reference = cache
-    lib, manifest = found[100.0]
-    manifest.unlink()
-    stamp = lib.stat().st_mtime_ns
-    run = _run(folder)
-    assert run["cycle"] == "fused-c" and not run["warned"] and run["volts"] == reference[100.0]
-    assert lib.stat().st_mtime_ns == stamp and manifest.exists()
+    case = scenarios[scenario]
+    lib, manifest = case.found[100.0]
+    run = case.result()
+    assert run["cycle"] == "fused-c" and not run["warned"] and run["volts"] == case.reference[100.0]
+    assert lib.stat().st_mtime_ns == case.facts["stamp"] and manifest.exists()
 
 
-def test_without_a_compiler_a_bad_library_is_bypassed(cache):
+@pytest.mark.parametrize("scenario", ["no compiler"])
+def test_without_a_compiler_a_bad_library_is_bypassed(scenarios, scenario):
     """No compiler to rebuild with: the damaged library is still not opened; the run
     evaluates in-process, says why, and gives the compiled cycle's commands to rounding."""
-    folder, found, reference = cache
-    lib, _ = found[100.0]
-    lib.write_bytes(b"")
-    run = _run(folder, CC="no-such-compiler")
+    case = scenarios[scenario]
+    run = case.result()
     assert run["cycle"] == "fused-casadi"
     assert any("evaluating in-process" in n for n in run["notes"]) and run["warned"]
-    np.testing.assert_allclose(run["volts"], reference[100.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run["volts"], case.reference[100.0], rtol=0, atol=1e-12)
 
 
 class _Counting(SimulatedMachine):
