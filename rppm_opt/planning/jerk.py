@@ -84,7 +84,13 @@ from rppm_opt.planning.path import Path, _count
 from rppm_opt.planning.plan import CHECK_TOL, SOLVE_MARGIN, Plan, check_plan, stacked
 from rppm_opt.planning.time_optimal import path_dynamics, plan_path
 from rppm_opt.problems.limits import TorqueLimits
-from rppm_opt.problems.topp import IPOPT_OPTIONS, MotionStatus, SolverStats, limit_curve
+from rppm_opt.problems.topp import (
+    IPOPT_OPTIONS,
+    MotionStatus,
+    SolverStats,
+    ipopt_status,
+    limit_curve,
+)
 
 __all__ = ["JerkPlan", "MotionRates", "measure_motion", "min_jerk_duration", "plan_path_jerk"]
 
@@ -372,16 +378,6 @@ def _jerk_nlp(N: int, k: int, n: int, voltage: bool, jerk: bool, rate: bool, joi
     return opti, v, a, h, lam, tau, P, solvers, bounds, unpack
 
 
-def _status_of(text: str) -> MotionStatus:
-    if text in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        return MotionStatus.OPTIMAL
-    if text in ("Infeasible_Problem_Detected", "Restoration_Failed", "Local_Infeasibility"):
-        return MotionStatus.INFEASIBLE
-    if text in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded"):
-        return MotionStatus.ITERATION_LIMIT
-    return MotionStatus.SOLVER_ERROR
-
-
 def _solve(pd, pm, lim: TorqueLimits, point, vr, bv, jerk, rate_f, rate, joined, v0, vN,
            start):  # fmt: skip
     """One solve (``pm``: the path's dynamics at the intervals' middles); returns
@@ -460,7 +456,7 @@ def _solve(pd, pm, lim: TorqueLimits, point, vr, bv, jerk, rate_f, rate, joined,
         "taum": parts[6].reshape(n, N).T,
         "duals": (sol["lam_x"], sol["lam_g"]),
     }
-    return _status_of(text), text, out, stats
+    return ipopt_status(text), text, out, stats
 
 
 def _set_terms(opti, P, end: int, A: np.ndarray, terms) -> None:

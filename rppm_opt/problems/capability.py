@@ -1061,6 +1061,8 @@ def capacity_scaling(
 # from one-sided (Hestenes) Jacobi rotations instead of LAPACK: both are accurate to a few
 # ulps of the largest singular value.
 
+#: :func:`_two_product` on scalars, compiled (Dekker's splitting, the same operations).
+_two_product_of = kernel(_two_product)
 _JACOBI_EPS = float(np.finfo(float).eps)
 _JACOBI_SWEEPS = 60
 #: det(G) / trace(G)^3 of the unit columns' Gram matrix above which sigma_min / sigma_max
@@ -1207,23 +1209,8 @@ def pose_facets(cols, p, lo, hi, s, na, gen, unit, U, keep, h_pos, h_neg):  # pr
                     u, v, w, z = s[i, 2], s[j, 0], s[i, 0], s[j, 2]
                 else:
                     u, v, w, z = s[i, 0], s[j, 1], s[i, 1], s[j, 0]
-                # two_product(u, v) and two_product(w, z) (Dekker's splitting)
-                p1 = u * v
-                su = _SPLIT * u
-                sv = _SPLIT * v
-                uh = su - (su - u)
-                vh = sv - (sv - v)
-                ul = u - uh
-                vl = v - vh
-                e1 = ((uh * vh - p1) + uh * vl + ul * vh) + ul * vl
-                q1 = w * z
-                sw = _SPLIT * w
-                sz = _SPLIT * z
-                wh = sw - (sw - w)
-                zh = sz - (sz - z)
-                wl = w - wh
-                zl = z - zh
-                f1 = ((wh * zh - q1) + wh * zl + wl * zh) + wl * zl
+                p1, e1 = _two_product_of(u, v)
+                q1, f1 = _two_product_of(w, z)
                 c3[r] = (p1 - q1) + (e1 - f1)
             e = math.frexp(max(abs(c3[0]), abs(c3[1]), abs(c3[2])))[1]
             t0, t1, t2 = _pow2_scaled(c3[0], c3[1], c3[2], e)

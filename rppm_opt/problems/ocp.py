@@ -61,7 +61,7 @@ from rppm_opt.problems.topp import (
     MotionStatus,
     SolverStats,
     VoltageRange,
-    _status_of,
+    ipopt_status,
 )
 
 __all__ = ["MotionModel", "MoveResult", "PointToPoint"]
@@ -469,7 +469,7 @@ class PointToPoint:
         if self.voltage is not None:
             rates = np.asarray(self.model.joint_rates.map(self.intervals + 1)(Xs, Vs))
             volts = self.voltage.voltage(rates.T, TAUs.T)
-        status = _status_of(text)
+        status = ipopt_status(text)
         message, where = "", None
         if status is not MotionStatus.OPTIMAL:
             where, message = self._where(Xs, Vs, Us, TAUs, t, w, lo, hi, vmax, x1, v1, text)

@@ -60,6 +60,7 @@ from rppm_opt.problems.topp import (
     _boundary,
     _diagnose,
     _empty,
+    _interior,
     _point_limits,
     _point_scale,
     _times,
@@ -116,6 +117,18 @@ def _kinds(alpha, beta, r, ds2, lo_n, hi_n, kind, flat_p, flat_r):  # pragma: no
 
 
 @kernel
+def _cut(kap, rho, scale, size, lo, hi):  # pragma: no cover - compiled
+    """``[lo, hi]`` cut by ``kap b <= rho`` (``scale``: of ``kap``, below which the row
+    is parallel to ``b = const``; ``size``: of ``rho``). Returns ``(lo, hi, violated)``:
+    a parallel row violated beyond rounding empties the set."""
+    if kap > FLAT_RTOL * scale:
+        return lo, min(hi, rho / kap), False
+    if kap < -FLAT_RTOL * scale:
+        return max(lo, rho / kap), hi, False
+    return lo, hi, rho < -FEAS_RTOL * size
+
+
+@kernel
 def _reach(alpha, beta, r, ds, b0, bN, klo, khi, b, a):  # pragma: no cover - compiled
     """Controllable sets backwards, then the greedy profile forwards (in place).
 
@@ -159,30 +172,18 @@ def _reach(alpha, beta, r, ds, b0, bN, klo, khi, b, a):  # pragma: no cover - co
             sp = beta[i, p] / ap  # a >= rho_p - sigma_p b
             rhop = r[i, p] / ap
             # against the next set's upper end: a <= (hi_n - b) inv
-            kap = inv - sp
-            rho = hi_n * inv - rhop
-            sc = inv + abs(sp)
-            if kap > FLAT_RTOL * sc:
-                hi = min(hi, rho / kap)
-            elif kap < -FLAT_RTOL * sc:
-                lo = max(lo, rho / kap)
-            elif rho < -FEAS_RTOL * (abs(hi_n * inv) + abs(rhop)):
-                bad = True
+            lo, hi, v = _cut(inv - sp, hi_n * inv - rhop, inv + abs(sp),
+                             abs(hi_n * inv) + abs(rhop), lo, hi)  # fmt: skip
+            bad = bad or v
             for q in range(R):
                 aq = alpha[i, q]
                 if kind[q] <= 0:
                     continue
                 sq = beta[i, q] / aq  # a <= rho_q - sigma_q b
                 rhoq = r[i, q] / aq
-                kap = sq - sp
-                rho = rhoq - rhop
-                sc = abs(sp) + abs(sq)
-                if kap > FLAT_RTOL * sc:
-                    hi = min(hi, rho / kap)
-                elif kap < -FLAT_RTOL * sc:
-                    lo = max(lo, rho / kap)
-                elif rho < -FEAS_RTOL * (abs(rhoq) + abs(rhop)):
-                    bad = True
+                lo, hi, v = _cut(sq - sp, rhoq - rhop, abs(sp) + abs(sq),
+                                 abs(rhoq) + abs(rhop), lo, hi)  # fmt: skip
+                bad = bad or v
         # the upper rows against the next set's lower end: a >= (lo_n - b) inv
         for q in range(R):
             aq = alpha[i, q]
@@ -190,15 +191,9 @@ def _reach(alpha, beta, r, ds, b0, bN, klo, khi, b, a):  # pragma: no cover - co
                 continue
             sq = beta[i, q] / aq
             rhoq = r[i, q] / aq
-            kap = sq - inv
-            rho = rhoq - lo_n * inv
-            sc = inv + abs(sq)
-            if kap > FLAT_RTOL * sc:
-                hi = min(hi, rho / kap)
-            elif kap < -FLAT_RTOL * sc:
-                lo = max(lo, rho / kap)
-            elif rho < -FEAS_RTOL * (abs(lo_n * inv) + abs(rhoq)):
-                bad = True
+            lo, hi, v = _cut(sq - inv, rhoq - lo_n * inv, inv + abs(sq),
+                             abs(lo_n * inv) + abs(rhoq), lo, hi)  # fmt: skip
+            bad = bad or v
         # the next set's own ends: lo_n <= b + 2 ds a <= hi_n pairs with itself trivially
         if bad or lo > hi * (1.0 + FEAS_RTOL) + 1e-300:
             return _EMPTY_STAGE, i
@@ -407,17 +402,7 @@ def solve_topp_ra(
     ps = _point_scale(point_scale, dyn.size)
     visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float), (dyn.n,))
     cv = dyn.viscous_torque(visc)
-    inner = None
-    if interior is not None:
-        e_idx, pe = interior
-        e_idx = np.asarray(e_idx, dtype=int)
-        E = np.size(pe.s)
-        if e_idx.shape != (E,) or np.any(e_idx < 0) or np.any(e_idx >= dyn.size - 1):
-            raise ShapeError(f"interior: {E} points need as many interval indices")
-        if np.any(pe.s <= dyn.s[e_idx]) or np.any(pe.s >= dyn.s[e_idx + 1]):
-            raise ShapeError("interior: every point must lie strictly inside its interval")
-        cv_e = PathDynamics.viscous_torque(pe, visc)
-        inner = (e_idx, pe, np.zeros((E, dyn.n)) if cv_e is None else cv_e)
+    inner = _interior(dyn, interior, visc)
     Z = zonotope_batch(dyn.A, lim, compiled=True)
     N = dyn.size - 1
     if not Z.ok.all() or (sdot_max is not None and bN > float(sdot_max) ** 2 * (1 + FEAS_RTOL)):

@@ -67,6 +67,7 @@ __all__ = [
     "SolverStats",
     "TOPPResult",
     "VoltageRange",
+    "ipopt_status",
     "limit_curve",
     "solve_topp",
     "solve_topp_nlp",
@@ -511,17 +512,7 @@ def solve_topp(
     ps = _point_scale(point_scale, dyn.size)
     visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float), (dyn.n,))
     cv = dyn.viscous_torque(visc)  # drives' and bearings' viscous torque per unit sdot
-    inner = None
-    if interior is not None:
-        e_idx, pe = interior
-        e_idx = np.asarray(e_idx, dtype=int)
-        E = np.size(pe.s)
-        if e_idx.shape != (E,) or np.any(e_idx < 0) or np.any(e_idx >= dyn.size - 1):
-            raise ShapeError(f"interior: {E} points need as many interval indices")
-        if np.any(pe.s <= dyn.s[e_idx]) or np.any(pe.s >= dyn.s[e_idx + 1]):
-            raise ShapeError("interior: every point must lie strictly inside its interval")
-        cv_e = PathDynamics.viscous_torque(pe, visc)
-        inner = (e_idx, pe, np.zeros((E, dyn.n)) if cv_e is None else cv_e)
+    inner = _interior(dyn, interior, visc)
     if cv is not None and sdot_ref is None:
         res = _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, None, None, ps, inner)
         for _ in range(max(passes, 2) - 1):
@@ -531,6 +522,21 @@ def solve_topp(
                               ps, inner)  # fmt: skip
         return res
     return _solve_topp(dyn, limits, sdot_start, sdot_end, sdot_max, cv, sdot_ref, ps, inner)
+
+
+def _interior(dyn: PathDynamics, interior, visc):
+    """``(idx, pe, cv_e)`` of the constraint points inside intervals (checked), or None."""
+    if interior is None:
+        return None
+    e_idx, pe = interior
+    e_idx = np.asarray(e_idx, dtype=int)
+    E = np.size(pe.s)
+    if e_idx.shape != (E,) or np.any(e_idx < 0) or np.any(e_idx >= dyn.size - 1):
+        raise ShapeError(f"interior: {E} points need as many interval indices")
+    if np.any(pe.s <= dyn.s[e_idx]) or np.any(pe.s >= dyn.s[e_idx + 1]):
+        raise ShapeError("interior: every point must lie strictly inside its interval")
+    cv_e = PathDynamics.viscous_torque(pe, visc)
+    return e_idx, pe, np.zeros((E, dyn.n)) if cv_e is None else cv_e
 
 
 def _point_scale(point_scale, size: int) -> np.ndarray | None:
@@ -804,7 +810,8 @@ def _topp_nlp(N: int, k: int, n: int, voltage: bool):
     return opti, v, a, tau, P, duration
 
 
-def _status_of(text: str) -> MotionStatus:
+def ipopt_status(text: str) -> MotionStatus:
+    """The :class:`MotionStatus` of IPOPT's return status text."""
     if text in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         return MotionStatus.OPTIMAL
     if text in ("Infeasible_Problem_Detected", "Restoration_Failed", "Local_Infeasibility"):
@@ -909,7 +916,7 @@ def solve_topp_nlp(
     elapsed = time.perf_counter() - t0
     text = str(st.get("return_status", "unknown"))
     stats = SolverStats("ipopt", int(st.get("iter_count", 0)), elapsed, build, text)
-    status = _status_of(text)
+    status = ipopt_status(text)
     val = sol.value if sol is not None else opti.debug.value
     if status is not MotionStatus.OPTIMAL:
         where, why = None, f"IPOPT: {text}"
