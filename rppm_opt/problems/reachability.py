@@ -400,6 +400,8 @@ def solve_topp_ra(
     b0 = _boundary(sdot_start, "start") ** 2
     bN = _boundary(sdot_end, "end") ** 2
     ps = _point_scale(point_scale, dyn.size)
+    if sdot_max is not None:
+        sdot_max = _boundary(sdot_max, "maximum")
     visc = None if viscous is None else np.broadcast_to(np.asarray(viscous, float), (dyn.n,))
     cv = dyn.viscous_torque(visc)
     inner = _interior(dyn, interior, visc)

@@ -180,3 +180,12 @@ def test_infeasible_statuses_name_where():
     fast = solve_topp_ra(line_dynamics(N), 1.0, sdot_start=50.0, sdot_max=10.0)
     assert fast.status is MotionStatus.INFEASIBLE and not np.isfinite(fast.duration)
     assert "50" in fast.message or "start" in fast.message
+
+
+def test_bad_speed_cap_is_named():
+    from rppm_opt.errors import NonFiniteInputError, NotNumericError
+
+    with pytest.raises(NotNumericError, match="maximum"):
+        solve_topp_ra(line_dynamics(10), 1.0, sdot_max="fast")
+    with pytest.raises(NonFiniteInputError, match="maximum"):
+        solve_topp_ra(line_dynamics(10), 1.0, sdot_max=float("nan"))
