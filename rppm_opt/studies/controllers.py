@@ -19,10 +19,7 @@ Three studies on the simulated machine (the calibrated one by default):
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
-from dataclasses import fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +28,7 @@ from rppm_opt.errors import InvalidSettingError
 from rppm_opt.planning.trajectory import start_pose
 from rppm_opt.runtime.machines.sim.machine import SensorParams
 from rppm_opt.runtime.machines.sim.plant import PlantParams
+from rppm_opt.studies.cache import cached_row, plain, store
 
 __all__ = [
     "CONTROLLERS",
@@ -74,20 +72,6 @@ ROW_KEYS = (
 
 #: The drives' command limit the peak command is divided by, N m (docs/reference.md).
 TORQUE_LIMIT_NM = 4.2
-
-
-def _plain(value):
-    if is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
-    if isinstance(value, (np.ndarray, np.generic)):
-        return np.asarray(value).tolist()
-    if isinstance(value, (tuple, list)):
-        return [_plain(v) for v in value]
-    return value
-
-
-def _digest(items) -> str:
-    return hashlib.sha256(json.dumps(items, sort_keys=True, default=repr).encode()).hexdigest()[:20]
 
 
 def make(name: str, feedforward: str | None = None):
@@ -203,16 +187,13 @@ def controller_comparison(
             for lab in labels:
                 _, name, ff = table[lab]
                 settings = ["controllers", lab, layout, float(speed), float(duration),
-                            _plain(plant), _plain(sensors), int(seed)]  # fmt: skip
-                path = None
-                if cache_dir is not None:
-                    path = Path(cache_dir) / f"controllers-{_digest(settings)}.json"
-                    if path.exists():
-                        row = json.loads(path.read_text())["row"]
-                        rows.append(row)
-                        if progress is not None:
-                            progress(row)
-                        continue
+                            plain(plant), plain(sensors), int(seed)]  # fmt: skip
+                path, row = cached_row(cache_dir, "controllers", settings)
+                if row is not None:
+                    rows.append(row)
+                    if progress is not None:
+                        progress(row)
+                    continue
                 ctrl = make(name, ff)
                 if ctrl is None:
                     continue  # not registered (yet)
@@ -227,10 +208,8 @@ def controller_comparison(
                     row = _row(lab, layout, speed, duration, run, time.perf_counter() - t0)
                 rows.append(row)
                 if path is not None:
-                    path.parent.mkdir(parents=True, exist_ok=True)
-                    path.write_text(json.dumps({"machine": {"plant": repr(plant),
-                                                            "sensors": repr(sensors)},
-                                                "seed": seed, "row": row}, indent=1))  # fmt: skip
+                    store(path, {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
+                                 "seed": seed, "row": row})  # fmt: skip
                 if progress is not None:
                     progress(row)
     return rows

@@ -37,9 +37,12 @@ import numpy as np
 
 from rppm_opt.errors import InvalidSettingError
 from rppm_opt.models.drives import DCMotor
+from rppm_opt.problems.distribution import Status
 
 __all__ = [
+    "ALL_JOINTS",
     "FEEDFORWARDS",
+    "STATUS_CODES",
     "Command",
     "ControlState",
     "Controller",
@@ -55,6 +58,12 @@ __all__ = [
 #: Feed-forward settings of the controllers: the rate in the motor law's back-EMF term
 #: (desired or measured), or the desired rate plus the model's torque (``"model"``).
 FEEDFORWARDS = ("desired", "measured", "model")
+
+#: Joint slots of the controllers' per-joint log columns (absent or passive joints log NaN).
+ALL_JOINTS = ("s1", "e1", "s2", "e2", "s3", "e3")
+
+#: Per-cycle distribution status codes logged in ``dist_status``.
+STATUS_CODES = {s: k for k, s in enumerate(Status)}
 
 
 @dataclass

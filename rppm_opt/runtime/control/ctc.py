@@ -85,7 +85,9 @@ from rppm_opt.problems.distribution import Status
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.problems.minmax import warm_facet_check
 from rppm_opt.runtime.control.base import (
+    ALL_JOINTS,
     FEEDFORWARDS,
+    STATUS_CODES,
     Command,
     Controller,
     ControlState,
@@ -100,7 +102,6 @@ from rppm_opt.runtime.control.base import (
 from rppm_opt.runtime.log import nanmax, percentiles
 
 __all__ = [
-    "ALL_JOINTS",
     "CTCController",
     "CTCGains",
     "DesiredMemory",
@@ -109,12 +110,8 @@ __all__ = [
     "PreloadSpec",
 ]
 
-#: Joint slots of the per-joint log columns (absent joints log NaN).
-ALL_JOINTS = ("s1", "e1", "s2", "e2", "s3", "e3")
-
-_STATUS = {s: k for k, s in enumerate(Status)}
-_OPTIMAL = _STATUS[Status.OPTIMAL]
-_INFEASIBLE = _STATUS[Status.INFEASIBLE]
+_OPTIMAL = STATUS_CODES[Status.OPTIMAL]
+_INFEASIBLE = STATUS_CODES[Status.INFEASIBLE]
 
 _SCALARS = (
     "ctc_us",
@@ -553,7 +550,7 @@ class CTCController(Controller):
             if r > 1.0:
                 u *= 1.0 / r
             self._pinv_cycles += 1
-        x[X["dist_status"]] = _STATUS[status]
+        x[X["dist_status"]] = STATUS_CODES[status]
         x[X["dist_ratio"]] = ratio
         x[X["dist_scale"]] = scale
 

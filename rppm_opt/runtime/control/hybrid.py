@@ -68,6 +68,8 @@ from rppm_opt.problems.distribution import REGULARISATION, Distribution, Status
 from rppm_opt.problems.limits import torque_limits
 from rppm_opt.problems.minmax import warm_facet_check
 from rppm_opt.runtime.control.base import (
+    ALL_JOINTS,
+    STATUS_CODES,
     ControlState,
     CycleLayout,
     CycleSymbols,
@@ -91,11 +93,6 @@ __all__ = [
     "sensed_joint_torques",
 ]
 
-#: Joint slots of the per-joint log columns (absent or passive joints log NaN).
-ALL_JOINTS = ("s1", "e1", "s2", "e2", "s3", "e3")
-
-#: Per-cycle status codes logged in ``dist_status``.
-STATUS_CODES = {s: k for k, s in enumerate(Status)}
 _OPTIMAL = STATUS_CODES[Status.OPTIMAL]
 
 #: Fault codes logged in ``fault`` (0: none), in the order they are checked.

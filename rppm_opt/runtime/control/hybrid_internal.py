@@ -43,6 +43,7 @@ from rppm_opt.errors import InvalidSettingError, ShapeError
 from rppm_opt.models.drives import DCMotor
 from rppm_opt.models.mass_params import MassParams
 from rppm_opt.runtime.control.base import (
+    ALL_JOINTS,
     FEEDFORWARDS,
     Command,
     Controller,
@@ -54,7 +55,7 @@ from rppm_opt.runtime.control.base import (
     NamedArrays,
     SymbolicLaw,
 )
-from rppm_opt.runtime.control.ctc import ALL_JOINTS, CTCController, CTCGains, DesiredMemory
+from rppm_opt.runtime.control.ctc import CTCController, CTCGains, DesiredMemory
 from rppm_opt.runtime.control.wrench_profile import ConstantWrench, WrenchProfile
 from rppm_opt.runtime.log import nanmax, percentiles
 

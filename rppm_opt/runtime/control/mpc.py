@@ -79,7 +79,9 @@ from rppm_opt.problems.mpc import (
     zonotope_facets,
 )
 from rppm_opt.runtime.control.base import (
+    ALL_JOINTS,
     FEEDFORWARDS,
+    STATUS_CODES,
     Command,
     Controller,
     ControlState,
@@ -95,13 +97,8 @@ from rppm_opt.runtime.log import nanmax, percentiles
 
 __all__ = ["FALLBACKS", "MPCController"]
 
-#: Joint slots of the per-joint log columns (absent joints log NaN).
-ALL_JOINTS = ("s1", "e1", "s2", "e2", "s3", "e3")
-
 #: Why a cycle fell back to the computed-torque law (logged as 1, 2, 3 in ``mpc_fallback``).
 FALLBACKS = ("deadline", "not_converged", "infeasible_stage")
-
-_STATUS = {s: k for k, s in enumerate(Status)}
 
 _SCALARS = (
     "mpc_us",
@@ -483,7 +480,7 @@ class MPCController(Controller):
             r = self.solver.limits.ratio(u)
             if r > 1.0:
                 u *= 1.0 / r
-        x[X["dist_status"]] = _STATUS[status]
+        x[X["dist_status"]] = STATUS_CODES[status]
         x[X["dist_ratio"]] = ratio
 
     # -- after the run -------------------------------------------------------------------
@@ -515,7 +512,7 @@ class MPCController(Controller):
             },
             "mpc_fallback_events": list(self.events),
             "mpc_active_cycles": int(np.sum(log.column("mpc_active") > 0)),
-            "mpc_beyond_reach_cycles": int(np.sum(status == _STATUS[Status.INFEASIBLE])),
+            "mpc_beyond_reach_cycles": int(np.sum(status == STATUS_CODES[Status.INFEASIBLE])),
             "mpc_peak_tau_dist_nm": nanmax(np.abs(tau_dist)),
         }
 

@@ -35,9 +35,8 @@ hybrid run against its force term's clamp, two values the thesis does not state.
 
 from __future__ import annotations
 
-import hashlib
 import json
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +50,7 @@ from rppm_opt.runtime.control.pid import PIDController, PIDGains
 from rppm_opt.runtime.loop import ControlLoop, Run
 from rppm_opt.runtime.machines.sim.machine import SensorParams, SimulatedMachine
 from rppm_opt.runtime.machines.sim.plant import PlantParams
+from rppm_opt.studies.cache import cached_row, digest, plain, store
 from rppm_opt.studies.lab.experiments import (
     EXPERIMENTS,
 )
@@ -230,17 +230,6 @@ def compare(name: str, figures: dict[str, Measured]) -> list[ComparisonRow]:
     return rows
 
 
-def _plain(value):
-    """``value`` as JSON-ready data: dataclasses field by field, arrays as lists."""
-    if is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
-    if isinstance(value, (np.ndarray, np.generic)):
-        return np.asarray(value).tolist()
-    if isinstance(value, (tuple, list)):
-        return [_plain(v) for v in value]
-    return value
-
-
 def _key(
     name: str, plant, sensors, duration, seed, kf, force_limit_nm=None, integral_limit_nm=None
 ) -> str:
@@ -248,17 +237,17 @@ def _key(
     backlash, motor) and of the sensors, the run's length, seed, force gain, the hybrid
     law's reading (``RUN_VERSION``) and, when they are not the defaults, the hybrid's and
     the PID's clamps."""
-    plain = _plain(plant)
+    machine = plain(plant)
     if name == "actuators":  # bare actuators carry no link: no rotor rides on one
-        plain.pop("rotor_coupling", None)
-    items = [name, plain, _plain(sensors), float(duration), int(seed), float(kf)]
+        machine.pop("rotor_coupling", None)
+    items = [name, machine, plain(sensors), float(duration), int(seed), float(kf)]
     if force_limit_nm is not None and force_limit_nm != HybridGains.force_limit_nm:
         items.append(float(force_limit_nm))
     if integral_limit_nm is not None and integral_limit_nm != PIDGains.integral_limit_nm:
         items.append(["integral_limit_nm", float(integral_limit_nm)])
     if name == "hybrid":
         items.append(["law", RUN_VERSION])
-    return _digest(items)
+    return digest(items)
 
 
 #: Stop reasons of a run cut short from outside (Ctrl-C, SIGTERM): its figures describe the
@@ -269,17 +258,6 @@ INTERRUPTED = ("interrupted", "terminated")
 #: ``dt`` (``K_F`` in 1/s). Part of each hybrid run's cache key, so that no run of the
 #: earlier per-cycle reading is ever read back as one of this law.
 RUN_VERSION = "eq3.14-dt"
-
-
-def _digest(items) -> str:
-    """The cache key of JSON-ready ``items``: 20 hex digits of their SHA-256."""
-    return hashlib.sha256(json.dumps(items, sort_keys=True).encode()).hexdigest()[:20]
-
-
-def _store(path: Path, data: dict) -> None:
-    """Write a cache entry (JSON), creating its folder."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1))
 
 
 def cached_figures(
@@ -327,8 +305,8 @@ def cached_run(
     if path is not None and run.stop_reason not in INTERRUPTED:
         data = {
             "experiment": name,
-            "plant": _plain(plant),
-            "sensors": _plain(sensors),
+            "plant": plain(plant),
+            "sensors": plain(sensors),
             "duration": duration,
             "seed": seed,
             "kf": kf,
@@ -338,7 +316,7 @@ def cached_run(
             "stop_reason": run.stop_reason,
             "figures": {k: asdict(v) for k, v in figs.items()},
         }
-        _store(path, data)
+        store(path, data)
     return figs, run.stop_reason
 
 
@@ -720,20 +698,17 @@ def feedforward_comparison(
     for speed in speeds:
         for ff in feedforwards:
             settings = ["feedforward", controller, float(speed), ff, float(duration),
-                        _plain(plant), _plain(sensors), int(seed)]  # fmt: skip
+                        plain(plant), plain(sensors), int(seed)]  # fmt: skip
             if ff == "model":  # the feed-forward's own setting (older rows: the model's band)
                 settings.append(["passive_friction_rate", PASSIVE_FRICTION_RATE])
             if controller == "hybrid":
                 settings.append(["law", RUN_VERSION])
-            path = None
-            if cache_dir is not None:
-                path = Path(cache_dir) / f"feedforward-{_digest(settings)}.json"
-                if path.exists():
-                    row = json.loads(path.read_text())["row"]
-                    rows.append(row)
-                    if progress is not None:
-                        progress(row)
-                    continue
+            path, row = cached_row(cache_dir, "feedforward", settings)
+            if row is not None:
+                rows.append(row)
+                if progress is not None:
+                    progress(row)
+                continue
             if controller == "hybrid":
                 ctrl, kw = HybridController(feedforward=ff or "desired"), {}
             else:
@@ -749,7 +724,7 @@ def feedforward_comparison(
             row["wall_s"] = time.perf_counter() - t0
             rows.append(row)
             if path is not None and row["stop"] not in INTERRUPTED:
-                _store(path, {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
+                store(path, {"machine": {"plant": repr(plant), "sensors": repr(sensors)},
                               "seed": seed, "row": row})  # fmt: skip
             if progress is not None:
                 progress(row)
