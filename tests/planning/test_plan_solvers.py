@@ -34,3 +34,27 @@ def test_reachability_plan_passes_its_check_and_matches_the_socp(robot):
 def test_unknown_solver_is_named(robot):
     with pytest.raises(InvalidSettingError, match="'clarabel'"):
         plan_path(robot, Path.line((0.28, 0.22, 0.0), (0.30, 0.22, 0.0)), solver="clarabel")
+
+
+def test_plan_torques_are_the_min_max_distribution_by_an_lp(robot):
+    """The plan's torques (one warm-started per-cycle solver along the grid) at every grid
+    point: they produce the plan's wrench, and their largest ratio to the limit is the
+    optimum of HiGHS's min-max LP for that wrench (the layout is redundant)."""
+    from scipy.optimize import linprog
+
+    path = Path.line((0.28, 0.20, 0.0), (0.31, 0.23, 0.08))
+    plan = plan_path(robot, path, grid=40, friction=False, solver="reachability")
+    assert plan.ok
+    n = len(robot.actuated)
+    for p, tau in zip(plan.poses, plan.torques, strict=True):
+        A = robot.wrench_matrix(p)
+        w = A @ tau
+        # min t  s.t.  A tau = w,  -4.2 t <= tau_j <= 4.2 t
+        c = np.zeros(n + 1)
+        c[-1] = 1.0
+        A_ub = np.vstack([np.hstack([np.eye(n), -4.2 * np.ones((n, 1))]),
+                          np.hstack([-np.eye(n), -4.2 * np.ones((n, 1))])])  # fmt: skip
+        lp = linprog(c, A_ub=A_ub, b_ub=np.zeros(2 * n), A_eq=np.hstack([A, np.zeros((3, 1))]),
+                     b_eq=w, bounds=[(None, None)] * n + [(0, None)], method="highs")  # fmt: skip
+        assert lp.status == 0
+        assert np.max(np.abs(tau)) / 4.2 == pytest.approx(lp.fun, rel=1e-7, abs=1e-9)

@@ -67,3 +67,40 @@ def test_compiled_facets_equal_the_numpy_facets():
         scale = np.abs(ref.offsets).max(axis=1, keepdims=True) + 1e-300
         assert np.max(np.abs(out.offsets - ref.offsets) / scale) < 1e-13
     assert not ref.ok[11] and not ref.ok[12] and ref.ok[13]
+
+
+@pytest.mark.skipif(not kernels.COMPILED, reason="numba (the fast extra) is not installed")
+@pytest.mark.parametrize(
+    "limits",
+    [
+        4.2,
+        ([0.0] * 6, [4.2] * 6),  # push only
+        ([-4.2] * 5 + [0.0], [4.2] * 5 + [0.0]),  # a locked joint
+        ([-4.2, 0.0, -1.0, -2.0, 0.0, -4.2], [0.0, 4.2, 1.0, 0.0, 3.0, 4.2]),  # mixed sides
+    ],
+)
+def test_compiled_facets_capacity_against_an_lp(limits):
+    """Capacities from the compiled facets (batch_capacity) equal HiGHS's LP on random
+    matrices at scales 1e-6 to 1e6, a rank-deficient one and one with a zero column."""
+    import numpy as np
+
+    from rppm_opt.problems.capability import batch_capacity, zonotope_batch
+    from tests.problems.lp_oracle import bounds_of, lp_capacity
+
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(12, 3, 6)) * np.exp(rng.uniform(-14, 14, size=(12, 1, 1)))
+    A[3, :, 2] = 0.0  # a zero column
+    A[4, 2, :] = 0.0  # rank 2: no facets, degenerate
+    lo, hi = bounds_of(limits, 6)
+    dirs = rng.normal(size=(5, 3))
+    Z = zonotope_batch(A, limits, compiled=True)
+    assert not Z.ok[4] and Z.ok[np.arange(12) != 4].all()
+    cap = batch_capacity(Z, dirs)
+    for p in np.flatnonzero(Z.ok):
+        size = np.sum(np.abs(A[p]) * np.maximum(np.abs(lo), np.abs(hi)))
+        for k, d in enumerate(dirs):
+            try:
+                ref = lp_capacity(A[p], lo, hi, d)
+            except AssertionError:  # the ray misses a set that excludes zero torque
+                continue
+            assert cap[p, k] == pytest.approx(ref, rel=1e-9, abs=1e-9 * size)
