@@ -1,8 +1,9 @@
 """The planning figures of the README and docs/guide/planning.md, regenerated.
 
-``python benchmarks/planning_convergence.py [--quick] [--layouts] [--out FILE]`` prints a
-JSON dict and writes it to ``benchmarks/results/planning-convergence.json`` (with
-``--layouts``: ``planning-layouts.json``):
+``python benchmarks/planning_convergence.py [--quick] [--layouts | --solvers] [--out FILE]``
+prints a JSON dict and writes it to ``benchmarks/results/planning-convergence.json`` (with
+``--layouts``: ``planning-layouts.json``; with ``--solvers``: ``planning-solvers.json``, the
+reachability TOPP and the jerk-limited planner against the grid, :func:`solver_rows`):
 
 - ``thesis``: the README's problem (the thesis path without its pauses, ``6bar-1dor``:
   s1 e1 s2 e2, 4.2 N m on each drive command, ``MassParams.thesis()``, every friction term
@@ -130,6 +131,60 @@ def peer_rows(grids=GRIDS) -> list[dict]:
     return rows
 
 
+def solver_rows(grids=GRIDS) -> dict:
+    """The reachability TOPP and the jerk-limited planner against the grid, each plan
+    resampled at 20 instants per interval through ``inverse_dynamics``: the reachability
+    profile raw on the peer spline (ideal drives) beside the SOCP's, ``plan_path(...,
+    solver="reachability")`` on the README problem, and ``plan_path_jerk`` (jerk 1000
+    1/s^3) on the peer spline with every friction term (its jerk measured on its motion)."""
+    from rppm_opt.planning import measure_motion, plan_path_jerk
+    from rppm_opt.planning.drive_limits import _plan_limits
+    from rppm_opt.planning.time_optimal import path_dynamics
+    from rppm_opt.problems.reachability import solve_topp_ra
+    from rppm_opt.problems.topp import solve_topp
+
+    out = {"peer_reachability": [], "thesis_reachability": [], "peer_jerk": []}
+    six = ro.RPPM.preset("6bar")
+    dyn6 = six.dynamics()
+    peer = Path.waypoints(PEER_POSES)
+    lim = _plan_limits(six, 4.2, dyn6, False)[0]
+    for N in grids:
+        s = peer.grid(N)
+        pd = path_dynamics(six, peer, s)
+        checked = plan_path(six, peer, grid=N, friction=False)
+        ra, socp = solve_topp_ra(pd, lim), solve_topp(pd, lim)
+        worst, bad, n = resampled_ratio(dyn6, _profile(checked, ra.sdot), False)
+        row = {"N": N, "duration_s": ra.duration, "socp_duration_s": socp.duration,
+               "rel_diff": ra.duration / socp.duration - 1, "inverse_dynamics_ratio": worst,
+               "infeasible_samples": bad, "samples": n}  # fmt: skip
+        out["peer_reachability"].append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+    robot = ro.RPPM.preset("6bar-1dor")
+    dyn = robot.dynamics()
+    path = Path.thesis(robot)
+    for N in grids:
+        t0 = time.perf_counter()
+        plan = plan_path(robot, path, grid=N, solver="reachability")
+        row = {"N": N, "status": plan.status, "wall_s": time.perf_counter() - t0}
+        if plan.ok:
+            worst, bad, n = resampled_ratio(dyn, plan, True)
+            row.update(duration_s=plan.duration, inverse_dynamics_ratio=worst,
+                       infeasible_samples=bad, samples=n)  # fmt: skip
+        out["thesis_reachability"].append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+    for N in (50, *grids[:3]):
+        plan = plan_path_jerk(six, peer, jerk=1000.0, grid=N)
+        row = {"N": N, "status": plan.status}
+        if plan.ok:
+            worst, bad, n = resampled_ratio(dyn6, plan, True)
+            row.update(duration_s=plan.duration, unlimited_s=plan.unlimited_duration,
+                       measured_jerk=measure_motion(plan).max_jerk,
+                       inverse_dynamics_ratio=worst, infeasible_samples=bad, samples=n)  # fmt: skip
+        out["peer_jerk"].append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+    return out
+
+
 def layout_rows(grid: int = 200) -> list[dict]:
     from rppm_opt.models import PRESETS
     from rppm_opt.studies.redundancy import compare_layouts
@@ -151,6 +206,9 @@ def main(argv=None) -> dict:
     if "--layouts" in argv:
         result = {"layouts": layout_rows()}
         out = out.with_name("planning-layouts.json")
+    elif "--solvers" in argv:
+        result = solver_rows(grids)
+        out = out.with_name("planning-solvers.json")
     else:
         result = {"peer": peer_rows(grids), "thesis": thesis_rows(grids)}
     out.write_text(json.dumps(result, indent=1) + "\n")

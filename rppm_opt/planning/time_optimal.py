@@ -180,7 +180,10 @@ def plan_path(
             (:func:`~rppm_opt.problems.reachability.solve_topp_ra`: controllable sets on the
             capability set's facets and a greedy pass, no iterative solver; 20-35x faster
             per solve, up to 0.13 % slower at ``grid=200`` on the thesis path, the gap
-            falling as the grid refines; docs/guide/planning.md). With a voltage range
+            falling as the grid refines; its discontinuous response to added constraint
+            points keeps the re-solve loop from converging on fine grids: on the README's
+            problem ``"iteration_limit"`` at ``grid=400`` and ``800``; docs/guide/planning.md).
+            With a voltage range
             the NLP starts from either.
 
     Returns:
