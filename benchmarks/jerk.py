@@ -27,7 +27,9 @@ the drives' and bearings' friction, torque limits 4.2 N m, ``grid`` intervals:
 from __future__ import annotations
 
 import json
+import sys
 import time
+from pathlib import Path as FsPath
 
 import numpy as np
 
@@ -35,22 +37,19 @@ import rppm_opt as ro
 from rppm_opt.planning import Path, feedforward_table, plan_path
 from rppm_opt.planning.jerk import plan_path_jerk
 
+sys.path.insert(0, str(FsPath(__file__).resolve().parent))
+from planning_convergence import resampled_ratio
+
 #: The peer path's poses (6-bar, m and rad): as ``bench_planning.PEER_POSES``.
 PEER_POSES = [(0.27, 0.20, 0.0), (0.31, 0.24, 0.1), (0.34, 0.21, 0.0), (0.30, 0.18, -0.1),
               (0.27, 0.22, 0.05)]  # fmt: skip
 TAU = 4.2
 
 
-def _worst_torque_ratio(robot, plan, samples: int = 20) -> float:
-    dyn = robot.dynamics()
-    sub = np.arange(samples) / samples
-    t = np.append((plan.t[:-1, None] + np.diff(plan.t)[:, None] * sub).ravel(), plan.duration)
-    x, v, u = plan.state(t)
-    worst = 0.0
-    for k in range(t.size):
-        r = dyn.inverse_dynamics(x[k], v[k], u[k], limits=TAU)
-        worst = max(worst, r.max_ratio if r.ok else np.inf)
-    return float(worst)
+def _worst_torque_ratio(robot, plan) -> float:
+    """The worst drive command ratio at 20 instants per interval through the model's own
+    ``inverse_dynamics`` (``planning_convergence.resampled_ratio``)."""
+    return resampled_ratio(robot.dynamics(), plan, True, limit=TAU)[0]
 
 
 def _torque_rate(robot, plan, steps: int = 4000) -> float:

@@ -34,16 +34,7 @@ BENCHMARKS = (
     "paced",
 )
 #: run without ``--only``; ``paced`` takes a minute of wall clock, so it runs when asked
-DEFAULT_BENCHMARKS = (
-    "problems",
-    "runtime",
-    "hybrid",
-    "control",
-    "sweep",
-    "canopen",
-    "planning",
-    "design",
-)
+DEFAULT_BENCHMARKS = tuple(name for name in BENCHMARKS if name != "paced")
 
 
 def load_benchmark(name: str):
